@@ -1,0 +1,41 @@
+# Two commands for a fresh machine with nothing but Python >= 3.11:
+#   make demo   — create .venv, install, run the main job on the built-in default, show the result
+#   make test   — create .venv, install, run the test suite
+PY ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+OUT := out
+
+.PHONY: install demo test lint bench examples clean
+
+$(STAMP): pyproject.toml
+	@$(PY) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "snakectl needs Python >= 3.11, found " + sys.version.split()[0])'
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: install
+	@mkdir -p $(OUT)
+	$(BIN)/snakectl gait tip --amplitude 100 --cycles 1 --rate 10 --plot $(OUT)/tip_gait.png > $(OUT)/tip_gait.txt
+	$(BIN)/snakectl gait rectilinear --curvature 1e-3 --cycles 1 --rate 10 --plot $(OUT)/rectilinear_gait.png > $(OUT)/rectilinear_gait.txt
+	@cat $(OUT)/tip_gait.txt $(OUT)/rectilinear_gait.txt
+	@echo "pictures: $(OUT)/tip_gait.png $(OUT)/rectilinear_gait.png"
+
+test: install
+	MPLBACKEND=Agg $(BIN)/python -m pytest
+
+lint: install
+	$(BIN)/ruff check .
+
+bench: install
+	$(BIN)/python bench/gait.py
+
+examples: install
+	@for f in examples/[0-9]*.py; do echo "== $$f"; MPLBACKEND=Agg $(BIN)/python $$f || exit 1; done
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache .ruff_cache

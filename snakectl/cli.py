@@ -1,0 +1,48 @@
+"""The ``snakectl`` command: one sub-command per job, each in ``snakectl/commands/``.
+
+Sub-commands are registered by name in :data:`COMMANDS`; each module has
+``register(subparsers)`` and keeps heavy imports inside its run function, so ``--help``
+stays fast. Every :class:`~gaits.errors.SnakectlError` ends the command with exit code 2
+and a one-line message naming the bad value; nothing prints a traceback for user error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from gaits.errors import SnakectlError
+
+#: sub-command name → module under ``snakectl.commands`` that registers it
+COMMANDS: dict[str, str] = {
+
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="snakectl",
+        description="Gaits, dynamics, planning and the onboard controller of a 12-joint "
+        "snake robot (Turn-in-Place and Rectilinear gaits).",
+    )
+    parser.add_argument("--robot", metavar="FILE",
+                        help="robot description (default: $SNAKECTL_ROBOT, else "
+                        "config/robot.toml)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for module in COMMANDS.values():
+        importlib.import_module(module).register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except SnakectlError as exc:
+        print(f"snakectl {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # e.g. `snakectl gait ... --json | head`
+        return 0

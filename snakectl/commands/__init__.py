@@ -1,0 +1,1 @@
+"""Sub-commands of ``snakectl``; each module has ``register(subparsers)``."""

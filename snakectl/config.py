@@ -1,0 +1,41 @@
+"""Configuration edge: where files are found and read, once, into frozen objects.
+
+Order of precedence for the robot description: the ``--robot FILE`` option, then the
+``SNAKECTL_ROBOT`` environment variable, then ``config/robot.toml`` of this checkout.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from gaits.errors import ConfigError
+from gaits.robot import Robot, robot_from_toml
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_ROBOT_FILE = REPO_ROOT / "config" / "robot.toml"
+ROBOT_ENV = "SNAKECTL_ROBOT"
+
+
+def robot_path(explicit: str | os.PathLike[str] | None = None) -> Path:
+    """The robot description file to use, by the documented order of precedence."""
+    if explicit:
+        return Path(explicit)
+    env = os.environ.get(ROBOT_ENV)
+    if env:
+        return Path(env)
+    return DEFAULT_ROBOT_FILE
+
+
+def load_robot(explicit: str | os.PathLike[str] | None = None) -> Robot:
+    """Read and check the robot description.
+
+    Raises:
+        ConfigError: the file is missing, unreadable, or breaks a rule.
+    """
+    path = robot_path(explicit)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError("robot file", str(path), f"cannot be read ({exc.strerror})") from None
+    return robot_from_toml(text, source=str(path))
