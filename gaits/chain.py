@@ -1,0 +1,91 @@
+"""Forward kinematics of the articulated body: 12 joint angles → 13 link frames in 3-D.
+
+Link ``i`` (0 = tail … 12 = head) is a rigid segment of length ℓ = L̄/13 along its own
+x-axis; joint ``k`` (1-based) joins link ``k−1`` to link ``k``. A joint rotates the next
+link about an axis of the previous link's frame — its local z (yaw, lateral bending) or its
+local y (pitch) — by the right-hand rule: positive yaw bends the head side to the left,
+positive pitch tilts the head side down. The chain has no roll joint.
+
+The chain is placed by its *base*: the midpoint, heading (yaw about world z) and pitch of
+the middle link (link 6 of 13, which spans σ ∈ [−ℓ/2, ℓ/2], the body centre). Placing it
+at the middle keeps the fit well conditioned and the body frame where the gait curves have
+theirs.
+
+Points: the chain has ``n_links + 1`` points — tail end, the joints, head end — at material
+arc lengths ``robot.point_sigma_mm``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gaits.robot import Robot
+
+
+@dataclass(frozen=True, slots=True)
+class ChainPose:
+    """The chain in 3-D: its points (tail end, joints, head end) and link orientations."""
+
+    points_mm: np.ndarray  # (n_links + 1, 3)
+    rotations: np.ndarray  # (n_links, 3, 3): columns are the link's x, y, z axes in the world
+
+    @property
+    def link_midpoints_mm(self) -> np.ndarray:
+        return 0.5 * (self.points_mm[:-1] + self.points_mm[1:])
+
+
+@dataclass(frozen=True, slots=True)
+class Base:
+    """Pose of the middle link: midpoint (mm), heading and pitch (rad)."""
+
+    xyz_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_rad: float = 0.0
+    pitch_rad: float = 0.0
+
+
+def rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def joint_rotation(is_yaw: bool, q: float) -> np.ndarray:
+    return rot_z(q) if is_yaw else rot_y(q)
+
+
+def middle_link(robot: Robot) -> int:
+    return robot.link_count // 2
+
+
+def forward_kinematics(q_rad: np.ndarray, robot: Robot, base: Base = Base()) -> ChainPose:
+    """Place the chain for joint angles ``q_rad`` (12,) with its middle link at ``base``."""
+    q = np.asarray(q_rad, dtype=float)
+    if q.shape != (robot.joint_count,):
+        raise ValueError(f"q_rad has shape {q.shape}, expected ({robot.joint_count},)")
+    return _fk(q, robot.is_yaw, robot.link_length_mm, middle_link(robot),
+               np.asarray(base.xyz_mm, dtype=float), base.yaw_rad, base.pitch_rad)
+
+
+def _fk(q: np.ndarray, is_yaw: np.ndarray, ell: float, m: int, centre: np.ndarray,
+        yaw: float, pitch: float) -> ChainPose:
+    n_links = q.size + 1
+    rots = np.empty((n_links, 3, 3))
+    pts = np.empty((n_links + 1, 3))
+    rots[m] = rot_z(yaw) @ rot_y(pitch)
+    half = 0.5 * ell * rots[m][:, 0]
+    pts[m] = centre - half
+    pts[m + 1] = centre + half
+    for i in range(m + 1, n_links):  # head side: joint i joins link i-1 to link i
+        rots[i] = rots[i - 1] @ joint_rotation(bool(is_yaw[i - 1]), q[i - 1])
+        pts[i + 1] = pts[i] + ell * rots[i][:, 0]
+    for i in range(m - 1, -1, -1):  # tail side: R_i = R_{i+1} · Rot(q_{i+1})ᵀ
+        rots[i] = rots[i + 1] @ joint_rotation(bool(is_yaw[i]), q[i]).T
+        pts[i] = pts[i + 1] - ell * rots[i][:, 0]
+    return ChainPose(points_mm=pts, rotations=rots)

@@ -1,0 +1,44 @@
+"""The body curve a gait produces at one instant, and small helpers shared by the gaits.
+
+A :class:`Curve` samples the 3-D body at material points: ``sigma_mm`` is the arc length
+from the body centre (−L/2 at the tail, +L/2 at the head), fixed to the body's material
+(DESIGN.md point 2), and ``xyz_mm`` the position of each point in the body frame
+(x forward along the reference body, y to the left, z up; the ground is z = 0).
+``contact`` marks the points in the gait's contact set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class Curve:
+    """A gait's 3-D body curve at time ``t_s``, sampled at material points."""
+
+    gait: str
+    t_s: float
+    phase: float  # position in the gait cycle, in [0, 1)
+    sigma_mm: np.ndarray  # (N,) material arc length from the body centre
+    xyz_mm: np.ndarray  # (N, 3) positions in the body frame
+    contact: np.ndarray  # (N,) bool, True where the point belongs to the contact set
+    lift_mm: float  # the height the gait lifts non-contact parts to (its clearance)
+
+    @property
+    def planar_mm(self) -> np.ndarray:
+        """Ground-plane projection of the curve, (N, 2)."""
+        return self.xyz_mm[:, :2]
+
+
+def smoothstep(x: np.ndarray) -> np.ndarray:
+    """C² ramp from 0 (x ≤ 0) to 1 (x ≥ 1): 6x⁵ − 15x⁴ + 10x³."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * x * (x * (6.0 * x - 15.0) + 10.0)
+
+
+def cycle_phase(t_s: float, period_s: float) -> float:
+    """Phase τ/T in [0, 1) of time ``t_s`` in a cycle of ``period_s`` (t may be negative)."""
+    p = (t_s / period_s) % 1.0
+    return 0.0 if p >= 1.0 else p  # guard the float edge where % returns 1.0
