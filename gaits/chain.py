@@ -73,19 +73,37 @@ def forward_kinematics(q_rad: np.ndarray, robot: Robot, base: Base = Base()) -> 
                np.asarray(base.xyz_mm, dtype=float), base.yaw_rad, base.pitch_rad)
 
 
+def joint_rotations(q: np.ndarray, is_yaw: np.ndarray) -> np.ndarray:
+    """Rotation matrices of all joints at once, (n_joints, 3, 3)."""
+    c, s = np.cos(q), np.sin(q)
+    out = np.zeros((q.size, 3, 3))
+    y, p = is_yaw, ~is_yaw
+    out[y, 0, 0] = c[y]
+    out[y, 0, 1] = -s[y]
+    out[y, 1, 0] = s[y]
+    out[y, 1, 1] = c[y]
+    out[y, 2, 2] = 1.0
+    out[p, 0, 0] = c[p]
+    out[p, 0, 2] = s[p]
+    out[p, 2, 0] = -s[p]
+    out[p, 2, 2] = c[p]
+    out[p, 1, 1] = 1.0
+    return out
+
+
 def _fk(q: np.ndarray, is_yaw: np.ndarray, ell: float, m: int, centre: np.ndarray,
         yaw: float, pitch: float) -> ChainPose:
     n_links = q.size + 1
+    jr = joint_rotations(q, is_yaw)
     rots = np.empty((n_links, 3, 3))
-    pts = np.empty((n_links + 1, 3))
     rots[m] = rot_z(yaw) @ rot_y(pitch)
-    half = 0.5 * ell * rots[m][:, 0]
-    pts[m] = centre - half
-    pts[m + 1] = centre + half
     for i in range(m + 1, n_links):  # head side: joint i joins link i-1 to link i
-        rots[i] = rots[i - 1] @ joint_rotation(bool(is_yaw[i - 1]), q[i - 1])
-        pts[i + 1] = pts[i] + ell * rots[i][:, 0]
+        rots[i] = rots[i - 1] @ jr[i - 1]
     for i in range(m - 1, -1, -1):  # tail side: R_i = R_{i+1} · Rot(q_{i+1})ᵀ
-        rots[i] = rots[i + 1] @ joint_rotation(bool(is_yaw[i]), q[i]).T
-        pts[i] = pts[i + 1] - ell * rots[i][:, 0]
+        rots[i] = rots[i + 1] @ jr[i].T
+    steps = ell * rots[:, :, 0]  # each link's vector from its tail end to its head end
+    pts = np.empty((n_links + 1, 3))
+    pts[m] = centre - 0.5 * steps[m]
+    pts[m + 1:] = pts[m] + np.cumsum(steps[m:], axis=0)
+    pts[:m] = pts[m] - np.cumsum(steps[m - 1::-1], axis=0)[::-1]
     return ChainPose(points_mm=pts, rotations=rots)

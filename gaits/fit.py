@@ -7,9 +7,8 @@ over the 12 joint angles and the base pose of the middle link (midpoint, heading
 1. *Start*: link directions from the chords between consecutive material points; each joint
    angle is the rotation about its own axis that best turns the previous link onto its chord,
    from the middle link outwards (so errors do not pile up at one end).
-2. *Refine*: Gauss–Newton steps with the analytic chain Jacobian
-   (∂P_k/∂q_j = ±ω_j × (P_k − P_j)); two steps bring the residual to within a few µm of
-   the optimum from that start, for both gaits over their whole parameter ranges.
+2. *Refine*: Levenberg–Marquardt with the analytic chain Jacobian
+   (∂P_k/∂q_j = ±ω_j × (P_k − P_j)), to convergence (typically 3–6 iterations).
 
 Ground contact: the chain bends vertically only at its pitch joints, so between two pitch
 joints (a *vertical segment*: links 0–1, 2–3, …, 10–11, and link 12) it is straight in
@@ -40,10 +39,21 @@ from gaits.robot import Robot
 
 #: weight of the z residual at the segment ends (pitch joints, tips); all others are 1
 CONTACT_Z_WEIGHT = 10.0
+#: weight of the one-sided penalty on chain points below the ground (z < 0)
+GROUND_WEIGHT = 100.0
 #: a link whose two ends are this close to the ground rests on it
 GROUND_TOLERANCE_MM = 2.0
-GAUSS_NEWTON_STEPS = 2
-_DAMPING = 1e-6
+MAX_ITERATIONS = 12
+#: converged when no variable moves more than this (rad, or mm for the base position)
+STEP_TOLERANCE = 1e-6
+#: ρ of the regularisation towards the chord start: one radian costs as much as a point
+#: ρ·ℓ away. It makes the optimum unique and continuous in time where the chain has more
+#: ways than one to absorb length it cannot follow: without it, the Rectilinear humps are
+#: absorbed by a lateral zig-zag of the yaw joints that jumps between solutions. Pitch is
+#: held more loosely so that contact links still lie flat.
+REGULARISATION_YAW = 1.0
+REGULARISATION_PITCH = 0.2
+_DAMPING = 1e-9
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,22 +111,16 @@ def fit_sigma_mm(robot: Robot) -> np.ndarray:
 def fit_curve(curve: Curve, robot: Robot, start: FitResult | None = None) -> FitResult:
     """Fit the chain to ``curve``, sampled at :func:`fit_sigma_mm` (27 material points).
 
-    With ``start`` (the fit of a nearby instant) one Gauss–Newton step from it replaces the
-    chord start and the two steps.
+    With ``start`` (the fit of a nearby instant) the refinement starts from it instead of
+    the chord start.
     """
     lay = _layout(robot)
     if curve.xyz_mm.shape != (2 * robot.link_count + 1, 3):
         raise ValueError(f"curve sampled at {curve.xyz_mm.shape[0]} points; sample it at "
                          "fit_sigma_mm(robot)")
     material = curve.xyz_mm[::2]  # the chain points' material positions
-    x = _start(material, lay) if start is None else _warm(start, lay)
-    sw = lay.sqrt_w
-    for _ in range(GAUSS_NEWTON_STEPS if start is None else 1):
-        pose = _pose(x, lay)
-        r = (pose.points_mm - material).ravel() * sw
-        jac = _jacobian(x, pose, lay) * sw[:, None]
-        jtj = jac.T @ jac + _DAMPING * np.eye(jac.shape[1])  # Levenberg: guards a flat link
-        x = x - np.linalg.solve(jtj, jac.T @ r)
+    x0 = _start(material, lay)
+    x = _levenberg_marquardt(x0 if start is None else _warm(start, lay), x0[5:], material, lay)
 
     q = x[5:]
     q_clipped = np.clip(q, -lay.limits, lay.limits)
@@ -134,6 +138,56 @@ def fit_curve(curve: Curve, robot: Robot, start: FitResult | None = None) -> Fit
         planar_error_mm=float(np.hypot(err[:, 0], err[:, 1]).max()),
         saturated=saturated,
     )
+
+
+def _levenberg_marquardt(x: np.ndarray, q_ref: np.ndarray, target: np.ndarray,
+                         lay: _Layout) -> np.ndarray:
+    """Minimise the weighted squared distance of the chain points to ``target``, plus the
+    regularisation ``Σ (ρ_j·ℓ)²·(q_j − q_ref,j)²`` towards the chord start and the one-sided
+    penalty ``W_g·Σ min(z_k, 0)²`` on points under the ground.
+
+    Gauss–Newton steps, damped (Levenberg–Marquardt) whenever a step would not lower the
+    cost, until the step is below :data:`STEP_TOLERANCE` or :data:`MAX_ITERATIONS`.
+    """
+    sw = lay.sqrt_w
+    reg = lay.ell * np.where(lay.is_yaw, REGULARISATION_YAW, REGULARISATION_PITCH)
+    n = x.size
+
+    ground = math.sqrt(GROUND_WEIGHT)
+    n_r = sw.size
+
+    def residual(x: np.ndarray, pose: ChainPose) -> np.ndarray:
+        z = pose.points_mm[:, 2]
+        return np.concatenate([(pose.points_mm - target).ravel() * sw, reg * (x[5:] - q_ref),
+                               ground * np.minimum(z, 0.0)])
+
+    pose = _pose(x, lay)
+    r = residual(x, pose)
+    cost = float(r @ r)
+    damping = _DAMPING
+    jac = np.zeros((n_r + n - 5 + lay.n_pts, n))
+    jac[n_r:n_r + n - 5, 5:] = np.diag(reg)
+    for _ in range(MAX_ITERATIONS):
+        j_pts = _jacobian(x, pose, lay)
+        jac[:n_r] = j_pts * sw[:, None]
+        below = pose.points_mm[:, 2] < 0.0  # one-sided: only points under the ground
+        jac[n_r + n - 5:] = ground * below[:, None] * j_pts[2::3]
+        jtj = jac.T @ jac
+        g = jac.T @ r
+        while True:
+            step = np.linalg.solve(jtj + damping * np.diag(np.diag(jtj) + 1.0), g)
+            x_new = x - step
+            pose_new = _pose(x_new, lay)
+            r_new = residual(x_new, pose_new)
+            cost_new = float(r_new @ r_new)
+            if cost_new <= cost or damping > 1e6:
+                break
+            damping *= 10.0
+        x, pose, r, cost = x_new, pose_new, r_new, cost_new
+        damping = max(damping / 10.0, _DAMPING)
+        if float(np.abs(step).max()) < STEP_TOLERANCE:
+            break
+    return x
 
 
 def _pose(x: np.ndarray, lay: _Layout) -> ChainPose:
@@ -169,6 +223,13 @@ def _start(target: np.ndarray, lay: _Layout) -> np.ndarray:
     return x0
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis (np.cross is slow for small arrays)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _jacobian(x: np.ndarray, pose: ChainPose, lay: _Layout) -> np.ndarray:
     """∂(points)/∂(centre, yaw, pitch, q): shape (3·n_pts, 5 + n_joints)."""
     pts = pose.points_mm
@@ -180,13 +241,18 @@ def _jacobian(x: np.ndarray, pose: ChainPose, lay: _Layout) -> np.ndarray:
     col = np.where(lay.is_yaw, 2, 1)
     omega = rots[frame, :, col]  # (n_j, 3)
     rel = pts[:, None, :] - pts[None, 1:n_j + 1, :]  # P_k − P_j, (n_pts, n_j, 3)
-    dq = np.cross(omega[None, :, :], rel) * lay.side[:, :, None]  # (n_pts, n_j, 3)
-    centre = x[:3]
-    dyaw = np.cross(np.array([0.0, 0.0, 1.0]), pts - centre)
-    dpitch = np.cross(rots[m][:, 1], pts - centre)
+    dq = _cross(omega[None, :, :], rel) * lay.side[:, :, None]  # (n_pts, n_j, 3)
+    arm = pts - x[:3]
+    dyaw = np.stack([-arm[:, 1], arm[:, 0], np.zeros(lay.n_pts)], axis=1)  # e_z × arm
+    dpitch = _cross(rots[m][:, 1], arm)
     jac = np.empty((lay.n_pts, 3, 5 + n_j))
     jac[:, :, :3] = np.eye(3)[None, :, :]
     jac[:, :, 3] = dyaw
     jac[:, :, 4] = dpitch
     jac[:, :, 5:] = dq.transpose(0, 2, 1)
     return jac.reshape(3 * lay.n_pts, 5 + n_j)
+
+
+def joint_targets(curve: Curve, robot: Robot) -> np.ndarray:
+    """The 12 joint angles (rad) that fit ``curve`` — the fit's ``q_rad``."""
+    return fit_curve(curve, robot).q_rad

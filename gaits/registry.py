@@ -1,0 +1,79 @@
+"""The explicit registry of gaits: name → how to build its parameters and its body curve.
+
+Each gait has one scalar control parameter (Turn-in-Place: the peak amplitude Ā in mm;
+Rectilinear: the reference curvature κ in 1/mm), symmetric limits, and a period. Callers
+look gaits up by name here; nothing dispatches on a name taken from a message by
+attribute lookup.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gaits import rectilinear, tip
+from gaits.curve import Curve
+from gaits.errors import SnakectlError
+from gaits.robot import Robot
+
+
+class UnknownGaitError(SnakectlError, KeyError):
+    """A gait name that is not in the registry."""
+
+    def __str__(self) -> str:  # KeyError would quote the whole message
+        return str(self.args[0])
+
+
+@dataclass(frozen=True)
+class GaitSpec:
+    """How to run one gait."""
+
+    name: str
+    parameter: str  # name of the control parameter, with its unit suffix
+    unit: str
+    limit: float  # |parameter| ≤ limit on the robot
+    #: (parameter, robot, for_chain) → checked parameter object; ``for_chain`` asks for
+    #: the variant the 12-joint chain can realise (see gaits.fit)
+    make_params: Callable[[float, Robot, bool], Any]
+    body_curve: Callable[[float, Any, np.ndarray], Curve]
+
+    def period_s(self, params: Any) -> float:
+        return float(params.period_s)
+
+
+def _tip_params(amplitude_mm: float, robot: Robot, for_chain: bool) -> tip.TipParams:
+    margin = robot.link_length_mm if for_chain else 0.0
+    return tip.TipParams(amplitude_mm, body_length_mm=robot.body_length_mm,
+                         ground_margin_mm=margin)
+
+
+def _rl_params(curvature_per_mm: float, robot: Robot, for_chain: bool
+               ) -> rectilinear.RectilinearParams:
+    return rectilinear.RectilinearParams(curvature_per_mm, body_length_mm=robot.body_length_mm)
+
+
+GAITS: dict[str, GaitSpec] = {
+    tip.NAME: GaitSpec(tip.NAME, "amplitude_mm", "mm", tip.AMPLITUDE_LIMIT_MM,
+                       _tip_params, tip.body_curve),
+    rectilinear.NAME: GaitSpec(rectilinear.NAME, "curvature_per_mm", "1/mm",
+                               rectilinear.CURVATURE_LIMIT_PER_MM, _rl_params,
+                               rectilinear.body_curve),
+}
+#: short names used by plans (DESIGN.md, plan schema)
+ALIASES = {"TiP": tip.NAME, "RL": rectilinear.NAME}
+
+
+def get_gait(name: str) -> GaitSpec:
+    """Look a gait up by name or alias.
+
+    Raises:
+        UnknownGaitError: naming the gait and the known ones.
+    """
+    spec = GAITS.get(ALIASES.get(name, name))
+    if spec is None:
+        known = ", ".join(sorted([*GAITS, *ALIASES]))
+        raise UnknownGaitError(f"unknown gait {name!r}; known gaits: {known}")
+    return spec

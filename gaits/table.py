@@ -1,0 +1,105 @@
+"""Joint-target tables: the fitted joint angles of a gait over (parameter, phase), precomputed.
+
+Fitting a curve to the chain costs a few hundred microseconds (:mod:`gaits.fit`); a control
+loop at 200 Hz wants its 12 targets in well under that. A gait's joint angles depend only
+on its parameter and its phase in the cycle, so they are fitted once on a grid — every
+``param_step`` over the parameter range, ``phases`` samples per cycle — and read back by
+Catmull–Rom interpolation: cubic and periodic in phase, cubic in the parameter. That is
+C¹ in both, periodic with the gait period by construction, and costs a few tens of
+microseconds. Tests bound its deviation from the direct fit.
+
+Building a table is pure computation (about a second for a gait); the daemon builds its
+tables while inactive, before motion is allowed.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gaits.fit import fit_curve, fit_sigma_mm
+from gaits.registry import GaitSpec, get_gait
+from gaits.robot import Robot
+
+
+@dataclass(frozen=True, eq=False)
+class JointTable:
+    """Fitted joint angles of one gait on a (parameter × phase) grid."""
+
+    gait: str
+    params: np.ndarray  # (P,) parameter grid, increasing
+    q_rad: np.ndarray  # (P, F, n_joints) angles at phases k/F, k = 0..F−1
+    fit_error_mm: np.ndarray  # (P, F) fit error at each grid point
+
+    @property
+    def phases(self) -> int:
+        return self.q_rad.shape[1]
+
+    def joint_targets(self, param: float, phase: float) -> np.ndarray:
+        """Joint angles (rad) at a parameter within the grid and a phase in [0, 1)."""
+        p = self.params
+        n_p = p.size
+        u = (param - p[0]) / (p[1] - p[0])
+        if not (-1e-9 <= u <= n_p - 1 + 1e-9):
+            raise ValueError(f"parameter {param} outside the table [{p[0]}, {p[-1]}]")
+        i = min(max(math.floor(u), 0), n_p - 2)
+        x = u - i
+        n_f = self.phases
+        v = (phase % 1.0) * n_f
+        k = math.floor(v)
+        y = v - k
+        rows = np.clip(np.arange(i - 1, i + 3), 0, n_p - 1)
+        cols = np.arange(k - 1, k + 3) % n_f
+        block = self.q_rad[rows][:, cols]  # (4, 4, n_joints)
+        wp = _catmull_rom(x)
+        if i == 0:  # no row below: reflect to keep the end cubic exact for linear data
+            block = block.copy()
+            block[0] = 2.0 * block[1] - block[2]
+        if i + 2 > n_p - 1:
+            block = block.copy()
+            block[3] = 2.0 * block[2] - block[1]
+        wf = _catmull_rom(y)
+        return np.einsum("i,j,ijk->k", wp, wf, block)
+
+
+def _catmull_rom(x: float) -> np.ndarray:
+    """Weights of the four neighbours (−1, 0, 1, 2) at fraction x ∈ [0, 1]."""
+    x2 = x * x
+    x3 = x2 * x
+    return np.array([
+        -0.5 * x3 + x2 - 0.5 * x,
+        1.5 * x3 - 2.5 * x2 + 1.0,
+        -1.5 * x3 + 2.0 * x2 + 0.5 * x,
+        0.5 * x3 - 0.5 * x2,
+    ])
+
+
+def build_table(spec: GaitSpec, robot: Robot, param_step: float | None = None,
+                phases: int = 100) -> JointTable:
+    """Fit ``spec`` on its whole parameter range (``limit`` / 12 steps by default)."""
+    step = param_step if param_step is not None else spec.limit / 12.0
+    n = round(2.0 * spec.limit / step)
+    grid = np.linspace(-spec.limit, spec.limit, n + 1)
+    sigma = fit_sigma_mm(robot)
+    q = np.empty((grid.size, phases, robot.joint_count))
+    err = np.empty((grid.size, phases))
+    for a, value in enumerate(grid):
+        params = spec.make_params(float(value), robot, True)
+        period = spec.period_s(params)
+        previous = None
+        for k in range(phases):
+            start = None if k % 10 == 0 else previous  # re-anchor at the chord start now and then
+            fit = fit_curve(spec.body_curve(period * k / phases, params, sigma), robot, start)
+            q[a, k] = fit.q_rad
+            err[a, k] = fit.fit_error_mm
+            previous = fit
+    return JointTable(spec.name, grid, q, err)
+
+
+@functools.cache
+def table_for(gait: str, robot: Robot) -> JointTable:
+    """The default table of a gait for a robot, built once per process."""
+    return build_table(get_gait(gait), robot)
