@@ -72,6 +72,7 @@ class GaitEngine:
         self._running: _Running | None = None
         self._cycle = 0
         self._pending: GaitCommand | None = None
+        self._pending_t = -math.inf
         self._stop_pending = False
         self._blend_from = np.zeros(robot.joint_count)
         self._blend_start = -math.inf
@@ -86,6 +87,7 @@ class GaitEngine:
             TimeError: ``t_s`` is not finite or earlier than the last call.
         """
         self._check_time(t_s)
+        self._last_t = t_s
         if cmd is None:
             self._pending, self._stop_pending = None, True
             return
@@ -94,6 +96,7 @@ class GaitEngine:
         if spec.name not in self._tables:
             raise SnakectlError(f"no joint table for gait {spec.name!r} in this engine")
         self._pending, self._stop_pending = GaitCommand(spec.name, float(cmd.param)), False
+        self._pending_t = t_s
 
     # ------------------------------------------------------------------ stepping
     def update(self, t_s: float) -> EngineOutput:
@@ -102,8 +105,9 @@ class GaitEngine:
         self._last_t = t_s
         run = self._running
         if run is None:
-            if self._pending is not None:
-                self._start(self._pending, t_s, np.zeros(self._robot.joint_count))
+            if self._pending is not None:  # idle: a command starts when it was given
+                self._start(self._pending, self._pending_t, self._output(self._pending_t).q_rad)
+                return self.update(t_s)
         elif t_s >= run.start_s + run.period_s:
             n = math.floor((t_s - run.start_s) / run.period_s)
             boundary = run.start_s + run.period_s  # the first boundary since the command

@@ -1,0 +1,78 @@
+"""`snakectl gait`: the JSON contract, the picture, and clear errors with exit code 2."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tomllib
+
+import pytest
+
+from snakectl.cli import main
+from snakectl.config import DEFAULT_ROBOT_FILE
+
+
+def run_json(capsys, *argv):
+    assert main(["gait", *argv, "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_tip_json_contract(capsys):
+    out = run_json(capsys, "tip", "--amplitude", "50", "--rate", "4")
+    assert out["gait"] == "tip" and out["amplitude_mm"] == 50.0 and out["period_s"] == 5.0
+    samples = out["samples"]
+    assert len(samples) == 5 * 4 + 1  # one cycle at 4 Hz, both ends
+    ts = [s["t_s"] for s in samples]
+    assert ts == sorted(ts) and ts[0] == 0.0 and ts[-1] == pytest.approx(5.0)
+    for s in samples:
+        assert set(s) == {"t_s", "joints_rad", "link_contact", "fit_error_mm"}
+        assert len(s["joints_rad"]) == 12 and len(s["link_contact"]) == 13
+        assert all(isinstance(c, bool) for c in s["link_contact"])
+        assert s["fit_error_mm"] >= 0
+    assert all(samples[0]["link_contact"])  # straight at the start: the whole body down
+    assert samples[0]["joints_rad"] == [0.0] * 12
+    assert out["summary"]["samples"] == len(samples)
+
+
+def test_rectilinear_json_and_cycles(capsys):
+    out = run_json(capsys, "rectilinear", "--curvature", "-1e-3", "--rate", "10", "--cycles", "2")
+    assert out["curvature_per_mm"] == -1e-3 and out["period_s"] == pytest.approx(2.5)
+    assert len(out["samples"]) == 2 * 25 + 1
+
+
+def test_plot_writes_a_png(tmp_path, capsys):
+    path = tmp_path / "tip.png"
+    assert main(["gait", "tip", "--amplitude", "-80", "--rate", "2", "--plot", str(path)]) == 0
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "picture:" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["gait", "tip", "--amplitude", "200"], "200.0 mm is outside the allowed range [-120, 120]"),
+    (["gait", "tip", "--amplitude", "nan"], "nan"),
+    (["gait", "rectilinear", "--curvature", "0.01"], "[-0.0015, 0.0015]"),
+    (["gait", "tip", "--amplitude", "10", "--rate", "0"], "--rate"),
+])
+def test_bad_values_exit_2_naming_value_and_limit(capsys, argv, fragment):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("snakectl gait: error:") and fragment in err
+
+
+def test_bad_robot_file_names_the_rule(tmp_path, capsys):
+    raw = DEFAULT_ROBOT_FILE.read_text()
+    data = tomllib.loads(raw)
+    bad = tmp_path / "robot.toml"
+    # drop the last [[joints]] table: 11 joints for 13 links
+    bad.write_text(raw[: raw.rindex("[[joints]]")])
+    assert len(data["joints"]) == 12
+    assert main(["--robot", str(bad), "gait", "tip", "--amplitude", "10"]) == 2
+    err = capsys.readouterr().err
+    assert "joints" in err and "11 entries" in err and "exactly 12 joints" in err
+
+
+def test_console_entry_point_help():
+    res = subprocess.run([sys.executable, "-m", "snakectl", "gait", "tip", "--help"],
+                         capture_output=True, text=True, check=True)
+    assert "--amplitude" in res.stdout and "[-120, 120]" in res.stdout
