@@ -19,6 +19,7 @@ Fit error bound (stated in gaits/fit.py terms):
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -174,7 +175,7 @@ def test_rectilinear_links_rest_where_the_chain_can_and_humps_lift(robot):
         z = fit.pose.points_mm[:, 2]
         assert z.min() >= -2.0  # never into the ground
         on_pts = curve.contact[::2]
-        for a, b in zip(nodes[:-1], nodes[1:], strict=True):
+        for a, b in itertools.pairwise(nodes):
             if on_pts[a:b + 1].all():  # the whole vertical segment is on the contact set
                 assert np.all(np.abs(z[a:b + 1]) <= 2.0)
                 assert fit.link_contact[a:b].all()

@@ -117,7 +117,8 @@ def test_contact_schedule_minimum_at_quarter_period():
     ds = sigma[1] - sigma[0]
     # two segments of ℓ̄ each: one centred at 0, one at ±L/2 wrapped round head and tail
     assert on.sum() * ds == pytest.approx(2 * 100.0, abs=4 * ds)  # closed ends: +1 sample each
-    assert on[np.abs(sigma) <= 50].all() and not on[(np.abs(sigma) > 51) & (np.abs(sigma) < 349)].any()
+    gap = (np.abs(sigma) > 51) & (np.abs(sigma) < 349)
+    assert on[np.abs(sigma) <= 50].all() and not on[gap].any()
     assert on[sigma >= 350].all() and on[sigma <= -350].all()
     # the paper's formula: ℓ = max(L/4·(1 + cos 4πft), ℓ̄) on the first half
     for t in np.linspace(0, T / 2 - 1e-9, 40):
