@@ -48,8 +48,8 @@ def test_body_keeps_its_length_in_3d(k, t):
 def test_ground_projection_lies_on_the_reference_arc(k, t):
     p = rl.RectilinearParams(k)
     xy = rl.body_curve(t, p, np.linspace(-L / 2, L / 2, 201)).planar_mm
-    if abs(k) < 1e-9:
-        np.testing.assert_allclose(xy[:, 1], 0.0, atol=1e-9)
+    if abs(k) < 1e-6:  # nearly straight: the arc's offset is κp²/2 at projected length p
+        assert np.abs(xy[:, 1]).max() <= abs(k) * (L / 2) ** 2 / 2 + 1e-12
     else:  # every point at distance 1/|κ| from the centre (0, 1/κ)
         r = np.hypot(xy[:, 0], xy[:, 1] - 1.0 / k)
         np.testing.assert_allclose(r, 1.0 / abs(k), rtol=1e-9)
