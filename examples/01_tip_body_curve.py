@@ -16,4 +16,5 @@ for t in (0.0, 0.625, 1.25, 2.5, 3.75):
     a = tip.amplitude_at(t, params)
     print(f"t = {t:5.3f} s  A = {a:6.2f} mm  λ = {wavelength_mm(a, 800.0):6.2f} mm  "
           f"ℓ_cont = {tip.contact_length_mm(t, params):5.1f} mm  "
-          f"on the ground: {curve.contact.mean():4.0%}  max lift {curve.xyz_mm[:, 2].max():4.1f} mm")
+          f"on the ground: {curve.contact.mean():4.0%}  "
+          f"max lift {curve.xyz_mm[:, 2].max():4.1f} mm")
