@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gaits.curve import smoothstep
 from gaits.errors import SnakectlError, check_range
 from gaits.registry import get_gait
 from gaits.robot import Robot
@@ -47,6 +46,8 @@ class EngineOutput:
 
     t_s: float
     q_rad: np.ndarray  # (12,)
+    qd_rad_s: np.ndarray  # (12,) rate of the targets, consistent with q_rad
+    qdd_rad_s2: np.ndarray  # (12,)
     gait: str | None  # None: holding the straight body
     param: float
     phase: float  # position in the running gait's cycle, [0, 1)
@@ -147,15 +148,23 @@ class GaitEngine:
 
     def _output(self, t_s: float) -> EngineOutput:
         run = self._running
+        n = self._robot.joint_count
         if run is None:
-            q = np.zeros(self._robot.joint_count)
+            q, qd, qdd = np.zeros(n), np.zeros(n), np.zeros(n)
             gait, param, phase = None, 0.0, 0.0
         else:
             phase = ((t_s - run.start_s) / run.period_s) % 1.0
-            q = self._tables[run.gait].joint_targets(run.param, phase)
+            q, dq, ddq = self._tables[run.gait].joint_targets_and_rates(run.param, phase)
+            qd, qdd = dq / run.period_s, ddq / run.period_s**2
             gait, param = run.gait, run.param
         blending = self._blend_s > 0 and t_s < self._blend_start + self._blend_s
         if blending:
-            w = float(smoothstep(np.array((t_s - self._blend_start) / self._blend_s)))
-            q = (1.0 - w) * self._blend_from + w * q
-        return EngineOutput(t_s, q, gait, param, phase, self._cycle, blending)
+            b = self._blend_s
+            x = min(max((t_s - self._blend_start) / b, 0.0), 1.0)
+            w = x * x * x * (x * (6.0 * x - 15.0) + 10.0)  # smoothstep and its derivatives
+            w1 = 30.0 * x * x * (1.0 - x) ** 2 / b
+            w2 = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / b**2
+            d = q - self._blend_from
+            q, qd, qdd = (self._blend_from + w * d, w1 * d + w * qd,
+                          w2 * d + 2.0 * w1 * qd + w * qdd)
+        return EngineOutput(t_s, q, qd, qdd, gait, param, phase, self._cycle, blending)

@@ -40,6 +40,12 @@ class JointTable:
 
     def joint_targets(self, param: float, phase: float) -> np.ndarray:
         """Joint angles (rad) at a parameter within the grid and a phase in [0, 1)."""
+        return self.joint_targets_and_rates(param, phase)[0]
+
+    def joint_targets_and_rates(self, param: float, phase: float
+                                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Angles and their first and second derivatives with respect to the phase
+        (rad, rad per cycle, rad per cycle²) — divide by T and T² for time rates."""
         p = self.params
         n_p = p.size
         u = (param - p[0]) / (p[1] - p[0])
@@ -61,8 +67,11 @@ class JointTable:
         if i + 2 > n_p - 1:
             block = block.copy()
             block[3] = 2.0 * block[2] - block[1]
-        wf = _catmull_rom(y)
-        return np.einsum("i,j,ijk->k", wp, wf, block)
+        inner = np.einsum("i,ijk->jk", wp, block)  # (4, n_joints) along the phase
+        q = _catmull_rom(y) @ inner
+        dq = (_catmull_rom_d1(y) @ inner) * n_f
+        ddq = (_catmull_rom_d2(y) @ inner) * n_f * n_f
+        return q, dq, ddq
 
 
 def _catmull_rom(x: float) -> np.ndarray:
@@ -75,6 +84,16 @@ def _catmull_rom(x: float) -> np.ndarray:
         -1.5 * x3 + 2.0 * x2 + 0.5 * x,
         0.5 * x3 - 0.5 * x2,
     ])
+
+
+def _catmull_rom_d1(x: float) -> np.ndarray:
+    x2 = x * x
+    return np.array([-1.5 * x2 + 2.0 * x - 0.5, 4.5 * x2 - 5.0 * x,
+                     -4.5 * x2 + 4.0 * x + 0.5, 1.5 * x2 - x])
+
+
+def _catmull_rom_d2(x: float) -> np.ndarray:
+    return np.array([-3.0 * x + 2.0, 9.0 * x - 5.0, -9.0 * x + 4.0, 3.0 * x - 1.0])
 
 
 def build_table(spec: GaitSpec, robot: Robot, param_step: float | None = None,

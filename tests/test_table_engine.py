@@ -133,3 +133,18 @@ def test_time_must_be_finite_and_not_go_back(robot, tables):
         e.update(1.0)
     with pytest.raises(TimeError, match="not finite"):
         e.update(float("nan"))
+
+
+def test_engine_rates_are_the_derivatives_of_its_targets(robot, tables):
+    """Velocity and acceleration fed to the smoother must be those of the positions."""
+    def run(ts):
+        e = _engine(robot, tables)
+        e.command(GaitCommand("RL", 5e-4), 0.0)
+        return [e.update(t) for t in ts]
+
+    h = 1e-4
+    for t in (0.123, 0.31, 1.777):  # inside the blend, and after it (not on a table knot)
+        a, b, c = (run([s])[0] for s in (t - h, t, t + h))  # fresh engines: time is monotonic
+        np.testing.assert_allclose(b.qd_rad_s, (c.q_rad - a.q_rad) / (2 * h), atol=2e-3)
+        np.testing.assert_allclose(b.qdd_rad_s2, (c.q_rad - 2 * b.q_rad + a.q_rad) / h**2,
+                                   atol=0.5)
