@@ -39,8 +39,10 @@ from gaits.robot import Robot
 
 #: weight of the z residual at the segment ends (pitch joints, tips); all others are 1
 CONTACT_Z_WEIGHT = 10.0
-#: weight of the one-sided penalty on chain points below the ground (z < 0)
+#: weight of the one-sided penalty on chain points below the ground (z < 0), and the
+#: width of its smooth onset (the penalty is a smoothed min(z, 0))
 GROUND_WEIGHT = 100.0
+GROUND_SOFTNESS_MM = 2.0
 #: a link whose two ends are this close to the ground rests on it
 GROUND_TOLERANCE_MM = 2.0
 MAX_ITERATIONS = 12
@@ -144,7 +146,7 @@ def _levenberg_marquardt(x: np.ndarray, q_ref: np.ndarray, target: np.ndarray,
                          lay: _Layout) -> np.ndarray:
     """Minimise the weighted squared distance of the chain points to ``target``, plus the
     regularisation ``Σ (ρ_j·ℓ)²·(q_j − q_ref,j)²`` towards the chord start and the one-sided
-    penalty ``W_g·Σ min(z_k, 0)²`` on points under the ground.
+    penalty ``W_g·Σ m(z_k)²`` on points under the ground (m a smoothed min(z, 0)).
 
     Gauss–Newton steps, damped (Levenberg–Marquardt) whenever a step would not lower the
     cost, until the step is below :data:`STEP_TOLERANCE` or :data:`MAX_ITERATIONS`.
@@ -159,7 +161,7 @@ def _levenberg_marquardt(x: np.ndarray, q_ref: np.ndarray, target: np.ndarray,
     def residual(x: np.ndarray, pose: ChainPose) -> np.ndarray:
         z = pose.points_mm[:, 2]
         return np.concatenate([(pose.points_mm - target).ravel() * sw, reg * (x[5:] - q_ref),
-                               ground * np.minimum(z, 0.0)])
+                               ground * _soft_min0(z)])
 
     pose = _pose(x, lay)
     r = residual(x, pose)
@@ -170,8 +172,8 @@ def _levenberg_marquardt(x: np.ndarray, q_ref: np.ndarray, target: np.ndarray,
     for _ in range(MAX_ITERATIONS):
         j_pts = _jacobian(x, pose, lay)
         jac[:n_r] = j_pts * sw[:, None]
-        below = pose.points_mm[:, 2] < 0.0  # one-sided: only points under the ground
-        jac[n_r + n - 5:] = ground * below[:, None] * j_pts[2::3]
+        slope = _soft_min0_slope(pose.points_mm[:, 2])  # ≈ 1 under the ground, ≈ 0 above
+        jac[n_r + n - 5:] = ground * slope[:, None] * j_pts[2::3]
         jtj = jac.T @ jac
         g = jac.T @ r
         while True:
@@ -188,6 +190,18 @@ def _levenberg_marquardt(x: np.ndarray, q_ref: np.ndarray, target: np.ndarray,
         if float(np.abs(step).max()) < STEP_TOLERANCE:
             break
     return x
+
+
+def _soft_min0(z: np.ndarray) -> np.ndarray:
+    """Smooth min(z, 0): (z − √(z² + ε²))/2 with ε = GROUND_SOFTNESS_MM. Smooth, so the
+    fitted angles have no kinks in time where a point touches down."""
+    e = GROUND_SOFTNESS_MM
+    return 0.5 * (z - np.sqrt(z * z + e * e))
+
+
+def _soft_min0_slope(z: np.ndarray) -> np.ndarray:
+    e = GROUND_SOFTNESS_MM
+    return 0.5 * (1.0 - z / np.sqrt(z * z + e * e))
 
 
 def _pose(x: np.ndarray, lay: _Layout) -> ChainPose:
