@@ -40,7 +40,7 @@ from gaits.robot import Robot
 #: weight of the z residual at the segment ends (pitch joints, tips); all others are 1
 CONTACT_Z_WEIGHT = 10.0
 #: weight of the one-sided penalty on chain points below the ground (z < 0), and the
-#: width of its smooth onset (the penalty is a smoothed min(z, 0))
+#: depth at which it equals a linear penalty (it grows as |z|³, smooth at z = 0)
 GROUND_WEIGHT = 100.0
 GROUND_SOFTNESS_MM = 2.0
 #: a link whose two ends are this close to the ground rests on it
@@ -146,7 +146,7 @@ def _levenberg_marquardt(x: np.ndarray, q_ref: np.ndarray, target: np.ndarray,
                          lay: _Layout) -> np.ndarray:
     """Minimise the weighted squared distance of the chain points to ``target``, plus the
     regularisation ``Σ (ρ_j·ℓ)²·(q_j − q_ref,j)²`` towards the chord start and the one-sided
-    penalty ``W_g·Σ m(z_k)²`` on points under the ground (m a smoothed min(z, 0)).
+    penalty ``W_g·Σ |min(z_k, 0)|³/ε`` on points under the ground (C², none above).
 
     Gauss–Newton steps, damped (Levenberg–Marquardt) whenever a step would not lower the
     cost, until the step is below :data:`STEP_TOLERANCE` or :data:`MAX_ITERATIONS`.
@@ -172,7 +172,7 @@ def _levenberg_marquardt(x: np.ndarray, q_ref: np.ndarray, target: np.ndarray,
     for _ in range(MAX_ITERATIONS):
         j_pts = _jacobian(x, pose, lay)
         jac[:n_r] = j_pts * sw[:, None]
-        slope = _soft_min0_slope(pose.points_mm[:, 2])  # ≈ 1 under the ground, ≈ 0 above
+        slope = _soft_min0_slope(pose.points_mm[:, 2])  # 0 on and above the ground
         jac[n_r + n - 5:] = ground * slope[:, None] * j_pts[2::3]
         jtj = jac.T @ jac
         g = jac.T @ r
@@ -193,15 +193,16 @@ def _levenberg_marquardt(x: np.ndarray, q_ref: np.ndarray, target: np.ndarray,
 
 
 def _soft_min0(z: np.ndarray) -> np.ndarray:
-    """Smooth min(z, 0): (z − √(z² + ε²))/2 with ε = GROUND_SOFTNESS_MM. Smooth, so the
-    fitted angles have no kinks in time where a point touches down."""
-    e = GROUND_SOFTNESS_MM
-    return 0.5 * (z - np.sqrt(z * z + e * e))
+    """Residual of a point under the ground: −|min(z, 0)|^{3/2}/√ε (ε = GROUND_SOFTNESS_MM).
+    Its square, the penalty, is C² with no effect at all above the ground, so the fitted
+    angles have no kinks in time where a point touches down."""
+    d = np.minimum(z, 0.0)
+    return -np.abs(d) ** 1.5 / np.sqrt(GROUND_SOFTNESS_MM)
 
 
 def _soft_min0_slope(z: np.ndarray) -> np.ndarray:
-    e = GROUND_SOFTNESS_MM
-    return 0.5 * (1.0 - z / np.sqrt(z * z + e * e))
+    d = np.minimum(z, 0.0)
+    return 1.5 * np.sqrt(np.abs(d)) / np.sqrt(GROUND_SOFTNESS_MM)
 
 
 def _pose(x: np.ndarray, lay: _Layout) -> ChainPose:
