@@ -79,6 +79,11 @@ class GaitEngine:
         self._blend_start = -math.inf
         self._last_t = -math.inf
 
+    @property
+    def running(self) -> str | None:
+        """The gait running now (None: holding the straight body)."""
+        return self._running.gait if self._running else None
+
     # ------------------------------------------------------------------ commands
     def command(self, cmd: GaitCommand | None, t_s: float) -> None:
         """Queue ``cmd`` (None: stop) for the next cycle boundary.

@@ -1,0 +1,172 @@
+"""Running the cycle: on the wall clock (monotonic deadlines) or on a stepped simulated clock.
+
+The controller never reads a clock; these runners decide what time it is and hand it over.
+
+- :class:`WallLoop` — absolute deadlines ``t0 + k·period`` on ``time.monotonic`` (no drift),
+  a missed deadline counted as an overrun and skipped rather than caught up in a burst.
+  Where the system allows it: real-time scheduling (SCHED_FIFO), a fixed CPU, and the
+  garbage collector kept out of the cycle (frozen at start, young generations collected in
+  the slack after a cycle). Each step says whether it was applied — a plain loop otherwise.
+- :class:`SimulatedLoop` — time advances by exactly one period per cycle, as fast as the
+  machine can go; a ``between`` hook lets a simulator move in lockstep.
+
+:class:`LoopStats` keeps period, compute time and overruns (the runner measures them with
+its own timer; in simulation the period is exact and only compute time is measured).
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class LoopStats:
+    """Period and compute time of the last cycles, and counts over the whole run."""
+
+    nominal_s: float
+    window: int = 6000
+    cycles: int = 0
+    overruns: int = 0
+    periods_s: deque[float] = field(default_factory=deque)
+    compute_s: deque[float] = field(default_factory=deque)
+
+    def add(self, period_s: float | None, compute_s: float, overrun: bool) -> None:
+        self.cycles += 1
+        self.overruns += int(overrun)
+        if period_s is not None:
+            self.periods_s.append(period_s)
+            if len(self.periods_s) > self.window:
+                self.periods_s.popleft()
+        self.compute_s.append(compute_s)
+        if len(self.compute_s) > self.window:
+            self.compute_s.popleft()
+
+    def summary(self) -> dict[str, float | int]:
+        """Figures in ms (keys say so), over the window."""
+        out: dict[str, float | int] = {"cycles": self.cycles, "overruns": self.overruns,
+                                       "nominal_period_ms": self.nominal_s * 1e3}
+        if self.periods_s:
+            p = np.asarray(self.periods_s)
+            jit = np.abs(p - self.nominal_s)
+            out |= {"period_ms_mean": float(p.mean() * 1e3), "period_ms_max": float(p.max() * 1e3),
+                    "jitter_ms_median": float(np.median(jit) * 1e3),
+                    "jitter_ms_p99": float(np.percentile(jit, 99) * 1e3),
+                    "jitter_ms_max": float(jit.max() * 1e3)}
+        if self.compute_s:
+            c = np.asarray(self.compute_s)
+            out |= {"compute_ms_median": float(np.median(c) * 1e3),
+                    "compute_ms_p99": float(np.percentile(c, 99) * 1e3),
+                    "compute_ms_max": float(c.max() * 1e3)}
+        return out
+
+
+@dataclass(frozen=True)
+class RealtimeReport:
+    """Which of the real-time measures the system allowed."""
+
+    sched_fifo: bool
+    cpu: int | None
+    gc_frozen: bool
+    notes: tuple[str, ...]
+
+
+def apply_realtime(priority: int = 50, cpu: int | None = None) -> RealtimeReport:
+    """Ask for SCHED_FIFO and a CPU; freeze the garbage collector. Never raises."""
+    notes = []
+    fifo = False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        fifo = True
+    except (AttributeError, PermissionError, OSError) as exc:
+        notes.append(f"SCHED_FIFO refused ({exc.__class__.__name__}): plain scheduling")
+    pinned = None
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(0, {cpu})
+            pinned = cpu
+        except (AttributeError, OSError) as exc:
+            notes.append(f"CPU affinity {cpu} refused ({exc}): any CPU")
+    gc.collect()
+    gc.freeze()  # what exists now is never scanned again
+    gc.disable()  # young generations are collected by the loop, in its slack
+    return RealtimeReport(fifo, pinned, True, tuple(notes))
+
+
+class WallLoop:
+    """Call ``cycle(t)`` at ``rate_hz`` on monotonic deadlines until ``stop`` is set."""
+
+    def __init__(self, rate_hz: float, clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
+        self.period_s = 1.0 / rate_hz
+        self.clock = clock
+        self.sleep = sleep
+        self.stats = LoopStats(self.period_s)
+        self.stop = threading.Event()
+
+    def run(self, cycle: Callable[[float], object], duration_s: float | None = None,
+            collect_gc: bool = True) -> LoopStats:
+        period = self.period_s
+        t0 = self.clock()
+        k = 0
+        last_start: float | None = None
+        while not self.stop.is_set():
+            deadline = t0 + k * period
+            now = self.clock()
+            if now < deadline:
+                self._sleep_until(deadline)
+            start = self.clock()
+            cycle(deadline)  # the cycle's time is its deadline: the schedule, not the jitter
+            end = self.clock()
+            overrun = end - deadline > period
+            self.stats.add(None if last_start is None else start - last_start, end - start,
+                           overrun)
+            last_start = start
+            k += 1
+            if overrun:  # skip the deadlines already missed instead of bursting through them
+                k = max(k, int((self.clock() - t0) / period) + 1)
+            if collect_gc and gc.isenabled() is False and self.clock() < t0 + k * period - 2e-3:
+                gc.collect(0)
+            if duration_s is not None and deadline - t0 >= duration_s:
+                break
+        return self.stats
+
+    def _sleep_until(self, deadline: float) -> None:
+        # sleep most of the way, then spin the last few hundred microseconds
+        while True:
+            left = deadline - self.clock()
+            if left <= 0:
+                return
+            if left > 3e-4:
+                self.sleep(left - 2e-4)
+
+
+class SimulatedLoop:
+    """Step the cycle on simulated time: exactly one period per cycle, no waiting."""
+
+    def __init__(self, rate_hz: float, t0_s: float = 0.0,
+                 timer: Callable[[], float] = time.perf_counter) -> None:
+        self.period_s = 1.0 / rate_hz
+        self.t_s = t0_s
+        self.timer = timer
+        self.stats = LoopStats(self.period_s)
+
+    def run(self, cycle: Callable[[float], object], duration_s: float,
+            between: Callable[[float, float], None] | None = None) -> LoopStats:
+        """Run ``duration_s`` of simulated time; ``between(t, dt)`` advances a simulator."""
+        n = int(round(duration_s / self.period_s))
+        for _ in range(n):
+            start = self.timer()
+            cycle(self.t_s)
+            self.stats.add(self.period_s, self.timer() - start, False)
+            if between is not None:
+                between(self.t_s, self.period_s)
+            self.t_s += self.period_s
+        return self.stats
