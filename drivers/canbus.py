@@ -1,0 +1,175 @@
+"""The bus factory: a python-can bus from a :class:`BusConfig`, and candump logging.
+
+Which bus is a setting, never a code path: ``socketcan``/``can0`` on the robot,
+``socketcan``/``vcan0`` for hardware-in-loop tests where the kernel has vcan, ``remote``
+(a python-can-remote server, channel ``ws://127.0.0.1:PORT/``) for multi-process tests on
+a kernel without CAN, ``virtual`` inside one process. Every backend is python-can's own,
+chosen by name and imported only when opened.
+
+:func:`add_bus_arguments` gives a command the options python-can's own tools take
+(``-i/--interface``, ``-c/--channel``, ``-b/--bitrate``). :func:`serve_remote` starts a
+python-can-remote server that shares one virtual channel between processes.
+
+Errors: :class:`~drivers.errors.BusConfigError`, :class:`~drivers.errors.BusOpenError`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import threading
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from drivers.errors import BusConfigError, BusOpenError
+
+if TYPE_CHECKING:
+    import can
+
+#: interface → channel used when none is given
+DEFAULT_CHANNELS: dict[str, str] = {
+    "socketcan": "can0",
+    "virtual": "snakebus",
+    "remote": "ws://127.0.0.1:54701/",
+}
+DEFAULT_INTERFACE = "socketcan"
+DEFAULT_BITRATE = 1_000_000
+_BITRATES = (10_000, 20_000, 50_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
+
+
+@dataclass(frozen=True, slots=True)
+class BusConfig:
+    """Which CAN bus to open: python-can interface name, channel, bitrate (bit/s)."""
+
+    interface: str = DEFAULT_INTERFACE
+    channel: str = DEFAULT_CHANNELS[DEFAULT_INTERFACE]
+    bitrate: int = DEFAULT_BITRATE
+
+    def __post_init__(self) -> None:
+        if not self.interface:
+            raise BusConfigError("interface = '': must name a python-can interface")
+        if not self.channel:
+            raise BusConfigError(f"channel = '' for interface {self.interface!r}: must be set")
+        if self.bitrate not in _BITRATES:
+            raise BusConfigError(
+                f"bitrate = {self.bitrate!r}: must be one of the CiA 301 bit rates "
+                f"{', '.join(str(b) for b in _BITRATES)} bit/s")
+
+    @classmethod
+    def make(cls, interface: str | None = None, channel: str | None = None,
+             bitrate: int | None = None) -> BusConfig:
+        """A config with the documented defaults filled in for what is ``None``."""
+        itf = interface or DEFAULT_INTERFACE
+        return cls(itf, channel or DEFAULT_CHANNELS.get(itf, ""), bitrate or DEFAULT_BITRATE)
+
+
+def open_bus(config: BusConfig, *, receive_own_messages: bool = False) -> can.BusABC:
+    """Open the python-can bus the config names.
+
+    Raises:
+        BusConfigError: the interface name is not one python-can knows.
+        BusOpenError: python-can knows it but could not open it (the message says why).
+    """
+    import can
+
+    if config.interface not in can.VALID_INTERFACES:
+        raise BusConfigError(
+            f"interface = {config.interface!r}: not a python-can interface "
+            f"(known: {', '.join(sorted(can.VALID_INTERFACES))})")
+    kwargs: dict[str, object] = {"bitrate": config.bitrate}
+    if config.interface == "virtual":
+        kwargs["receive_own_messages"] = receive_own_messages
+    try:
+        return can.Bus(interface=config.interface, channel=config.channel, **kwargs)
+    except (can.CanError, OSError, ValueError, ImportError, ConnectionError) as exc:
+        raise BusOpenError(
+            f"cannot open {config.interface} channel {config.channel!r}: {exc}") from None
+
+
+def vcan_available(channel: str = "vcan0") -> tuple[bool, str]:
+    """Whether a socketcan ``channel`` can be opened here, and why not if not."""
+    if not hasattr(__import__("socket"), "AF_CAN"):
+        return False, "this Python has no AF_CAN sockets"
+    if not os.path.exists(f"/sys/class/net/{channel}"):
+        return False, f"no network interface {channel} (kernel without vcan, or not created)"
+    try:
+        bus = open_bus(BusConfig("socketcan", channel))
+    except BusOpenError as exc:
+        return False, str(exc)
+    bus.shutdown()
+    return True, ""
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``-i/--interface``, ``-c/--channel``, ``-b/--bitrate`` as python-can's tools do."""
+    parser.add_argument("-i", "--interface", default=DEFAULT_INTERFACE,
+                        help="python-can interface: socketcan (robot: can0, HIL: vcan0), "
+                        "remote (python-can-remote server), virtual (one process) "
+                        f"(default: {DEFAULT_INTERFACE})")
+    parser.add_argument("-c", "--channel", default=None,
+                        help="channel: can0, vcan0, ws://127.0.0.1:PORT/ for remote, any "
+                        "name for virtual (default per interface: "
+                        + ", ".join(f"{k} {v}" for k, v in DEFAULT_CHANNELS.items()) + ")")
+    parser.add_argument("-b", "--bitrate", type=int, default=DEFAULT_BITRATE,
+                        help=f"bit rate in bit/s (default: {DEFAULT_BITRATE})")
+
+
+def bus_config_from_args(args: argparse.Namespace) -> BusConfig:
+    """The :class:`BusConfig` of parsed :func:`add_bus_arguments` options."""
+    return BusConfig.make(args.interface, args.channel, args.bitrate)
+
+
+def candump_logger(path: str | os.PathLike[str]) -> can.Listener:
+    """A python-can listener writing every frame to ``path`` in candump ``-L`` format.
+
+    Each line reads ``(1700000000.123456) CHANNEL 181#3702E8030000``; ``canplayer`` and
+    ``can.LogReader`` read it back. Add it to a ``can.Notifier`` or a canopen network's
+    ``listeners``.
+    """
+    import can
+
+    name = os.fspath(path)
+    if not name.endswith(".log"):
+        raise BusConfigError(f"candump log file = {name!r}: must end in .log (candump -L)")
+    return can.CanutilsLogWriter(name, channel="can0")
+
+
+class RemoteServer:
+    """A python-can-remote server on ``host:port`` sharing one virtual channel.
+
+    Every client that connects (``-i remote -c ws://HOST:PORT/``) gets a python-can
+    ``virtual`` bus on the same channel inside this process, so frames sent by one client
+    reach all the others: a CAN bus between processes on a kernel without CAN support.
+    ``port=0`` picks a free port; read it from :attr:`port` or :attr:`url`.
+    """
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 0, channel: str = "snakebus") -> None:
+        from can_remote import RemoteServer as _Server
+
+        try:
+            self._server = _Server(host, port, interface="virtual", channel=channel)
+        except OSError as exc:
+            raise BusOpenError(f"cannot listen on {host}:{port}: {exc.strerror}") from None
+        self.host = host
+        self.port = int(self._server.server_port)
+        self._thread: threading.Thread | None = None
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}/"
+
+    def start(self) -> RemoteServer:
+        """Serve in a daemon thread; returns self."""
+        self._thread = threading.Thread(target=self._server.serve_forever, name="can-remote",
+                                        daemon=True)
+        self._thread.start()
+        return self
+
+    def serve_forever(self) -> None:
+        self._server.serve_forever()
+
+    def close(self) -> None:
+        self._server.shutdown()
+        self._server.server_close()
+        if self._thread is not None:
+            self._thread.join(2.0)
