@@ -77,7 +77,7 @@ class DriveCore:
     error_register: int = 0  # 0x1001
     target: float = 0.0
     emcy_out: list[tuple[int, int, bytes]] = field(default_factory=list)
-    clamped_targets: int = 0
+    clamped_targets: int = 0  # counted by the bus glue, once per received frame
     _last_cw: int = 0
     _fe_time: float = 0.0
     _limit_active: bool = False
@@ -171,12 +171,10 @@ class DriveCore:
 
     # ------------------------------------------------------------ motion
     def set_target(self, target_counts: int) -> None:
-        """Latch a CSP target, clamped to the software position limits (counted)."""
+        """Latch a CSP target, clamped to the software position limits (0x607D)."""
         p = self.params
         t = min(max(target_counts, p.min_counts), p.max_counts)
         self._limit_active = t != target_counts
-        if self._limit_active:
-            self.clamped_targets += 1
         if self.state is DriveState.OPERATION_ENABLED and self.mode == 8:
             self.target = float(t)
 

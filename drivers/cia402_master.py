@@ -1,0 +1,589 @@
+"""CANopen master for the robot's CiA 402 servo drives, cyclic like a ros2_control hardware.
+
+Bring-up (:meth:`Cia402Master.bring_up`, blocking, once): NMT reset communication, wait for
+the boot-up of every joint's node (a timeout names the missing ones), SDO configuration of
+each drive (CSP mode 0x6060 = 8, interpolation period 0x60C2, software position limits
+0x607D from the robot description, following-error window 0x6065/0x6066, RPDO1/TPDO1
+mapping and transmission type 1, heartbeat producer 0x1017, master-heartbeat consumer
+0x1016), NMT start.
+
+Cycle (the daemon calls these every control period, ``t`` on the master's clock):
+
+- :meth:`read(t) <Cia402Master.read>` → :class:`BusState`: positions (rad), statuswords
+  and CiA 402 states from the TPDOs of the last SYNC; heartbeat monitoring (a node silent
+  longer than the timeout is declared lost and named); EMCYs decoded.
+- :meth:`write(t, targets_rad) <Cia402Master.write>`: one RPDO1 per node (controlword and
+  target), the master's heartbeat when due, then SYNC.
+
+The master's own state follows ros2_control's lifecycle: ``inactive`` after bring-up
+(states readable, targets refused: drives held disabled), ``enabling`` (controlwords walk
+each drive to operation enabled, targets = actual positions), ``active`` (targets pass),
+``fault`` (a node lost or faulted: the others are quick-stopped, targets refused, the
+reason names the node) until :meth:`fault_reset`, ``stopped`` after :meth:`shutdown`.
+
+Radians ↔ counts only through the robot description. Targets are clamped to the joint
+limits before they are sent; each clamp is counted per joint.
+
+Errors: :class:`~drivers.errors.BootUpError`, :class:`~drivers.errors.NodeConfigError`,
+:class:`~drivers.errors.TargetError`, :class:`~drivers.errors.BusConfigError`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import struct
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+import canopen
+import numpy as np
+from canopen.emcy import EmcyError
+from canopen.sdo import SdoAbortedError, SdoCommunicationError
+
+from drivers.cia402 import (
+    CW_DISABLE_VOLTAGE,
+    CW_ENABLE_OPERATION,
+    CW_QUICK_STOP,
+    MODE_CSP,
+    State,
+    controlword_toward_disabled,
+    controlword_toward_enabled,
+    decode_state,
+)
+from drivers.errors import BootUpError, BusConfigError, NodeConfigError, TargetError
+from gaits.robot import Robot
+
+_PDO = struct.Struct("<Hi")
+_EMCY = struct.Struct("<HB5s")
+
+#: EMCY codes of CiA 301 / CiA 402 the drives send, with their meaning
+EMCY_TEXT: dict[int, str] = {
+    0x0000: "error reset / no error",
+    0x1000: "generic error",
+    0x5530: "device hardware: data storage",
+    0x8110: "CAN overrun",
+    0x8130: "life guard error or heartbeat error",
+    0x8210: "PDO not processed due to length error",
+    0x8611: "following error",
+}
+
+INACTIVE, ENABLING, ACTIVE, FAULT = "inactive", "enabling", "active", "fault"
+STOPPING, STOPPED = "stopping", "stopped"
+
+
+def describe_emcy(code: int) -> str:
+    """Plain-language meaning of an EMCY code (exact CiA code, else its class)."""
+    if code in EMCY_TEXT:
+        return EMCY_TEXT[code]
+    return EmcyError(code, 0, b"", 0.0).get_desc().lower() or "unknown"
+
+
+@dataclass(frozen=True, slots=True)
+class MasterConfig:
+    """Timing and identity of the master; the defaults are DESIGN.md's."""
+
+    rate_hz: float = 100.0
+    master_node_id: int = 127  # the master's heartbeat goes out on 0x700 + this id
+    heartbeat_period_s: float = 0.100  # drives' heartbeat producer (0x1017)
+    heartbeat_timeout_s: float = 0.250  # master declares a node lost after this silence
+    master_heartbeat_period_s: float = 0.050
+    drive_consumer_timeout_s: float = 0.200  # drives quick-stop after this master silence
+    boot_timeout_s: float = 5.0
+    sdo_timeout_s: float = 0.5
+    following_error_window_rad: float = 0.30
+    following_error_timeout_s: float = 0.050
+
+    def __post_init__(self) -> None:
+        if not 10.0 <= self.rate_hz <= 1000.0:
+            raise BusConfigError(f"rate_hz = {self.rate_hz!r}: must lie in [10, 1000] Hz")
+        if not 1 <= self.master_node_id <= 127:
+            raise BusConfigError(f"master_node_id = {self.master_node_id}: must lie in [1, 127]")
+        if not self.heartbeat_period_s < self.heartbeat_timeout_s <= 3 * self.heartbeat_period_s:
+            raise BusConfigError(
+                f"heartbeat_timeout_s = {self.heartbeat_timeout_s!r}: must lie in "
+                f"({self.heartbeat_period_s:g}, {3 * self.heartbeat_period_s:g}] s "
+                "(a dead node is detected within three heartbeat periods)")
+        if not self.master_heartbeat_period_s < self.drive_consumer_timeout_s:
+            raise BusConfigError(
+                f"drive_consumer_timeout_s = {self.drive_consumer_timeout_s!r}: must exceed "
+                f"the master's heartbeat period {self.master_heartbeat_period_s:g} s")
+        interpolation_period(1.0 / self.rate_hz)  # raises if 0x60C2 cannot express it
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+def interpolation_period(period_s: float) -> tuple[int, int]:
+    """0x60C2 (value u8, index i8) with value·10^index = ``period_s`` exactly."""
+    for index in (-3, -4, -5):
+        value = period_s * 10.0 ** -index
+        if abs(value - round(value)) < 1e-6 and 1 <= round(value) <= 255:
+            return round(value), index
+    raise BusConfigError(f"control period {period_s!r} s: 0x60C2 cannot express it "
+                         "(value 1..255 times 1 ms, 0.1 ms or 10 µs)")
+
+
+@dataclass(frozen=True, slots=True)
+class BusEvent:
+    """Something that happened on the bus: a lost node, an EMCY, a boot-up, a bad frame."""
+
+    t: float
+    node_id: int | None
+    kind: str  # "lost", "emcy", "bootup", "fault", "bad_frame", "recovered"
+    message: str
+
+
+@dataclass(frozen=True, slots=True)
+class BusState:
+    """What :meth:`Cia402Master.read` returns: the joints and the drives at time ``t``."""
+
+    t: float
+    master_state: str
+    positions_rad: np.ndarray  # joint order
+    statuswords: tuple[int, ...]
+    drive_states: tuple[State, ...]
+    fresh: np.ndarray  # True where the node's TPDO answered the last SYNC
+    lost: tuple[int, ...]  # node ids declared lost
+    fault: str | None  # why the master is in fault, naming the node
+
+
+class _Node:
+    __slots__ = ("cw", "emcy", "id", "index", "joint", "last_hb", "lost", "nmt", "position",
+                 "remote", "statusword", "tpdo_count", "tpdo_seen_sync")
+
+    def __init__(self, index: int, node_id: int, joint: str) -> None:
+        self.index = index
+        self.id = node_id
+        self.joint = joint
+        self.remote: canopen.RemoteNode | None = None
+        self.statusword = 0
+        self.position = 0
+        self.cw = 0
+        self.last_hb: float | None = None
+        self.nmt: int | None = None
+        self.lost = False
+        self.tpdo_count = 0
+        self.tpdo_seen_sync = -1
+        self.emcy: list[EmcyError] = []
+
+
+class Cia402Master:
+    """The CANopen master of the robot's drives (see the module docstring).
+
+    Args:
+        bus: an open python-can bus (:func:`drivers.canbus.open_bus`); :meth:`close`
+            shuts it down.
+        robot: node ids, joint names, limits, encoder zero/direction/resolution.
+        eds_path: the drives' EDS (``config/snake_servo.eds``).
+        config: rate and timeouts.
+        clock: stamps frame arrivals and paces the blocking helpers; every ``t`` handed
+            to :meth:`read` and :meth:`write` must be on this clock.
+        sleep: how the blocking helpers wait (tests may step a simulated clock instead).
+    """
+
+    def __init__(self, bus: can.BusABC, robot: Robot, eds_path: str | os.PathLike[str],
+                 config: MasterConfig | None = None, *,
+                 clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
+        self.robot = robot
+        self.config = config or MasterConfig(rate_hz=robot.control_rate_hz)
+        self._clock = clock
+        self._sleep = sleep
+        self._lock = threading.Lock()
+        self.nodes = [_Node(j.index - 1, j.node_id, j.name) for j in robot.joints]
+        self._by_id = {n.id: n for n in self.nodes}
+        self.state = INACTIVE
+        self.fault: str | None = None
+        self.events: deque[BusEvent] = deque(maxlen=1000)
+        self.counts: Counter[str] = Counter()
+        self.bad_frames: Counter[int] = Counter()  # by CAN id: wrong length
+        self.unknown_ids: Counter[int] = Counter()
+        self.clamped = np.zeros(robot.joint_count, dtype=np.int64)
+        self.sync_count = 0
+        self._sync_t = 0.0
+        self._cycle_seen = 0
+        self.latencies_s: deque[float] = deque(maxlen=100_000)  # SYNC → last TPDO
+        self._next_master_hb = -math.inf
+        self._targets = np.zeros(robot.joint_count, dtype=np.int64)
+        self._lo = np.minimum(robot.rad_to_counts(-robot.position_limits_rad),
+                              robot.rad_to_counts(robot.position_limits_rad))
+        self._hi = np.maximum(robot.rad_to_counts(-robot.position_limits_rad),
+                              robot.rad_to_counts(robot.position_limits_rad))
+        self._limits_rad = robot.position_limits_rad
+        self._rpdo_ids = [0x200 + n.id for n in self.nodes]
+        self._known = {b + n.id for n in self.nodes for b in (0x080, 0x180, 0x580, 0x700)}
+        self.network = canopen.Network(bus)
+        self.network.listeners.append(_Audit(self))
+        eds = os.fspath(eds_path)
+        for n in self.nodes:
+            n.remote = canopen.RemoteNode(n.id, canopen.import_od(eds, n.id))
+            n.remote.sdo.RESPONSE_TIMEOUT = self.config.sdo_timeout_s
+            self.network.add_node(n.remote)
+            # this master decodes heartbeats and EMCYs itself, after checking their length
+            self.network.unsubscribe(0x700 + n.id, n.remote.nmt.on_heartbeat)
+            self.network.unsubscribe(0x080 + n.id, n.remote.emcy.on_emcy)
+            self.network.subscribe(0x700 + n.id, self._on_heartbeat)
+            self.network.subscribe(0x080 + n.id, self._on_emcy)
+            self.network.subscribe(0x180 + n.id, self._on_tpdo)
+        self.network.connect()
+
+    # ================================================================== bring-up
+    def bring_up(self) -> None:
+        """Reset communication, wait for every boot-up, configure every drive, start them.
+
+        Raises:
+            BootUpError: naming the nodes that did not boot within ``boot_timeout_s``.
+            NodeConfigError: naming the node and the object an SDO access failed on.
+        """
+        cfg = self.config
+        with self._lock:
+            for n in self.nodes:
+                n.nmt = None
+        self.network.nmt.send_command(0x82)  # reset communication, all nodes
+        deadline = self._clock() + cfg.boot_timeout_s
+        while True:
+            with self._lock:
+                missing = [n for n in self.nodes if n.nmt is None]
+            if not missing:
+                break
+            if self._clock() > deadline:
+                raise BootUpError([n.id for n in missing], [n.joint for n in missing],
+                                  cfg.boot_timeout_s)
+            self._sleep(0.005)
+        for n in self.nodes:
+            self._configure(n)
+        self.network.nmt.send_command(0x01)  # start remote nodes, all
+        t = self._clock()
+        with self._lock:
+            for n in self.nodes:
+                n.last_hb = t  # monitoring starts now: first heartbeat due within the timeout
+                n.lost = False
+            self.state = INACTIVE
+            self.fault = None
+
+    def _configure(self, n: _Node) -> None:
+        cfg = self.config
+        value, index = interpolation_period(cfg.period_s)
+        scale = self.robot.counts_per_rev / (2.0 * math.pi)
+        fe_window = max(1, round(cfg.following_error_window_rad * scale))
+        sdo = n.remote.sdo  # type: ignore[union-attr]
+        device_type = self._sdo_read(n, 0x1000, 0, "device type")
+        if device_type & 0xFFFF != 402:
+            raise NodeConfigError(n.id, "device type 0x1000",
+                                  f"0x{device_type:08X} is not a CiA 402 drive")
+        modes = self._sdo_read(n, 0x6502, 0, "supported drive modes")
+        if not modes & (1 << (MODE_CSP - 1)):
+            raise NodeConfigError(n.id, "supported drive modes 0x6502",
+                                  f"0x{modes:08X} lacks cyclic synchronous position (bit 7)")
+        writes: list[tuple[int, int, int, str]] = [
+            (0x6060, 0, MODE_CSP, "modes of operation = 8 (CSP)"),
+            (0x60C2, 2, index, "interpolation time index"),
+            (0x60C2, 1, value, "interpolation time period value"),
+            (0x607D, 1, int(self._lo[n.index]), "software position limit min"),
+            (0x607D, 2, int(self._hi[n.index]), "software position limit max"),
+            (0x6065, 0, fe_window, "following error window"),
+            (0x6066, 0, round(cfg.following_error_timeout_s * 1000), "following error time out"),
+            # RPDO1: disable, transmission type 1, map controlword + target position, enable
+            (0x1400, 1, 0x80000000 | (0x200 + n.id), "RPDO1 COB-ID (disable)"),
+            (0x1400, 2, 1, "RPDO1 transmission type 1"),
+            (0x1600, 0, 0, "RPDO1 mapping count = 0"),
+            (0x1600, 1, 0x60400010, "RPDO1 map controlword"),
+            (0x1600, 2, 0x607A0020, "RPDO1 map target position"),
+            (0x1600, 0, 2, "RPDO1 mapping count = 2"),
+            (0x1400, 1, 0x200 + n.id, "RPDO1 COB-ID (enable)"),
+            # TPDO1: statusword + position actual value, every SYNC
+            (0x1800, 1, 0x80000000 | (0x180 + n.id), "TPDO1 COB-ID (disable)"),
+            (0x1800, 2, 1, "TPDO1 transmission type 1"),
+            (0x1A00, 0, 0, "TPDO1 mapping count = 0"),
+            (0x1A00, 1, 0x60410010, "TPDO1 map statusword"),
+            (0x1A00, 2, 0x60640020, "TPDO1 map position actual value"),
+            (0x1A00, 0, 2, "TPDO1 mapping count = 2"),
+            (0x1800, 1, 0x180 + n.id, "TPDO1 COB-ID (enable)"),
+            (0x1016, 1, (cfg.master_node_id << 16) | round(cfg.drive_consumer_timeout_s * 1000),
+             "consumer heartbeat time (master)"),
+            (0x1017, 0, round(cfg.heartbeat_period_s * 1000), "producer heartbeat time"),
+        ]
+        for idx, sub, v, what in writes:
+            var = sdo[idx] if sub == 0 else sdo[idx][sub]
+            try:
+                var.raw = v
+            except SdoAbortedError as exc:
+                raise NodeConfigError(n.id, f"0x{idx:04X}:{sub} {what} = {v}",
+                                      f"refused, SDO abort 0x{exc.code:08X}") from None
+            except SdoCommunicationError as exc:
+                raise NodeConfigError(n.id, f"0x{idx:04X}:{sub} {what}", str(exc)) from None
+
+    def _sdo_read(self, n: _Node, index: int, sub: int, what: str) -> int:
+        sdo = n.remote.sdo  # type: ignore[union-attr]
+        try:
+            return int((sdo[index] if sub == 0 else sdo[index][sub]).raw)
+        except SdoAbortedError as exc:
+            raise NodeConfigError(n.id, f"0x{index:04X}:{sub} {what}",
+                                  f"SDO abort 0x{exc.code:08X}") from None
+        except SdoCommunicationError as exc:
+            raise NodeConfigError(n.id, f"0x{index:04X}:{sub} {what}", str(exc)) from None
+
+    # ================================================================== lifecycle
+    def enable(self) -> None:
+        """Walk every drive to operation enabled over the next cycles (refused in fault)."""
+        with self._lock:
+            if self.state in (INACTIVE, ACTIVE):
+                self.state = ENABLING if self.state == INACTIVE else ACTIVE
+
+    def quick_stop(self, reason: str = "quick stop requested") -> None:
+        """Quick-stop every drive now; the master enters fault with ``reason``."""
+        with self._lock:
+            self._enter_fault(self._clock(), None, reason)
+
+    def fault_reset(self) -> bool:
+        """Leave fault: reset faulted drives and re-enable them; False while a node is lost."""
+        t = self._clock()
+        with self._lock:
+            if self.state != FAULT:
+                return self.state in (ACTIVE, ENABLING)
+            silent = [n for n in self.nodes
+                      if n.last_hb is None or t - n.last_hb > self.config.heartbeat_timeout_s]
+            if silent:
+                return False
+            for n in self.nodes:
+                n.lost = False
+            self.fault = None
+            self.state = ENABLING
+            self.events.append(BusEvent(t, None, "recovered", "fault reset: re-enabling"))
+            return True
+
+    def run_until(self, done: Callable[[BusState], bool], timeout_s: float,
+                  targets_rad: np.ndarray | None = None) -> BusState:
+        """Run read/write cycles at the configured rate until ``done(state)`` or timeout.
+
+        A blocking helper for tools, examples and tests; the daemon calls read/write itself.
+        Returns the last :class:`BusState` (check it: the timeout does not raise).
+        """
+        period = self.config.period_s
+        t0 = self._clock()
+        k = 0
+        while True:
+            t = self._clock()
+            st = self.read(t)
+            if done(st) or t - t0 > timeout_s:
+                return st
+            self.write(t, targets_rad)
+            k += 1
+            self._sleep(max(0.0, t0 + k * period - self._clock()))
+
+    def enable_and_wait(self, timeout_s: float = 2.0) -> BusState:
+        """:meth:`enable`, then cycle until active (or fault, or timeout)."""
+        self.enable()
+        return self.run_until(lambda s: s.master_state in (ACTIVE, FAULT), timeout_s)
+
+    def shutdown(self, timeout_s: float = 1.0) -> None:
+        """Orderly stop: drives to switch on disabled, heartbeat consumers off, NMT pre-op."""
+        with self._lock:
+            if self.state != STOPPED:
+                self.state = STOPPING
+        self.run_until(lambda s: all(x in (State.SWITCH_ON_DISABLED, State.FAULT)
+                                     or n.lost for x, n in zip(s.drive_states, self.nodes,
+                                                               strict=True)), timeout_s)
+        self.network.nmt.send_command(0x80)  # enter pre-operational: PDOs off
+        for n in self.nodes:
+            if not n.lost:
+                try:
+                    n.remote.sdo[0x1016][1].raw = 0  # type: ignore[union-attr]
+                except (SdoAbortedError, SdoCommunicationError):
+                    pass  # the node keeps its consumer; it will quick-stop, which is safe
+        with self._lock:
+            self.state = STOPPED
+
+    def close(self) -> None:
+        """Disconnect from the bus (no frames are sent: use :meth:`shutdown` first)."""
+        self.network.disconnect()
+
+    def __enter__(self) -> Cia402Master:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ================================================================== cycle
+    def read(self, t: float) -> BusState:
+        """The drives' state at ``t``: TPDO data, lost nodes, EMCYs (see the module doc)."""
+        cfg = self.config
+        with self._lock:
+            for n in self.nodes:
+                if (not n.lost and n.last_hb is not None and self.state != STOPPED
+                        and t - n.last_hb > cfg.heartbeat_timeout_s):
+                    n.lost = True
+                    msg = (f"node {n.id} ({n.joint}) lost: no heartbeat for "
+                           f"{t - n.last_hb:.3f} s > timeout {cfg.heartbeat_timeout_s:g} s")
+                    self.events.append(BusEvent(t, n.id, "lost", msg))
+                    self._enter_fault(t, n.id, msg)
+                for e in n.emcy:
+                    text = (f"node {n.id} ({n.joint}) EMCY 0x{e.code:04X} "
+                            f"{describe_emcy(e.code)}, error register 0x{e.register:02X}"
+                            + (f", data {e.data.hex()}" if any(e.data) else ""))
+                    self.events.append(BusEvent(t, n.id, "emcy", text))
+                    if e.code & 0xFF00 and self.state in (ACTIVE, ENABLING) \
+                            and e.code != 0x8210:
+                        self._enter_fault(t, n.id, text)
+                n.emcy.clear()
+            sws = tuple(n.statusword for n in self.nodes)
+            counts = np.array([n.position for n in self.nodes])
+            fresh = np.array([n.tpdo_seen_sync == self.sync_count for n in self.nodes])
+            states = tuple(decode_state(sw) for sw in sws)
+            if self.state == ENABLING and all(s is State.OPERATION_ENABLED for s in states) \
+                    and fresh.all():
+                self.state = ACTIVE
+                self._targets = counts.astype(np.int64)
+            elif self.state == ACTIVE:
+                bad = [n for n, s, f in zip(self.nodes, states, fresh, strict=True)
+                       if f and s is not State.OPERATION_ENABLED]
+                if bad:
+                    n = bad[0]
+                    self._enter_fault(t, n.id, f"node {n.id} ({n.joint}) left operation "
+                                      f"enabled: {states[n.index].value} "
+                                      f"(statusword 0x{n.statusword:04X})")
+            return BusState(t, self.state, self.robot.counts_to_rad(counts), sws, states, fresh,
+                            tuple(n.id for n in self.nodes if n.lost), self.fault)
+
+    def write(self, t: float, targets_rad: np.ndarray | None = None) -> None:
+        """Send RPDO1 to every node, the master heartbeat when due, then SYNC.
+
+        ``targets_rad`` (joint order) is used only when the master is active; ``None``
+        holds the last targets. Targets past a joint limit are clamped and counted.
+
+        Raises:
+            TargetError: wrong length or a non-finite target (naming joint and value).
+        """
+        if targets_rad is not None:
+            q = np.asarray(targets_rad, dtype=float)
+            if q.shape != (len(self.nodes),):
+                raise TargetError(f"targets_rad has shape {q.shape}: the robot has "
+                                  f"{len(self.nodes)} joints")
+            if not np.isfinite(q).all():
+                k = int(np.flatnonzero(~np.isfinite(q))[0])
+                raise TargetError(f"target of joint {self.nodes[k].joint} = {q[k]!r} rad: "
+                                  "must be finite")
+        with self._lock:
+            state = self.state
+            if state == ACTIVE and targets_rad is not None:
+                over = np.abs(q) > self._limits_rad
+                if over.any():
+                    self.clamped += over
+                    q = np.clip(q, -self._limits_rad, self._limits_rad)
+                self._targets = self.robot.rad_to_counts(q)
+            frames = []
+            for n in self.nodes:
+                if state == ACTIVE:
+                    cw, target = CW_ENABLE_OPERATION, int(self._targets[n.index])
+                else:
+                    s = decode_state(n.statusword)
+                    target = n.position
+                    if state == ENABLING:
+                        cw = controlword_toward_enabled(s, n.cw)
+                    elif state == FAULT:
+                        cw = CW_QUICK_STOP if s in (State.OPERATION_ENABLED,
+                                                    State.QUICK_STOP_ACTIVE) else CW_DISABLE_VOLTAGE
+                    elif state == STOPPING:
+                        cw = controlword_toward_disabled(s)
+                    else:
+                        cw = CW_DISABLE_VOLTAGE
+                n.cw = cw
+                frames.append(_PDO.pack(cw, target))
+            self.sync_count += 1
+            self._cycle_seen = 0
+        bus = self.network.bus
+        with self.network.send_lock:
+            for can_id, data in zip(self._rpdo_ids, frames, strict=True):
+                bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+            if t >= self._next_master_hb:
+                self._next_master_hb = max(self._next_master_hb + self.config.master_heartbeat_period_s, t)
+                bus.send(can.Message(arbitration_id=0x700 + self.config.master_node_id,
+                                     data=b"\x05", is_extended_id=False))
+            self._sync_t = self._clock()
+            bus.send(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False))
+
+    def _enter_fault(self, t: float, node_id: int | None, reason: str) -> None:
+        if self.state == FAULT:
+            return
+        self.state = FAULT
+        self.fault = reason
+        self.events.append(BusEvent(t, node_id, "fault", reason))
+
+    # ================================================================== frame handlers
+    def _on_tpdo(self, can_id: int, data: bytes, timestamp: float) -> None:
+        if len(data) != _PDO.size:
+            self._bad(can_id)
+            return
+        now = self._clock()
+        n = self._by_id[can_id - 0x180]
+        sw, pos = _PDO.unpack(data)
+        with self._lock:
+            n.statusword, n.position = sw, pos
+            n.tpdo_count += 1
+            if n.tpdo_seen_sync != self.sync_count:
+                n.tpdo_seen_sync = self.sync_count
+                self._cycle_seen += 1
+                if self._cycle_seen == len(self.nodes):
+                    self.latencies_s.append(now - self._sync_t)
+
+    def _on_heartbeat(self, can_id: int, data: bytes, timestamp: float) -> None:
+        if len(data) != 1:
+            self._bad(can_id)
+            return
+        now = self._clock()
+        n = self._by_id[can_id - 0x700]
+        state = data[0] & 0x7F
+        with self._lock:
+            if state == 0 and n.nmt is not None and self.state in (ACTIVE, ENABLING):
+                msg = f"node {n.id} ({n.joint}) rebooted (boot-up while {self.state})"
+                self.events.append(BusEvent(now, n.id, "bootup", msg))
+                self._enter_fault(now, n.id, msg)
+            n.nmt = state
+            n.last_hb = now
+
+    def _on_emcy(self, can_id: int, data: bytes, timestamp: float) -> None:
+        if len(data) != _EMCY.size:
+            self._bad(can_id)
+            return
+        code, register, extra = _EMCY.unpack(data)
+        n = self._by_id[can_id - 0x080]
+        with self._lock:
+            n.emcy.append(EmcyError(code, register, extra, timestamp))
+            self.counts["emcy"] += 1
+
+    def _bad(self, can_id: int) -> None:
+        with self._lock:
+            self.bad_frames[can_id] += 1
+            self.counts["bad_frames"] += 1
+
+    def report(self) -> dict[str, object]:
+        """Counters: SYNCs sent, TPDOs per node, bad frames and unknown ids, clamps."""
+        with self._lock:
+            return {
+                "state": self.state,
+                "fault": self.fault,
+                "sync": self.sync_count,
+                "tpdo": {n.id: n.tpdo_count for n in self.nodes},
+                "bad_frames": {f"0x{k:03X}": v for k, v in sorted(self.bad_frames.items())},
+                "unknown_ids": {f"0x{k:03X}": v for k, v in sorted(self.unknown_ids.items())},
+                "clamped_targets": {n.joint: int(self.clamped[n.index]) for n in self.nodes},
+                "emcy": self.counts["emcy"],
+            }
+
+
+class _Audit(can.Listener):
+    """Counts received frames whose id no configured node uses (nothing else is done)."""
+
+    def __init__(self, master: Cia402Master) -> None:
+        self.master = master
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.is_error_frame or msg.is_extended_id or msg.arbitration_id not in self.master._known:
+            with self.master._lock:
+                self.master.unknown_ids[msg.arbitration_id] += 1

@@ -1,0 +1,578 @@
+"""Simulated CiA 402 servo drives that speak CANopen on a python-can bus.
+
+:class:`SimDriveSet` puts one drive per joint of the robot description on a bus: each is a
+``canopen.LocalNode`` (SDO server and object dictionary from the drive's EDS) glued to a
+:class:`~sim.cia402.DriveCore` (state machine and servo). What the glue does, per CiA 301
+and CiA 402:
+
+- NMT: boot-up on start and after reset node / reset communication, pre-operational,
+  operational, stopped; PDOs only in operational.
+- Heartbeat producer (0x1017) and consumer of the master's heartbeat (0x1016): when the
+  master falls silent the drive sends EMCY 0x8130 and applies 0x6007 (default quick stop).
+- RPDO1 (0x200+id: controlword u16, target position i32) latched, applied at SYNC (0x080);
+  TPDO1 (0x180+id: statusword u16, position actual i32) sent on every SYNC.
+- Bad frames never crash a drive and never move a joint past its limit: an RPDO of the
+  wrong length is dropped and answered by EMCY 0x8210; an out-of-range target is clamped
+  to 0x607D (statusword bit 11); frames with ids no drive listens to are counted.
+
+Time: the set reads its clock only to stamp frame arrivals; :meth:`SimDriveSet.tick` is
+handed ``t`` on the same clock (``run`` calls it from a thread with ``time.monotonic``;
+tests can step it by hand). Motion advances by the interpolation period 0x60C2 at every
+SYNC, so the servo dynamics do not depend on wall-clock jitter; only braking while SYNC
+is absent uses elapsed ``t``.
+
+Fault injection: :meth:`~SimDriveSet.kill`, :meth:`~SimDriveSet.revive`,
+:meth:`~SimDriveSet.drop`, :meth:`~SimDriveSet.delay`, :meth:`~SimDriveSet.raise_fault`,
+or text commands through :meth:`~SimDriveSet.inject` (what ``snakectl can sim-drives``
+reads on its standard input).
+
+Errors: :class:`~drivers.errors.BusConfigError` for a bad injection command.
+"""
+
+from __future__ import annotations
+
+import heapq
+import os
+import random
+import struct
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+import can
+import canopen
+import numpy as np
+from canopen.sdo import SdoAbortedError
+
+from drivers.errors import BusConfigError
+from gaits.robot import Robot
+from sim.cia402 import (
+    EMCY_PDO_LENGTH,
+    ERR_COMMUNICATION,
+    ERR_GENERIC,
+    DriveCore,
+    DriveState,
+    ServoParams,
+)
+
+NMT_INITIALISING = 0x00
+NMT_STOPPED = 0x04
+NMT_OPERATIONAL = 0x05
+NMT_PRE_OPERATIONAL = 0x7F
+
+_PDO_STRUCT = struct.Struct("<Hi")
+_EMCY_STRUCT = struct.Struct("<HB5s")
+_RPDO1_MAP = (0x60400010, 0x607A0020)
+_TPDO1_MAP = (0x60410010, 0x60640020)
+_ABORT_VALUE_RANGE = 0x06090030
+_ABORT_CANNOT_MAP = 0x06040041
+_ABORT_MAP_LENGTH = 0x06040042
+_ABORT_GENERAL = 0x08000000
+FRAME_KINDS = ("tpdo", "heartbeat", "emcy", "bootup")
+
+
+@dataclass
+class _Injection:
+    dead: bool = False
+    drop: set[str] = field(default_factory=set)
+    drop_probability: float = 1.0
+    delay_s: float = 0.0
+
+
+class SimDrive:
+    """One simulated drive: a canopen LocalNode (SDO, object dictionary) and a DriveCore."""
+
+    def __init__(self, node_id: int, name: str, eds_path: str, params: ServoParams) -> None:
+        self.node_id = node_id
+        self.name = name
+        self.node = canopen.LocalNode(node_id, canopen.import_od(eds_path, node_id))
+        # canopen's NmtSlave would start a bus-side periodic heartbeat task on a write of
+        # 0x1017; this drive produces its heartbeat from tick() so injected faults apply.
+        self.node.nmt.start_heartbeat = self._set_heartbeat_ms  # type: ignore[method-assign]
+        self.core = DriveCore(params)
+        self.factory = params
+        self.nmt = NMT_INITIALISING
+        self.heartbeat_s = 0.0
+        self.next_heartbeat_t = 0.0
+        self.consumer_master_id = 0
+        self.consumer_timeout_s = 0.0
+        self.last_master_hb_t: float | None = None
+        self.dt = 0.010
+        self.rpdo_enabled = True
+        self.tpdo_enabled = True
+        self.rpdo: tuple[int, int] | None = None
+        self.last_motion_t: float | None = None
+        self.inj = _Injection()
+        self.counts: Counter[str] = Counter()
+        self.node.add_read_callback(self._on_read)
+        self.node.add_write_callback(self._on_write)
+        self._load_defaults(comm_only=False)
+
+    # -------------------------------------------------------------- object dictionary
+    def _set_heartbeat_ms(self, ms: int) -> None:
+        self.heartbeat_s = ms / 1000.0
+        self.next_heartbeat_t = 0.0
+
+    def _load_defaults(self, comm_only: bool) -> None:
+        """Object values as after power-on (reset node) or reset communication."""
+        store = self.node.data_store
+        for index in list(store):
+            if not comm_only or 0x1000 <= index < 0x2000:
+                del store[index]
+        self.heartbeat_s = 0.0
+        self.consumer_master_id = 0
+        self.consumer_timeout_s = 0.0
+        self.last_master_hb_t = None
+        self.rpdo_enabled = self.tpdo_enabled = True
+        self.rpdo = None
+        if not comm_only:
+            p = self.factory
+            self.core.params = ServoParams(**vars(p))
+            self.core.mode = 0
+            self.dt = 0.010
+            # factory configuration: the joint's limits, as the robot description gives them
+            for (index, sub), value in {
+                (0x607D, 1): p.min_counts, (0x607D, 2): p.max_counts,
+                (0x6080, 0): round(p.v_max), (0x6083, 0): round(p.a_max),
+                (0x6085, 0): round(p.qs_decel),
+            }.items():
+                od = self.node.object_dictionary[index]
+                var = od if sub == 0 else od[sub]
+                store.setdefault(index, {})[sub] = var.encode_raw(value)
+
+    def _on_read(self, index: int, subindex: int, od: object) -> int | None:
+        c = self.core
+        if index == 0x6041:
+            return c.statusword
+        if index == 0x6064:
+            return round(c.position)
+        if index == 0x6061:
+            return c.mode
+        if index == 0x603F:
+            return c.error_code
+        if index == 0x1001:
+            return c.error_register
+        if index == 0x607A:
+            return round(c.target)
+        return None
+
+    def _on_write(self, index: int, subindex: int, od: canopen.objectdictionary.ODVariable,
+                  data: bytes) -> None:
+        """Check and apply an SDO write; raise SdoAbortedError to refuse it."""
+        v = od.decode_raw(data)
+        c, p = self.core, self.core.params
+        if index == 0x6040:
+            c.controlword(v)
+        elif index == 0x607A:
+            c.set_target(v)
+        elif index == 0x6060:
+            if v not in (0, 8):  # this drive implements cyclic synchronous position only
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            c.mode = v
+        elif index == 0x605A:
+            if v not in (2, 6):
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            p.quick_stop_option = v
+        elif index == 0x6007:
+            if v not in (0, 1, 2, 3):
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            p.abort_option = v
+        elif index == 0x607D:
+            lo = v if subindex == 1 else p.min_counts
+            hi = v if subindex == 2 else p.max_counts
+            f = self.factory
+            if not f.min_counts <= lo < hi <= f.max_counts:  # never beyond the end stops
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            p.min_counts, p.max_counts = lo, hi
+        elif index == 0x6065:
+            p.fe_window = v
+        elif index == 0x6066:
+            p.fe_timeout_s = v / 1000.0
+        elif index in (0x6080, 0x6083, 0x6085):
+            if v <= 0:
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            attr = {0x6080: "v_max", 0x6083: "a_max", 0x6085: "qs_decel"}[index]
+            setattr(p, attr, float(v))
+        elif index == 0x60C2:
+            value = self._od_int(0x60C2, 1) if subindex == 2 else v
+            exp = self._od_int(0x60C2, 2) if subindex == 1 else v
+            dt = value * 10.0 ** exp
+            if subindex == 1 and not 0.0005 <= dt <= 0.1:
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            if 0.0005 <= dt <= 0.1:
+                self.dt = dt
+        elif index == 0x1017:
+            self._set_heartbeat_ms(v)
+        elif index == 0x1016 and subindex == 1:
+            self.consumer_master_id = (v >> 16) & 0x7F
+            self.consumer_timeout_s = (v & 0xFFFF) / 1000.0
+            self.last_master_hb_t = None  # monitoring starts with the next heartbeat
+        elif index in (0x1400, 0x1800) and subindex == 1:
+            base = 0x200 if index == 0x1400 else 0x180
+            if v & 0x7FF != base + self.node_id:
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            enabled = not v & 0x80000000
+            if index == 0x1400:
+                self.rpdo_enabled = enabled
+            else:
+                self.tpdo_enabled = enabled
+        elif index in (0x1400, 0x1800) and subindex == 2:
+            if v != 1:  # synchronous, every SYNC: the only transmission type implemented
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+        elif index in (0x1600, 0x1A00):
+            mapping = _RPDO1_MAP if index == 0x1600 else _TPDO1_MAP
+            if subindex == 0:
+                if v not in (0, len(mapping)):
+                    raise SdoAbortedError(_ABORT_MAP_LENGTH)
+                if v and tuple(self._od_int(index, k) for k in (1, 2)) != mapping:
+                    raise SdoAbortedError(_ABORT_CANNOT_MAP)
+            elif subindex <= len(mapping):
+                if v != mapping[subindex - 1]:
+                    raise SdoAbortedError(_ABORT_CANNOT_MAP)
+            elif v != 0:
+                raise SdoAbortedError(_ABORT_MAP_LENGTH)
+
+    def _od_int(self, index: int, subindex: int) -> int:
+        od = self.node.object_dictionary[index][subindex]
+        return int(od.decode_raw(self.node.get_data(index, subindex)))
+
+
+class SimDriveSet:
+    """The simulated drives of every joint of ``robot`` on one bus.
+
+    Args:
+        bus: an open python-can bus (from :func:`drivers.canbus.open_bus`); closed by
+            :meth:`close`.
+        robot: node ids, names, limits and encoder resolution come from here.
+        eds_path: the drive's EDS (``config/snake_servo.eds``).
+        tau_s: lag of the servo's position loop.
+        clock: stamps frame arrivals; the ``t`` given to :meth:`tick` must be on it.
+        node_ids: simulate only these nodes (default: every joint's).
+    """
+
+    def __init__(self, bus: can.BusABC, robot: Robot, eds_path: str | os.PathLike[str], *,
+                 tau_s: float = 0.02, clock: Callable[[], float] = time.monotonic,
+                 node_ids: Iterable[int] | None = None, seed: int = 0) -> None:
+        self.robot = robot
+        self._clock = clock
+        self._lock = threading.RLock()
+        self._rng = random.Random(seed)
+        self._pending: list[tuple[float, int, int, bytes]] = []
+        self._seq = 0
+        self.sync_count = 0
+        self.counts: Counter[str] = Counter()
+        self.unknown_ids: Counter[int] = Counter()
+        wanted = set(node_ids) if node_ids is not None else None
+        scale = robot.counts_per_rev / (2.0 * np.pi)
+        lows = robot.rad_to_counts(-robot.position_limits_rad)
+        highs = robot.rad_to_counts(robot.position_limits_rad)
+        self.drives: dict[int, SimDrive] = {}
+        for j in robot.joints:
+            if wanted is not None and j.node_id not in wanted:
+                continue
+            ends = sorted((int(lows[j.index - 1]), int(highs[j.index - 1])))
+            params = ServoParams(
+                v_max=j.limits.velocity_rad_s * scale,
+                a_max=j.limits.acceleration_rad_s2 * scale,
+                qs_decel=2.0 * j.limits.acceleration_rad_s2 * scale,
+                tau_s=tau_s,
+                min_counts=ends[0], max_counts=ends[1],
+            )
+            drive = SimDrive(j.node_id, j.name, os.fspath(eds_path), params)
+            drive.core.position = float(j.zero_offset_counts)
+            drive.core.target = drive.core.position
+            self.drives[j.node_id] = drive
+        if wanted is not None and wanted - set(self.drives):
+            raise BusConfigError(
+                f"node ids {sorted(wanted - set(self.drives))}: not joints of robot "
+                f"{robot.name!r} (its node ids: {[j.node_id for j in robot.joints]})")
+        self._known = {0x000, 0x080} | {d.node_id + b for d in self.drives.values()
+                                        for b in (0x200, 0x600)}
+        self.network = canopen.Network(bus)
+        self.network.listeners.append(_Audit(self))
+        for d in self.drives.values():
+            self.network.add_node(d.node)
+            self.network.unsubscribe(0, d.node.nmt.on_command)
+            self.network.unsubscribe(d.node.sdo.rx_cobid, d.node.sdo.on_request)
+            self.network.subscribe(d.node.sdo.rx_cobid, self._sdo_handler(d))
+            self.network.subscribe(0x200 + d.node_id, self._on_rpdo)
+        self.network.subscribe(0x000, self._on_nmt)
+        self.network.subscribe(0x080, self._on_sync)
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> SimDriveSet:
+        """Connect to the bus and power the drives on: each sends its boot-up."""
+        self.network.connect()
+        with self._lock:
+            for d in self.drives.values():
+                self._boot(d)
+        return self
+
+    def run(self, period_s: float = 0.002) -> SimDriveSet:
+        """Call :meth:`tick` from a daemon thread every ``period_s`` on the set's clock."""
+        def loop() -> None:
+            while not self._stop.wait(period_s):
+                self.tick(self._clock())
+
+        self._thread = threading.Thread(target=loop, name="sim-drives", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(1.0)
+        self.network.disconnect()
+
+    def __enter__(self) -> SimDriveSet:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ what the robot sees
+    def positions_counts(self) -> np.ndarray:
+        """Position actual of every simulated drive, joint order (float counts)."""
+        with self._lock:
+            return np.array([d.core.position for d in self.drives.values()])
+
+    def positions_rad(self) -> np.ndarray:
+        """Joint angles the drives actually reached (rad), through the robot description.
+
+        Defined when every joint is simulated (the default)."""
+        return self.robot.counts_to_rad(self.positions_counts())
+
+    def states(self) -> dict[int, DriveState]:
+        with self._lock:
+            return {n: d.core.state for n, d in self.drives.items()}
+
+    def report(self) -> dict[str, object]:
+        """Counters of the set and of each drive (bad frames, clamps, faults, SYNCs)."""
+        with self._lock:
+            return {
+                "sync": self.sync_count,
+                "counts": dict(self.counts),
+                "unknown_ids": {f"0x{k:03X}": v for k, v in sorted(self.unknown_ids.items())},
+                "nodes": {
+                    n: {"state": d.core.state.value, "nmt": d.nmt,
+                        "position_counts": round(d.core.position),
+                        "clamped_targets": d.core.clamped_targets, **dict(d.counts)}
+                    for n, d in self.drives.items()
+                },
+            }
+
+    # ------------------------------------------------------------------ fault injection
+    def _drive(self, node_id: int) -> SimDrive:
+        try:
+            return self.drives[node_id]
+        except KeyError:
+            raise BusConfigError(f"node {node_id}: not simulated here "
+                                 f"(nodes: {sorted(self.drives)})") from None
+
+    def kill(self, node_id: int) -> None:
+        """The node falls silent: no heartbeat, no PDO, no SDO answer, no EMCY."""
+        with self._lock:
+            self._drive(node_id).inj.dead = True
+
+    def revive(self, node_id: int) -> None:
+        """Power the node on again: it boots (boot-up frame) into pre-operational."""
+        with self._lock:
+            d = self._drive(node_id)
+            d.inj = _Injection()
+            d.core.state = DriveState.NOT_READY
+            self._boot(d)
+
+    def drop(self, node_id: int, kinds: Iterable[str] | None = None,
+             probability: float = 1.0) -> None:
+        """Drop the node's outgoing frames of ``kinds`` (default all) with ``probability``."""
+        ks = set(kinds) if kinds is not None else set(FRAME_KINDS)
+        bad = ks - set(FRAME_KINDS)
+        if bad or not 0.0 <= probability <= 1.0:
+            raise BusConfigError(f"drop {sorted(bad) or probability!r}: kinds must be among "
+                                 f"{FRAME_KINDS}, probability in [0, 1]")
+        with self._lock:
+            d = self._drive(node_id)
+            d.inj.drop, d.inj.drop_probability = ks, probability
+
+    def delay(self, node_id: int, seconds: float) -> None:
+        """Delay every outgoing TPDO, heartbeat and EMCY of the node by ``seconds``."""
+        if not 0.0 <= seconds <= 10.0:
+            raise BusConfigError(f"delay = {seconds!r} s: must lie in [0, 10] s")
+        with self._lock:
+            self._drive(node_id).inj.delay_s = seconds
+
+    def raise_fault(self, node_id: int, code: int = 0x5530) -> None:
+        """Fault the drive as if its hardware had (default EMCY 0x5530, device hardware)."""
+        with self._lock:
+            d = self._drive(node_id)
+            d.core.raise_fault(code, ERR_GENERIC)
+            self._flush_emcy(d)
+
+    def inject(self, line: str) -> str:
+        """Apply one text command: ``kill N``, ``revive N``, ``drop N [KIND…]``,
+        ``delay N SECONDS``, ``fault N [CODE]``, ``clear N``; returns what was done."""
+        words = line.split()
+        try:
+            cmd, node = words[0], int(words[1], 0)
+            if cmd == "kill":
+                self.kill(node)
+            elif cmd == "revive":
+                self.revive(node)
+            elif cmd == "drop":
+                self.drop(node, words[2:] or None)
+            elif cmd == "delay":
+                self.delay(node, float(words[2]))
+            elif cmd == "fault":
+                self.raise_fault(node, int(words[2], 0) if len(words) > 2 else 0x5530)
+            elif cmd == "clear":
+                with self._lock:
+                    self._drive(node).inj = _Injection()
+            else:
+                raise ValueError(cmd)
+        except (IndexError, ValueError):
+            raise BusConfigError(
+                f"fault command {line.strip()!r}: expected kill N | revive N | "
+                f"drop N [tpdo|heartbeat|emcy|bootup …] | delay N SECONDS | fault N [CODE] | "
+                f"clear N") from None
+        return f"{cmd} {node}"
+
+    # ------------------------------------------------------------------ time
+    def tick(self, t: float) -> None:
+        """Heartbeats due at ``t``, master-heartbeat timeouts, delayed frames, braking."""
+        with self._lock:
+            for d in self.drives.values():
+                if d.inj.dead or d.nmt == NMT_INITIALISING:
+                    continue
+                if d.heartbeat_s > 0 and t >= d.next_heartbeat_t:
+                    d.next_heartbeat_t = max(d.next_heartbeat_t + d.heartbeat_s, t)
+                    self._send(d, "heartbeat", 0x700 + d.node_id, bytes([d.nmt]))
+                if (d.consumer_timeout_s > 0 and d.last_master_hb_t is not None
+                        and t - d.last_master_hb_t > d.consumer_timeout_s):
+                    d.last_master_hb_t = None
+                    d.counts["master_heartbeat_lost"] += 1
+                    d.core.communication_lost()
+                    self._flush_emcy(d)
+                if d.core.state in (DriveState.QUICK_STOP_ACTIVE,
+                                    DriveState.FAULT_REACTION_ACTIVE):
+                    last = d.last_motion_t if d.last_motion_t is not None else t
+                    if t - last > 3 * d.dt:  # no SYNC: the drive brakes on its own
+                        d.core.step(min(t - last, 0.05))
+                        d.last_motion_t = t
+                        self._flush_emcy(d)
+            while self._pending and self._pending[0][0] <= t:
+                _, _, can_id, data = heapq.heappop(self._pending)
+                self.network.send_message(can_id, data)
+
+    # ------------------------------------------------------------------ frames
+    def _send(self, d: SimDrive, kind: str, can_id: int, data: bytes) -> None:
+        inj = d.inj
+        if inj.dead:
+            return
+        if kind in inj.drop and self._rng.random() < inj.drop_probability:
+            d.counts[f"dropped_{kind}"] += 1
+            return
+        if inj.delay_s > 0:
+            self._seq += 1
+            heapq.heappush(self._pending, (self._clock() + inj.delay_s, self._seq, can_id, data))
+            return
+        self.network.send_message(can_id, data)
+
+    def _flush_emcy(self, d: SimDrive) -> None:
+        for code, register, extra in d.core.emcy_out:
+            self._send(d, "emcy", 0x080 + d.node_id, _EMCY_STRUCT.pack(code, register, extra))
+        d.core.emcy_out.clear()
+
+    def _boot(self, d: SimDrive) -> None:
+        d.nmt = NMT_INITIALISING
+        d.core.power_on()
+        self._send(d, "bootup", 0x700 + d.node_id, b"\x00")
+        d.nmt = NMT_PRE_OPERATIONAL
+
+    def _sdo_handler(self, d: SimDrive) -> Callable[[int, bytes, float], None]:
+        def on_request(can_id: int, data: bytes, timestamp: float) -> None:
+            if d.inj.dead or d.nmt == NMT_STOPPED:
+                return
+            if len(data) != 8:
+                self.counts["bad_length"] += 1
+                return
+            with self._lock:
+                d.node.sdo.on_request(can_id, data, timestamp)
+        return on_request
+
+    def _on_nmt(self, can_id: int, data: bytes, timestamp: float) -> None:
+        if len(data) != 2:
+            self.counts["bad_length"] += 1
+            return
+        cmd, target = data[0], data[1]
+        with self._lock:
+            for d in self.drives.values():
+                if d.inj.dead or target not in (0, d.node_id):
+                    continue
+                if cmd == 0x01:
+                    d.nmt = NMT_OPERATIONAL
+                elif cmd == 0x02:
+                    d.nmt = NMT_STOPPED
+                elif cmd == 0x80:
+                    d.nmt = NMT_PRE_OPERATIONAL
+                elif cmd in (0x81, 0x82):  # reset node, reset communication
+                    d._load_defaults(comm_only=cmd == 0x82)
+                    if cmd == 0x81:
+                        d.core.state = DriveState.NOT_READY
+                    self._boot(d)
+                else:
+                    self.counts["bad_nmt_command"] += 1
+
+    def _on_rpdo(self, can_id: int, data: bytes, timestamp: float) -> None:
+        d = self.drives[can_id - 0x200]
+        with self._lock:
+            if d.inj.dead or d.nmt != NMT_OPERATIONAL or not d.rpdo_enabled:
+                return
+            if len(data) != _PDO_STRUCT.size:
+                d.counts["bad_rpdo_length"] += 1
+                self._send(d, "emcy", 0x080 + d.node_id, _EMCY_STRUCT.pack(
+                    EMCY_PDO_LENGTH, ERR_GENERIC | ERR_COMMUNICATION, bytes([len(data)]) + bytes(4)))
+                return
+            cw, target = _PDO_STRUCT.unpack(data)
+            p = d.core.params
+            if not p.min_counts <= target <= p.max_counts:
+                d.core.clamped_targets += 1
+            d.rpdo = (cw, target)
+
+    def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
+        if len(data) > 1:
+            self.counts["bad_length"] += 1
+            return
+        now = self._clock()
+        with self._lock:
+            self.sync_count += 1
+            for d in self.drives.values():
+                if d.inj.dead or d.nmt != NMT_OPERATIONAL:
+                    continue
+                c = d.core
+                if d.rpdo is not None:
+                    c.controlword(d.rpdo[0])
+                    c.set_target(d.rpdo[1])
+                c.step(d.dt)
+                d.last_motion_t = now
+                self._flush_emcy(d)
+                if d.tpdo_enabled:
+                    self._send(d, "tpdo", 0x180 + d.node_id,
+                               _PDO_STRUCT.pack(c.statusword, round(c.position)))
+
+
+class _Audit(can.Listener):
+    """Counts frames no simulated drive listens to, by id (nothing else is done with them)."""
+
+    def __init__(self, drives: SimDriveSet) -> None:
+        self.drives = drives
+
+    def on_message_received(self, msg: can.Message) -> None:
+        cid = msg.arbitration_id
+        if msg.is_error_frame or msg.is_extended_id or cid not in self.drives._known:
+            if not 0x700 <= cid <= 0x77F and not 0x080 < cid <= 0x0FF \
+                    and not 0x180 <= cid <= 0x1FF and not 0x580 <= cid <= 0x5FF:
+                self.drives.unknown_ids[cid] += 1
