@@ -173,3 +173,24 @@ class RemoteServer:
         self._server.server_close()
         if self._thread is not None:
             self._thread.join(2.0)
+
+
+class BusLog:
+    """Log every frame on the bus to a candump ``-L`` file, through a connection of its own.
+
+    A second connection sees the frames of every other connection (socketcan loopback,
+    python-can virtual channels and python-can-remote servers all deliver them), so the
+    log holds what every participant sent, whatever the backend.
+    """
+
+    def __init__(self, config: BusConfig, path: str | os.PathLike[str]) -> None:
+        import can
+
+        self.writer = candump_logger(path)
+        self.bus = open_bus(config)
+        self.notifier = can.Notifier(self.bus, [self.writer], timeout=0.1)
+
+    def close(self) -> None:
+        self.notifier.stop()
+        self.writer.stop()
+        self.bus.shutdown()

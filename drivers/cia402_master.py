@@ -502,7 +502,8 @@ class Cia402Master:
             for can_id, data in zip(self._rpdo_ids, frames, strict=True):
                 bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
             if t >= self._next_master_hb:
-                self._next_master_hb = max(self._next_master_hb + self.config.master_heartbeat_period_s, t)
+                hb = self.config.master_heartbeat_period_s
+                self._next_master_hb = max(self._next_master_hb + hb, t)
                 bus.send(can.Message(arbitration_id=0x700 + self.config.master_node_id,
                                      data=b"\x05", is_extended_id=False))
             self._sync_t = self._clock()

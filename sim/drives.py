@@ -121,7 +121,7 @@ class SimDrive:
         for index in list(store):
             if not comm_only or 0x1000 <= index < 0x2000:
                 del store[index]
-        self.heartbeat_s = 0.0
+        self.heartbeat_s = self._od_int(0x1017, 0) / 1000.0
         self.consumer_master_id = 0
         self.consumer_timeout_s = 0.0
         self.last_master_hb_t = None
@@ -235,7 +235,9 @@ class SimDrive:
                 raise SdoAbortedError(_ABORT_MAP_LENGTH)
 
     def _od_int(self, index: int, subindex: int) -> int:
-        od = self.node.object_dictionary[index][subindex]
+        od = self.node.object_dictionary[index]
+        od = od[subindex] if subindex or not isinstance(od, canopen.objectdictionary.ODVariable) \
+            else od
         return int(od.decode_raw(self.node.get_data(index, subindex)))
 
 
@@ -358,7 +360,7 @@ class SimDriveSet:
                 "counts": dict(self.counts),
                 "unknown_ids": {f"0x{k:03X}": v for k, v in sorted(self.unknown_ids.items())},
                 "nodes": {
-                    n: {"state": d.core.state.value, "nmt": d.nmt,
+                    n: {"state": d.core.state.name.lower(), "nmt": d.nmt,
                         "position_counts": round(d.core.position),
                         "clamped_targets": d.core.clamped_targets, **dict(d.counts)}
                     for n, d in self.drives.items()
@@ -533,8 +535,9 @@ class SimDriveSet:
                 return
             if len(data) != _PDO_STRUCT.size:
                 d.counts["bad_rpdo_length"] += 1
+                extra = bytes([len(data)]) + bytes(4)  # manufacturer field: the length received
                 self._send(d, "emcy", 0x080 + d.node_id, _EMCY_STRUCT.pack(
-                    EMCY_PDO_LENGTH, ERR_GENERIC | ERR_COMMUNICATION, bytes([len(data)]) + bytes(4)))
+                    EMCY_PDO_LENGTH, ERR_GENERIC | ERR_COMMUNICATION, extra))
                 return
             cw, target = _PDO_STRUCT.unpack(data)
             p = d.core.params
