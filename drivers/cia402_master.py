@@ -219,6 +219,7 @@ class Cia402Master:
         self._rpdo_ids = [0x200 + n.id for n in self.nodes]
         self._known = {b + n.id for n in self.nodes for b in (0x080, 0x180, 0x580, 0x700)}
         self.network = canopen.Network(bus)
+        self.network.NOTIFIER_CYCLE = 0.1  # recv timeout of the notifier: quick disconnect
         self.network.listeners.append(_Audit(self))
         eds = os.fspath(eds_path)
         for n in self.nodes:
@@ -467,7 +468,7 @@ class Cia402Master:
                                   f"{len(self.nodes)} joints")
             if not np.isfinite(q).all():
                 k = int(np.flatnonzero(~np.isfinite(q))[0])
-                raise TargetError(f"target of joint {self.nodes[k].joint} = {q[k]!r} rad: "
+                raise TargetError(f"target of joint {self.nodes[k].joint} = {float(q[k])!r} rad: "
                                   "must be finite")
         with self._lock:
             state = self.state

@@ -49,6 +49,7 @@ def scan(bus: can.BusABC, eds_path: str | os.PathLike[str], *, listen_s: float =
     """Probe ``node_ids`` with an SDO upload of 0x1000, listen ``listen_s``, then read
     the statusword, position, mode and device name of every node that answered."""
     network = canopen.Network(bus)
+    network.NOTIFIER_CYCLE = 0.1  # recv timeout of the notifier: quick disconnect
     heard: dict[int, int] = {}
 
     def on_hb(can_id: int, data: bytes, timestamp: float) -> None:

@@ -293,6 +293,7 @@ class SimDriveSet:
         self._known = {0x000, 0x080} | {d.node_id + b for d in self.drives.values()
                                         for b in (0x200, 0x600)}
         self.network = canopen.Network(bus)
+        self.network.NOTIFIER_CYCLE = 0.1  # recv timeout of the notifier: quick disconnect
         self.network.listeners.append(_Audit(self))
         for d in self.drives.values():
             self.network.add_node(d.node)
@@ -301,6 +302,9 @@ class SimDriveSet:
             self.network.subscribe(d.node.sdo.rx_cobid, self._sdo_handler(d))
             self.network.subscribe(0x200 + d.node_id, self._on_rpdo)
         self.network.subscribe(0x000, self._on_nmt)
+        for producer in range(1, 128):  # heartbeat consumers (0x1016) may watch any node
+            if producer not in self.drives:
+                self.network.subscribe(0x700 + producer, self._on_heartbeat)
         self.network.subscribe(0x080, self._on_sync)
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -527,6 +531,17 @@ class SimDriveSet:
                     self._boot(d)
                 else:
                     self.counts["bad_nmt_command"] += 1
+
+    def _on_heartbeat(self, can_id: int, data: bytes, timestamp: float) -> None:
+        if len(data) != 1:
+            self.counts["bad_length"] += 1
+            return
+        producer = can_id - 0x700
+        now = self._clock()
+        with self._lock:
+            for d in self.drives.values():
+                if d.consumer_master_id == producer and d.consumer_timeout_s > 0:
+                    d.last_master_hb_t = now
 
     def _on_rpdo(self, can_id: int, data: bytes, timestamp: float) -> None:
         d = self.drives[can_id - 0x200]
