@@ -19,7 +19,7 @@ import argparse
 import os
 import threading
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TextIO
 
 from drivers.errors import BusConfigError, BusOpenError
 
@@ -119,19 +119,59 @@ def bus_config_from_args(args: argparse.Namespace) -> BusConfig:
     return BusConfig.make(args.interface, args.channel, args.bitrate)
 
 
-def candump_logger(path: str | os.PathLike[str]) -> can.Listener:
-    """A python-can listener writing every frame to ``path`` in candump ``-L`` format.
+class CandumpWriter:
+    """A python-can listener writing frames as candump ``-L`` lines, what canplayer reads.
 
-    Each line reads ``(1700000000.123456) CHANNEL 181#3702E8030000``; ``canplayer`` and
-    ``can.LogReader`` read it back. Add it to a ``can.Notifier`` or a canopen network's
-    ``listeners``.
+    Each line reads ``(1700000000.123456) can0 181#3702E8030000`` (extended ids with eight
+    hex digits, remote frames as ``ID#R``); error frames are skipped. ``can.LogReader``
+    reads the file back. python-can's own CanutilsLogWriter appends a direction flag that
+    canplayer does not take, hence this writer.
     """
-    import can
 
+    def __init__(self, stream: TextIO, channel: str = "can0", close: bool = False) -> None:
+        self._stream = stream
+        self._channel = channel
+        self._close = close
+        self._lock = threading.Lock()
+
+    def __call__(self, msg: can.Message) -> None:
+        self.on_message_received(msg)
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.is_error_frame:
+            return
+        cid = f"{msg.arbitration_id:08X}" if msg.is_extended_id else f"{msg.arbitration_id:03X}"
+        body = "R" if msg.is_remote_frame else bytes(msg.data).hex().upper()
+        with self._lock:
+            self._stream.write(f"({msg.timestamp:.6f}) {self._channel} {cid}#{body}\n")
+
+    def on_error(self, exc: Exception) -> None:
+        pass
+
+    def stop(self) -> None:
+        """Flush, and close the file if this writer opened it (safe to call twice)."""
+        with self._lock:
+            if self._stream.closed:
+                return
+            self._stream.flush()
+            if self._close:
+                self._stream.close()
+
+
+def candump_logger(path: str | os.PathLike[str]) -> CandumpWriter:
+    """A :class:`CandumpWriter` on a new file ``path`` (which must end in ``.log``).
+
+    Raises:
+        BusConfigError: the name does not end in ``.log`` or the file cannot be created.
+    """
     name = os.fspath(path)
     if not name.endswith(".log"):
         raise BusConfigError(f"candump log file = {name!r}: must end in .log (candump -L)")
-    return can.CanutilsLogWriter(name, channel="can0")
+    try:
+        stream = open(name, "w", encoding="ascii")  # closed by stop()
+    except OSError as exc:
+        raise BusConfigError(f"candump log file = {name!r}: {exc.strerror}") from None
+    return CandumpWriter(stream, close=True)
 
 
 class RemoteServer:
@@ -188,9 +228,8 @@ class BusLog:
 
         self.writer = candump_logger(path)
         self.bus = open_bus(config)
-        self.notifier = can.Notifier(self.bus, [self.writer], timeout=0.1)
+        self.notifier = can.Notifier(self.bus, [self.writer], timeout=0.1)  # type: ignore[list-item]
 
     def close(self) -> None:
-        self.notifier.stop()
-        self.writer.stop()
+        self.notifier.stop()  # stops the writer too
         self.bus.shutdown()

@@ -189,7 +189,7 @@ def test_interpolation_period_and_config_checks():
     assert interpolation_period(0.010) == (10, -3)
     assert interpolation_period(0.005) == (5, -3)
     assert interpolation_period(1 / 400) == (25, -4)
-    with pytest.raises(BusConfigError, match="heartbeat_timeout_s = 0.5"):
+    with pytest.raises(BusConfigError, match=r"heartbeat_timeout_s = 0\.5"):
         MasterConfig(heartbeat_period_s=0.1, heartbeat_timeout_s=0.5)
     with pytest.raises(BusConfigError, match="rate_hz = 5"):
         MasterConfig(rate_hz=5)

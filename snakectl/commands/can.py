@@ -198,7 +198,7 @@ def _run_scan(args: argparse.Namespace) -> int:
 def _run_dump(args: argparse.Namespace) -> int:
     import can
 
-    from drivers.canbus import bus_config_from_args, candump_logger, open_bus
+    from drivers.canbus import CandumpWriter, bus_config_from_args, candump_logger, open_bus
 
     cfg = bus_config_from_args(args)
     stop = _stop_event(args.duration)
@@ -206,8 +206,8 @@ def _run_dump(args: argparse.Namespace) -> int:
     if args.output:
         writer = candump_logger(args.output)
     else:  # standard output; never closed here
-        writer = can.CanutilsLogWriter(sys.stdout, channel="can0")
-    notifier = can.Notifier(bus, [writer], timeout=0.1)
+        writer = CandumpWriter(sys.stdout)
+    notifier = can.Notifier(bus, [writer], timeout=0.1)  # type: ignore[list-item]
     try:
         stop.wait()
     finally:

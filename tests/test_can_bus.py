@@ -1,0 +1,135 @@
+"""One test class, every bus backend: python-can ``virtual`` (one process), ``remote``
+(a python-can-remote server this test starts on a free port) and ``socketcan`` on vcan0
+(skipped, with the reason, where the kernel has no vcan)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import re
+import time
+
+import can
+import numpy as np
+import pytest
+
+from drivers.canbus import BusConfig, BusLog, RemoteServer, open_bus, vcan_available
+from drivers.cia402_master import ACTIVE, STOPPED, Cia402Master, MasterConfig
+from drivers.errors import BusConfigError, BusOpenError
+from drivers.scan import scan
+from sim.drives import SimDriveSet
+from snakectl.config import REPO_ROOT
+
+EDS = REPO_ROOT / "config" / "snake_servo.eds"
+_names = itertools.count()
+CANDUMP_LINE = re.compile(r"^\(\d+\.\d{6}\) \w+ [0-9A-F]{3}#([0-9A-F]{2})*$")
+
+
+class BusContract:
+    """What every backend must do; subclasses give the ``config`` fixture."""
+
+    @pytest.fixture
+    def config(self) -> BusConfig:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def test_frames_cross_between_connections_unchanged(self, config):
+        a, b = open_bus(config), open_bus(config)
+        try:
+            sent = [can.Message(arbitration_id=cid, data=bytes(range(n)), is_extended_id=False)
+                    for cid, n in [(0x000, 2), (0x080, 0), (0x185, 6), (0x7FF, 8), (0x123, 1)]]
+            for m in sent:
+                a.send(m)
+            got = [b.recv(2.0) for _ in sent]
+            assert [(m.arbitration_id, bytes(m.data)) for m in got] == \
+                [(m.arbitration_id, bytes(m.data)) for m in sent]
+        finally:
+            a.shutdown()
+            b.shutdown()
+
+    def test_twelve_drives_come_up_follow_and_shut_down(self, config, robot):
+        drives = SimDriveSet(open_bus(config), robot, EDS).start().run()
+        master = Cia402Master(open_bus(config), robot, EDS, MasterConfig())
+        try:
+            master.bring_up()
+            st = master.enable_and_wait(timeout_s=3.0)
+            assert st.master_state == ACTIVE, st.fault
+            assert all(sw & 0x6F == 0x27 for sw in st.statuswords)  # x01x 0111
+            q = np.where(robot.is_yaw, 0.15, -0.1)
+            st = master.run_until(lambda s: bool(np.allclose(s.positions_rad, q, atol=3e-3)),
+                                  timeout_s=3.0, targets_rad=q)
+            np.testing.assert_allclose(st.positions_rad, q, atol=3e-3)
+            np.testing.assert_allclose(drives.positions_rad(), q, atol=3e-3)
+            master.shutdown()
+            assert master.state == STOPPED
+            assert all(s.value == 0x0040 for s in drives.states().values())  # switch on disabled
+        finally:
+            master.close()
+            drives.close()
+
+    def test_scan_lists_every_node_with_its_states(self, config, robot):
+        drives = SimDriveSet(open_bus(config), robot, EDS).start().run()
+        try:
+            found = scan(open_bus(config), EDS, listen_s=0.4)
+        finally:
+            drives.close()
+        assert [f.node_id for f in found] == list(range(1, 13))
+        for f in found:
+            assert f.device_type == 0x00020192  # CiA 402 drive
+            assert f.statusword & 0x4F == 0x40  # switch on disabled
+            assert f.nmt == "PRE-OPERATIONAL"
+            assert f.position_counts == 0 and f.device_name == "snakectl sim servo"
+
+    def test_candump_log_holds_every_frame_in_candump_format(self, config, tmp_path):
+        path = tmp_path / "bus.log"
+        log = BusLog(config, path)
+        a = open_bus(config)
+        try:
+            for k in range(5):
+                a.send(can.Message(arbitration_id=0x180 + k, data=bytes([k] * k),
+                                   is_extended_id=False))
+            time.sleep(0.3)
+        finally:
+            a.shutdown()
+            log.close()
+        lines = path.read_text().splitlines()
+        assert len(lines) == 5 and all(CANDUMP_LINE.match(x) for x in lines), lines
+        back = list(can.LogReader(str(path)))
+        assert [(m.arbitration_id, bytes(m.data)) for m in back] == \
+            [(0x180 + k, bytes([k] * k)) for k in range(5)]
+
+
+class TestVirtual(BusContract):
+    @pytest.fixture
+    def config(self) -> BusConfig:
+        return BusConfig("virtual", f"contract{next(_names)}")
+
+
+class TestRemote(BusContract):
+    @pytest.fixture
+    def config(self):
+        server = RemoteServer("127.0.0.1", 0).start()
+        yield BusConfig("remote", server.url)
+        server.close()
+
+
+class TestVcan(BusContract):
+    @pytest.fixture
+    def config(self) -> BusConfig:
+        ok, why = vcan_available("vcan0")
+        if not ok:
+            pytest.skip(f"socketcan vcan0 unavailable: {why}")
+        return BusConfig("socketcan", "vcan0")
+
+
+def test_bus_config_errors_name_the_value():
+    with pytest.raises(BusConfigError, match="bitrate = 123"):
+        BusConfig("virtual", "x", 123)
+    with pytest.raises(BusConfigError, match="interface = 'nosuch'"):
+        open_bus(BusConfig("nosuch", "x"))
+    with pytest.raises(BusOpenError, match=r"ws://127\.0\.0\.1:1/"):
+        open_bus(BusConfig("remote", "ws://127.0.0.1:1/"))
+
+
+def test_radians_and_counts_agree_with_the_encoder(robot):
+    # a quarter turn is 1024 counts at 4096 counts/rev: what the master puts on the bus
+    assert robot.rad_to_counts(np.full(12, math.pi / 2)).tolist() == [1024] * 12
