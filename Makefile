@@ -33,6 +33,7 @@ lint: install
 
 bench: install
 	$(BIN)/python bench/gait.py
+	$(BIN)/python bench/can.py
 
 examples: install
 	@for f in examples/[0-9]*.py; do echo "== $$f"; MPLBACKEND=Agg $(BIN)/python $$f || exit 1; done

@@ -428,6 +428,9 @@ class Cia402Master:
                     text = (f"node {n.id} ({n.joint}) EMCY 0x{e.code:04X} "
                             f"{describe_emcy(e.code)}, error register 0x{e.register:02X}"
                             + (f", data {e.data.hex()}" if any(e.data) else ""))
+                    if e.code == 0x8611:  # this drive puts the error (counts, i32) in data
+                        fe = int.from_bytes(e.data[:4], "little", signed=True)
+                        text += f" (following error {fe} counts)"
                     self.events.append(BusEvent(t, n.id, "emcy", text))
                     if e.code & 0xFF00 and self.state in (ACTIVE, ENABLING) \
                             and e.code != 0x8210:
@@ -436,7 +439,9 @@ class Cia402Master:
             sws = tuple(n.statusword for n in self.nodes)
             counts = np.array([n.position for n in self.nodes])
             fresh = np.array([n.tpdo_seen_sync == self.sync_count for n in self.nodes])
-            states = tuple(decode_state(sw) for sw in sws)
+            # a lost node's last statusword is stale: its state is unknown
+            states = tuple(State.UNKNOWN if n.lost else decode_state(n.statusword)
+                           for n in self.nodes)
             if self.state == ENABLING and all(s is State.OPERATION_ENABLED for s in states) \
                     and fresh.all():
                 self.state = ACTIVE
