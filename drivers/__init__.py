@@ -1,5 +1,11 @@
-"""I/O adapters — not built yet.
+"""I/O adapters.
 
-Will hold: the python-can bus factory and the CANopen (CiA 402) master, Zenoh sessions and
-key expressions, the MCAP recorder, and the clocks (wall and simulated).
+Built: the CAN servo bus — :mod:`drivers.canbus` (python-can bus factory, candump logging,
+python-can-remote server), :mod:`drivers.cia402` (CiA 402 statusword/controlword),
+:mod:`drivers.cia402_master` (the CANopen master, cyclic ``read(t)``/``write(t, …)``),
+:mod:`drivers.scan` (bus survey) and :mod:`drivers.errors` (the CAN branch of the
+exception tree).
+
+Not built yet: Zenoh sessions and key expressions, the MCAP recorder, the clocks (wall and
+simulated).
 """
