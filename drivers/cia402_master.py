@@ -264,6 +264,7 @@ class Cia402Master:
         with self._lock:
             for n in self.nodes:
                 n.last_hb = t  # monitoring starts now: first heartbeat due within the timeout
+                n.nmt = None  # operational from the next heartbeat on
                 n.lost = False
             self.state = INACTIVE
             self.fault = None
@@ -343,13 +344,18 @@ class Cia402Master:
             self._enter_fault(self._clock(), None, reason)
 
     def fault_reset(self) -> bool:
-        """Leave fault: reset faulted drives and re-enable them; False while a node is lost."""
+        """Leave fault: reset faulted drives and re-enable them over the next cycles.
+
+        Returns False, and stays in fault, while a node is silent or not NMT operational
+        (a node that rebooted has lost its configuration: run :meth:`bring_up` again).
+        """
         t = self._clock()
         with self._lock:
             if self.state != FAULT:
                 return self.state in (ACTIVE, ENABLING)
             silent = [n for n in self.nodes
-                      if n.last_hb is None or t - n.last_hb > self.config.heartbeat_timeout_s]
+                      if n.last_hb is None or t - n.last_hb > self.config.heartbeat_timeout_s
+                      or n.nmt != 0x05]
             if silent:
                 return False
             for n in self.nodes:
@@ -424,6 +430,7 @@ class Cia402Master:
                            f"{t - n.last_hb:.3f} s > timeout {cfg.heartbeat_timeout_s:g} s")
                     self.events.append(BusEvent(t, n.id, "lost", msg))
                     self._enter_fault(t, n.id, msg)
+
                 for e in n.emcy:
                     text = (f"node {n.id} ({n.joint}) EMCY 0x{e.code:04X} "
                             f"{describe_emcy(e.code)}, error register 0x{e.register:02X}"
@@ -547,10 +554,13 @@ class Cia402Master:
         n = self._by_id[can_id - 0x700]
         state = data[0] & 0x7F
         with self._lock:
-            if state == 0 and n.nmt is not None and self.state in (ACTIVE, ENABLING):
+            if state == 0 and self.state in (ACTIVE, ENABLING):
                 msg = f"node {n.id} ({n.joint}) rebooted (boot-up while {self.state})"
                 self.events.append(BusEvent(now, n.id, "bootup", msg))
                 self._enter_fault(now, n.id, msg)
+            elif n.nmt == 0x05 and state != 0x05 and self.state in (ACTIVE, ENABLING):
+                self._enter_fault(now, n.id, f"node {n.id} ({n.joint}) left NMT operational "
+                                  f"(heartbeat state 0x{state:02X})")
             n.nmt = state
             n.last_hb = now
 

@@ -247,6 +247,49 @@ def test_master_refuses_non_finite_targets_and_clamps_past_limits(rig, robot):
     assert st.positions_rad[7] == pytest.approx(limit, abs=2 * math.tau / 4096)
 
 
+def test_dropped_heartbeats_alone_get_a_node_declared_lost(rig):
+    rig.up()
+    rig.drives.drop(2, ["heartbeat"])  # TPDOs keep coming: heartbeats are what counts
+    t_drop = rig.clock.t
+    for _ in range(60):
+        st = rig.cycle()
+        if st.master_state == FAULT:
+            break
+    assert st.lost == (2,) and "node 2 (j02)" in st.fault
+    assert st.t - t_drop <= 3 * rig.master.config.heartbeat_period_s
+    assert rig.drives.report()["nodes"][2]["dropped_heartbeat"] >= 2
+
+
+def test_delayed_tpdos_report_older_positions_and_are_not_a_fault(rig):
+    rig.up()
+    rig.drives.delay(3, 0.025)  # 2.5 control periods: answers land 3 SYNCs late
+    rig.silent.add(3)  # the rig does not wait for node 3's late answers
+    step = 0.005  # rad per cycle: a 0.5 rad/s ramp
+    for k in range(40):
+        st = rig.cycle(np.full(12, step * k))
+    reported_lag = st.positions_rad[0] - st.positions_rad[2]
+    actual = rig.drives.positions_rad()
+    assert actual[2] == pytest.approx(actual[0], abs=2 * math.tau / 4096)  # it moved on time
+    # a TPDO carries no SYNC number: the master sees node 3 three cycles in the past
+    assert 2 * step <= reported_lag <= 4 * step + 2 * math.tau / 4096
+    assert st.master_state == ACTIVE  # late is not lost: heartbeats still come
+    rig.drives.delay(3, 0.0)
+
+
+def test_an_injected_drive_fault_is_reported_with_its_emcy(rig):
+    rig.up()
+    rig.drives.raise_fault(9, 0x5530)
+    for _ in range(10):
+        st = rig.cycle()
+    assert st.master_state == FAULT and "node 9 (j09)" in st.fault
+    emcy = [e for e in rig.master.events if e.kind == "emcy" and e.node_id == 9]
+    assert emcy and "0x5530" in emcy[0].message
+    assert st.drive_states[8].value == "fault"
+    assert rig.master.fault_reset()
+    st = rig.master.run_until(lambda s: s.master_state in (ACTIVE, FAULT), 1.0)
+    assert st.master_state == ACTIVE
+
+
 # --------------------------------------------------------------- drive side, raw frames
 class RawMaster:
     """The master's side spoken in raw frames, to check the drive's bytes on the bus."""

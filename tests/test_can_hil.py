@@ -30,6 +30,9 @@ pytestmark = pytest.mark.slow
 EDS = REPO_ROOT / "config" / "snake_servo.eds"
 SNAKECTL = [sys.executable, "-m", "snakectl"]
 TAU_S = 0.02
+# Timeouts at the top of what the design allows (lost within three heartbeat periods), so a
+# loaded 2-core machine does not trip them; the protocol itself is the same.
+TIMEOUTS = {"heartbeat_timeout_s": 0.3, "drive_consumer_timeout_s": 0.3}
 
 
 class Procs:
@@ -86,7 +89,8 @@ def wave(robot, rate_hz: float, k: int, start: np.ndarray) -> tuple[np.ndarray, 
 
 @pytest.mark.parametrize("rate_hz", [100.0, 200.0])
 def test_twelve_nodes_follow_cyclic_targets_for_ten_seconds(procs, robot, rate_hz):
-    master = Cia402Master(open_bus(procs.config), robot, EDS, MasterConfig(rate_hz=rate_hz))
+    cfg = MasterConfig(rate_hz=rate_hz, **TIMEOUTS)
+    master = Cia402Master(open_bus(procs.config), robot, EDS, cfg)
     try:
         master.bring_up()
         st = master.enable_and_wait(timeout_s=3.0)
@@ -129,7 +133,7 @@ def test_twelve_nodes_follow_cyclic_targets_for_ten_seconds(procs, robot, rate_h
 
 
 def test_a_node_that_stops_is_named_and_the_others_quick_stop(procs, robot):
-    master = Cia402Master(open_bus(procs.config), robot, EDS, MasterConfig())
+    master = Cia402Master(open_bus(procs.config), robot, EDS, MasterConfig(**TIMEOUTS))
     try:
         master.bring_up()
         assert master.enable_and_wait(timeout_s=3.0).master_state == ACTIVE
@@ -148,12 +152,12 @@ def test_a_node_that_stops_is_named_and_the_others_quick_stop(procs, robot):
 
 
 def test_a_master_that_stops_makes_the_drives_quick_stop(procs, robot):
-    master = Cia402Master(open_bus(procs.config), robot, EDS, MasterConfig())
+    master = Cia402Master(open_bus(procs.config), robot, EDS, MasterConfig(**TIMEOUTS))
     master.bring_up()
     assert master.enable_and_wait(timeout_s=3.0).master_state == ACTIVE
     master.run_until(lambda s: False, 0.3)
     master.close()  # the master process is gone: no heartbeat, no SYNC, no shutdown
-    time.sleep(0.6)  # > the drives' consumer timeout of 0.2 s
+    time.sleep(3 * TIMEOUTS["drive_consumer_timeout_s"])  # the drives' consumer timeout
     found = scan(open_bus(procs.config), EDS, listen_s=0.3)
     assert [f.node_id for f in found] == list(range(1, 13))
     for f in found:
