@@ -127,9 +127,14 @@ def _run_sim_drives(args: argparse.Namespace) -> int:
                 from None
     if not 0.001 <= args.tau <= 1.0:
         raise BusConfigError(f"--tau {args.tau!r} s: must lie in [0.001, 1] s")
+    bus = open_bus(cfg)
+    try:
+        drives = SimDriveSet(bus, robot, _eds(), tau_s=args.tau, node_ids=nodes)
+    except BaseException:
+        bus.shutdown()
+        raise
+    log = BusLog(cfg, args.log) if args.log else None  # before start: catches the boot-ups
     stop = _stop_event(args.duration)
-    log = BusLog(cfg, args.log) if args.log else None
-    drives = SimDriveSet(open_bus(cfg), robot, _eds(), tau_s=args.tau, node_ids=nodes)
     drives.start().run()
 
     def read_commands() -> None:
