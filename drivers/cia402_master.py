@@ -355,7 +355,7 @@ class Cia402Master:
                 return self.state in (ACTIVE, ENABLING)
             silent = [n for n in self.nodes
                       if n.last_hb is None or t - n.last_hb > self.config.heartbeat_timeout_s
-                      or n.nmt != 0x05]
+                      or n.nmt not in (None, 0x05)]  # None: no heartbeat yet since start
             if silent:
                 return False
             for n in self.nodes:
