@@ -22,7 +22,10 @@ each drive to operation enabled, targets = actual positions), ``active`` (target
 reason names the node) until :meth:`fault_reset`, ``stopped`` after :meth:`shutdown`.
 
 Radians ↔ counts only through the robot description. Targets are clamped to the joint
-limits before they are sent; each clamp is counted per joint.
+limits before they are sent; each clamp is counted per joint. Received frames of the wrong
+length or with ids no configured node uses are dropped and counted (:meth:`report`); every
+EMCY is decoded into :attr:`events`, and any but "PDO length error" (0x8210) faults the
+master while it is enabling or active.
 
 Errors: :class:`~drivers.errors.BootUpError`, :class:`~drivers.errors.NodeConfigError`,
 :class:`~drivers.errors.TargetError`, :class:`~drivers.errors.BusConfigError`.
@@ -439,6 +442,8 @@ class Cia402Master:
                         fe = int.from_bytes(e.data[:4], "little", signed=True)
                         text += f" (following error {fe} counts)"
                     self.events.append(BusEvent(t, n.id, "emcy", text))
+                    # 0x8210: the drive dropped a malformed RPDO someone sent and kept its
+                    # last target; reported and counted, not a reason to stop the robot
                     if e.code & 0xFF00 and self.state in (ACTIVE, ENABLING) \
                             and e.code != 0x8210:
                         self._enter_fault(t, n.id, text)
