@@ -154,6 +154,9 @@ class BusState:
     fresh: np.ndarray  # True where the node's TPDO answered the last SYNC
     lost: tuple[int, ...]  # node ids declared lost
     fault: str | None  # why the master is in fault, naming the node
+    # TPDOs received from each node since the master started: a TPDO names no SYNC, but on
+    # a lossless bus the m-th answer of a node is to the m-th SYNC it saw operational
+    tpdo_counts: np.ndarray
 
 
 class _Node:
@@ -467,7 +470,8 @@ class Cia402Master:
                                       f"enabled: {states[n.index].value} "
                                       f"(statusword 0x{n.statusword:04X})")
             return BusState(t, self.state, self.robot.counts_to_rad(counts), sws, states, fresh,
-                            tuple(n.id for n in self.nodes if n.lost), self.fault)
+                            tuple(n.id for n in self.nodes if n.lost), self.fault,
+                            np.array([n.tpdo_count for n in self.nodes]))
 
     def write(self, t: float, targets_rad: np.ndarray | None = None) -> None:
         """Send RPDO1 to every node, the master heartbeat when due, then SYNC.

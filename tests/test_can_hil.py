@@ -7,7 +7,10 @@ and a master that stops makes the drives quick-stop.
 Tracking is checked against the servo model's lag, not against recorded output: the
 simulated servo (sim/cia402.py) follows a target moving at speed v with a lag of at most
 max(v·τ, v²/2a) (first-order loop of time constant τ, braking-distance limit at
-acceleration a), plus one control period of the target's own motion.
+acceleration a), plus one control period of the target's own motion. A TPDO carries no
+SYNC number, but the drives answer every SYNC in order on this lossless bus, so the m-th
+TPDO of a node is compared with the target sent with the m-th SYNC, however late it
+arrives: the servo's lag is checked, the bus delay is measured by bench/can.py.
 """
 
 from __future__ import annotations
@@ -100,6 +103,9 @@ def test_twelve_nodes_follow_cyclic_targets_for_ten_seconds(procs, robot, rate_h
         scale = robot.counts_per_rev / (2 * math.pi)
         a = robot.acceleration_limits_rad_s2.min()
         start = st.positions_rad.copy()
+        # every node has answered every SYNC so far (enable_and_wait saw them all fresh)
+        assert (st.tpdo_counts == master.sync_count).all()
+        tpdo0 = master.sync_count
         sent: list[np.ndarray] = []
         v_peak = 0.0
         errors, compared = [], 0
@@ -108,8 +114,10 @@ def test_twelve_nodes_follow_cyclic_targets_for_ten_seconds(procs, robot, rate_h
             t = time.monotonic()
             st = master.read(t)
             assert st.master_state == ACTIVE, st.fault
-            if k > 0 and st.fresh.all():  # positions answer the SYNC of cycle k-1
-                errors.append(np.abs(st.positions_rad - sent[k - 1]).max())
+            # which SYNC each position answers: TPDOs arrive in order, one per SYNC
+            answered = st.tpdo_counts - tpdo0 - 1  # index into `sent`
+            for i in np.flatnonzero((answered >= 0) & (answered < len(sent))):
+                errors.append(abs(st.positions_rad[i] - sent[answered[i]][i]))
                 compared += 1
             q, v = wave(robot, rate_hz, k, start)
             v_peak = max(v_peak, v)
@@ -120,7 +128,7 @@ def test_twelve_nodes_follow_cyclic_targets_for_ten_seconds(procs, robot, rate_h
         rep = master.report()
         v = v_peak
         lag = max(v * TAU_S, v * v / (2 * a)) + v * period + 2 / scale
-        print(f"{rate_hz:g} Hz: {compared}/{n_cycles} cycles compared, max error "
+        print(f"{rate_hz:g} Hz: {compared} positions compared, max error "
               f"{max(errors):.4f} rad, bound {lag:.4f} rad")
         assert compared > 0
         assert max(errors) <= lag
