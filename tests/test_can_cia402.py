@@ -21,6 +21,7 @@ from drivers.cia402 import (
 from drivers.cia402_master import MasterConfig, interpolation_period
 from drivers.errors import BusConfigError
 from sim.cia402 import DriveCore, ServoParams
+from snakectl.config import REPO_ROOT
 
 
 def matches(statusword: int, pattern: str) -> bool:
@@ -195,3 +196,26 @@ def test_interpolation_period_and_config_checks():
         MasterConfig(rate_hz=5)
     with pytest.raises(BusConfigError, match="0x60C2"):
         MasterConfig(rate_hz=1000 / 3.0001)
+
+
+def _bench():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_can", REPO_ROOT / "bench" / "can.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_bus_budget_known_answers():
+    bench = _bench()
+    # worst-case stuffed classic frames with 11-bit ids: 55 bits empty, 135 bits with 8 bytes
+    assert bench.frame_bits(0, True) == 55 and bench.frame_bits(8, True) == 135
+    assert bench.frame_bits(8, False) == 111
+    b = bench.budget(12, MasterConfig(), 1_000_000)
+    assert b["frames_per_cycle"]["total"] == 25
+    at100 = b["100_hz"]
+    # DESIGN.md: about 2.3–2.8 ms of the 10 ms cycle, a quarter of the bus
+    nominal, worst = at100["no_stuffing"]["bus_load"], at100["worst_case_stuffing"]["bus_load"]
+    assert 0.23 <= nominal < worst <= 0.30
+    assert 0.45 <= b["200_hz"]["worst_case_stuffing"]["bus_load"] <= 0.60  # about half
