@@ -138,7 +138,7 @@ class BusEvent:
 
     t: float
     node_id: int | None
-    kind: str  # "lost", "emcy", "bootup", "fault", "bad_frame", "recovered"
+    kind: str  # "lost", "emcy", "bootup", "fault", "recovered", "tx_error"
     message: str
 
 
@@ -520,16 +520,28 @@ class Cia402Master:
             self.sync_count += 1
             self._cycle_seen = 0
         bus = self.network.bus
-        with self.network.send_lock:
-            for can_id, data in zip(self._rpdo_ids, frames, strict=True):
-                bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
-            if t >= self._next_master_hb:
-                hb = self.config.master_heartbeat_period_s
-                self._next_master_hb = max(self._next_master_hb + hb, t)
-                bus.send(can.Message(arbitration_id=0x700 + self.config.master_node_id,
-                                     data=b"\x05", is_extended_id=False))
-            self._sync_t = self._clock()
-            bus.send(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False))
+        try:
+            with self.network.send_lock:
+                for can_id, data in zip(self._rpdo_ids, frames, strict=True):
+                    bus.send(can.Message(arbitration_id=can_id, data=data,
+                                         is_extended_id=False))
+                if t >= self._next_master_hb:
+                    hb = self.config.master_heartbeat_period_s
+                    self._next_master_hb = max(self._next_master_hb + hb, t)
+                    bus.send(can.Message(arbitration_id=0x700 + self.config.master_node_id,
+                                         data=b"\x05", is_extended_id=False))
+                self._sync_t = self._clock()
+                bus.send(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False))
+        except (can.CanError, OSError) as exc:
+            # A cycle that could not be sent (full transmit queue, bus gone) is counted and
+            # reported, not raised: the daemon goes on, and the heartbeats on both sides
+            # turn a bus that stays down into a named fault and a quick stop.
+            with self._lock:
+                self.counts["tx_errors"] += 1
+                if self.counts["tx_errors"] == 1 or self.counts["tx_errors"] % 1000 == 0:
+                    self.events.append(BusEvent(t, None, "tx_error",
+                                                f"sending cycle {self.sync_count} failed "
+                                                f"({self.counts['tx_errors']} so far): {exc}"))
 
     def _enter_fault(self, t: float, node_id: int | None, reason: str) -> None:
         if self.state == FAULT:
@@ -600,6 +612,7 @@ class Cia402Master:
                 "unknown_ids": {f"0x{k:03X}": v for k, v in sorted(self.unknown_ids.items())},
                 "clamped_targets": {n.joint: int(self.clamped[n.index]) for n in self.nodes},
                 "emcy": self.counts["emcy"],
+                "tx_errors": self.counts["tx_errors"],
             }
 
 

@@ -290,6 +290,23 @@ def test_an_injected_drive_fault_is_reported_with_its_emcy(rig):
     assert st.master_state == ACTIVE
 
 
+def test_a_bus_that_refuses_to_send_is_counted_and_the_master_goes_on(rig, monkeypatch):
+    rig.up()
+
+    def full_queue(msg, timeout=None):
+        raise can.CanOperationError("Transmit buffer full", error_code=105)  # ENOBUFS
+
+    monkeypatch.setattr(rig.master.network.bus, "send", full_queue)
+    rig.silent.update(range(1, 13))  # no SYNC goes out: do not wait for answers
+    for _ in range(50):
+        st = rig.cycle(np.full(12, 0.01))
+    assert rig.master.report()["tx_errors"] == 50
+    assert any(e.kind == "tx_error" for e in rig.master.events)
+    # no SYNC, no heartbeat reach the drives: they quick-stop, the master sees them lost
+    assert st.master_state == FAULT
+    assert all(s.name == "QUICK_STOP_ACTIVE" for s in rig.drives.states().values())
+
+
 # --------------------------------------------------------------- drive side, raw frames
 class RawMaster:
     """The master's side spoken in raw frames, to check the drive's bytes on the bus."""
