@@ -349,7 +349,13 @@ class SimDriveSet:
     def positions_rad(self) -> np.ndarray:
         """Joint angles the drives actually reached (rad), through the robot description.
 
-        Defined when every joint is simulated (the default)."""
+        Raises:
+            BusConfigError: only some joints are simulated (use :meth:`positions_counts`).
+        """
+        if len(self.drives) != self.robot.joint_count:
+            raise BusConfigError(
+                f"positions_rad needs every joint simulated: {len(self.drives)} of "
+                f"{self.robot.joint_count} are (nodes {sorted(self.drives)})")
         return self.robot.counts_to_rad(self.positions_counts())
 
     def states(self) -> dict[int, DriveState]:
