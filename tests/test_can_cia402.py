@@ -219,3 +219,26 @@ def test_bus_budget_known_answers():
     nominal, worst = at100["no_stuffing"]["bus_load"], at100["worst_case_stuffing"]["bus_load"]
     assert 0.23 <= nominal < worst <= 0.30
     assert 0.45 <= b["200_hz"]["worst_case_stuffing"]["bus_load"] <= 0.60  # about half
+
+
+def test_drive_configuration_follows_cia301_pdo_rules():
+    from drivers.cia402_config import drive_configuration
+
+    w = drive_configuration(5, -1024, 1024, 4096, MasterConfig())
+    values = {(i, s): v for i, s, v, _ in w}  # the last write of each object wins
+    assert values[(0x6060, 0)] == 8  # cyclic synchronous position
+    assert values[(0x1400, 1)] == 0x205 and values[(0x1800, 1)] == 0x185  # predefined set
+    assert values[(0x1400, 2)] == 1 and values[(0x1800, 2)] == 1  # every SYNC
+    # mapping entries: index << 16 | subindex << 8 | length in bits
+    assert (values[(0x1600, 1)], values[(0x1600, 2)]) == (0x6040 << 16 | 16, 0x607A << 16 | 32)
+    assert (values[(0x1A00, 1)], values[(0x1A00, 2)]) == (0x6041 << 16 | 16, 0x6064 << 16 | 32)
+    assert values[(0x1016, 1)] == 0x007F00C8  # master node 127, 200 ms
+    assert values[(0x1017, 0)] == 100 and values[(0x6065, 0)] == 196  # 0.30 rad in counts
+    order = [(i, s, v) for i, s, v, _ in w]
+    for comm, mapping, cob in ((0x1400, 0x1600, 0x205), (0x1800, 0x1A00, 0x185)):
+        disable = order.index((comm, 1, 0x80000000 | cob))
+        clear = order.index((mapping, 0, 0))
+        count = order.index((mapping, 0, 2))
+        enable = order.index((comm, 1, cob))
+        entries = [k for k, (i, s, _) in enumerate(order) if i == mapping and s in (1, 2)]
+        assert disable < clear < min(entries) and max(entries) < count < enable
