@@ -1,9 +1,9 @@
 """Simulated CiA 402 servo drives that speak CANopen on a python-can bus.
 
 :class:`SimDriveSet` puts one drive per joint of the robot description on a bus: each is a
-``canopen.LocalNode`` (SDO server and object dictionary from the drive's EDS) glued to a
-:class:`~sim.cia402.DriveCore` (state machine and servo). What the glue does, per CiA 301
-and CiA 402:
+:class:`~sim.drive_node.SimDrive` — a ``canopen.LocalNode`` (SDO server and object
+dictionary from the drive's EDS) glued to a :class:`~sim.cia402.DriveCore` (state machine
+and servo). What this module adds on the bus, per CiA 301 and CiA 402:
 
 - NMT: boot-up on start and after reset node / reset communication, pre-operational,
   operational, stopped; PDOs only in operational.
@@ -34,17 +34,14 @@ from __future__ import annotations
 import heapq
 import os
 import random
-import struct
 import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
 
 import can
 import canopen
 import numpy as np
-from canopen.sdo import SdoAbortedError
 
 from drivers.errors import BusConfigError
 from gaits.robot import Robot
@@ -52,193 +49,20 @@ from sim.cia402 import (
     EMCY_PDO_LENGTH,
     ERR_COMMUNICATION,
     ERR_GENERIC,
-    DriveCore,
     DriveState,
     ServoParams,
 )
-
-NMT_INITIALISING = 0x00
-NMT_STOPPED = 0x04
-NMT_OPERATIONAL = 0x05
-NMT_PRE_OPERATIONAL = 0x7F
-
-_PDO_STRUCT = struct.Struct("<Hi")
-_EMCY_STRUCT = struct.Struct("<HB5s")
-_RPDO1_MAP = (0x60400010, 0x607A0020)
-_TPDO1_MAP = (0x60410010, 0x60640020)
-_ABORT_VALUE_RANGE = 0x06090030
-_ABORT_CANNOT_MAP = 0x06040041
-_ABORT_MAP_LENGTH = 0x06040042
-_ABORT_GENERAL = 0x08000000
-FRAME_KINDS = ("tpdo", "heartbeat", "emcy", "bootup")
-
-
-@dataclass
-class _Injection:
-    dead: bool = False
-    drop: set[str] = field(default_factory=set)
-    drop_probability: float = 1.0
-    delay_s: float = 0.0
-
-
-class SimDrive:
-    """One simulated drive: a canopen LocalNode (SDO, object dictionary) and a DriveCore."""
-
-    def __init__(self, node_id: int, name: str, eds_path: str, params: ServoParams) -> None:
-        self.node_id = node_id
-        self.name = name
-        self.node = canopen.LocalNode(node_id, canopen.import_od(eds_path, node_id))
-        # canopen's NmtSlave would start a bus-side periodic heartbeat task on a write of
-        # 0x1017; this drive produces its heartbeat from tick() so injected faults apply.
-        self.node.nmt.start_heartbeat = self._set_heartbeat_ms  # type: ignore[method-assign]
-        self.core = DriveCore(params)
-        self.factory = params
-        self.nmt = NMT_INITIALISING
-        self.heartbeat_s = 0.0
-        self.next_heartbeat_t = 0.0
-        self.consumer_master_id = 0
-        self.consumer_timeout_s = 0.0
-        self.last_master_hb_t: float | None = None
-        self.dt = 0.010
-        self.rpdo_enabled = True
-        self.tpdo_enabled = True
-        self.rpdo: tuple[int, int] | None = None
-        self.last_motion_t: float | None = None
-        self.inj = _Injection()
-        self.counts: Counter[str] = Counter()
-        self.node.add_read_callback(self._on_read)
-        self.node.add_write_callback(self._on_write)
-        self._load_defaults(comm_only=False)
-
-    # -------------------------------------------------------------- object dictionary
-    def _set_heartbeat_ms(self, ms: int) -> None:
-        self.heartbeat_s = ms / 1000.0
-        self.next_heartbeat_t = 0.0
-
-    def _load_defaults(self, comm_only: bool) -> None:
-        """Object values as after power-on (reset node) or reset communication."""
-        store = self.node.data_store
-        for index in list(store):
-            if not comm_only or 0x1000 <= index < 0x2000:
-                del store[index]
-        self.heartbeat_s = self._od_int(0x1017, 0) / 1000.0
-        self.consumer_master_id = 0
-        self.consumer_timeout_s = 0.0
-        self.last_master_hb_t = None
-        self.rpdo_enabled = self.tpdo_enabled = True
-        self.rpdo = None
-        if not comm_only:
-            p = self.factory
-            self.core.params = ServoParams(**vars(p))
-            self.core.mode = 0
-            self.dt = 0.010
-            # factory configuration: the joint's limits, as the robot description gives them
-            for (index, sub), value in {
-                (0x607D, 1): p.min_counts, (0x607D, 2): p.max_counts,
-                (0x6080, 0): round(p.v_max), (0x6083, 0): round(p.a_max),
-                (0x6085, 0): round(p.qs_decel),
-            }.items():
-                od = self.node.object_dictionary[index]
-                var = od if sub == 0 else od[sub]
-                store.setdefault(index, {})[sub] = var.encode_raw(value)
-
-    def _on_read(self, index: int, subindex: int, od: object) -> int | None:
-        c = self.core
-        if index == 0x6041:
-            return c.statusword
-        if index == 0x6064:
-            return round(c.position)
-        if index == 0x6061:
-            return c.mode
-        if index == 0x603F:
-            return c.error_code
-        if index == 0x1001:
-            return c.error_register
-        if index == 0x607A:
-            return round(c.target)
-        return None
-
-    def _on_write(self, index: int, subindex: int, od: canopen.objectdictionary.ODVariable,
-                  data: bytes) -> None:
-        """Check and apply an SDO write; raise SdoAbortedError to refuse it."""
-        v = od.decode_raw(data)
-        c, p = self.core, self.core.params
-        if index == 0x6040:
-            c.controlword(v)
-        elif index == 0x607A:
-            c.set_target(v)
-        elif index == 0x6060:
-            if v not in (0, 8):  # this drive implements cyclic synchronous position only
-                raise SdoAbortedError(_ABORT_VALUE_RANGE)
-            c.mode = v
-        elif index == 0x605A:
-            if v not in (2, 6):
-                raise SdoAbortedError(_ABORT_VALUE_RANGE)
-            p.quick_stop_option = v
-        elif index == 0x6007:
-            if v not in (0, 1, 2, 3):
-                raise SdoAbortedError(_ABORT_VALUE_RANGE)
-            p.abort_option = v
-        elif index == 0x607D:
-            lo = v if subindex == 1 else p.min_counts
-            hi = v if subindex == 2 else p.max_counts
-            f = self.factory
-            if not f.min_counts <= lo < hi <= f.max_counts:  # never beyond the end stops
-                raise SdoAbortedError(_ABORT_VALUE_RANGE)
-            p.min_counts, p.max_counts = lo, hi
-        elif index == 0x6065:
-            p.fe_window = v
-        elif index == 0x6066:
-            p.fe_timeout_s = v / 1000.0
-        elif index in (0x6080, 0x6083, 0x6085):
-            if v <= 0:
-                raise SdoAbortedError(_ABORT_VALUE_RANGE)
-            attr = {0x6080: "v_max", 0x6083: "a_max", 0x6085: "qs_decel"}[index]
-            setattr(p, attr, float(v))
-        elif index == 0x60C2:
-            value = self._od_int(0x60C2, 1) if subindex == 2 else v
-            exp = self._od_int(0x60C2, 2) if subindex == 1 else v
-            dt = value * 10.0 ** exp
-            if subindex == 1 and not 0.0005 <= dt <= 0.1:
-                raise SdoAbortedError(_ABORT_VALUE_RANGE)
-            if 0.0005 <= dt <= 0.1:
-                self.dt = dt
-        elif index == 0x1017:
-            self._set_heartbeat_ms(v)
-        elif index == 0x1016 and subindex == 1:
-            self.consumer_master_id = (v >> 16) & 0x7F
-            self.consumer_timeout_s = (v & 0xFFFF) / 1000.0
-            self.last_master_hb_t = None  # monitoring starts with the next heartbeat
-        elif index in (0x1400, 0x1800) and subindex == 1:
-            base = 0x200 if index == 0x1400 else 0x180
-            if v & 0x7FF != base + self.node_id:
-                raise SdoAbortedError(_ABORT_VALUE_RANGE)
-            enabled = not v & 0x80000000
-            if index == 0x1400:
-                self.rpdo_enabled = enabled
-            else:
-                self.tpdo_enabled = enabled
-        elif index in (0x1400, 0x1800) and subindex == 2:
-            if v != 1:  # synchronous, every SYNC: the only transmission type implemented
-                raise SdoAbortedError(_ABORT_VALUE_RANGE)
-        elif index in (0x1600, 0x1A00):
-            mapping = _RPDO1_MAP if index == 0x1600 else _TPDO1_MAP
-            if subindex == 0:
-                if v not in (0, len(mapping)):
-                    raise SdoAbortedError(_ABORT_MAP_LENGTH)
-                if v and tuple(self._od_int(index, k) for k in (1, 2)) != mapping:
-                    raise SdoAbortedError(_ABORT_CANNOT_MAP)
-            elif subindex <= len(mapping):
-                if v != mapping[subindex - 1]:
-                    raise SdoAbortedError(_ABORT_CANNOT_MAP)
-            elif v != 0:
-                raise SdoAbortedError(_ABORT_MAP_LENGTH)
-
-    def _od_int(self, index: int, subindex: int) -> int:
-        od = self.node.object_dictionary[index]
-        od = od[subindex] if subindex or not isinstance(od, canopen.objectdictionary.ODVariable) \
-            else od
-        return int(od.decode_raw(self.node.get_data(index, subindex)))
+from sim.drive_node import (
+    EMCY_STRUCT,
+    FRAME_KINDS,
+    NMT_INITIALISING,
+    NMT_OPERATIONAL,
+    NMT_PRE_OPERATIONAL,
+    NMT_STOPPED,
+    PDO_STRUCT,
+    Injection,
+    SimDrive,
+)
 
 
 class SimDriveSet:
@@ -394,7 +218,7 @@ class SimDriveSet:
         """Power the node on again: it boots (boot-up frame) into pre-operational."""
         with self._lock:
             d = self._drive(node_id)
-            d.inj = _Injection()
+            d.inj = Injection()
             d.core.state = DriveState.NOT_READY
             self._boot(d)
 
@@ -442,7 +266,7 @@ class SimDriveSet:
                 self.raise_fault(node, int(words[2], 0) if len(words) > 2 else 0x5530)
             elif cmd == "clear":
                 with self._lock:
-                    self._drive(node).inj = _Injection()
+                    self._drive(node).inj = Injection()
             else:
                 raise ValueError(cmd)
         except (IndexError, ValueError):
@@ -495,7 +319,7 @@ class SimDriveSet:
 
     def _flush_emcy(self, d: SimDrive) -> None:
         for code, register, extra in d.core.emcy_out:
-            self._send(d, "emcy", 0x080 + d.node_id, _EMCY_STRUCT.pack(code, register, extra))
+            self._send(d, "emcy", 0x080 + d.node_id, EMCY_STRUCT.pack(code, register, extra))
         d.core.emcy_out.clear()
 
     def _boot(self, d: SimDrive) -> None:
@@ -554,13 +378,13 @@ class SimDriveSet:
         with self._lock:
             if d.inj.dead or d.nmt != NMT_OPERATIONAL or not d.rpdo_enabled:
                 return
-            if len(data) != _PDO_STRUCT.size:
+            if len(data) != PDO_STRUCT.size:
                 d.counts["bad_rpdo_length"] += 1
                 extra = bytes([len(data)]) + bytes(4)  # manufacturer field: the length received
-                self._send(d, "emcy", 0x080 + d.node_id, _EMCY_STRUCT.pack(
+                self._send(d, "emcy", 0x080 + d.node_id, EMCY_STRUCT.pack(
                     EMCY_PDO_LENGTH, ERR_GENERIC | ERR_COMMUNICATION, extra))
                 return
-            cw, target = _PDO_STRUCT.unpack(data)
+            cw, target = PDO_STRUCT.unpack(data)
             p = d.core.params
             if not p.min_counts <= target <= p.max_counts:
                 d.core.clamped_targets += 1
@@ -585,7 +409,7 @@ class SimDriveSet:
                 self._flush_emcy(d)
                 if d.tpdo_enabled:
                     self._send(d, "tpdo", 0x180 + d.node_id,
-                               _PDO_STRUCT.pack(c.statusword, round(c.position)))
+                               PDO_STRUCT.pack(c.statusword, round(c.position)))
 
 
 class _Audit(can.Listener):

@@ -1,0 +1,204 @@
+"""One simulated drive's object dictionary: a canopen ``LocalNode`` glued to a DriveCore.
+
+The SDO server and the object dictionary come from canopen and the drive's EDS; this module
+checks every SDO write against what the drive implements (CSP only, the one PDO layout of
+DESIGN.md, transmission type 1, software limits inside the end stops) and refuses the
+rest with the CiA 301 abort code, and answers reads of the live objects (statusword,
+position actual, mode display, error code, error register) from the :class:`DriveCore`.
+The bus side (NMT, SYNC, PDO, heartbeat, fault injection) is :mod:`sim.drives`.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections import Counter
+from dataclasses import dataclass, field
+
+import canopen
+from canopen.sdo import SdoAbortedError
+
+from sim.cia402 import DriveCore, ServoParams
+
+NMT_INITIALISING = 0x00
+NMT_STOPPED = 0x04
+NMT_OPERATIONAL = 0x05
+NMT_PRE_OPERATIONAL = 0x7F
+
+PDO_STRUCT = struct.Struct("<Hi")
+EMCY_STRUCT = struct.Struct("<HB5s")
+_RPDO1_MAP = (0x60400010, 0x607A0020)
+_TPDO1_MAP = (0x60410010, 0x60640020)
+_ABORT_VALUE_RANGE = 0x06090030
+_ABORT_CANNOT_MAP = 0x06040041
+_ABORT_MAP_LENGTH = 0x06040042
+FRAME_KINDS = ("tpdo", "heartbeat", "emcy", "bootup")
+
+
+@dataclass
+class Injection:
+    """What fault injection does to one drive's outgoing frames."""
+
+    dead: bool = False
+    drop: set[str] = field(default_factory=set)
+    drop_probability: float = 1.0
+    delay_s: float = 0.0
+
+
+class SimDrive:
+    """One simulated drive: a canopen LocalNode (SDO, object dictionary) and a DriveCore."""
+
+    def __init__(self, node_id: int, name: str, eds_path: str, params: ServoParams) -> None:
+        self.node_id = node_id
+        self.name = name
+        self.node = canopen.LocalNode(node_id, canopen.import_od(eds_path, node_id))
+        # canopen's NmtSlave would start a bus-side periodic heartbeat task on a write of
+        # 0x1017; this drive produces its heartbeat from tick() so injected faults apply.
+        self.node.nmt.start_heartbeat = self._set_heartbeat_ms  # type: ignore[method-assign]
+        self.core = DriveCore(params)
+        self.factory = params
+        self.nmt = NMT_INITIALISING
+        self.heartbeat_s = 0.0
+        self.next_heartbeat_t = 0.0
+        self.consumer_master_id = 0
+        self.consumer_timeout_s = 0.0
+        self.last_master_hb_t: float | None = None
+        self.dt = 0.010
+        self.rpdo_enabled = True
+        self.tpdo_enabled = True
+        self.rpdo: tuple[int, int] | None = None
+        self.last_motion_t: float | None = None
+        self.inj = Injection()
+        self.counts: Counter[str] = Counter()
+        self.node.add_read_callback(self._on_read)
+        self.node.add_write_callback(self._on_write)
+        self._load_defaults(comm_only=False)
+
+    # -------------------------------------------------------------- object dictionary
+    def _set_heartbeat_ms(self, ms: int) -> None:
+        self.heartbeat_s = ms / 1000.0
+        self.next_heartbeat_t = 0.0
+
+    def _load_defaults(self, comm_only: bool) -> None:
+        """Object values as after power-on (reset node) or reset communication."""
+        store = self.node.data_store
+        for index in list(store):
+            if not comm_only or 0x1000 <= index < 0x2000:
+                del store[index]
+        self.heartbeat_s = self._od_int(0x1017, 0) / 1000.0
+        self.consumer_master_id = 0
+        self.consumer_timeout_s = 0.0
+        self.last_master_hb_t = None
+        self.rpdo_enabled = self.tpdo_enabled = True
+        self.rpdo = None
+        if not comm_only:
+            p = self.factory
+            self.core.params = ServoParams(**vars(p))
+            self.core.mode = 0
+            self.dt = 0.010
+            # factory configuration: the joint's limits, as the robot description gives them
+            for (index, sub), value in {
+                (0x607D, 1): p.min_counts, (0x607D, 2): p.max_counts,
+                (0x6080, 0): round(p.v_max), (0x6083, 0): round(p.a_max),
+                (0x6085, 0): round(p.qs_decel),
+            }.items():
+                od = self.node.object_dictionary[index]
+                var = od if sub == 0 else od[sub]
+                store.setdefault(index, {})[sub] = var.encode_raw(value)
+
+    def _on_read(self, index: int, subindex: int, od: object) -> int | None:
+        c = self.core
+        if index == 0x6041:
+            return c.statusword
+        if index == 0x6064:
+            return round(c.position)
+        if index == 0x6061:
+            return c.mode
+        if index == 0x603F:
+            return c.error_code
+        if index == 0x1001:
+            return c.error_register
+        if index == 0x607A:
+            return round(c.target)
+        return None
+
+    def _on_write(self, index: int, subindex: int, od: canopen.objectdictionary.ODVariable,
+                  data: bytes) -> None:
+        """Check and apply an SDO write; raise SdoAbortedError to refuse it."""
+        v = od.decode_raw(data)
+        c, p = self.core, self.core.params
+        if index == 0x6040:
+            c.controlword(v)
+        elif index == 0x607A:
+            c.set_target(v)
+        elif index == 0x6060:
+            if v not in (0, 8):  # this drive implements cyclic synchronous position only
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            c.mode = v
+        elif index == 0x605A:
+            if v not in (2, 6):
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            p.quick_stop_option = v
+        elif index == 0x6007:
+            if v not in (0, 1, 2, 3):
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            p.abort_option = v
+        elif index == 0x607D:
+            lo = v if subindex == 1 else p.min_counts
+            hi = v if subindex == 2 else p.max_counts
+            f = self.factory
+            if not f.min_counts <= lo < hi <= f.max_counts:  # never beyond the end stops
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            p.min_counts, p.max_counts = lo, hi
+        elif index == 0x6065:
+            p.fe_window = v
+        elif index == 0x6066:
+            p.fe_timeout_s = v / 1000.0
+        elif index in (0x6080, 0x6083, 0x6085):
+            if v <= 0:
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            attr = {0x6080: "v_max", 0x6083: "a_max", 0x6085: "qs_decel"}[index]
+            setattr(p, attr, float(v))
+        elif index == 0x60C2:
+            value = self._od_int(0x60C2, 1) if subindex == 2 else v
+            exp = self._od_int(0x60C2, 2) if subindex == 1 else v
+            dt = value * 10.0 ** exp
+            if subindex == 1 and not 0.0005 <= dt <= 0.1:
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            if 0.0005 <= dt <= 0.1:
+                self.dt = dt
+        elif index == 0x1017:
+            self._set_heartbeat_ms(v)
+        elif index == 0x1016 and subindex == 1:
+            self.consumer_master_id = (v >> 16) & 0x7F
+            self.consumer_timeout_s = (v & 0xFFFF) / 1000.0
+            self.last_master_hb_t = None  # monitoring starts with the next heartbeat
+        elif index in (0x1400, 0x1800) and subindex == 1:
+            base = 0x200 if index == 0x1400 else 0x180
+            if v & 0x7FF != base + self.node_id:
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+            enabled = not v & 0x80000000
+            if index == 0x1400:
+                self.rpdo_enabled = enabled
+            else:
+                self.tpdo_enabled = enabled
+        elif index in (0x1400, 0x1800) and subindex == 2:
+            if v != 1:  # synchronous, every SYNC: the only transmission type implemented
+                raise SdoAbortedError(_ABORT_VALUE_RANGE)
+        elif index in (0x1600, 0x1A00):
+            mapping = _RPDO1_MAP if index == 0x1600 else _TPDO1_MAP
+            if subindex == 0:
+                if v not in (0, len(mapping)):
+                    raise SdoAbortedError(_ABORT_MAP_LENGTH)
+                if v and tuple(self._od_int(index, k) for k in (1, 2)) != mapping:
+                    raise SdoAbortedError(_ABORT_CANNOT_MAP)
+            elif subindex <= len(mapping):
+                if v != mapping[subindex - 1]:
+                    raise SdoAbortedError(_ABORT_CANNOT_MAP)
+            elif v != 0:
+                raise SdoAbortedError(_ABORT_MAP_LENGTH)
+
+    def _od_int(self, index: int, subindex: int) -> int:
+        od = self.node.object_dictionary[index]
+        od = od[subindex] if subindex or not isinstance(od, canopen.objectdictionary.ODVariable) \
+            else od
+        return int(od.decode_raw(self.node.get_data(index, subindex)))
