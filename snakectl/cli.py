@@ -19,6 +19,7 @@ from gaits.errors import SnakectlError
 #: sub-command name → module under ``snakectl.commands`` that registers it
 COMMANDS: dict[str, str] = {
     "gait": "snakectl.commands.gait",
+    "can": "snakectl.commands.can",
 }
 
 
