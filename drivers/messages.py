@@ -1,0 +1,337 @@
+"""Wire types of the Zenoh bus: frozen msgspec Structs, JSON on the wire, validated both ways.
+
+One type per key of ``snake/<robot>/...`` (see :mod:`drivers.zenoh_bus`):
+
+========================  ==========================================================
+``pose``   (published)    :class:`Pose` — from mocap or ``sim/``
+``joints`` (published)    :class:`JointState` — the daemon's 12 targets and actuals
+``status`` (published)    :class:`Status` — lifecycle state, gait, plan progress, loop
+``cmd``    (queryable)    request :class:`Command`, reply :class:`CommandReply`
+``plan``   (queryable)    request: the planner's plan JSON (bytes, not typed here),
+                          reply :class:`PlanReply`
+========================  ==========================================================
+
+Units are in the field names: ``_s`` seconds, ``_mm`` millimetres, ``_deg`` degrees,
+``_rad`` radians, ``_ms`` milliseconds. Every float is finite and within a stated physical
+bound (a NaN or an infinity is refused on both sides: JSON cannot carry them).
+
+:func:`decode` turns bytes into a message or raises :class:`MessageError` listing every
+problem (field, value, what is wrong) — msgspec reports only the first one, so on failure
+each field is checked on its own. :func:`encode` checks a message the same way before it
+goes out, so nothing the other side would refuse is ever sent.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Annotated, Any, Literal, TypeVar
+
+import msgspec
+
+from gaits.errors import SnakectlError
+
+__all__ = [
+    "COMMANDS",
+    "GAITS",
+    "JOINTS",
+    "MESSAGE_TYPES",
+    "Command",
+    "CommandReply",
+    "JointState",
+    "LoopStats",
+    "Message",
+    "MessageError",
+    "PlanReply",
+    "Pose",
+    "Problem",
+    "Status",
+    "decode",
+    "encode",
+    "json_schema",
+]
+
+#: number of joints in a :class:`JointState`
+JOINTS = 12
+#: the commands the ``cmd`` queryable knows
+COMMANDS = ("start", "pause", "resume", "stop", "estop", "gait")
+#: the gaits a ``gait`` command may name (``gaits.registry`` names)
+GAITS = ("tip", "rectilinear")
+
+# Physical bounds: wide enough for any real use, narrow enough to catch garbage.
+Time_s = Annotated[float, msgspec.Meta(ge=0.0, le=1e10, description="seconds, >= 0")]
+Position_mm = Annotated[float, msgspec.Meta(ge=-1e7, le=1e7, description="mm, |x| <= 10 km")]
+Angle_deg = Annotated[float, msgspec.Meta(ge=-1e6, le=1e6, description="degrees (unwrapped)")]
+Joint_rad = Annotated[float, msgspec.Meta(ge=-math.pi, le=math.pi,
+                                          description="rad, within [-pi, pi]")]
+Joints_rad = Annotated[tuple[Joint_rad, ...],
+                       msgspec.Meta(min_length=JOINTS, max_length=JOINTS,
+                                    description="12 joints, tail (node 1) to head (node 12)")]
+Duration_ms = Annotated[float, msgspec.Meta(ge=0.0, le=1e9, description="milliseconds, >= 0")]
+Count = Annotated[int, msgspec.Meta(ge=0)]
+Param = Annotated[float, msgspec.Meta(ge=-1e6, le=1e6,
+                                      description="gait parameter: Ā in mm (tip), κ in 1/mm "
+                                      "(rectilinear)")]
+Name = Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
+Text = Annotated[str, msgspec.Meta(max_length=4096)]
+
+
+class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Base of the wire types (frozen, unknown fields refused); :meth:`_rules` adds the
+    checks that span fields."""
+
+    def _rules(self) -> list[Problem]:
+        return []
+
+
+class Problem(msgspec.Struct, frozen=True, kw_only=True):
+    """One thing wrong with a message (or with a plan: the ``reasons`` of a :class:`PlanReply`).
+
+    ``field`` is a dotted path (``loop.overruns``, ``target_rad[3]``), ``value`` the offending
+    value as received (``None`` when missing), ``problem`` what rule it broke.
+    """
+
+    field: str
+    value: Any = None
+    problem: str
+
+    def __str__(self) -> str:
+        return f"{self.field} = {self.value!r}: {self.problem}"
+
+
+class MessageError(SnakectlError, ValueError):
+    """A payload that is not a valid message; :attr:`problems` lists every problem found."""
+
+    def __init__(self, type_name: str, problems: list[Problem]) -> None:
+        self.type_name = type_name
+        self.problems = tuple(problems)
+        super().__init__(f"invalid {type_name}: " + "; ".join(str(p) for p in problems))
+
+
+class Pose(Message, kw_only=True):
+    """Planar pose of the robot (middle link frame) in ``frame``; published on ``pose``."""
+
+    t_s: Time_s
+    x_mm: Position_mm
+    y_mm: Position_mm
+    theta_deg: Angle_deg
+    frame: Name = "world"
+    seq: Count
+
+
+class JointState(Message, kw_only=True):
+    """The 12 commanded targets and the 12 measured positions; published on ``joints``."""
+
+    t_s: Time_s
+    target_rad: Joints_rad
+    actual_rad: Joints_rad
+
+
+class LoopStats(Message, kw_only=True):
+    """Control-loop statistics since the daemon started (or since the last reset)."""
+
+    period_ms_mean: Duration_ms
+    period_ms_max: Duration_ms
+    compute_ms_p99: Duration_ms
+    overruns: Count
+    cycles: Count
+
+
+class Status(Message, kw_only=True):
+    """The daemon's state; published on ``status``.
+
+    ``state`` is the lifecycle state name (the daemon defines them), ``gait``/``param`` the
+    running gait command (``None`` when none), ``plan_id``/``waypoint`` the plan progress.
+    """
+
+    t_s: Time_s
+    state: Name
+    gait: Literal["tip", "rectilinear"] | None = None
+    param: Param | None = None
+    plan_id: Name | None = None
+    waypoint: Count | None = None
+    faults: Annotated[tuple[Text, ...], msgspec.Meta(max_length=256)] = ()
+    loop: LoopStats
+
+
+class Command(Message, kw_only=True):
+    """A request on ``cmd``. ``gait`` and ``param`` are given with ``cmd="gait"`` only."""
+
+    cmd: Literal["start", "pause", "resume", "stop", "estop", "gait"]
+    gait: Literal["tip", "rectilinear"] | None = None
+    param: Param | None = None
+
+    def _rules(self) -> list[Problem]:
+        out = []
+        if self.cmd == "gait":
+            if self.gait is None:
+                out.append(Problem(field="gait", value=None,
+                                   problem="required with cmd='gait' (tip or rectilinear)"))
+            if self.param is None:
+                out.append(Problem(field="param", value=None,
+                                   problem="required with cmd='gait'"))
+        else:
+            for name in ("gait", "param"):
+                if getattr(self, name) is not None:
+                    out.append(Problem(field=name, value=getattr(self, name),
+                                       problem=f"only allowed with cmd='gait', not "
+                                       f"cmd={self.cmd!r}"))
+        return out
+
+
+class CommandReply(Message, kw_only=True):
+    """The reply to a :class:`Command`: ``ok``, the state after it, and why not if refused."""
+
+    ok: bool
+    state: Name
+    error: Text | None = None
+
+
+class PlanReply(Message, kw_only=True):
+    """The reply to a plan upload: accepted, or rejected with every reason."""
+
+    accepted: bool
+    plan_id: Name | None = None
+    waypoints: Count = 0
+    reasons: Annotated[tuple[Problem, ...], msgspec.Meta(max_length=10000)] = ()
+
+
+#: every wire type by its name (used for MCAP schemas)
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    t.__name__: t for t in (Pose, JointState, Status, Command, CommandReply, PlanReply)
+}
+
+M = TypeVar("M", bound=Message)
+
+_AT = re.compile(r" - at `\$(?P<path>[^`]*)`$")
+_encoder = msgspec.json.Encoder()
+_decoders: dict[type, msgspec.json.Decoder] = {}
+# Untyped, for the slow path: float_hook keeps 1e999 as inf (reported per field) instead of
+# failing the whole document.
+_raw_decoder = msgspec.json.Decoder(float_hook=float)
+
+
+def encode(msg: Message) -> bytes:
+    """The JSON bytes of ``msg``, after checking it as :func:`decode` would.
+
+    Raises:
+        MessageError: a field is out of its range, not finite, or a rule is broken.
+    """
+    builtins = msgspec.to_builtins(msg)
+    try:
+        msgspec.convert(builtins, type(msg))
+    except msgspec.ValidationError:
+        raise MessageError(type(msg).__name__, _all_problems(builtins, type(msg))) from None
+    problems = msg._rules()
+    if problems:
+        raise MessageError(type(msg).__name__, problems)
+    return _encoder.encode(msg)
+
+
+def decode(data: bytes | bytearray | memoryview | str, type_: type[M]) -> M:
+    """Parse and check one message of type ``type_``.
+
+    Raises:
+        MessageError: not JSON, or not a valid ``type_``; lists every problem found.
+    """
+    dec = _decoders.get(type_)
+    if dec is None:
+        dec = _decoders[type_] = msgspec.json.Decoder(type_)
+    try:
+        msg = dec.decode(data)
+    except msgspec.DecodeError:  # also ValidationError: re-read untyped, check every field
+        try:
+            raw = _raw_decoder.decode(data)
+        except msgspec.DecodeError as exc:
+            raise MessageError(type_.__name__, [Problem(field="$", value=_preview(data),
+                                                        problem=f"not JSON ({exc})")]) from None
+        raise MessageError(type_.__name__, _all_problems(raw, type_)) from None
+    problems = msg._rules()
+    if problems:
+        raise MessageError(type_.__name__, problems)
+    return msg
+
+
+def json_schema(type_: type[Message]) -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of a wire type, self-contained (``$defs`` inlined
+    at the top level), as used for the MCAP channels."""
+    schema = msgspec.json.schema(type_)
+    defs = schema.pop("$defs", {})
+    top = dict(defs[type_.__name__])
+    rest = {k: v for k, v in defs.items() if k != type_.__name__}
+    if rest:
+        top["$defs"] = rest
+    top["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    return _rewrite_refs(top, type_.__name__)
+
+
+def _rewrite_refs(node: Any, top_name: str) -> Any:
+    if isinstance(node, dict):
+        return {k: ("#" if k == "$ref" and v == f"#/$defs/{top_name}" else
+                    _rewrite_refs(v, top_name)) for k, v in node.items()}
+    if isinstance(node, list):
+        return [_rewrite_refs(v, top_name) for v in node]
+    return node
+
+
+def _all_problems(raw: Any, type_: type[msgspec.Struct], prefix: str = "") -> list[Problem]:
+    """Every field-level problem of ``raw`` read as ``type_`` (msgspec stops at the first)."""
+    name = type_.__name__
+    if not isinstance(raw, dict):
+        return [Problem(field=prefix or "$", value=_preview(raw),
+                        problem=f"expected a JSON object ({name})")]
+    out: list[Problem] = []
+    fields = msgspec.structs.fields(type_)
+    known = {f.encode_name for f in fields}
+    for key in raw:
+        if key not in known:
+            out.append(Problem(field=prefix + str(key), value=_preview(raw[key]),
+                               problem=f"unknown field of {name}"))
+    for f in fields:
+        path = prefix + f.encode_name
+        if f.encode_name not in raw:
+            if f.required:
+                out.append(Problem(field=path, value=None, problem="missing"))
+            continue
+        value = raw[f.encode_name]
+        inner = _struct_type(f.type)
+        if inner is not None and isinstance(value, dict):
+            out.extend(_all_problems(value, inner, path + "."))
+            continue
+        try:
+            msgspec.convert(value, f.type)
+        except msgspec.ValidationError as exc:
+            text = str(exc)
+            m = _AT.search(text)
+            sub = m.group("path") if m else ""
+            text = _AT.sub("", text)
+            bad = _at(value, sub)
+            if isinstance(bad, float) and not math.isfinite(bad):
+                text = "not finite"
+            out.append(Problem(field=path + sub, value=_preview(bad), problem=text))
+    return out
+
+
+def _struct_type(tp: Any) -> type[msgspec.Struct] | None:
+    return tp if isinstance(tp, type) and issubclass(tp, msgspec.Struct) else None
+
+
+def _at(value: Any, sub: str) -> Any:
+    """The element of ``value`` at a msgspec sub-path such as ``[3]`` or ``[0].field``."""
+    for tok in re.findall(r"\[(\d+)\]|\.(\w+)", sub):
+        index, key = tok
+        try:
+            value = value[int(index)] if index else value[key]
+        except (LookupError, TypeError):
+            return value
+    return value
+
+
+def _preview(value: Any, limit: int = 80) -> Any:
+    """The value itself when short, else a truncated repr (an error message stays short)."""
+    if isinstance(value, bytes | bytearray | memoryview):
+        value = bytes(value).decode("utf-8", "replace")
+    if isinstance(value, int | float | bool) or value is None:
+        return value
+    text = value if isinstance(value, str) else repr(value)
+    return text if len(text) <= limit else text[:limit] + "…"
