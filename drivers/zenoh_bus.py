@@ -1,0 +1,431 @@
+"""The robot's Zenoh bus: session configuration, key expressions, typed publish/subscribe,
+queryables and requests.
+
+One namespace per robot, ``snake/<robot>/...`` (:func:`keys`). Localhost by default: peer
+mode, multicast scouting off, explicit ``tcp/127.0.0.1`` endpoints (:class:`BusConfig`).
+This module opens a session only when asked (:func:`open_session`); everything else is
+handed the session.
+
+Threads: zenoh runs every callback given here on a Python thread of its own, one thread per
+subscriber or queryable (zenoh's ``indirect`` callbacks), so the callbacks of one subscriber
+never overlap each other but do run beside the caller's threads. Keep them short (hand the
+message to the control loop, e.g. through a lock-protected slot or a queue).
+
+Errors (all :class:`~gaits.errors.SnakectlError`): :class:`BusError` for a session that
+cannot open, :class:`BusTimeoutError` when no reply came in time, :class:`RemoteError` when
+the remote handler failed; a bad :class:`BusConfig` raises :class:`~gaits.errors.ConfigError`.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Generic, Literal, TypeVar
+
+import zenoh
+
+from drivers.messages import Message, MessageError, decode, encode
+from gaits.errors import ConfigError, SnakectlError
+
+__all__ = [
+    "DEFAULT_ENDPOINT",
+    "BusConfig",
+    "BusError",
+    "BusTimeoutError",
+    "Keys",
+    "MessagePublisher",
+    "MessageSubscriber",
+    "RemoteError",
+    "Service",
+    "check_robot_name",
+    "declare_alive",
+    "declare_publisher",
+    "is_alive",
+    "keys",
+    "open_session",
+    "publish",
+    "request",
+    "serve",
+    "subscribe",
+]
+
+log = logging.getLogger(__name__)
+
+#: where the daemon listens by default, and where the command-line clients connect
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+#: the zenoh encoding of every message payload
+JSON = zenoh.Encoding.APPLICATION_JSON
+
+M = TypeVar("M", bound=Message)
+
+_ROBOT_NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
+
+
+class BusError(SnakectlError):
+    """The bus cannot do what was asked: a session that cannot open, a closed session."""
+
+
+class BusTimeoutError(BusError, TimeoutError):
+    """No reply to a request within its timeout; the message names the key and endpoints."""
+
+    def __init__(self, key: str, timeout_s: float, where: str) -> None:
+        self.key = key
+        self.timeout_s = timeout_s
+        super().__init__(f"no reply on {key} within {timeout_s:g} s ({where})")
+
+
+class RemoteError(BusError):
+    """The queryable answered with an error (its handler raised); the text is the remote's."""
+
+    def __init__(self, key: str, text: str) -> None:
+        self.key = key
+        self.text = text
+        super().__init__(f"{key}: the remote handler failed: {text}")
+
+
+# ---------------------------------------------------------------------------------------------
+# configuration and keys
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How to join the bus. Frozen; built once at the configuration edge.
+
+    ``mode`` is zenoh's: ``peer`` (the default; the daemon and the pose source), ``client``
+    (short-lived tools: they fail at once when nothing listens at ``connect``) or
+    ``router``. ``listen`` and ``connect`` are zenoh endpoints (``tcp/127.0.0.1:7447``).
+    Multicast scouting is off unless asked for, so nothing leaves the machine by itself.
+
+    Raises:
+        ConfigError: a robot name that is not a plain key-expression chunk, an unknown
+            mode, or an endpoint that is not ``proto/address``.
+    """
+
+    robot: str
+    mode: Literal["peer", "client", "router"] = "peer"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = (DEFAULT_ENDPOINT,)
+    scouting_multicast: bool = False
+
+    def __post_init__(self) -> None:
+        check_robot_name(self.robot)
+        if self.mode not in ("peer", "client", "router"):
+            raise ConfigError("bus.mode", self.mode, "must be peer, client or router")
+        for name in ("connect", "listen"):
+            value = getattr(self, name)
+            if isinstance(value, str):
+                raise ConfigError(f"bus.{name}", value, "must be a list of endpoints")
+            object.__setattr__(self, name, tuple(value))
+            for ep in value:
+                if not isinstance(ep, str) or not _ENDPOINT.match(ep):
+                    raise ConfigError(f"bus.{name}", ep,
+                                      "must be an endpoint such as tcp/127.0.0.1:7447")
+        if self.mode == "client" and not self.connect:
+            raise ConfigError("bus.connect", list(self.connect),
+                              "a client needs at least one endpoint to connect to")
+
+    @classmethod
+    def client(cls, robot: str, connect: str = DEFAULT_ENDPOINT) -> BusConfig:
+        """A short-lived client (the command-line tools) connecting to one endpoint."""
+        return cls(robot=robot, mode="client", connect=(connect,), listen=())
+
+    def to_zenoh(self) -> zenoh.Config:
+        """The zenoh configuration (JSON5 inserts on zenoh's defaults)."""
+        cfg = zenoh.Config()
+        cfg.insert_json5("mode", json.dumps(self.mode))
+        cfg.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        cfg.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        cfg.insert_json5("scouting/multicast/enabled", json.dumps(self.scouting_multicast))
+        return cfg
+
+    def describe(self) -> str:
+        """Where this session talks, for error messages."""
+        parts = []
+        if self.connect:
+            parts.append("connect " + ", ".join(self.connect))
+        if self.listen:
+            parts.append("listen " + ", ".join(self.listen))
+        return f"{self.mode} mode, " + ("; ".join(parts) or "no endpoints")
+
+
+def check_robot_name(name: str) -> str:
+    """``name`` if it can be one chunk of a key expression (letters, digits, ``_.-``).
+
+    Raises:
+        ConfigError: naming the value and the rule.
+    """
+    if not isinstance(name, str) or not _ROBOT_NAME.match(name):
+        raise ConfigError("robot name", name,
+                          "must be 1-64 letters, digits, '_', '.' or '-' (one key chunk)")
+    return name
+
+
+@dataclass(frozen=True)
+class Keys:
+    """The key expressions of one robot."""
+
+    pose: str
+    plan: str
+    cmd: str
+    status: str
+    joints: str
+    alive: str
+
+
+def keys(robot: str) -> Keys:
+    """The keys of ``snake/<robot>/...``.
+
+    Raises:
+        ConfigError: ``robot`` is not a valid key chunk.
+    """
+    base = f"snake/{check_robot_name(robot)}"
+    return Keys(pose=f"{base}/pose", plan=f"{base}/plan", cmd=f"{base}/cmd",
+                status=f"{base}/status", joints=f"{base}/joints", alive=f"{base}/alive")
+
+
+# where each open session talks, by zenoh id, for the timeout message of request()
+_WHERE: dict[str, str] = {}
+
+
+def open_session(cfg: BusConfig) -> zenoh.Session:
+    """Open a zenoh session. The caller owns it: close it with ``session.close()`` after
+    closing what was declared on it (or let the close undeclare them).
+
+    Raises:
+        BusError: zenoh refused (a listen port in use, an endpoint it cannot parse, a client
+            with nothing listening at its endpoint); the message says which.
+    """
+    try:
+        session = zenoh.open(cfg.to_zenoh())
+    except zenoh.ZError as exc:
+        raise BusError(f"cannot open a zenoh session ({cfg.describe()}): "
+                       f"{_short(str(exc))}") from None
+    _WHERE[str(session.zid())] = cfg.describe()
+    return session
+
+
+def _short(text: str) -> str:
+    """Zenoh's error text without its source locations."""
+    return re.sub(r"\s*at /\S+\.rs:\d+\.?", "", text).strip()
+
+
+# ---------------------------------------------------------------------------------------------
+# publish / subscribe
+
+
+class MessagePublisher(Generic[M]):
+    """A declared publisher of one message type on one key (cheaper than :func:`publish`
+    on the 100 Hz path: the key is resolved once)."""
+
+    def __init__(self, session: zenoh.Session, key: str, type_: type[M]) -> None:
+        self.key = key
+        self.type = type_
+        self._pub = session.declare_publisher(key, encoding=JSON)
+        self.sent = 0
+
+    def put(self, msg: M) -> None:
+        """Check, encode and publish ``msg``.
+
+        Raises:
+            MessageError: ``msg`` breaks a rule of its type (nothing is sent).
+            TypeError: ``msg`` is not of this publisher's type.
+        """
+        if not isinstance(msg, self.type):
+            raise TypeError(f"{self.key} carries {self.type.__name__}, "
+                            f"not {type(msg).__name__}")
+        self._pub.put(encode(msg))
+        self.sent += 1
+
+    @property
+    def matched(self) -> bool:
+        """Whether a subscriber to this key is known to the session right now."""
+        return bool(self._pub.matching_status.matching)
+
+    def wait_matched(self, timeout_s: float) -> bool:
+        """Wait (polling) until a subscriber is known, up to ``timeout_s``; returns whether one
+        is. A subscriber declared in another session takes a few ms to become known, and
+        samples put before that are not delivered to it."""
+        deadline = time.monotonic() + timeout_s
+        while not self.matched:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.002)
+        return True
+
+    def close(self) -> None:
+        self._pub.undeclare()
+
+
+def declare_publisher(session: zenoh.Session, key: str, type_: type[M]) -> MessagePublisher[M]:
+    """A :class:`MessagePublisher` of ``type_`` on ``key``."""
+    return MessagePublisher(session, key, type_)
+
+
+def publish(session: zenoh.Session, key: str, msg: Message) -> None:
+    """Check, encode and publish one message (declares nothing).
+
+    Raises:
+        MessageError: ``msg`` breaks a rule of its type (nothing is sent).
+    """
+    session.put(key, encode(msg), encoding=JSON)
+
+
+class MessageSubscriber(Generic[M]):
+    """A subscriber that decodes every sample as ``type_`` and hands it to a callback.
+
+    A malformed sample never reaches the callback and never raises: it is counted in
+    :attr:`malformed` (the last error kept in :attr:`last_error`). An exception raised by the
+    callback is logged and counted in :attr:`callback_errors`; the subscriber keeps going.
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, type_: type[M],
+                 callback: Callable[[M], object]) -> None:
+        self.key = key
+        self.type = type_
+        self.received = 0
+        self.malformed = 0
+        self.callback_errors = 0
+        self.last_error: MessageError | None = None
+        self._callback = callback
+        self._sub = session.declare_subscriber(key, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode(sample.payload.to_bytes(), self.type)
+        except MessageError as exc:
+            self.malformed += 1
+            self.last_error = exc
+            return
+        self.received += 1
+        try:
+            self._callback(msg)
+        except Exception:
+            self.callback_errors += 1
+            log.exception("callback of the subscriber on %s failed", self.key)
+
+    def close(self) -> None:
+        """Undeclare: no callback starts after this returns."""
+        self._sub.undeclare()
+
+
+def subscribe(session: zenoh.Session, key: str, type_: type[M],
+              callback: Callable[[M], object]) -> MessageSubscriber[M]:
+    """Subscribe to ``key``; ``callback(msg)`` runs on the subscriber's zenoh thread for each
+    valid ``type_`` message. See :class:`MessageSubscriber` for malformed samples."""
+    return MessageSubscriber(session, key, type_, callback)
+
+
+# ---------------------------------------------------------------------------------------------
+# queryables and requests
+
+
+class Service:
+    """A queryable on one key: ``handler(payload) -> reply`` for every query.
+
+    The handler gets the query's payload bytes (``b""`` when it has none) and returns the
+    reply bytes, sent as JSON. If it raises, the query gets an error reply carrying the
+    exception's type and text (:class:`RemoteError` at the requester), the failure is
+    counted in :attr:`failed`, and the service keeps answering.
+    """
+
+    def __init__(self, session: zenoh.Session, key: str,
+                 handler: Callable[[bytes], bytes]) -> None:
+        self.key = key
+        self.handled = 0
+        self.failed = 0
+        self._handler = handler
+        self._key_expr = zenoh.KeyExpr(key)
+        self._queryable = session.declare_queryable(key, self._on_query)
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        with query:  # drops the query on exit, which tells the requester we are done
+            payload = query.payload
+            data = payload.to_bytes() if payload is not None else b""
+            try:
+                reply = self._handler(data)
+                if not isinstance(reply, bytes | bytearray):
+                    raise TypeError(f"the handler returned {type(reply).__name__}, not bytes")
+            except Exception as exc:
+                self.failed += 1
+                if not isinstance(exc, SnakectlError):
+                    log.exception("handler of the queryable on %s failed", self.key)
+                text = f"{type(exc).__name__}: {exc}"
+                query.reply_err(text.encode("utf-8", "replace"),
+                                encoding=zenoh.Encoding.TEXT_PLAIN)
+                return
+            self.handled += 1
+            query.reply(self._key_expr, bytes(reply), encoding=JSON)
+
+    def close(self) -> None:
+        """Undeclare: queries arriving after this get no answer from this service."""
+        self._queryable.undeclare()
+
+
+def serve(session: zenoh.Session, key: str, handler: Callable[[bytes], bytes]) -> Service:
+    """Declare a queryable on ``key`` answered by ``handler`` (see :class:`Service`). The
+    handler runs on the queryable's zenoh thread, one query at a time."""
+    return Service(session, key, handler)
+
+
+def request(session: zenoh.Session, key: str, payload: bytes, timeout_s: float) -> bytes:
+    """Send ``payload`` in a get on ``key`` and return the first reply's bytes.
+
+    A get that no queryable matches comes back empty at once; that happens while the
+    queryable's declaration is still on its way (a session just opened), so the get is sent
+    again every 50 ms until ``timeout_s``. A query that reached a queryable is never resent.
+
+    Raises:
+        BusTimeoutError: no reply within ``timeout_s``; names the key, the session's
+            endpoints and how many peers or routers it is connected to.
+        RemoteError: the queryable's handler failed (its error text).
+        BusError: the session is closed.
+    """
+    if not timeout_s > 0:
+        raise ValueError(f"timeout_s = {timeout_s!r}: must be > 0")
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        try:
+            replies = list(session.get(key, payload=payload, encoding=JSON, timeout=left))
+        except zenoh.ZError as exc:
+            raise BusError(f"get on {key} failed: {_short(str(exc))}") from None
+        for reply in replies:
+            if reply.ok is not None:
+                return reply.ok.payload.to_bytes()
+            err = reply.err
+            assert err is not None
+            text = err.payload.to_bytes().decode("utf-8", "replace")
+            if text == "Timeout":  # zenoh's own (a handler error reads "Type: text")
+                raise BusTimeoutError(key, timeout_s, _where(session))
+            raise RemoteError(key, text)
+        time.sleep(min(0.05, max(0.0, deadline - time.monotonic())))
+    raise BusTimeoutError(key, timeout_s, _where(session) + "; no queryable answered")
+
+
+def _where(session: zenoh.Session) -> str:
+    where = _WHERE.get(str(session.zid()), "session endpoints unknown")
+    try:
+        info = session.info
+        links = len(info.peers_zid()) + len(info.routers_zid())
+    except zenoh.ZError:  # pragma: no cover - a closed session
+        return where
+    return f"{where}; connected to {links} peer(s)/router(s)"
+
+
+def declare_alive(session: zenoh.Session, robot: str) -> zenoh.LivelinessToken:
+    """The daemon's liveliness token on ``snake/<robot>/alive``; it vanishes from the bus
+    when the token is undeclared or the session closes (or the process dies)."""
+    return session.liveliness().declare_token(keys(robot).alive)
+
+
+def is_alive(session: zenoh.Session, robot: str, timeout_s: float = 1.0) -> bool:
+    """Whether a live token of ``robot``'s daemon is on the bus."""
+    replies = session.liveliness().get(keys(robot).alive, timeout=timeout_s)
+    return any(r.ok is not None for r in replies)
