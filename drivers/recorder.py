@@ -1,0 +1,437 @@
+"""MCAP log of what the daemon receives and sends, readable by ``mcap`` and by Foxglove.
+
+:class:`Recorder` writes one MCAP file at a path the caller chooses. Every channel has a
+schema: a JSON Schema of the wire type (:mod:`drivers.messages`) for the raw messages, and
+Foxglove's ``foxglove.PoseInFrame`` and ``foxglove.SceneUpdate`` (JSON encoding) for a
+picture of the robot: the pose, the body as a line strip through its 14 chain points and the
+plan path as a line strip. Foxglove positions are in metres (the wire types stay in mm).
+
+Topics (:data:`TOPICS`): ``/pose``, ``/joints``, ``/status``, ``/cmd``, ``/cmd/reply``,
+``/plan`` (the uploaded plan JSON as received), ``/plan/reply``, ``/foxglove/pose``,
+``/foxglove/body``, ``/foxglove/plan``.
+
+Time: every write takes the log time in nanoseconds; nothing here reads a clock.
+
+Durability: messages go into small chunks; at least every ``flush_period_s`` of *log time*
+the chunk in progress is closed, written and the file fsync'ed, so a process killed hard
+loses at most that much (default 0.5 s). :meth:`Recorder.close` (call it from the daemon's
+SIGTERM path) writes the summary and index. A file without them (a killed writer) still
+reads with :func:`read_log`, up to its last flushed chunk.
+
+Errors: :class:`RecorderError` (a :class:`~gaits.errors.SnakectlError`) for a file that
+cannot be opened or written, a write after close, or points that are not finite.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import msgspec
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.records import Channel, Footer, Message, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from drivers import messages as m
+from gaits.errors import SnakectlError
+
+__all__ = [
+    "BODY_POINTS",
+    "TOPICS",
+    "LogContents",
+    "Recorder",
+    "RecorderError",
+    "read_log",
+]
+
+#: points of the body line strip: tail end, 12 joints, head end
+BODY_POINTS = 14
+_NS = 1_000_000_000
+
+
+class RecorderError(SnakectlError):
+    """The log cannot be written (or read): the message says which file and why."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Foxglove schemas (JSON Schema of the foxglove.* types used here, JSON encoding)
+
+
+def _obj(title: str, props: dict[str, Any], description: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {"title": title, "type": "object", "properties": props}
+    if description:
+        out["description"] = description
+    return out
+
+
+def _numbers(title: str, names: str) -> dict[str, Any]:
+    return _obj(title, {n: {"type": "number"} for n in names})
+
+
+_TIME = {"type": "object", "title": "time", "properties": {
+    "sec": {"type": "integer", "minimum": 0},
+    "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}}
+_DURATION = {"type": "object", "title": "duration", "properties": {
+    "sec": {"type": "integer"}, "nsec": {"type": "integer", "minimum": 0,
+                                         "maximum": 999_999_999}}}
+_POSE = _obj("foxglove.Pose", {"position": _numbers("foxglove.Vector3", "xyz"),
+                               "orientation": _numbers("foxglove.Quaternion", "xyzw")})
+_COLOR = _numbers("foxglove.Color", "rgba")
+_LINE = _obj("foxglove.LinePrimitive", {
+    "type": {"title": "foxglove.LineType",
+             "oneOf": [{"title": "LINE_STRIP", "const": 0}, {"title": "LINE_LOOP", "const": 1},
+                       {"title": "LINE_LIST", "const": 2}]},
+    "pose": _POSE,
+    "thickness": {"type": "number"},
+    "scale_invariant": {"type": "boolean"},
+    "points": {"type": "array", "items": _numbers("foxglove.Point3", "xyz")},
+    "color": _COLOR,
+    "colors": {"type": "array", "items": _COLOR},
+    "indices": {"type": "array", "items": {"type": "integer", "minimum": 0}},
+})
+_ENTITY = _obj("foxglove.SceneEntity", {
+    "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
+    "lifetime": _DURATION, "frame_locked": {"type": "boolean"},
+    "metadata": {"type": "array", "items": _obj("foxglove.KeyValuePair", {
+        "key": {"type": "string"}, "value": {"type": "string"}})},
+    "lines": {"type": "array", "items": _LINE},
+    # primitives this log does not use: always empty arrays here
+    **{k: {"type": "array"} for k in ("arrows", "cubes", "spheres", "cylinders", "triangles",
+                                      "texts", "models")},
+})
+FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
+    "foxglove.PoseInFrame": _obj("foxglove.PoseInFrame", {
+        "timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE},
+        "A timestamped pose for an object or reference frame in 3D space"),
+    "foxglove.SceneUpdate": _obj("foxglove.SceneUpdate", {
+        "deletions": {"type": "array", "items": _obj("foxglove.SceneEntityDeletion", {
+            "timestamp": _TIME, "type": {"type": "integer", "enum": [0, 1]},
+            "id": {"type": "string"}})},
+        "entities": {"type": "array", "items": _ENTITY}},
+        "An update to the entities displayed in a 3D scene"),
+}
+
+_PLAN_SCHEMA = {"title": "snakectl.Plan", "type": "object",
+                "description": "A plan as uploaded on snake/<robot>/plan (the planner's JSON; "
+                "planner/plan.py defines its fields)."}
+
+#: topic → (schema name, JSON Schema, wire type or None)
+TOPICS: dict[str, tuple[str, dict[str, Any], type[m.Message] | None]] = {
+    "/pose": ("snakectl.Pose", m.json_schema(m.Pose), m.Pose),
+    "/joints": ("snakectl.JointState", m.json_schema(m.JointState), m.JointState),
+    "/status": ("snakectl.Status", m.json_schema(m.Status), m.Status),
+    "/cmd": ("snakectl.Command", m.json_schema(m.Command), m.Command),
+    "/cmd/reply": ("snakectl.CommandReply", m.json_schema(m.CommandReply), m.CommandReply),
+    "/plan": ("snakectl.Plan", _PLAN_SCHEMA, None),
+    "/plan/reply": ("snakectl.PlanReply", m.json_schema(m.PlanReply), m.PlanReply),
+    "/foxglove/pose": ("foxglove.PoseInFrame", FOXGLOVE_SCHEMAS["foxglove.PoseInFrame"], None),
+    "/foxglove/body": ("foxglove.SceneUpdate", FOXGLOVE_SCHEMAS["foxglove.SceneUpdate"], None),
+    "/foxglove/plan": ("foxglove.SceneUpdate", FOXGLOVE_SCHEMAS["foxglove.SceneUpdate"], None),
+}
+_TOPIC_OF_TYPE = {t: topic for topic, (_, _, t) in TOPICS.items() if t is not None}
+_json = msgspec.json.Encoder()
+
+
+def _stamp(log_time_ns: int) -> dict[str, int]:
+    return {"sec": log_time_ns // _NS, "nsec": log_time_ns % _NS}
+
+
+# ---------------------------------------------------------------------------------------------
+# writer
+
+
+class Recorder:
+    """An MCAP log at ``path`` (created or truncated; the caller owns the path).
+
+    Args:
+        path: the file to write.
+        flush_period_s: log time between forced flush + fsync (at most what a hard kill
+            loses); > 0.
+        chunk_size: bytes after which a chunk is closed anyway.
+        compression: ``"zstd"``, ``"lz4"`` or ``"none"`` (per chunk).
+        fsync: fsync after each flush (turn off only for throw-away logs in tests).
+        metadata: written once as an MCAP metadata record named ``snakectl``.
+
+    Use as a context manager or call :meth:`close`. Not thread-safe: write from one thread
+    (the daemon's logging thread), or guard it with a lock.
+
+    Raises:
+        RecorderError: the file cannot be created.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], *, flush_period_s: float = 0.5,
+                 chunk_size: int = 64 * 1024, compression: str = "zstd", fsync: bool = True,
+                 metadata: dict[str, str] | None = None) -> None:
+        if not flush_period_s > 0:
+            raise ValueError(f"flush_period_s = {flush_period_s!r}: must be > 0")
+        kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                 "none": CompressionType.NONE}
+        if compression not in kinds:
+            raise ValueError(f"compression = {compression!r}: must be one of {sorted(kinds)}")
+        self.path = Path(path)
+        try:
+            self._file: IO[bytes] = open(self.path, "wb")  # closed in close()
+        except OSError as exc:
+            raise RecorderError(f"cannot create the log {self.path}: {exc.strerror}") from None
+        self._fsync = fsync
+        self._flush_period_ns = int(flush_period_s * _NS)
+        self._last_flush_ns: int | None = None
+        self._writer = Writer(self._file, chunk_size=chunk_size,
+                              compression=kinds[compression])
+        self._writer.start(profile="", library="snakectl")
+        if metadata:
+            self._writer.add_metadata("snakectl", dict(metadata))
+        schema_ids: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        for topic, (name, schema, _) in TOPICS.items():
+            if name not in schema_ids:
+                schema_ids[name] = self._writer.register_schema(
+                    name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+            self._channels[topic] = self._writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=schema_ids[name])
+        self._counts = dict.fromkeys(TOPICS, 0)
+        self._closed = False
+
+    # -- generic ---------------------------------------------------------------------------
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic (a copy)."""
+        return dict(self._counts)
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def write_raw(self, topic: str, log_time_ns: int, data: bytes) -> None:
+        """Append already-encoded JSON ``data`` on ``topic``.
+
+        Raises:
+            RecorderError: unknown topic, closed recorder, or the write failed.
+        """
+        if self._closed:
+            raise RecorderError(f"{self.path}: write on {topic} after close")
+        channel = self._channels.get(topic)
+        if channel is None:
+            raise RecorderError(f"{self.path}: unknown topic {topic!r} (known: "
+                                f"{', '.join(TOPICS)})")
+        t = int(log_time_ns)
+        if t < 0:
+            raise RecorderError(f"{self.path}: log_time_ns = {t} on {topic}: must be >= 0")
+        try:
+            self._writer.add_message(channel_id=channel, log_time=t, publish_time=t,
+                                     data=bytes(data), sequence=self._counts[topic])
+        except OSError as exc:
+            raise RecorderError(f"cannot write the log {self.path}: {exc.strerror}") from None
+        self._counts[topic] += 1
+        self.maybe_flush(t)
+
+    def write(self, log_time_ns: int, msg: m.Message) -> None:
+        """Append a wire message on its topic (``Pose`` → ``/pose``, …). A :class:`~drivers.
+        messages.Pose` also goes to ``/foxglove/pose``.
+
+        Raises:
+            MessageError: ``msg`` breaks a rule of its type.
+            RecorderError: see :meth:`write_raw`.
+        """
+        topic = _TOPIC_OF_TYPE.get(type(msg))
+        if topic is None:
+            raise RecorderError(f"no topic for {type(msg).__name__}")
+        self.write_raw(topic, log_time_ns, m.encode(msg))
+        if isinstance(msg, m.Pose):
+            self.write_raw("/foxglove/pose", log_time_ns, _json.encode(_pose_in_frame(
+                log_time_ns, msg)))
+
+    def plan(self, log_time_ns: int, payload: bytes) -> None:
+        """Append an uploaded plan as received (its bytes, valid or not, are kept in a JSON
+        string when they are not a JSON object, so the channel stays JSON)."""
+        try:
+            ok = isinstance(json.loads(payload), dict)
+        except (ValueError, UnicodeDecodeError):
+            ok = False
+        if not ok:
+            payload = _json.encode({"invalid_payload": bytes(payload).decode("utf-8",
+                                                                             "replace")})
+        self.write_raw("/plan", log_time_ns, payload)
+
+    def body(self, log_time_ns: int, points_mm: Any, *, frame_id: str = "world") -> None:
+        """The body as a line strip through its 14 chain points (tail end, 12 joints, head
+        end), shape (14, 3) or (14, 2) in mm in ``frame_id``, on ``/foxglove/body``.
+
+        Raises:
+            RecorderError: wrong shape or not finite.
+        """
+        pts = _points(points_mm, "body", BODY_POINTS)
+        self.write_raw("/foxglove/body", log_time_ns, _json.encode(_scene(
+            log_time_ns, frame_id, "body", pts, color=(0.1, 0.6, 0.2, 1.0), thickness=0.03)))
+
+    def plan_path(self, log_time_ns: int, points_mm: Any, *, plan_id: str = "plan",
+                  frame_id: str = "world") -> None:
+        """A plan's path as a line strip (N × 2 or N × 3 points in mm, N ≥ 2) on
+        ``/foxglove/plan``; it replaces the previous path of the same ``plan_id``."""
+        pts = _points(points_mm, "plan path", None)
+        self.write_raw("/foxglove/plan", log_time_ns, _json.encode(_scene(
+            log_time_ns, frame_id, plan_id, pts, color=(0.2, 0.4, 0.9, 1.0), thickness=0.01)))
+
+    # -- durability ------------------------------------------------------------------------
+
+    def maybe_flush(self, log_time_ns: int) -> bool:
+        """Flush (and fsync) if ``flush_period_s`` of log time passed since the last flush;
+        the writes call it, a quiet daemon may call it each cycle. Returns whether it did."""
+        t = int(log_time_ns)
+        if self._last_flush_ns is None:
+            self._last_flush_ns = t
+            return False
+        if t - self._last_flush_ns < self._flush_period_ns:
+            return False
+        self.flush()
+        self._last_flush_ns = t
+        return True
+
+    def flush(self) -> None:
+        """Close the chunk in progress, write it and fsync the file.
+
+        Raises:
+            RecorderError: the write failed (disk full, …).
+        """
+        if self._closed:
+            return
+        try:
+            self._writer.flush()
+            if self._fsync:
+                os.fsync(self._file.fileno())
+        except OSError as exc:
+            raise RecorderError(f"cannot write the log {self.path}: {exc.strerror}") from None
+
+    def close(self) -> None:
+        """Write the summary (schemas, channels, statistics, indexes) and close the file.
+        Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()
+            self._file.flush()
+            if self._fsync:
+                os.fsync(self._file.fileno())
+        except OSError as exc:
+            raise RecorderError(f"cannot finish the log {self.path}: {exc.strerror}") from None
+        finally:
+            self._file.close()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _points(points_mm: Any, what: str, n: int | None) -> np.ndarray:
+    try:
+        pts = np.asarray(points_mm, dtype=float)
+    except (TypeError, ValueError):
+        raise RecorderError(f"{what}: points are not numbers") from None
+    if pts.ndim != 2 or pts.shape[1] not in (2, 3) or (n is not None and pts.shape[0] != n) \
+            or pts.shape[0] < 2:
+        want = f"({n}, 2 or 3)" if n is not None else "(N >= 2, 2 or 3)"
+        raise RecorderError(f"{what}: points have shape {pts.shape}, expected {want}")
+    if not np.isfinite(pts).all():
+        raise RecorderError(f"{what}: points are not all finite")
+    if pts.shape[1] == 2:
+        pts = np.column_stack([pts, np.zeros(len(pts))])
+    return pts / 1000.0  # mm → m
+
+
+def _pose_in_frame(log_time_ns: int, pose: m.Pose) -> dict[str, Any]:
+    half = math.radians(pose.theta_deg) / 2.0
+    return {"timestamp": _stamp(log_time_ns), "frame_id": pose.frame,
+            "pose": {"position": {"x": pose.x_mm / 1000.0, "y": pose.y_mm / 1000.0, "z": 0.0},
+                     "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(half),
+                                     "w": math.cos(half)}}}
+
+
+def _scene(log_time_ns: int, frame_id: str, entity_id: str, pts_m: np.ndarray,
+           color: tuple[float, float, float, float], thickness: float) -> dict[str, Any]:
+    identity = {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+    line = {"type": 0, "pose": identity, "thickness": thickness, "scale_invariant": False,
+            "points": [{"x": x, "y": y, "z": z} for x, y, z in pts_m.tolist()],
+            "color": dict(zip("rgba", color, strict=True)), "colors": [], "indices": []}
+    entity = {"timestamp": _stamp(log_time_ns), "frame_id": frame_id, "id": entity_id,
+              "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": False, "metadata": [],
+              "arrows": [], "cubes": [], "spheres": [], "cylinders": [], "lines": [line],
+              "triangles": [], "texts": [], "models": []}
+    return {"deletions": [], "entities": [entity]}
+
+
+# ---------------------------------------------------------------------------------------------
+# reader that tolerates a missing summary
+
+
+@dataclass
+class LogContents:
+    """What :func:`read_log` found: schemas by id, channels by id, messages in file order
+    as (topic, log_time_ns, data), and whether the file was finalised (footer present)."""
+
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    messages: list[tuple[str, int, bytes]] = field(default_factory=list)
+    complete: bool = False
+
+    def counts(self) -> dict[str, int]:
+        """Messages per topic (every channel listed, 0 when empty)."""
+        out = {c.topic: 0 for c in self.channels.values()}
+        for topic, _, _ in self.messages:
+            out[topic] += 1
+        return out
+
+    def decoded(self, topic: str) -> list[Any]:
+        """The JSON messages of ``topic``, decoded to Python objects."""
+        return [json.loads(data) for t, _, data in self.messages if t == topic]
+
+
+def read_log(source: str | os.PathLike[str] | IO[bytes]) -> LogContents:
+    """Read every complete record of an MCAP file, finalised or not (a writer killed hard
+    leaves a file without summary and maybe a torn last record: reading stops there).
+
+    Raises:
+        RecorderError: the file cannot be opened or does not start as an MCAP file.
+    """
+    if isinstance(source, str | os.PathLike):
+        try:
+            with open(source, "rb") as f:
+                return read_log(f)
+        except OSError as exc:
+            raise RecorderError(f"cannot read the log {source}: {exc.strerror}") from None
+    out = LogContents()
+    reader = StreamReader(source, skip_magic=False)
+    records = reader.records
+    while True:
+        try:
+            record = next(records)
+        except StopIteration:
+            break
+        except McapError as exc:
+            if not out.schemas and not out.channels and "magic" in str(exc).lower():
+                raise RecorderError(f"not an MCAP file: {exc}") from None
+            break  # end of a truncated file
+        except Exception:  # a torn record: struct, decompression or decode errors
+            break
+        if isinstance(record, Schema):
+            out.schemas[record.id] = record
+        elif isinstance(record, Channel):
+            out.channels[record.id] = record
+        elif isinstance(record, Message):
+            channel = out.channels.get(record.channel_id)
+            topic = channel.topic if channel is not None else f"#{record.channel_id}"
+            out.messages.append((topic, record.log_time, record.data))
+        elif isinstance(record, Footer):
+            out.complete = True
+    return out
+
