@@ -19,6 +19,9 @@ from gaits.errors import SnakectlError
 #: sub-command name → module under ``snakectl.commands`` that registers it
 COMMANDS: dict[str, str] = {
     "gait": "snakectl.commands.gait",
+    "upload": "snakectl.commands.upload",
+    "cmd": "snakectl.commands.cmd",
+    "status": "snakectl.commands.status",
 }
 
 

@@ -1,0 +1,69 @@
+"""What ``snakectl upload``, ``cmd`` and ``status`` share: the bus options, the robot name,
+a short-lived client session, and the exit codes.
+
+Exit codes: 0 ok, 2 user error (any :class:`~gaits.errors.SnakectlError`, handled by
+:func:`snakectl.cli.main`), 3 a rejected or failed reply, 4 no answer in time (or nobody
+listening at the endpoint).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+#: the daemon's default listen endpoint (drivers.zenoh_bus.DEFAULT_ENDPOINT, repeated here so
+#: that ``--help`` does not import zenoh; a test keeps the two equal)
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+EXIT_OK = 0
+EXIT_REJECTED = 3
+EXIT_TIMEOUT = 4
+
+ROBOT_NAME_HELP = (
+    "name of the robot on the bus: the keys are snake/NAME/... (default: the name in the "
+    "robot description, see the global --robot FILE option, which names a file, not a robot)")
+CONNECT_HELP = "zenoh endpoint of the daemon (or a router) to connect to (default: {default})"
+
+
+def add_bus_options(p: argparse.ArgumentParser, timeout_s: float, json_help: str) -> None:
+    p.add_argument("--robot-name", metavar="NAME", help=ROBOT_NAME_HELP)
+    p.add_argument("--connect", metavar="ENDPOINT", default=DEFAULT_ENDPOINT,
+                   help=CONNECT_HELP.format(default=DEFAULT_ENDPOINT))
+    p.add_argument("--timeout", metavar="S", type=float, default=timeout_s,
+                   help=f"seconds to wait for an answer (default {timeout_s:g}); exit code 4 "
+                   "when none comes")
+    p.add_argument("--json", action="store_true", help=json_help)
+
+
+def robot_name(args: argparse.Namespace) -> str:
+    """``--robot-name``, else the name in the robot description."""
+    from drivers.zenoh_bus import check_robot_name
+
+    if args.robot_name:
+        return check_robot_name(args.robot_name)
+    from snakectl.config import load_robot
+
+    return check_robot_name(load_robot(args.robot).name)
+
+
+def check_timeout(args: argparse.Namespace) -> float:
+    from gaits.errors import check_range
+
+    return check_range("--timeout", args.timeout, 0.01, 3600.0, "s")
+
+
+def open_client(args: argparse.Namespace, name: str):
+    """A client session to ``--connect``, or ``None`` after printing why it cannot connect
+    (the caller exits with :data:`EXIT_TIMEOUT`)."""
+    from drivers.zenoh_bus import BusConfig, BusError, open_session
+
+    cfg = BusConfig.client(name, args.connect)
+    try:
+        return open_session(cfg)
+    except BusError as exc:
+        fail(args, f"{exc} — is the daemon running and listening at {args.connect}?")
+        return None
+
+
+def fail(args: argparse.Namespace, text: str) -> None:
+    print(f"snakectl {args.command}: {text}", file=sys.stderr)

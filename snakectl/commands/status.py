@@ -1,0 +1,89 @@
+"""``snakectl status [--follow]``: print the daemon's status messages.
+
+Without ``--follow``: the next status message, then exit. With it: every message as it
+comes, until ``--count`` messages, Ctrl-C, or ``--timeout`` seconds without one (exit code
+4 — the daemon stopped publishing or is not there). ``--json`` prints one JSON object per
+line, as published.
+
+Exit codes: 0 ok, 2 user error, 4 no status within ``--timeout`` (or nothing listening at
+``--connect``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import queue
+import sys
+
+from snakectl.commands import _bus
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "status", help="print the daemon's status (once, or --follow)",
+        description="Subscribe to snake/NAME/status and print the daemon's status messages. "
+        "Exit codes: 0 ok, 2 user error, 4 no status within --timeout.")
+    p.add_argument("--follow", action="store_true",
+                   help="keep printing messages as they come (Ctrl-C to stop)")
+    p.add_argument("--count", type=int, metavar="N",
+                   help="with --follow: stop after N messages")
+    _bus.add_bus_options(p, 5.0, "print each message as one JSON object per line")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import msgspec
+
+    from drivers.messages import Status
+    from drivers.zenoh_bus import keys, subscribe
+    from gaits.errors import check_range
+
+    name = _bus.robot_name(args)
+    timeout_s = _bus.check_timeout(args)
+    count = 1 if not args.follow else args.count
+    if count is not None:
+        count = int(check_range("--count", count, 1, 1e12, "messages"))
+    session = _bus.open_client(args, name)
+    if session is None:
+        return _bus.EXIT_TIMEOUT
+    key = keys(name).status
+    inbox: queue.Queue[Status] = queue.Queue()
+    sub = subscribe(session, key, Status, inbox.put)
+    shown = 0
+    try:
+        while count is None or shown < count:
+            try:
+                msg = inbox.get(timeout=timeout_s)
+            except queue.Empty:
+                what = "no status" if shown == 0 else "no further status"
+                _bus.fail(args, f"{what} on {key} within {timeout_s:g} s (from {args.connect}"
+                          + (f"; {sub.malformed} malformed message(s) ignored"
+                             if sub.malformed else "") + ")")
+                return _bus.EXIT_TIMEOUT
+            if args.json:
+                sys.stdout.write(msgspec.json.encode(msg).decode() + "\n")
+            else:
+                print(format_status(msg))
+            sys.stdout.flush()
+            shown += 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sub.close()
+        session.close()
+        if sub.malformed:
+            _bus.fail(args, f"{sub.malformed} malformed status message(s) ignored; last: "
+                      f"{sub.last_error}")
+    return _bus.EXIT_OK
+
+
+def format_status(s) -> str:
+    """One line: time, state, gait, plan progress, loop statistics, faults."""
+    gait = f"{s.gait} {s.param:g}" if s.gait is not None and s.param is not None else "-"
+    plan = (f"{s.plan_id} wp {s.waypoint if s.waypoint is not None else '-'}"
+            if s.plan_id else "-")
+    lp = s.loop
+    faults = "; ".join(s.faults) if s.faults else "none"
+    return (f"t {s.t_s:10.3f} s  {s.state:<10}  gait {gait:<16}  plan {plan:<14}  "
+            f"loop {lp.period_ms_mean:.2f}/{lp.period_ms_max:.2f} ms, compute p99 "
+            f"{lp.compute_ms_p99:.3f} ms, overruns {lp.overruns}/{lp.cycles}  faults: {faults}")
