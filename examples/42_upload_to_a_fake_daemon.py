@@ -1,0 +1,45 @@
+"""Example 42 — `snakectl upload` and `snakectl cmd` against a stand-in daemon.
+
+A queryable in this process answers plans (accepted when they have waypoints, else rejected
+with the reason) and commands; the command line talks to it over loopback as it would to
+the real daemon. Exit codes: 0 ok, 3 rejected, 4 no answer.
+"""
+
+import json
+import socket
+import tempfile
+from pathlib import Path
+
+from drivers.messages import CommandReply, PlanReply, Problem, encode
+from drivers.zenoh_bus import BusConfig, keys, open_session, serve
+from snakectl.cli import main
+
+with socket.socket() as s:
+    s.bind(("127.0.0.1", 0))
+    endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def on_plan(payload: bytes) -> bytes:
+    plan = json.loads(payload)
+    if len(plan.get("waypoints", [])) < 2:
+        return encode(PlanReply(accepted=False, reasons=(Problem(
+            field="waypoints", value=plan.get("waypoints"), problem="needs 2 or more"),)))
+    return encode(PlanReply(accepted=True, plan_id=plan["id"],
+                            waypoints=len(plan["waypoints"])))
+
+
+daemon = open_session(BusConfig(robot="demo", listen=(endpoint,)))
+serve(daemon, keys("demo").plan, on_plan)
+serve(daemon, keys("demo").cmd, lambda payload: encode(CommandReply(ok=True, state="active")))
+
+tmp = tempfile.TemporaryDirectory()
+folder = Path(tmp.name)
+good, bad = folder / "good.json", folder / "bad.json"
+good.write_text(json.dumps({"id": "p1", "waypoints": [[0, 0, 0], [5, 100, 0]]}))
+bad.write_text(json.dumps({"id": "p2", "waypoints": [[0, 0, 0]]}))
+opts = ["--robot-name", "demo", "--connect", endpoint]
+for argv in (["upload", str(good)], ["upload", str(bad)], ["cmd", "start"]):
+    print("$ snakectl", " ".join(argv), " ".join(opts))
+    print(f"  exit code {main([*argv, *opts])}")
+daemon.close()
+tmp.cleanup()
