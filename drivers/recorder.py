@@ -18,6 +18,10 @@ loses at most that much (default 0.5 s). :meth:`Recorder.close` (call it from th
 SIGTERM path) writes the summary and index. A file without them (a killed writer) still
 reads with :func:`read_log`, up to its last flushed chunk.
 
+Threads: :class:`Recorder` is a plain object written from one thread; :class:`RecorderThread`
+runs it on a thread of its own, so that the control loop hands a message over in
+microseconds and never waits for an fsync (it drops, and counts, rather than block).
+
 Errors: :class:`RecorderError` (a :class:`~gaits.errors.SnakectlError`) for a file that
 cannot be opened or written, a write after close, or points that are not finite.
 """
@@ -25,8 +29,12 @@ cannot be opened or written, a write after close, or points that are not finite.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
+import queue
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -47,12 +55,14 @@ __all__ = [
     "LogContents",
     "Recorder",
     "RecorderError",
+    "RecorderThread",
     "read_log",
 ]
 
 #: points of the body line strip: tail end, 12 joints, head end
 BODY_POINTS = 14
 _NS = 1_000_000_000
+log = logging.getLogger(__name__)
 
 
 class RecorderError(SnakectlError):
@@ -285,7 +295,7 @@ class Recorder:
         """Flush (and fsync) if ``flush_period_s`` of log time passed since the last flush;
         the writes call it, a quiet daemon may call it each cycle. Returns whether it did."""
         t = int(log_time_ns)
-        if self._last_flush_ns is None:
+        if self._last_flush_ns is None or t < self._last_flush_ns:  # first, or time went back
             self._last_flush_ns = t
             return False
         if t - self._last_flush_ns < self._flush_period_ns:
@@ -368,6 +378,101 @@ def _scene(log_time_ns: int, frame_id: str, entity_id: str, pts_m: np.ndarray,
               "arrows": [], "cubes": [], "spheres": [], "cylinders": [], "lines": [line],
               "triangles": [], "texts": [], "models": []}
     return {"deletions": [], "entities": [entity]}
+
+
+# ---------------------------------------------------------------------------------------------
+# the recorder on a thread of its own
+
+
+class RecorderThread:
+    """A :class:`Recorder` driven from a thread of its own, so that the control loop never
+    waits for the disk (an fsync can take tens of ms on an SD card).
+
+    The methods mirror :class:`Recorder`'s and return at once: each queues its call. When
+    ``max_pending`` calls wait already the new one is dropped and counted in
+    :attr:`dropped` — the loop is never blocked. A call that fails on the thread (a bad
+    message, a full disk) is counted in :attr:`errors`, logged and kept in
+    :attr:`last_error`; the thread goes on. :meth:`close` writes what is queued, then closes
+    the recorder (the summary). Call the methods from one thread (the control loop).
+    """
+
+    def __init__(self, recorder: Recorder, *, max_pending: int = 10_000) -> None:
+        self.recorder = recorder
+        self.dropped = 0
+        self.errors = 0
+        self.last_error: Exception | None = None
+        self._queue: queue.Queue[Callable[[], object] | None] = queue.Queue(max_pending)
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="mcap-recorder", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            call = self._queue.get()
+            if call is None:
+                return
+            try:
+                call()
+            except Exception as exc:
+                self.errors += 1
+                self.last_error = exc
+                log.warning("recorder %s: %s", self.recorder.path, exc)
+
+    def _submit(self, call: Callable[[], object]) -> None:
+        if self._closed:
+            raise RecorderError(f"{self.recorder.path}: write after close")
+        try:
+            self._queue.put_nowait(call)
+        except queue.Full:
+            self.dropped += 1
+
+    def write(self, log_time_ns: int, msg: m.Message) -> None:
+        """Queue :meth:`Recorder.write` (messages are frozen: no copy needed)."""
+        self._submit(lambda: self.recorder.write(log_time_ns, msg))
+
+    def write_raw(self, topic: str, log_time_ns: int, data: bytes) -> None:
+        data = bytes(data)
+        self._submit(lambda: self.recorder.write_raw(topic, log_time_ns, data))
+
+    def plan(self, log_time_ns: int, payload: bytes) -> None:
+        payload = bytes(payload)
+        self._submit(lambda: self.recorder.plan(log_time_ns, payload))
+
+    def body(self, log_time_ns: int, points_mm: Any, *, frame_id: str = "world") -> None:
+        pts = np.array(points_mm, dtype=float)  # a copy: the caller may reuse its array
+        self._submit(lambda: self.recorder.body(log_time_ns, pts, frame_id=frame_id))
+
+    def plan_path(self, log_time_ns: int, points_mm: Any, *, plan_id: str = "plan",
+                  frame_id: str = "world") -> None:
+        pts = np.array(points_mm, dtype=float)
+        self._submit(lambda: self.recorder.plan_path(log_time_ns, pts, plan_id=plan_id,
+                                                     frame_id=frame_id))
+
+    def maybe_flush(self, log_time_ns: int) -> None:
+        self._submit(lambda: self.recorder.maybe_flush(log_time_ns))
+
+    @property
+    def pending(self) -> int:
+        """Calls queued and not yet done."""
+        return self._queue.qsize()
+
+    def close(self, timeout_s: float = 30.0) -> None:
+        """Write what is queued, close the recorder, stop the thread. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._queue.put(None)  # may wait for room: every queued call is written first
+        self._thread.join(timeout_s)
+        if self._thread.is_alive():  # never close the file under a writing thread
+            raise RecorderError(f"{self.recorder.path}: the recorder thread did not finish "
+                                f"within {timeout_s:g} s ({self.pending} call(s) pending)")
+        self.recorder.close()
+
+    def __enter__(self) -> RecorderThread:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 # ---------------------------------------------------------------------------------------------

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 
 import jsonschema
 import numpy as np
@@ -17,7 +18,14 @@ import pytest
 from mcap.reader import make_reader
 
 from drivers import messages as m
-from drivers.recorder import BODY_POINTS, TOPICS, Recorder, RecorderError, read_log
+from drivers.recorder import (
+    BODY_POINTS,
+    TOPICS,
+    Recorder,
+    RecorderError,
+    RecorderThread,
+    read_log,
+)
 
 MS = 1_000_000  # ns
 LOOP = m.LoopStats(period_ms_mean=10.0, period_ms_max=11.0, compute_ms_p99=0.5, overruns=0,
@@ -159,6 +167,8 @@ def test_flush_follows_log_time_not_message_count(tmp_path):
     rec = Recorder(tmp_path / "x.mcap", fsync=False, flush_period_s=1.0)
     flushes = [rec.maybe_flush(t * 100 * MS) for t in range(31)]  # 0 .. 3 s in 0.1 s steps
     assert sum(flushes) == 3  # at 1, 2 and 3 s
+    # log time that goes back (a restarted clock) does not stop the flushing
+    assert not rec.maybe_flush(0) and not rec.maybe_flush(500 * MS) and rec.maybe_flush(10**9)
     rec.close()
 
 
@@ -234,3 +244,46 @@ def test_not_an_mcap_file(tmp_path):
     path.write_bytes(b"hello world, not mcap")
     with pytest.raises(RecorderError, match="not an MCAP"):
         read_log(path)
+
+
+def test_recorder_thread_writes_everything_queued(tmp_path):
+    path = tmp_path / "thread.mcap"
+    with RecorderThread(Recorder(path, fsync=False)) as rt:
+        body = straight_body()
+        for i in range(200):
+            t = i * 10 * MS
+            rt.write(t, m.Pose(t_s=i * 0.01, x_mm=float(i), y_mm=0.0, theta_deg=0.0, seq=i))
+            body[:, 0] += 1.0  # the caller reuses its array: the queued copy is unaffected
+            rt.body(t, body)
+        rt.plan(0, b'{"id": "p"}')
+        rt.plan_path(0, [[0, 0], [1, 1]])
+        rt.write(0, m.Command(cmd="stop", param=1.0))  # invalid: counted, thread goes on
+    assert rt.dropped == 0 and rt.errors == 1 and isinstance(rt.last_error, m.MessageError)
+    log = read_log(path)
+    assert log.complete
+    counts = log.counts()
+    assert counts["/pose"] == counts["/foxglove/pose"] == counts["/foxglove/body"] == 200
+    assert counts["/plan"] == counts["/foxglove/plan"] == 1 and counts["/cmd"] == 0
+    xs = [s["entities"][0]["lines"][0]["points"][0]["x"] for s in log.decoded("/foxglove/body")]
+    assert xs == pytest.approx([(-400.0 + i + 1) / 1000.0 for i in range(200)])
+    with pytest.raises(RecorderError):
+        rt.write(0, m.Command(cmd="start"))
+
+
+def test_recorder_thread_drops_instead_of_blocking(tmp_path):
+    rec = Recorder(tmp_path / "slow.mcap", fsync=False)
+    release = threading.Event()
+    real = rec.write_raw
+
+    def slow_write_raw(*args):
+        release.wait(10.0)  # the disk is stuck
+        real(*args)
+
+    rec.write_raw = slow_write_raw  # type: ignore[method-assign]
+    rt = RecorderThread(rec, max_pending=5)
+    for i in range(50):  # returns at once although nothing gets written
+        rt.write_raw("/plan", i, b"{}")
+    assert rt.dropped >= 50 - 5 - 1  # 5 queued, maybe 1 taken by the thread
+    release.set()
+    rt.close()
+    assert read_log(tmp_path / "slow.mcap").counts()["/plan"] == 50 - rt.dropped
