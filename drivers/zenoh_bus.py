@@ -11,6 +11,11 @@ subscriber or queryable (zenoh's ``indirect`` callbacks), so the callbacks of on
 never overlap each other but do run beside the caller's threads. Keep them short (hand the
 message to the control loop, e.g. through a lock-protected slot or a queue).
 
+Shutdown: ``close()`` of a subscriber or service, and ``session.close()``, return at once;
+a callback already running finishes on its thread, samples and queries still queued are
+dropped. Close the subscribers and services first, then the session; a publisher or
+:func:`request` used after that raises :class:`BusError`.
+
 Errors (all :class:`~gaits.errors.SnakectlError`): :class:`BusError` for a session that
 cannot open, :class:`BusTimeoutError` when no reply came in time, :class:`RemoteError` when
 the remote handler failed; a bad :class:`BusConfig` raises :class:`~gaits.errors.ConfigError`.
@@ -234,11 +239,16 @@ class MessagePublisher(Generic[M]):
         Raises:
             MessageError: ``msg`` breaks a rule of its type (nothing is sent).
             TypeError: ``msg`` is not of this publisher's type.
+            BusError: the session is closed.
         """
         if not isinstance(msg, self.type):
             raise TypeError(f"{self.key} carries {self.type.__name__}, "
                             f"not {type(msg).__name__}")
-        self._pub.put(encode(msg))
+        data = encode(msg)
+        try:
+            self._pub.put(data)
+        except zenoh.ZError as exc:
+            raise BusError(f"put on {self.key} failed: {_short(str(exc))}") from None
         self.sent += 1
 
     @property
@@ -271,8 +281,13 @@ def publish(session: zenoh.Session, key: str, msg: Message) -> None:
 
     Raises:
         MessageError: ``msg`` breaks a rule of its type (nothing is sent).
+        BusError: the session is closed.
     """
-    session.put(key, encode(msg), encoding=JSON)
+    data = encode(msg)
+    try:
+        session.put(key, data, encoding=JSON)
+    except zenoh.ZError as exc:
+        raise BusError(f"put on {key} failed: {_short(str(exc))}") from None
 
 
 class MessageSubscriber(Generic[M]):
@@ -292,9 +307,12 @@ class MessageSubscriber(Generic[M]):
         self.callback_errors = 0
         self.last_error: MessageError | None = None
         self._callback = callback
+        self._closed = False
         self._sub = session.declare_subscriber(key, self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
+        if self._closed:  # zenoh still hands over samples queued before the undeclare
+            return
         try:
             msg = decode(sample.payload.to_bytes(), self.type)
         except MessageError as exc:
@@ -309,7 +327,9 @@ class MessageSubscriber(Generic[M]):
             log.exception("callback of the subscriber on %s failed", self.key)
 
     def close(self) -> None:
-        """Undeclare: no callback starts after this returns."""
+        """Undeclare. Returns at once: a callback already running finishes on its thread,
+        samples still queued for it are dropped, none starts afterwards."""
+        self._closed = True
         self._sub.undeclare()
 
 
@@ -340,10 +360,14 @@ class Service:
         self.failed = 0
         self._handler = handler
         self._key_expr = zenoh.KeyExpr(key)
+        self._closed = False
         self._queryable = session.declare_queryable(key, self._on_query)
 
     def _on_query(self, query: zenoh.Query) -> None:
         with query:  # drops the query on exit, which tells the requester we are done
+            # queued before the undeclare: no answer (the requester retries or times out)
+            if self._closed:
+                return
             payload = query.payload
             data = payload.to_bytes() if payload is not None else b""
             try:
@@ -362,7 +386,9 @@ class Service:
             query.reply(self._key_expr, bytes(reply), encoding=JSON)
 
     def close(self) -> None:
-        """Undeclare: queries arriving after this get no answer from this service."""
+        """Undeclare. Returns at once: a handler already running finishes and answers;
+        queries still queued get no answer from this service."""
+        self._closed = True
         self._queryable.undeclare()
 
 

@@ -252,3 +252,65 @@ def test_liveliness_token_comes_and_goes(daemon, peer):
     assert wait_for(lambda: is_alive(peer, ROBOT, 0.5))
     token.undeclare()
     assert wait_for(lambda: not is_alive(peer, ROBOT, 0.5))
+
+
+def test_a_thousand_malformed_requests_leave_the_service_answering(daemon, peer):
+    from drivers.messages import MessageError
+
+    def strict(payload: bytes) -> bytes:
+        decode(payload, Command)  # raises MessageError on garbage
+        return b'{"ok": true}'
+
+    service = serve(daemon, K.cmd, strict)
+    failures = 0
+    for i in range(1000):
+        try:
+            request(peer, K.cmd, b"garbage %d" % i, 5.0)
+        except RemoteError as exc:
+            failures += 1
+            assert "MessageError" in exc.text
+    assert failures == 1000 and service.failed == 1000
+    assert request(peer, K.cmd, encode(Command(cmd="stop")), 5.0) == b'{"ok": true}'
+    assert issubclass(MessageError, ValueError)
+
+
+def test_a_megabyte_plan_goes_through(daemon, peer):
+    plan = json.dumps({"waypoints": [[0.1 * i, float(i), 0.0, 0.0] for i in range(40_000)]})
+    payload = plan.encode()
+    assert len(payload) > 1_000_000
+    serve(daemon, K.plan, lambda p: b'{"bytes": %d}' % len(p))
+    assert json.loads(request(peer, K.plan, payload, 10.0)) == {"bytes": len(payload)}
+
+
+def test_close_drops_queued_samples_and_returns_at_once(daemon, peer):
+    started = threading.Event()
+    release = threading.Event()
+    seen: list[int] = []
+
+    def slow(msg: Pose) -> None:
+        seen.append(msg.seq)
+        started.set()
+        release.wait(5.0)
+
+    sub = subscribe(daemon, K.pose, Pose, slow)
+    pub = declare_publisher(peer, K.pose, Pose)
+    assert pub.wait_matched(5.0)
+    for i in range(5):
+        pub.put(pose(i))
+    assert started.wait(5.0)
+    sub.close()  # while the first callback still runs
+    release.set()
+    time.sleep(0.1)
+    assert seen == [0] and sub.received == 1
+
+
+def test_use_after_close_is_a_bus_error(endpoint):
+    session = open_session(BusConfig(robot=ROBOT, listen=(endpoint,)))
+    pub = declare_publisher(session, K.pose, Pose)
+    session.close()
+    with pytest.raises(BusError, match="closed"):
+        pub.put(pose(0))
+    with pytest.raises(BusError, match="closed"):
+        publish(session, K.pose, pose(0))
+    with pytest.raises(BusError, match="closed"):
+        request(session, K.cmd, b"", 0.2)
