@@ -27,9 +27,9 @@ import json
 import logging
 import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Generic, Literal, TypeVar
+from typing import Any, Generic, Literal, TypeVar
 
 import zenoh
 
@@ -133,6 +133,32 @@ class BusConfig:
         if self.mode == "client" and not self.connect:
             raise ConfigError("bus.connect", list(self.connect),
                               "a client needs at least one endpoint to connect to")
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], *, robot: str,
+                   source: str | None = None) -> BusConfig:
+        """From a configuration table such as the ``[bus]`` table of a TOML file (already
+        read by the configuration edge): keys ``mode``, ``connect``, ``listen``,
+        ``scouting_multicast``; missing keys take the defaults.
+
+        Raises:
+            ConfigError: an unknown key, a value of the wrong type, or a rule of the class.
+        """
+        known = {"mode": str, "connect": list, "listen": list, "scouting_multicast": bool}
+        for key, value in table.items():
+            if key not in known:
+                raise ConfigError(f"bus.{key}", value, "unknown key (known: "
+                                  + ", ".join(known) + ")", source)
+            if not isinstance(value, known[key]):
+                raise ConfigError(f"bus.{key}", value, f"must be a {known[key].__name__}",
+                                  source)
+        try:
+            return cls(robot=robot, **{k: (tuple(v) if isinstance(v, list) else v)
+                                       for k, v in table.items()})
+        except ConfigError as exc:
+            if source is None:
+                raise
+            raise ConfigError(exc.key, exc.value, exc.rule, source) from None
 
     @classmethod
     def client(cls, robot: str, connect: str = DEFAULT_ENDPOINT) -> BusConfig:

@@ -314,3 +314,23 @@ def test_use_after_close_is_a_bus_error(endpoint):
         publish(session, K.pose, pose(0))
     with pytest.raises(BusError, match="closed"):
         request(session, K.cmd, b"", 0.2)
+
+
+def test_config_from_a_table():
+    cfg = BusConfig.from_table({"mode": "router", "listen": ["tcp/0.0.0.0:7447"],
+                                "connect": [], "scouting_multicast": True}, robot="rex")
+    assert cfg == BusConfig(robot="rex", mode="router", listen=("tcp/0.0.0.0:7447",),
+                            scouting_multicast=True)
+    assert BusConfig.from_table({}, robot="rex") == BusConfig(robot="rex")
+
+
+@pytest.mark.parametrize("table, key", [
+    ({"listen_endpoints": []}, "bus.listen_endpoints"),
+    ({"listen": "tcp/127.0.0.1:7447"}, "bus.listen"),
+    ({"scouting_multicast": "no"}, "bus.scouting_multicast"),
+    ({"connect": ["127.0.0.1"]}, "bus.connect"),
+])
+def test_config_table_errors_name_key_and_file(table, key):
+    with pytest.raises(ConfigError) as info:
+        BusConfig.from_table(table, robot="rex", source="daemon.toml")
+    assert info.value.key == key and str(info.value).startswith("daemon.toml: ")
