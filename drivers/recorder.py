@@ -2,7 +2,8 @@
 
 :class:`Recorder` writes one MCAP file at a path the caller chooses. Every channel has a
 schema: a JSON Schema of the wire type (:mod:`drivers.messages`) for the raw messages, and
-Foxglove's ``foxglove.PoseInFrame`` and ``foxglove.SceneUpdate`` (JSON encoding) for a
+Foxglove's ``foxglove.PoseInFrame`` and ``foxglove.SceneUpdate`` (JSON encoding, built in
+:mod:`drivers.foxglove`) for a
 picture of the robot: the pose, the body as a line strip through its 14 chain points and the
 plan path as a line strip. Foxglove positions are in metres (the wire types stay in mm).
 
@@ -30,7 +31,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import queue
 import threading
@@ -46,6 +46,7 @@ from mcap.records import Channel, Footer, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from drivers import foxglove as fox
 from drivers import messages as m
 from gaits.errors import SnakectlError
 
@@ -61,71 +62,12 @@ __all__ = [
 
 #: points of the body line strip: tail end, 12 joints, head end
 BODY_POINTS = 14
-_NS = 1_000_000_000
 log = logging.getLogger(__name__)
 
 
 class RecorderError(SnakectlError):
     """The log cannot be written (or read): the message says which file and why."""
 
-
-# ---------------------------------------------------------------------------------------------
-# Foxglove schemas (JSON Schema of the foxglove.* types used here, JSON encoding)
-
-
-def _obj(title: str, props: dict[str, Any], description: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {"title": title, "type": "object", "properties": props}
-    if description:
-        out["description"] = description
-    return out
-
-
-def _numbers(title: str, names: str) -> dict[str, Any]:
-    return _obj(title, {n: {"type": "number"} for n in names})
-
-
-_TIME = {"type": "object", "title": "time", "properties": {
-    "sec": {"type": "integer", "minimum": 0},
-    "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}}
-_DURATION = {"type": "object", "title": "duration", "properties": {
-    "sec": {"type": "integer"}, "nsec": {"type": "integer", "minimum": 0,
-                                         "maximum": 999_999_999}}}
-_POSE = _obj("foxglove.Pose", {"position": _numbers("foxglove.Vector3", "xyz"),
-                               "orientation": _numbers("foxglove.Quaternion", "xyzw")})
-_COLOR = _numbers("foxglove.Color", "rgba")
-_LINE = _obj("foxglove.LinePrimitive", {
-    "type": {"title": "foxglove.LineType",
-             "oneOf": [{"title": "LINE_STRIP", "const": 0}, {"title": "LINE_LOOP", "const": 1},
-                       {"title": "LINE_LIST", "const": 2}]},
-    "pose": _POSE,
-    "thickness": {"type": "number"},
-    "scale_invariant": {"type": "boolean"},
-    "points": {"type": "array", "items": _numbers("foxglove.Point3", "xyz")},
-    "color": _COLOR,
-    "colors": {"type": "array", "items": _COLOR},
-    "indices": {"type": "array", "items": {"type": "integer", "minimum": 0}},
-})
-_ENTITY = _obj("foxglove.SceneEntity", {
-    "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
-    "lifetime": _DURATION, "frame_locked": {"type": "boolean"},
-    "metadata": {"type": "array", "items": _obj("foxglove.KeyValuePair", {
-        "key": {"type": "string"}, "value": {"type": "string"}})},
-    "lines": {"type": "array", "items": _LINE},
-    # primitives this log does not use: always empty arrays here
-    **{k: {"type": "array"} for k in ("arrows", "cubes", "spheres", "cylinders", "triangles",
-                                      "texts", "models")},
-})
-FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
-    "foxglove.PoseInFrame": _obj("foxglove.PoseInFrame", {
-        "timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE},
-        "A timestamped pose for an object or reference frame in 3D space"),
-    "foxglove.SceneUpdate": _obj("foxglove.SceneUpdate", {
-        "deletions": {"type": "array", "items": _obj("foxglove.SceneEntityDeletion", {
-            "timestamp": _TIME, "type": {"type": "integer", "enum": [0, 1]},
-            "id": {"type": "string"}})},
-        "entities": {"type": "array", "items": _ENTITY}},
-        "An update to the entities displayed in a 3D scene"),
-}
 
 _PLAN_SCHEMA = {"title": "snakectl.Plan", "type": "object",
                 "description": "A plan as uploaded on snake/<robot>/plan (the planner's JSON; "
@@ -140,16 +82,12 @@ TOPICS: dict[str, tuple[str, dict[str, Any], type[m.Message] | None]] = {
     "/cmd/reply": ("snakectl.CommandReply", m.json_schema(m.CommandReply), m.CommandReply),
     "/plan": ("snakectl.Plan", _PLAN_SCHEMA, None),
     "/plan/reply": ("snakectl.PlanReply", m.json_schema(m.PlanReply), m.PlanReply),
-    "/foxglove/pose": ("foxglove.PoseInFrame", FOXGLOVE_SCHEMAS["foxglove.PoseInFrame"], None),
-    "/foxglove/body": ("foxglove.SceneUpdate", FOXGLOVE_SCHEMAS["foxglove.SceneUpdate"], None),
-    "/foxglove/plan": ("foxglove.SceneUpdate", FOXGLOVE_SCHEMAS["foxglove.SceneUpdate"], None),
+    "/foxglove/pose": ("foxglove.PoseInFrame", fox.SCHEMAS["foxglove.PoseInFrame"], None),
+    "/foxglove/body": ("foxglove.SceneUpdate", fox.SCHEMAS["foxglove.SceneUpdate"], None),
+    "/foxglove/plan": ("foxglove.SceneUpdate", fox.SCHEMAS["foxglove.SceneUpdate"], None),
 }
 _TOPIC_OF_TYPE = {t: topic for topic, (_, _, t) in TOPICS.items() if t is not None}
 _json = msgspec.json.Encoder()
-
-
-def _stamp(log_time_ns: int) -> dict[str, int]:
-    return {"sec": log_time_ns // _NS, "nsec": log_time_ns % _NS}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -190,7 +128,7 @@ class Recorder:
         except OSError as exc:
             raise RecorderError(f"cannot create the log {self.path}: {exc.strerror}") from None
         self._fsync = fsync
-        self._flush_period_ns = int(flush_period_s * _NS)
+        self._flush_period_ns = int(flush_period_s * 1e9)
         self._last_flush_ns: int | None = None
         self._writer = Writer(self._file, chunk_size=chunk_size,
                               compression=kinds[compression])
@@ -255,7 +193,7 @@ class Recorder:
             raise RecorderError(f"no topic for {type(msg).__name__}")
         self.write_raw(topic, log_time_ns, m.encode(msg))
         if isinstance(msg, m.Pose):
-            self.write_raw("/foxglove/pose", log_time_ns, _json.encode(_pose_in_frame(
+            self.write_raw("/foxglove/pose", log_time_ns, _json.encode(fox.pose_in_frame(
                 log_time_ns, msg)))
 
     def plan(self, log_time_ns: int, payload: bytes) -> None:
@@ -278,7 +216,7 @@ class Recorder:
             RecorderError: wrong shape or not finite.
         """
         pts = _points(points_mm, "body", BODY_POINTS)
-        self.write_raw("/foxglove/body", log_time_ns, _json.encode(_scene(
+        self.write_raw("/foxglove/body", log_time_ns, _json.encode(fox.scene_update(
             log_time_ns, frame_id, "body", pts, color=(0.1, 0.6, 0.2, 1.0), thickness=0.03)))
 
     def plan_path(self, log_time_ns: int, points_mm: Any, *, plan_id: str = "plan",
@@ -286,7 +224,7 @@ class Recorder:
         """A plan's path as a line strip (N × 2 or N × 3 points in mm, N ≥ 2) on
         ``/foxglove/plan``; it replaces the previous path of the same ``plan_id``."""
         pts = _points(points_mm, "plan path", None)
-        self.write_raw("/foxglove/plan", log_time_ns, _json.encode(_scene(
+        self.write_raw("/foxglove/plan", log_time_ns, _json.encode(fox.scene_update(
             log_time_ns, frame_id, plan_id, pts, color=(0.2, 0.4, 0.9, 1.0), thickness=0.01)))
 
     # -- durability ------------------------------------------------------------------------
@@ -356,28 +294,6 @@ def _points(points_mm: Any, what: str, n: int | None) -> np.ndarray:
     if pts.shape[1] == 2:
         pts = np.column_stack([pts, np.zeros(len(pts))])
     return pts / 1000.0  # mm → m
-
-
-def _pose_in_frame(log_time_ns: int, pose: m.Pose) -> dict[str, Any]:
-    half = math.radians(pose.theta_deg) / 2.0
-    return {"timestamp": _stamp(log_time_ns), "frame_id": pose.frame,
-            "pose": {"position": {"x": pose.x_mm / 1000.0, "y": pose.y_mm / 1000.0, "z": 0.0},
-                     "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(half),
-                                     "w": math.cos(half)}}}
-
-
-def _scene(log_time_ns: int, frame_id: str, entity_id: str, pts_m: np.ndarray,
-           color: tuple[float, float, float, float], thickness: float) -> dict[str, Any]:
-    identity = {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
-                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
-    line = {"type": 0, "pose": identity, "thickness": thickness, "scale_invariant": False,
-            "points": [{"x": x, "y": y, "z": z} for x, y, z in pts_m.tolist()],
-            "color": dict(zip("rgba", color, strict=True)), "colors": [], "indices": []}
-    entity = {"timestamp": _stamp(log_time_ns), "frame_id": frame_id, "id": entity_id,
-              "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": False, "metadata": [],
-              "arrows": [], "cubes": [], "spheres": [], "cylinders": [], "lines": [line],
-              "triangles": [], "texts": [], "models": []}
-    return {"deletions": [], "entities": [entity]}
 
 
 # ---------------------------------------------------------------------------------------------
