@@ -3,9 +3,8 @@
 :class:`Recorder` writes one MCAP file at a path the caller chooses. Every channel has a
 schema: a JSON Schema of the wire type (:mod:`drivers.messages`) for the raw messages, and
 Foxglove's ``foxglove.PoseInFrame`` and ``foxglove.SceneUpdate`` (JSON encoding, built in
-:mod:`drivers.foxglove`) for a
-picture of the robot: the pose, the body as a line strip through its 14 chain points and the
-plan path as a line strip. Foxglove positions are in metres (the wire types stay in mm).
+:mod:`drivers.foxglove`) for a picture of the robot: the pose, the body as a line strip
+through its 14 chain points and the plan path as a line strip. Foxglove positions are in metres (the wire types stay in mm).
 
 Topics (:data:`TOPICS`): ``/pose``, ``/joints``, ``/status``, ``/cmd``, ``/cmd/reply``,
 ``/plan`` (the uploaded plan JSON as received), ``/plan/reply``, ``/foxglove/pose``,
