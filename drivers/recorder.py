@@ -4,7 +4,8 @@
 schema: a JSON Schema of the wire type (:mod:`drivers.messages`) for the raw messages, and
 Foxglove's ``foxglove.PoseInFrame`` and ``foxglove.SceneUpdate`` (JSON encoding, built in
 :mod:`drivers.foxglove`) for a picture of the robot: the pose, the body as a line strip
-through its 14 chain points and the plan path as a line strip. Foxglove positions are in metres (the wire types stay in mm).
+through its 14 chain points and the plan path as a line strip. Foxglove positions are in
+metres (the wire types stay in mm).
 
 Topics (:data:`TOPICS`): ``/pose``, ``/joints``, ``/status``, ``/cmd``, ``/cmd/reply``,
 ``/plan`` (the uploaded plan JSON as received), ``/plan/reply``, ``/foxglove/pose``,
@@ -47,7 +48,7 @@ from mcap.writer import CompressionType, Writer
 
 from drivers import foxglove as fox
 from drivers import messages as m
-from gaits.errors import SnakectlError
+from gaits.errors import ConfigError, SnakectlError
 
 __all__ = [
     "BODY_POINTS",
@@ -110,17 +111,18 @@ class Recorder:
 
     Raises:
         RecorderError: the file cannot be created.
+        ConfigError: ``flush_period_s`` not > 0, or an unknown compression.
     """
 
     def __init__(self, path: str | os.PathLike[str], *, flush_period_s: float = 0.5,
                  chunk_size: int = 64 * 1024, compression: str = "zstd", fsync: bool = True,
                  metadata: dict[str, str] | None = None) -> None:
         if not flush_period_s > 0:
-            raise ValueError(f"flush_period_s = {flush_period_s!r}: must be > 0")
+            raise ConfigError("flush_period_s", flush_period_s, "must be > 0")
         kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                  "none": CompressionType.NONE}
         if compression not in kinds:
-            raise ValueError(f"compression = {compression!r}: must be one of {sorted(kinds)}")
+            raise ConfigError("compression", compression, f"must be one of {sorted(kinds)}")
         self.path = Path(path)
         try:
             self._file: IO[bytes] = open(self.path, "wb")  # closed in close()

@@ -405,11 +405,17 @@ class Service:
                 if not isinstance(exc, SnakectlError):
                     log.exception("handler of the queryable on %s failed", self.key)
                 text = f"{type(exc).__name__}: {exc}"
-                query.reply_err(text.encode("utf-8", "replace"),
-                                encoding=zenoh.Encoding.TEXT_PLAIN)
+                self._send(lambda: query.reply_err(text.encode("utf-8", "replace"),
+                                                   encoding=zenoh.Encoding.TEXT_PLAIN))
                 return
             self.handled += 1
-            query.reply(self._key_expr, bytes(reply), encoding=JSON)
+            self._send(lambda: query.reply(self._key_expr, bytes(reply), encoding=JSON))
+
+    def _send(self, reply: Callable[[], None]) -> None:
+        try:
+            reply()
+        except zenoh.ZError as exc:  # the session closed under us, or the requester left
+            log.warning("reply on %s not sent: %s", self.key, _short(str(exc)))
 
     def close(self) -> None:
         """Undeclare. Returns at once: a handler already running finishes and answers;
@@ -436,9 +442,10 @@ def request(session: zenoh.Session, key: str, payload: bytes, timeout_s: float) 
             endpoints and how many peers or routers it is connected to.
         RemoteError: the queryable's handler failed (its error text).
         BusError: the session is closed.
+        ConfigError: ``timeout_s`` is not > 0.
     """
     if not timeout_s > 0:
-        raise ValueError(f"timeout_s = {timeout_s!r}: must be > 0")
+        raise ConfigError("timeout_s", timeout_s, "must be > 0")
     deadline = time.monotonic() + timeout_s
     while True:
         left = deadline - time.monotonic()
