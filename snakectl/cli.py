@@ -20,6 +20,9 @@ from gaits.errors import SnakectlError
 COMMANDS: dict[str, str] = {
     "gait": "snakectl.commands.gait",
     "can": "snakectl.commands.can",
+    "upload": "snakectl.commands.upload",
+    "cmd": "snakectl.commands.cmd",
+    "status": "snakectl.commands.status",
 }
 
 
