@@ -139,13 +139,12 @@ class WallLoop:
         return self.stats
 
     def _sleep_until(self, deadline: float) -> None:
-        # sleep most of the way, then spin the last few hundred microseconds
-        while True:
+        # clock_nanosleep-backed time.sleep wakes within ~0.1 ms here; no spinning, which
+        # would steal the core the bus and the drives need
+        left = deadline - self.clock()
+        while left > 0:
+            self.sleep(left)
             left = deadline - self.clock()
-            if left <= 0:
-                return
-            if left > 3e-4:
-                self.sleep(left - 2e-4)
 
 
 class SimulatedLoop:
@@ -161,7 +160,7 @@ class SimulatedLoop:
     def run(self, cycle: Callable[[float], object], duration_s: float,
             between: Callable[[float, float], None] | None = None) -> LoopStats:
         """Run ``duration_s`` of simulated time; ``between(t, dt)`` advances a simulator."""
-        n = int(round(duration_s / self.period_s))
+        n = round(duration_s / self.period_s)
         for _ in range(n):
             start = self.timer()
             cycle(self.t_s)

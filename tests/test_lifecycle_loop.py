@@ -73,8 +73,10 @@ def test_wall_loop_on_a_fake_clock_keeps_deadlines_and_counts_overruns():
     stats = loop.run(cycle, duration_s=0.2)
     assert calls[:6] == pytest.approx([0.0, 0.01, 0.02, 0.03, 0.04, 0.05])
     assert stats.overruns == 1
-    assert 0.07 in [round(c, 6) for c in calls] and 0.06 not in [round(c, 6) for c in calls]
-    assert all(round(c * 100, 6) == int(round(c * 100)) for c in calls)  # on the grid
+    # the slow cycle ended at 0.075 s: 0.06 and 0.07 are skipped, not run late in a burst
+    rounded = [round(c, 6) for c in calls]
+    assert 0.06 not in rounded and 0.07 not in rounded and 0.08 in rounded
+    assert all(round(c * 100, 6) == round(c * 100) for c in calls)  # on the grid
 
 
 def test_stats_summary_keys_carry_units():
