@@ -275,6 +275,14 @@ class Cia402Master:
             if self.state in (INACTIVE, ACTIVE):
                 self.state = ENABLING if self.state == INACTIVE else ACTIVE
 
+    def disable(self) -> None:
+        """Walk every drive down to switch on disabled over the next cycles; the master
+        is inactive again once they are there (faulted drives stay faulted until the next
+        :meth:`enable`, which resets them)."""
+        with self._lock:
+            if self.state in (ENABLING, ACTIVE):
+                self.state = STOPPING
+
     def quick_stop(self, reason: str = "quick stop requested") -> None:
         """Quick-stop every drive now; the master enters fault with ``reason``."""
         with self._lock:
@@ -392,6 +400,9 @@ class Cia402Master:
                     and fresh.all():
                 self.state = ACTIVE
                 self._targets = counts.astype(np.int64)
+            elif self.state == STOPPING and fresh.all() and all(
+                    s in (State.SWITCH_ON_DISABLED, State.FAULT) for s in states):
+                self.state = INACTIVE
             elif self.state == ACTIVE:
                 bad = [n for n, s, f in zip(self.nodes, states, fresh, strict=True)
                        if f and s is not State.OPERATION_ENABLED]

@@ -54,7 +54,7 @@ __all__ = [
 #: number of joints in a :class:`JointState`
 JOINTS = 12
 #: the commands the ``cmd`` queryable knows
-COMMANDS = ("start", "pause", "resume", "stop", "estop", "gait")
+COMMANDS = ("start", "pause", "resume", "stop", "estop", "reset", "deactivate", "gait")
 #: the gaits a ``gait`` command may name (``gaits.registry`` names)
 GAITS = ("tip", "rectilinear")
 
@@ -157,7 +157,7 @@ class Status(Message, kw_only=True):
 class Command(Message, kw_only=True):
     """A request on ``cmd``. ``gait`` and ``param`` are given with ``cmd="gait"`` only."""
 
-    cmd: Literal["start", "pause", "resume", "stop", "estop", "gait"]
+    cmd: Literal["start", "pause", "resume", "stop", "estop", "reset", "deactivate", "gait"]
     gait: Literal["tip", "rectilinear"] | None = None
     param: Param | None = None
 

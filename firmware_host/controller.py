@@ -130,8 +130,8 @@ class Controller:
         with self._lock:
             self.lifecycle.apply("configure", t_s)
 
-    def upload(self, payload: bytes | str, t_s: float) -> tuple[int, int]:
-        """Validate and store a plan; returns (plan id, waypoints).
+    def upload(self, payload: bytes | str, t_s: float) -> tuple[int, Plan]:
+        """Validate and store a plan; returns its id and the plan.
 
         Raises:
             PlanValidationError: every problem, nothing stored, current motion undisturbed.
@@ -148,7 +148,7 @@ class Controller:
             self._pending_plan = (plan, pid)
             self._on_event(t_s, f"plan {pid} accepted: {len(plan.waypoints)} waypoints, "
                            f"{plan.duration_s:.1f} s")
-            return pid, len(plan.waypoints)
+            return pid, plan
 
     def command(self, cmd: str, t_s: float, gait: str | None = None,
                 param: float | None = None) -> str:
@@ -181,6 +181,10 @@ class Controller:
                 self._direct = None
                 self.engine.command(None, self._gait_t)
             elif cmd == "reset":
+                lc.require("reset")
+                why = self.hardware.reset(t_s)
+                if why is not None:
+                    raise TransitionError(f"'reset' refused: {why}")
                 lc.apply("reset", t_s)
                 self._stop_motion()
             elif cmd == "deactivate":
@@ -315,6 +319,11 @@ class Controller:
     @property
     def state(self) -> State:
         return self.lifecycle.state
+
+    @property
+    def pose(self) -> Pose | None:
+        """The latest pose (mm, mm, deg), however old."""
+        return self._pose
 
     @property
     def plan_id(self) -> int | None:

@@ -41,6 +41,9 @@ class Hardware(Protocol):
     def quick_stop(self, t_s: float, reason: str) -> None:
         """Quick-stop every drive now."""
 
+    def reset(self, t_s: float) -> str | None:
+        """Leave a fault or e-stop with the drives disabled; why not, if it cannot."""
+
 
 class CanHardware:
     """:class:`Hardware` over the CiA 402 master (:class:`drivers.cia402_master.Cia402Master`)."""
@@ -63,3 +66,12 @@ class CanHardware:
 
     def quick_stop(self, t_s: float, reason: str) -> None:
         self.master.quick_stop(reason)  # type: ignore[attr-defined]
+
+    def reset(self, t_s: float) -> str | None:
+        m = self.master
+        if not m.fault_reset():  # type: ignore[attr-defined]
+            lost = [n.id for n in m.nodes if n.lost]  # type: ignore[attr-defined]
+            return ("drives not all answering" + (f" (lost: {lost})" if lost else "")
+                    + "; bring the bus up again")
+        m.disable()  # type: ignore[attr-defined]
+        return None

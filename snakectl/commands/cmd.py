@@ -1,4 +1,7 @@
-"""``snakectl cmd start|pause|resume|stop|estop|gait``: send one command to the daemon.
+"""``snakectl cmd start|pause|resume|stop|estop|reset|deactivate|gait``: one command to the daemon.
+
+``reset`` takes a faulted or e-stopped daemon back to inactive; ``deactivate`` disables the
+drives of an active one.
 
 ``gait`` is a direct gait command and needs ``--gait tip|rectilinear`` and ``--param X``
 (Ā in mm for tip, κ in 1/mm for rectilinear; the daemon checks the limits of its robot).
@@ -15,7 +18,7 @@ import sys
 
 from snakectl.commands import _bus
 
-COMMANDS = ("start", "pause", "resume", "stop", "estop", "gait")
+COMMANDS = ("start", "pause", "resume", "stop", "estop", "reset", "deactivate", "gait")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
