@@ -1,0 +1,298 @@
+"""Control-to-action maps: gait parameter → time-averaged body velocity ξ = (x, y, ω).
+
+One :class:`ControlToActionMap` per gait, as the paper's Φ^TiP(Ā) and Φ^RL(κ): the sampled
+points a sweep measured, and per component a least-squares polynomial in the parameter with
+the parity the mirror symmetry demands (x even, y odd, ω odd — linear by default). The
+planner uses :meth:`~ControlToActionMap.evaluate`, :meth:`~ControlToActionMap.omega_range`
+and the saturated inverse :meth:`~ControlToActionMap.inverse_omega`.
+
+Units: x and y in mm/s, ω in deg/s; Ā in mm, κ in 1/mm. Pure: numpy only, no file I/O —
+:meth:`ControlToActionMap.from_mapping` takes the parsed JSON, :meth:`to_mapping` gives it
+back. Schema ``snakectl.control_to_action_map/1``; a set of both gaits is
+``snakectl.control_to_action_maps/1`` (:class:`GaitMaps`).
+
+Errors: :class:`ControlToActionMapError` (a :class:`~gaits.errors.ConfigError`) naming the
+field, the value and the rule.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.polynomial import polynomial as P
+
+from gaits.errors import ConfigError
+
+SCHEMA = "snakectl.control_to_action_map/1"
+SET_SCHEMA = "snakectl.control_to_action_maps/1"
+Gait = Literal["tip", "rectilinear"]
+COMPONENTS = ("x", "y", "omega")
+
+#: gait → (parameter name, lower limit, upper limit) — the gaits' saturation limits
+PARAMETERS: dict[str, tuple[str, float, float]] = {
+    "tip": ("amplitude_mm", -120.0, 120.0),
+    "rectilinear": ("curvature_per_mm", -1.5e-3, 1.5e-3),
+}
+#: parity of each component's polynomial (mirror symmetry: p → −p mirrors the motion)
+PARITY = {"x": "even", "y": "odd", "omega": "odd"}
+DEFAULT_DEGREES = {"x": 2, "y": 1, "omega": 1}
+_MAX_POINTS = 10_000
+_MAX_DEGREE = 9
+
+
+class ControlToActionMapError(ConfigError):
+    """A map breaks a rule (bad field, non-monotone ω where an inverse is needed, …)."""
+
+
+def _err(key: str, value: object, rule: str, source: str | None) -> ControlToActionMapError:
+    return ControlToActionMapError(key, value, rule, source)
+
+
+def _finite(x: object) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def fit_from_points(params: Sequence[float], xi: np.ndarray,
+                    degrees: Mapping[str, int] | None = None) -> dict[str, list[float]]:
+    """Least-squares fit of each ξ component with the parity of :data:`PARITY`.
+
+    ``xi`` is (n, 3): x mm/s, y mm/s, ω deg/s per parameter value. Returns coefficients,
+    lowest power first, with zeros at the powers the parity excludes.
+    """
+    p = np.asarray(params, dtype=float)
+    xi = np.asarray(xi, dtype=float).reshape(len(p), 3)
+    deg = {**DEFAULT_DEGREES, **(degrees or {})}
+    # scale the parameter so the design matrix is well conditioned (κ is ~1e−3)
+    scale = float(np.max(np.abs(p))) or 1.0
+    out: dict[str, list[float]] = {}
+    for col, comp in enumerate(COMPONENTS):
+        start = 0 if PARITY[comp] == "even" else 1
+        powers = list(range(start, deg[comp] + 1, 2))
+        if not powers:
+            raise ValueError(f"degree {deg[comp]} leaves no {PARITY[comp]} power for {comp}")
+        a = np.stack([(p / scale) ** k for k in powers], axis=1)
+        c, *_ = np.linalg.lstsq(a, xi[:, col], rcond=None)
+        coef = [0.0] * (max(powers) + 1)
+        for k, ck in zip(powers, c, strict=True):
+            coef[k] = float(ck / scale**k)
+        out[comp] = coef
+    return out
+
+
+@dataclass(frozen=True)
+class ControlToActionMap:
+    """Φ for one gait: sampled points, parity-constrained polynomial fit, saturated inverse."""
+
+    gait: Gait
+    parameter: str
+    param_min: float
+    param_max: float
+    points: tuple[tuple[float, float, float, float], ...]  # (param, x mm/s, y mm/s, ω deg/s)
+    fit: Mapping[str, tuple[float, ...]]
+    model: str
+    model_parameters: Mapping[str, Any] = field(default_factory=dict)
+    schema: str = SCHEMA
+
+    # ------------------------------------------------------------------ building
+    @classmethod
+    def from_points(cls, gait: Gait, params: Sequence[float], xi: np.ndarray, model: str,
+                    model_parameters: Mapping[str, Any] | None = None,
+                    degrees: Mapping[str, int] | None = None) -> ControlToActionMap:
+        """Fit a map to sweep points (``xi`` rows: x mm/s, y mm/s, ω deg/s)."""
+        name, lo, hi = PARAMETERS[gait]
+        xi = np.asarray(xi, dtype=float).reshape(len(params), 3)
+        fit = fit_from_points(params, xi, degrees)
+        pts = tuple((float(p), *map(float, row)) for p, row in zip(params, xi, strict=True))
+        return cls(gait, name, lo, hi, pts, {k: tuple(v) for k, v in fit.items()}, model,
+                   dict(model_parameters or {}))
+
+    @classmethod
+    def from_mapping(cls, data: Any, source: str | None = None) -> ControlToActionMap:
+        """Check and build a map from parsed JSON; every rule broken raises, naming the field."""
+        if not isinstance(data, Mapping):
+            raise _err("map", type(data).__name__, "must be a JSON object", source)
+        if data.get("schema") != SCHEMA:
+            raise _err("schema", data.get("schema"), f"must be {SCHEMA!r}", source)
+        gait = data.get("gait")
+        if gait not in PARAMETERS:
+            raise _err("gait", gait, "must be 'tip' or 'rectilinear'", source)
+        name, lo, hi = PARAMETERS[gait]
+        par = data.get("parameter")
+        if not isinstance(par, Mapping):
+            raise _err("parameter", par, "must be an object with name, min, max", source)
+        if par.get("name") != name:
+            raise _err("parameter.name", par.get("name"), f"must be {name!r} for {gait}", source)
+        pmin, pmax = par.get("min"), par.get("max")
+        for key, v in (("parameter.min", pmin), ("parameter.max", pmax)):
+            if not _finite(v):
+                raise _err(key, v, "must be a finite number", source)
+        if not (lo <= pmin < pmax <= hi):
+            raise _err("parameter", [pmin, pmax], f"need {lo:g} <= min < max <= {hi:g}", source)
+        raw_pts = data.get("points")
+        if not isinstance(raw_pts, list) or not 0 < len(raw_pts) <= _MAX_POINTS:
+            raise _err("points", type(raw_pts).__name__,
+                       f"must be a list of 1..{_MAX_POINTS} points", source)
+        keys = ("param", "xi_x_mm_s", "xi_y_mm_s", "xi_omega_deg_s")
+        pts = []
+        for i, pt in enumerate(raw_pts):
+            if not isinstance(pt, Mapping):
+                raise _err(f"points[{i}]", pt, "must be an object", source)
+            for k in keys:
+                if not _finite(pt.get(k)):
+                    raise _err(f"points[{i}].{k}", pt.get(k), "must be a finite number", source)
+            pts.append(tuple(float(pt[k]) for k in keys))
+        raw_fit = data.get("fit")
+        if not isinstance(raw_fit, Mapping):
+            raise _err("fit", raw_fit, "must be an object with x, y, omega", source)
+        fit: dict[str, tuple[float, ...]] = {}
+        for comp in COMPONENTS:
+            c = raw_fit.get(comp)
+            if (not isinstance(c, list) or not 0 < len(c) <= _MAX_DEGREE + 1
+                    or not all(_finite(v) for v in c)):
+                raise _err(f"fit.{comp}", c, f"must be 1..{_MAX_DEGREE + 1} finite "
+                           "coefficients, lowest power first", source)
+            fit[comp] = tuple(float(v) for v in c)
+        inv = data.get("inverse", {"omega": {"kind": "monotone_fit"}})
+        if not (isinstance(inv, Mapping) and isinstance(inv.get("omega"), Mapping)
+                and inv["omega"].get("kind") == "monotone_fit"):
+            raise _err("inverse.omega.kind", inv, "must be 'monotone_fit'", source)
+        model = data.get("model")
+        if not isinstance(model, str) or not model:
+            raise _err("model", model, "must be a non-empty string", source)
+        mp = data.get("model_parameters", {})
+        if not isinstance(mp, Mapping):
+            raise _err("model_parameters", mp, "must be an object", source)
+        return cls(gait, name, float(pmin), float(pmax), tuple(pts), fit, model, dict(mp))
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The JSON-ready mapping :meth:`from_mapping` reads back."""
+        return {
+            "schema": self.schema,
+            "gait": self.gait,
+            "parameter": {"name": self.parameter, "min": self.param_min, "max": self.param_max},
+            "points": [{"param": p, "xi_x_mm_s": x, "xi_y_mm_s": y, "xi_omega_deg_s": w}
+                       for p, x, y, w in self.points],
+            "fit": {k: list(self.fit[k]) for k in COMPONENTS},
+            "inverse": {"omega": {"kind": "monotone_fit"}},
+            "model": self.model,
+            "model_parameters": dict(self.model_parameters),
+        }
+
+    # ------------------------------------------------------------------ using
+    def evaluate(self, param: float | np.ndarray) -> tuple[Any, Any, Any]:
+        """ξ(param) from the fit: (x mm/s, y mm/s, ω deg/s); arrays broadcast."""
+        return tuple(P.polyval(param, self.fit[c]) for c in COMPONENTS)  # type: ignore[return-value]
+
+    def omega(self, param: float) -> float:
+        """ω(param) in deg/s."""
+        return float(P.polyval(param, self.fit["omega"]))
+
+    def _omega_critical(self) -> np.ndarray:
+        d = P.polyder(np.asarray(self.fit["omega"]))
+        if len(d) == 0 or not np.any(d):
+            return np.array([])
+        r = P.polyroots(d) if len(d) > 1 else np.array([])
+        r = r[np.abs(r.imag) < 1e-12].real
+        return r[(r > self.param_min) & (r < self.param_max)]
+
+    def omega_range(self) -> tuple[float, float]:
+        """(min, max) of ω over [param_min, param_max], deg/s."""
+        cand = np.concatenate([[self.param_min, self.param_max], self._omega_critical()])
+        w = P.polyval(cand, self.fit["omega"])
+        return float(np.min(w)), float(np.max(w))
+
+    def check_omega_monotone(self) -> None:
+        """Raise unless ω is strictly monotone over the parameter range (needed for the inverse)."""
+        crit = self._omega_critical()
+        w_lo, w_hi = self.omega(self.param_min), self.omega(self.param_max)
+        if crit.size or w_lo == w_hi:
+            raise ControlToActionMapError(
+                f"{self.gait}.fit.omega", list(self.fit["omega"]),
+                f"must be strictly monotone over [{self.param_min:g}, {self.param_max:g}] "
+                f"{self.parameter} (turns at {crit.tolist()}) to be inverted")
+
+    def inverse_omega(self, omega_deg_s: float) -> float:
+        """The parameter whose ω is ``omega_deg_s``, saturated at the parameter limits.
+
+        Raises:
+            ControlToActionMapError: the ω fit is not monotone over the range, or ω is not finite.
+        """
+        if not math.isfinite(omega_deg_s):
+            raise ControlToActionMapError("omega_deg_s", omega_deg_s, "must be finite")
+        self.check_omega_monotone()
+        lo, hi = self.param_min, self.param_max
+        w_lo, w_hi = self.omega(lo), self.omega(hi)
+        increasing = w_hi > w_lo
+        below_lo = omega_deg_s <= w_lo if increasing else omega_deg_s >= w_lo
+        above_hi = omega_deg_s >= w_hi if increasing else omega_deg_s <= w_hi
+        if below_lo:
+            return lo
+        if above_hi:
+            return hi
+        c = np.asarray(self.fit["omega"], dtype=float)
+        if len(c) == 2 or not np.any(c[2:]):
+            return float(np.clip((omega_deg_s - c[0]) / c[1], lo, hi))
+        # monotone: bisection on [lo, hi] to full double precision of the parameter
+        a, b = lo, hi
+        for _ in range(80):
+            m = 0.5 * (a + b)
+            if (self.omega(m) < omega_deg_s) == increasing:
+                a = m
+            else:
+                b = m
+        return 0.5 * (a + b)
+
+
+@dataclass(frozen=True)
+class GaitMaps:
+    """The planner's pair of maps: Φ^TiP and Φ^RL."""
+
+    tip: ControlToActionMap
+    rectilinear: ControlToActionMap
+
+    @classmethod
+    def from_mapping(cls, data: Any, source: str | None = None) -> GaitMaps:
+        """Read ``{"schema": SET_SCHEMA, "tip": {...}, "rectilinear": {...}}``."""
+        if not isinstance(data, Mapping) or data.get("schema") != SET_SCHEMA:
+            got = data.get("schema") if isinstance(data, Mapping) else type(data).__name__
+            raise _err("schema", got, f"must be {SET_SCHEMA!r}", source)
+        tip = ControlToActionMap.from_mapping(data.get("tip"), source)
+        rl = ControlToActionMap.from_mapping(data.get("rectilinear"), source)
+        return cls.of(tip, rl, source)
+
+    @classmethod
+    def of(cls, tip: ControlToActionMap, rectilinear: ControlToActionMap,
+           source: str | None = None) -> GaitMaps:
+        """Pair two maps, checking each is of the right gait."""
+        if tip.gait != "tip":
+            raise _err("tip.gait", tip.gait, "must be 'tip'", source)
+        if rectilinear.gait != "rectilinear":
+            raise _err("rectilinear.gait", rectilinear.gait, "must be 'rectilinear'", source)
+        return cls(tip, rectilinear)
+
+    def to_mapping(self) -> dict[str, Any]:
+        return {"schema": SET_SCHEMA, "tip": self.tip.to_mapping(),
+                "rectilinear": self.rectilinear.to_mapping()}
+
+    def for_gait(self, gait: str) -> ControlToActionMap:
+        """``"TiP"``/``"tip"`` → Φ^TiP, ``"RL"``/``"rectilinear"`` → Φ^RL."""
+        return self.tip if gait.lower() == "tip" else self.rectilinear
+
+
+def linear_maps(tip_x: float = 5.3, tip_omega_per_mm: float = 0.0382, rl_x: float = 36.0,
+                rl_omega_per_inv_mm: float = -1696.7,
+                model: str = "linear forms (tests and examples)") -> GaitMaps:
+    """Maps of known linear forms: Φ^TiP = (tip_x, 0, k·Ā), Φ^RL = (rl_x, 0, k·κ)."""
+    a = np.linspace(-120.0, 120.0, 13)
+    k = np.linspace(-1.5e-3, 1.5e-3, 7)
+    tip = ControlToActionMap.from_points(
+        "tip", a, np.stack([np.full_like(a, tip_x), 0 * a, tip_omega_per_mm * a], 1), model,
+        degrees={"x": 0})
+    rl = ControlToActionMap.from_points(
+        "rectilinear", k, np.stack([np.full_like(k, rl_x), 0 * k, rl_omega_per_inv_mm * k], 1),
+        model, degrees={"x": 0})
+    return GaitMaps(tip, rl)
