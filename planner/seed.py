@@ -1,0 +1,182 @@
+"""Pass 1: a collision-free seed path for the body — Dijkstra on a heading lattice.
+
+Why this algorithm: the body is an 800 mm segment, so whether it fits depends on its heading;
+a disk footprint (radius 430 mm) would not pass an 800 mm corridor at all. The lattice state is
+(cell, heading), 8 headings 45° apart; the moves are the two things the robot's gaits can do —
+crawl one cell forward along the heading (Rectilinear) and turn in place by 45°
+(Turn-in-Place) — and an edge exists only where :class:`~planner.footprint.BodyChecker` says
+the body (or the swept sectors of the turn) is clear. Every edge test is precomputed for the
+whole grid with array shifts, and the search is scipy's compiled Dijkstra, so a 12 m × 8 m map
+at 25 mm is searched in well under a second. Edge costs are seconds: distance ÷ Rectilinear
+speed, turn ÷ Turn-in-Place rate, plus a per-turn penalty.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from planner.errors import GoalInCollision, GoalUnreachable, StartInCollision
+from planner.footprint import BodyChecker
+
+HEADINGS = 8
+_DIRS = [(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)]  # (dx, dy)
+
+
+@dataclass(frozen=True)
+class SeedCosts:
+    """Edge costs in seconds: speeds from the maps, and the penalty that discourages turns."""
+
+    speed_mm_s: float = 36.0
+    turn_rate_deg_s: float = 4.58
+    turn_penalty_s: float = 4.0
+
+
+@dataclass(frozen=True)
+class SeedPath:
+    """Poses (n, 3) [x mm, y mm, θ deg] from the start pose to the goal cell; a pose repeats
+    its position where the body turns in place."""
+
+    poses: np.ndarray
+
+    @property
+    def length_mm(self) -> float:
+        d = np.diff(self.poses[:, :2], axis=0)
+        return float(np.sum(np.hypot(d[:, 0], d[:, 1])))
+
+    @property
+    def total_turn_deg(self) -> float:
+        d = np.diff(self.poses[:, 2])
+        return float(np.sum(np.abs((d + 180.0) % 360.0 - 180.0)))
+
+    def vertices(self) -> np.ndarray:
+        """The polyline's corners (m, 2): start, every place the direction changes, end."""
+        p = self.poses[:, :2]
+        keep = [0]
+        for i in range(1, len(p) - 1):
+            a, b = p[i] - p[keep[-1]], p[i + 1] - p[i]
+            if np.hypot(*b) < 1e-9:
+                continue
+            if np.hypot(*a) > 1e-9 and abs(a[0] * b[1] - a[1] * b[0]) > 1e-6 * np.hypot(*a) * np.hypot(*b):
+                keep.append(i)
+        keep.append(len(p) - 1)
+        return p[keep]
+
+
+def _shift_and(ok_pad: np.ndarray, pad: int, shifts: np.ndarray, shape: tuple[int, int]
+               ) -> np.ndarray:
+    h, w = shape
+    out = np.ones(shape, dtype=bool)
+    for dy, dx in shifts:
+        out &= ok_pad[pad + dy: pad + dy + h, pad + dx: pad + dx + w]
+    return out
+
+
+def lattice_masks(checker: BodyChecker) -> tuple[np.ndarray, np.ndarray]:
+    """(body_ok[h, iy, ix], turn_ok[h, iy, ix]): body at heading h fits at the cell centre;
+    the turn h → h+1 is clear there."""
+    res = checker.grid.resolution_mm
+    shape = checker.ok.shape
+    pad = math.ceil(0.5 * checker.footprint.length_mm / res) + 2
+    ok_pad = np.pad(checker.ok, pad, constant_values=False)
+
+    def shifts(off: np.ndarray) -> np.ndarray:
+        s = np.floor(0.5 + off / res).astype(np.int64)  # cell of centre + offset
+        return np.unique(s[:, ::-1], axis=0)  # (dy, dx)
+
+    body = np.stack([_shift_and(ok_pad, pad, shifts(checker.axis_offsets(45.0 * h)), shape)
+                     for h in range(HEADINGS)])
+    turn = np.stack([
+        _shift_and(ok_pad, pad, shifts(checker.sweep_offsets(45.0 * h, 45.0 * (h + 1))), shape)
+        & body[h] & body[(h + 1) % HEADINGS] for h in range(HEADINGS)])
+    return body, turn
+
+
+def plan_seed(checker: BodyChecker, start: tuple[float, float, float],
+              goal: tuple[float, float], costs: SeedCosts = SeedCosts()) -> SeedPath:
+    """Cheapest lattice path from the start pose to the goal cell.
+
+    Raises:
+        StartInCollision: the body at the start pose is not clear.
+        GoalInCollision: the goal point is in an obstacle, or the body fits there at no heading.
+        GoalUnreachable: no path joins them.
+    """
+    grid = checker.grid
+    h, w = checker.ok.shape
+    xs, ys, ths = start
+    if not checker.body_free(xs, ys, ths):
+        raise StartInCollision(f"start pose ({xs:g} mm, {ys:g} mm, {ths:g} deg): the body "
+                               f"({checker.footprint.length_mm:g} x "
+                               f"{checker.footprint.width_mm:g} mm) overlaps an obstacle or "
+                               "leaves the map")
+    gx, gy = goal
+    if grid.is_blocked_point(gx, gy):
+        raise GoalInCollision(f"goal ({gx:g} mm, {gy:g} mm) lies inside an obstacle or off the "
+                              "map")
+    body, turn = lattice_masks(checker)
+    giy, gix = grid.cell_of(gx, gy)
+    if not body[:, giy, gix].any():
+        raise GoalInCollision(f"goal ({gx:g} mm, {gy:g} mm): the body fits there at no heading "
+                              f"(clearance {checker.distance_mm[giy, gix]:.0f} mm)")
+    n = HEADINGS * h * w
+    idx = np.arange(h * w).reshape(h, w)
+    rows, cols, cost = [], [], []
+    res = grid.resolution_mm
+    for k, (dx, dy) in enumerate(_DIRS):
+        src = body[k].copy()
+        # destination cell must exist and fit
+        dst_ok = np.zeros_like(src)
+        ys0, ys1 = max(0, -dy), h - max(0, dy)
+        xs0, xs1 = max(0, -dx), w - max(0, dx)
+        dst_ok[ys0:ys1, xs0:xs1] = body[k][ys0 + dy: ys1 + dy, xs0 + dx: xs1 + dx]
+        src &= dst_ok
+        s = idx[src]
+        rows.append(k * h * w + s)
+        cols.append(k * h * w + s + dy * w + dx)
+        cost.append(np.full(s.size, res * math.hypot(dx, dy) / costs.speed_mm_s))
+    turn_cost = 45.0 / costs.turn_rate_deg_s + costs.turn_penalty_s
+    for k in range(HEADINGS):
+        s = idx[turn[k]]
+        k1 = (k + 1) % HEADINGS
+        for a, b in ((k, k1), (k1, k)):
+            rows.append(a * h * w + s)
+            cols.append(b * h * w + s)
+            cost.append(np.full(s.size, turn_cost))
+    # virtual start node n: turn from the start heading to each lattice heading, where clear
+    siy, six = grid.cell_of(xs, ys)
+    for k in range(HEADINGS):
+        if body[k, siy, six] and checker.turn_free(xs, ys, ths, 45.0 * k):
+            dth = abs((45.0 * k - ths + 180.0) % 360.0 - 180.0)
+            rows.append(np.array([n]))
+            cols.append(np.array([k * h * w + siy * w + six]))
+            cost.append(np.array([dth / costs.turn_rate_deg_s
+                                  + (costs.turn_penalty_s if dth > 1.0 else 0.0) + 1e-6]))
+    r, c, v = np.concatenate(rows), np.concatenate(cols), np.concatenate(cost)
+    graph = csr_matrix((v, (r, c)), shape=(n + 1, n + 1))
+    dist, pred = dijkstra(graph, directed=True, indices=n, return_predecessors=True)
+    goal_nodes = np.array([k * h * w + giy * w + gix for k in range(HEADINGS)])
+    best = goal_nodes[np.argmin(dist[goal_nodes])]
+    if not np.isfinite(dist[best]):
+        raise GoalUnreachable(f"goal ({gx:g} mm, {gy:g} mm) cannot be reached from "
+                              f"({xs:g} mm, {ys:g} mm): no collision-free path for the "
+                              f"{checker.footprint.length_mm:g} mm body")
+    chain = []
+    node = int(best)
+    while node != n:
+        chain.append(node)
+        node = int(pred[node])
+    chain.reverse()
+    poses = [(xs, ys, ths)]
+    for node in chain:
+        k, rem = divmod(node, h * w)
+        iy, ix = divmod(rem, w)
+        cx, cy = grid.centre_of(iy, ix)
+        th = 45.0 * k
+        prev = poses[-1][2]
+        th = prev + (th - prev + 180.0) % 360.0 - 180.0  # keep θ continuous
+        poses.append((cx, cy, th))
+    return SeedPath(np.array(poses, dtype=float))

@@ -1,0 +1,107 @@
+"""Configuration edge for the planner: occupancy maps, scenarios and control-to-action maps.
+
+Files are read here, once, and handed to ``planner``/``gaits`` as parsed data.
+
+- Occupancy map: ROS map_server YAML; its ``image`` (PGM or PNG) is relative to the YAML.
+- Scenario: ``scenarios/NAME.scenario.yaml`` (or a path); its ``map`` is relative to it.
+- Control-to-action maps (``--maps``): a JSON file with both gaits
+  (``snakectl.control_to_action_maps/1``), or a directory holding ``tip.json`` and
+  ``rectilinear.json`` (each ``snakectl.control_to_action_map/1``). Default:
+  ``maps/paper_gazebo.json`` (provisional: the paper's Gazebo regression).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gaits.maps import ControlToActionMap, ControlToActionMapError, GaitMaps
+from planner.errors import OccupancyMapError
+from planner.world import OccupancyGrid, Scenario, grid_from_map_server
+from snakectl.config import REPO_ROOT
+
+SCENARIO_DIR = REPO_ROOT / "scenarios"
+DEFAULT_MAPS = REPO_ROOT / "maps" / "paper_gazebo.json"
+
+
+def _yaml(path: Path) -> Any:
+    import yaml
+
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise OccupancyMapError("file", str(path), f"cannot be read ({exc.strerror})") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise OccupancyMapError("file", str(path), f"is not valid YAML ({exc})") from None
+
+
+def load_occupancy_map(path: str | os.PathLike[str]) -> OccupancyGrid:
+    """Read a map_server YAML and its image.
+
+    Raises:
+        OccupancyMapError: missing file, bad YAML, bad key, unreadable image.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    p = Path(path)
+    meta = _yaml(p)
+    if not isinstance(meta, dict) or not isinstance(meta.get("image"), str):
+        raise OccupancyMapError("image", meta.get("image") if isinstance(meta, dict) else meta,
+                                "must name the map image (PGM or PNG)", str(p))
+    img_path = p.parent / meta["image"]
+    try:
+        with Image.open(img_path) as im:
+            img = np.array(im.convert("L") if im.mode not in ("L", "P", "I", "1") else im)
+    except (OSError, UnidentifiedImageError) as exc:
+        raise OccupancyMapError("image", str(img_path), f"cannot be read as PGM/PNG ({exc})",
+                                str(p)) from None
+    if img.dtype == bool:
+        img = np.where(img, 255, 0).astype(np.uint8)
+    return grid_from_map_server(meta, img, name=p.stem, source=str(p))
+
+
+def scenario_path(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") and p.exists():
+        return p
+    return SCENARIO_DIR / f"{name_or_path}.scenario.yaml"
+
+
+def scenario_names() -> list[str]:
+    return sorted(q.name.removesuffix(".scenario.yaml") for q in SCENARIO_DIR.glob("*.scenario.yaml"))
+
+
+def load_scenario(name_or_path: str) -> tuple[Scenario, OccupancyGrid]:
+    """A scenario by name (``scenarios/NAME.scenario.yaml``) or path, and its map."""
+    p = scenario_path(name_or_path)
+    if not p.exists():
+        raise OccupancyMapError("scenario", name_or_path,
+                                f"no such scenario; known: {', '.join(scenario_names())}")
+    sc = Scenario.from_mapping(_yaml(p), source=str(p))
+    return sc, load_occupancy_map(p.parent / sc.map_file)
+
+
+def _json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ControlToActionMapError("file", str(path), f"cannot be read ({exc.strerror})") from None
+    except json.JSONDecodeError as exc:
+        raise ControlToActionMapError("file", str(path), f"is not valid JSON ({exc})") from None
+
+
+def load_gait_maps(path: str | os.PathLike[str] | None = None) -> GaitMaps:
+    """Control-to-action maps from a set file or a directory (see the module docstring)."""
+    p = Path(path) if path else DEFAULT_MAPS
+    if p.is_dir():
+        tip = ControlToActionMap.from_mapping(_json(p / "tip.json"), str(p / "tip.json"))
+        rl = ControlToActionMap.from_mapping(_json(p / "rectilinear.json"),
+                                             str(p / "rectilinear.json"))
+        return GaitMaps.of(tip, rl, str(p))
+    return GaitMaps.from_mapping(_json(p), str(p))
