@@ -180,3 +180,25 @@ def plan_seed(checker: BodyChecker, start: tuple[float, float, float],
         th = prev + (th - prev + 180.0) % 360.0 - 180.0  # keep θ continuous
         poses.append((cx, cy, th))
     return SeedPath(np.array(poses, dtype=float))
+
+
+def shortcut(vertices: np.ndarray, start_theta_deg: float, checker: BodyChecker) -> np.ndarray:
+    """Greedy line-of-sight simplification of the seed polyline for the body.
+
+    From each kept corner, jump to the farthest later corner that the body reaches by one turn
+    in place (its swept sectors clear) and one straight crawl (clear); the lattice's own
+    corners always qualify, so the result is never worse than the input.
+    """
+    v = np.asarray(vertices, dtype=float)
+    out = [v[0]]
+    i, heading = 0, start_theta_deg
+    while i < len(v) - 1:
+        for m in range(len(v) - 1, i, -1):
+            d = v[m] - v[i]
+            th = math.degrees(math.atan2(d[1], d[0]))
+            if m == i + 1 or (checker.segment_free(v[i][0], v[i][1], v[m][0], v[m][1])
+                              and checker.turn_free(v[i][0], v[i][1], heading, th)):
+                out.append(v[m])
+                i, heading = m, th
+                break
+    return np.array(out)

@@ -1,0 +1,173 @@
+"""Pass 2: unicycle trajectory synthesis by MPC (casadi + ipopt).
+
+The seed path is resampled at the arc length the Rectilinear gait covers in
+T^intvl = N̄^RL/|f^RL| (2/0.4 Hz = 5 s), and a unicycle
+ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω tracks it with v ∈ [Φ^RL_x − ε, Φ^RL_x + ε] and
+ω ∈ [ω^TiP_min, ω^TiP_max] from the maps. :class:`UnicycleMPC` follows python-control's
+``OptimalControlProblem``: :meth:`~UnicycleMPC.compute_trajectory` solves the finite-horizon
+problem from a state over a reference; here the horizon is the whole reference (one solve), as
+python-control's ``compute_trajectory`` does for an open-loop trajectory.
+
+Why ipopt: the problem is a small smooth NLP (3 states, 2 inputs, box bounds, nonlinear
+kinematics) with a good warm start (the reference itself); ipopt through casadi's exact
+derivatives converges in tens of iterations. Steps are integrated exactly for constant (v, ω)
+(an arc), so the poses are those the unicycle really reaches.
+
+Units: mm, s, rad inside; poses in and out are (x mm, y mm, θ deg), ω in deg/s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.errors import PlanningError
+
+
+@dataclass(frozen=True)
+class MPCWeights:
+    """Cost weights (per step): position error (1/mm²), heading error (1/rad²), ω and Δω."""
+
+    position: float = 1.0
+    heading: float = 2.0e4
+    omega: float = 1.0e3
+    omega_rate: float = 5.0e3
+    terminal_position: float = 50.0
+
+
+@dataclass(frozen=True)
+class UnicycleTrajectory:
+    """Pass 2 output: times (N+1), poses (N+1, 3) [mm, mm, deg], inputs (N, 2) [mm/s, deg/s].
+
+    ``inputs[i]`` is applied on [t_i, t_{i+1}) and brings the unicycle to ``poses[i+1]``.
+    """
+
+    t_s: np.ndarray
+    poses: np.ndarray
+    inputs: np.ndarray
+
+
+def resample_path(points: np.ndarray, spacing_mm: float) -> np.ndarray:
+    """Points (m, 2) of a polyline resampled at equal arc length close to ``spacing_mm``."""
+    d = np.hypot(*np.diff(points, axis=0).T)
+    keep = np.concatenate([[True], d > 1e-9])
+    points, d = points[keep], d[d > 1e-9]
+    s = np.concatenate([[0.0], np.cumsum(d)])
+    n = max(1, round(s[-1] / spacing_mm))
+    q = np.linspace(0.0, s[-1], n + 1)
+    return np.stack([np.interp(q, s, points[:, 0]), np.interp(q, s, points[:, 1])], axis=1)
+
+
+def _arc_step(x, u, dt, ca):
+    """Exact pose after dt at constant (v, ω); ω → 0 is handled by a series for sin(h)/h."""
+    v, w = u[0], u[1]
+    h = w * dt
+    th = x[2]
+    small = ca.fabs(h) < 1e-4
+    sinc = ca.if_else(small, 1 - h**2 / 6, ca.sin(h) / ca.if_else(small, 1, h))
+    cosc = ca.if_else(small, h / 2 - h**3 / 24, (1 - ca.cos(h)) / ca.if_else(small, 1, h))
+    dx = v * dt * (sinc * ca.cos(th) - cosc * ca.sin(th))
+    dy = v * dt * (sinc * ca.sin(th) + cosc * ca.cos(th))
+    return ca.vertcat(x[0] + dx, x[1] + dy, th + h)
+
+
+def arc_step_np(pose: np.ndarray, v: float, w_rad_s: float, dt: float) -> np.ndarray:
+    """Numpy twin of the exact step (pose θ in rad)."""
+    h = w_rad_s * dt
+    th = pose[2]
+    if abs(h) < 1e-9:
+        return np.array([pose[0] + v * dt * math.cos(th), pose[1] + v * dt * math.sin(th), th])
+    r = v / w_rad_s
+    return np.array([pose[0] + r * (math.sin(th + h) - math.sin(th)),
+                     pose[1] - r * (math.cos(th + h) - math.cos(th)), th + h])
+
+
+class UnicycleMPC:
+    """Unicycle tracking MPC with input boxes from the maps.
+
+    Args:
+        dt_s: step (T^intvl). v_min/v_max in mm/s, omega_min/omega_max in deg/s.
+    """
+
+    def __init__(self, dt_s: float, v_min: float, v_max: float, omega_min_deg_s: float,
+                 omega_max_deg_s: float, weights: MPCWeights = MPCWeights(),
+                 max_iter: int = 300) -> None:
+        if not (0 < v_min <= v_max and omega_min_deg_s < omega_max_deg_s and dt_s > 0):
+            raise PlanningError(f"MPC bounds: v in [{v_min:g}, {v_max:g}] mm/s, omega in "
+                                f"[{omega_min_deg_s:g}, {omega_max_deg_s:g}] deg/s, dt "
+                                f"{dt_s:g} s: need 0 < v_min <= v_max, omega_min < omega_max")
+        self.dt_s = dt_s
+        self.v_bounds = (v_min, v_max)
+        self.w_bounds = (math.radians(omega_min_deg_s), math.radians(omega_max_deg_s))
+        self.weights = weights
+        self.max_iter = max_iter
+
+    def compute_trajectory(self, x0: tuple[float, float, float], reference: np.ndarray,
+                           t0_s: float = 0.0) -> UnicycleTrajectory:
+        """Optimal inputs from pose ``x0`` (mm, mm, deg) tracking ``reference`` (N+1, 3).
+
+        The reference's first row is the start; θ is in deg and should be unwrapped.
+
+        Raises:
+            PlanningError: ipopt did not find a solution.
+        """
+        import casadi as ca
+
+        ref = np.asarray(reference, dtype=float).copy()
+        n = len(ref) - 1
+        if n < 1:
+            raise PlanningError("MPC reference needs at least two points")
+        ref[:, 2] = np.radians(ref[:, 2])
+        wts = self.weights
+        opti = ca.Opti()
+        X = opti.variable(3, n + 1)
+        U = opti.variable(2, n)
+        x0r = np.array([x0[0], x0[1], math.radians(x0[2])])
+        opti.subject_to(X[:, 0] == x0r)
+        cost = 0
+        for i in range(n):
+            opti.subject_to(X[:, i + 1] == _arc_step(X[:, i], U[:, i], self.dt_s, ca))
+            e = X[:2, i + 1] - ref[i + 1, :2]
+            cost += wts.position * ca.sumsqr(e) + wts.heading * (X[2, i + 1] - ref[i + 1, 2]) ** 2
+            cost += wts.omega * U[1, i] ** 2
+            if i > 0:
+                cost += wts.omega_rate * (U[1, i] - U[1, i - 1]) ** 2
+        cost += wts.terminal_position * ca.sumsqr(X[:2, n] - ref[n, :2])
+        opti.minimize(cost)
+        opti.subject_to(opti.bounded(self.v_bounds[0], U[0, :], self.v_bounds[1]))
+        opti.subject_to(opti.bounded(self.w_bounds[0], U[1, :], self.w_bounds[1]))
+        opti.set_initial(X, ref.T)
+        v_nom = 0.5 * (self.v_bounds[0] + self.v_bounds[1])
+        w0 = np.clip(np.diff(ref[:, 2]) / self.dt_s, *self.w_bounds)
+        opti.set_initial(U, np.stack([np.full(n, v_nom), w0]))
+        opti.solver("ipopt", {"print_time": False},
+                    {"print_level": 0, "sb": "yes", "max_iter": self.max_iter, "tol": 1e-6})
+        try:
+            sol = opti.solve()
+            xs, us = np.array(sol.value(X)).reshape(3, n + 1), np.array(sol.value(U)).reshape(2, n)
+        except RuntimeError as exc:
+            stats = opti.stats()
+            if stats.get("return_status") not in ("Maximum_Iterations_Exceeded",
+                                                  "Solved_To_Acceptable_Level"):
+                raise PlanningError(f"MPC (ipopt) failed: {stats.get('return_status')}") from exc
+            xs = np.array(opti.debug.value(X)).reshape(3, n + 1)
+            us = np.array(opti.debug.value(U)).reshape(2, n)
+        poses = xs.T.copy()
+        poses[:, 2] = np.degrees(poses[:, 2])
+        inputs = us.T.copy()
+        inputs[:, 1] = np.degrees(inputs[:, 1])
+        return UnicycleTrajectory(t0_s + self.dt_s * np.arange(n + 1), poses, inputs)
+
+
+def seed_reference(vertices: np.ndarray, start: tuple[float, float, float],
+                   spacing_mm: float) -> np.ndarray:
+    """Reference (N+1, 3) for the MPC: the seed polyline resampled, θ along the path, unwrapped,
+    starting from the start heading."""
+    pts = resample_path(np.asarray(vertices, dtype=float), spacing_mm)
+    d = np.diff(pts, axis=0)
+    th = np.degrees(np.arctan2(d[:, 1], d[:, 0]))
+    th = np.concatenate([[start[2]], th])
+    th = np.degrees(np.unwrap(np.radians(th)))
+    return np.column_stack([pts, th])

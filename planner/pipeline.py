@@ -1,0 +1,237 @@
+"""The three passes end to end: seed → unicycle MPC → multi-gait refinement → checked plan.
+
+:func:`plan_route` is pure apart from an optional injected ``clock`` (a callable returning
+seconds) used only to report how long each pass took. The refined plan is checked pose by pose,
+turn by turn and crawl by crawl with :class:`~planner.footprint.BodyChecker`; if pass 2 cut a
+corner the body cannot (the paper's MPC knows no obstacles), that refined plan is not returned:
+the colliding stretches are repaired with checked blocks (through the seed path's corners where
+the straight line is not clear; ``method = "refined+repair"``). The plan built from the
+(line-of-sight simplified) seed path itself with the same Turn-in-Place/Rectilinear blocks is
+also checked, and returned instead (``method = "seed"``) when it is faster. A plan that fails
+its own check is never returned.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gaits.maps import GaitMaps
+from gaits.robot import Robot
+from planner.errors import PlanningError
+from planner.footprint import BodyChecker, Footprint
+from planner.mpc import MPCWeights, UnicycleMPC, UnicycleTrajectory, arc_step_np, seed_reference
+from planner.plan import Plan, Waypoint
+from planner.refine import RefineConfig, from_polyline, refine, tip_block, tip_rl_tip
+from planner.seed import SeedCosts, SeedPath, plan_seed, shortcut
+from planner.world import OccupancyGrid
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Every planner setting, with its default and why.
+
+    - ``rl_cycles_per_interval`` N̄^RL = 2 (paper) → T^intvl = N̄^RL/|f^RL| = 5 s.
+    - ``speed_slack_fraction`` ε = 10 % of Φ^RL_x: enough for the resampled path's length to be
+      matched exactly, small enough that the Rectilinear speed stays what the gait gives.
+    - ``goal_tolerance_mm`` 100 mm: the issue's acceptance radius.
+    """
+
+    refine: RefineConfig = field(default_factory=RefineConfig)
+    rl_cycles_per_interval: int = 2
+    speed_slack_fraction: float = 0.1
+    turn_penalty_s: float = 4.0
+    goal_tolerance_mm: float = 100.0
+    max_repairs: int = 20
+    mpc_weights: MPCWeights = field(default_factory=MPCWeights)
+
+    @property
+    def interval_s(self) -> float:
+        return self.rl_cycles_per_interval / abs(self.refine.rl_frequency_hz)
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    plan: Plan
+    seed: SeedPath
+    unicycle: UnicycleTrajectory
+    refined: tuple[Waypoint, ...]
+    sharp_runs: tuple[tuple[int, int], ...]
+    method: str                       # "refined", "refined+repair" or "seed"
+    refined_problems: tuple[str, ...]  # collisions of the paper's pass 3 output, if any
+    pass_times_s: dict[str, float]
+
+
+def _arc_poses(a: Waypoint, b: Waypoint, step_mm: float) -> list[tuple[float, float, float]]:
+    """Poses along the constant-curvature arc from a to b (the unicycle's motion)."""
+    dth = math.radians(b.theta_deg - a.theta_deg)
+    chord = math.hypot(b.x_mm - a.x_mm, b.y_mm - a.y_mm)
+    s = chord if abs(dth) < 1e-9 else chord * (dth / 2) / math.sin(dth / 2)
+    n = max(2, math.ceil((s + 400.0 * abs(dth)) / step_mm) + 1)
+    p0 = np.array([a.x_mm, a.y_mm, math.radians(a.theta_deg)])
+    out = []
+    for u in np.linspace(0.0, 1.0, n):
+        p = arc_step_np(p0, s, dth, float(u))
+        out.append((float(p[0]), float(p[1]), math.degrees(p[2])))
+    return out
+
+
+def collisions(waypoints: tuple[Waypoint, ...] | list[Waypoint], checker: BodyChecker
+               ) -> list[tuple[int, str]]:
+    """Every collision of a waypoint list — poses, in-place turns and crawls between them — as
+    (waypoint index, what)."""
+    problems = []
+    for i, w in enumerate(waypoints):
+        if not checker.body_free(w.x_mm, w.y_mm, w.theta_deg):
+            problems.append((i, f"waypoints[{i}]: body at ({w.x_mm:.0f}, {w.y_mm:.0f}) mm, "
+                                f"{w.theta_deg:.1f} deg is not clear"))
+            continue
+        if i == 0:
+            continue
+        a = waypoints[i - 1]
+        if math.hypot(w.x_mm - a.x_mm, w.y_mm - a.y_mm) < 1e-6:
+            if not checker.turn_free(w.x_mm, w.y_mm, a.theta_deg, w.theta_deg):
+                problems.append((i, f"waypoints[{i}]: turn in place at ({w.x_mm:.0f}, "
+                                    f"{w.y_mm:.0f}) mm sweeps an obstacle"))
+        elif not all(checker.body_free(*p) for p in _arc_poses(a, w, checker.step_mm)):
+            problems.append((i, f"waypoints[{i}]: crawl from ({a.x_mm:.0f}, {a.y_mm:.0f}) to "
+                                f"({w.x_mm:.0f}, {w.y_mm:.0f}) mm is not clear"))
+    return problems
+
+
+def check_waypoints(waypoints: tuple[Waypoint, ...] | list[Waypoint], checker: BodyChecker
+                    ) -> list[str]:
+    """The messages of :func:`collisions`."""
+    return [m for _, m in collisions(waypoints, checker)]
+
+
+def _polyline_s(vertices: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(vertices, axis=0).T))])
+
+
+def _project(vertices: np.ndarray, s_v: np.ndarray, p: np.ndarray) -> float:
+    """Arc length along the polyline of the point nearest to p."""
+    best, best_s = math.inf, 0.0
+    for a, b, s0 in zip(vertices[:-1], vertices[1:], s_v[:-1], strict=True):
+        d = b - a
+        L2 = float(d @ d)
+        u = 0.0 if L2 == 0 else float(np.clip((p - a) @ d / L2, 0.0, 1.0))
+        dist = float(np.hypot(*(a + u * d - p)))
+        if dist < best:
+            best, best_s = dist, s0 + u * math.sqrt(L2)
+    return best_s
+
+
+def _block_builder(traj: UnicycleTrajectory, vertices: np.ndarray, maps: GaitMaps,
+                   cfg: RefineConfig, checker: BodyChecker):
+    """Pass 3's block, checked: the paper's straight TiP–RL–TiP if it is clear, else the same
+    blocks through the seed path's corners between g_j and g_k, else None (widen the run)."""
+    s_v = _polyline_s(vertices)
+
+    def clear(a: Waypoint, cand: list[Waypoint]) -> bool:
+        return not collisions([a, *cand], checker)
+
+    def build(a: Waypoint, j: int, k: int, final: float | None) -> list[Waypoint] | None:
+        gk = traj.poses[k]
+        cand = tip_rl_tip(a, float(gk[0]), float(gk[1]), final, maps, cfg)
+        if clear(a, cand):
+            return cand
+        sj = 0.0 if j == 0 else _project(vertices, s_v, np.array([a.x_mm, a.y_mm]))
+        sk = s_v[-1] if k == len(traj.poses) - 1 else _project(vertices, s_v, gk[:2])
+        via = [v for v, s in zip(vertices, s_v, strict=True) if sj < s < sk]
+        cand, cur = [], a
+        for v in [*via, gk[:2]]:
+            part = tip_rl_tip(cur, float(v[0]), float(v[1]), None, maps, cfg)
+            cand += part
+            cur = part[-1] if part else cur
+        if final is not None:
+            cand += tip_block(cur.x_mm, cur.y_mm, cur.theta_deg,
+                              (final - cur.theta_deg + 180.0) % 360.0 - 180.0, cur.t_s, maps, cfg)
+        return cand if clear(a, cand) else None
+
+    return build
+
+
+def _seed_vertices(seed: SeedPath, res_mm: float) -> np.ndarray:
+    v = seed.vertices()
+    if len(v) > 2 and math.hypot(*(v[1] - v[0])) < res_mm:  # the hop to the first cell centre
+        v = np.concatenate([v[:1], v[2:]])
+    return v
+
+
+def plan_route(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
+               start: tuple[float, float, float], goal: tuple[float, float], created: str,
+               config: PlannerConfig = PlannerConfig(),
+               clock: Callable[[], float] | None = None) -> PlanResult:
+    """Plan from ``start`` (x mm, y mm, θ deg) to ``goal`` (x mm, y mm).
+
+    Raises:
+        StartInCollision, GoalInCollision, GoalUnreachable: see :mod:`planner.seed`.
+        PlanningError: the MPC failed, or no plan passed the collision check.
+        ControlToActionMapError: a map whose ω cannot be inverted.
+    """
+    tick = clock or (lambda: 0.0)
+    times: dict[str, float] = {}
+    t0 = tick()
+    maps.tip.check_omega_monotone()
+    maps.rectilinear.check_omega_monotone()
+    v_rl = float(maps.rectilinear.evaluate(0.0)[0])
+    if not v_rl > 0:
+        raise PlanningError(f"Rectilinear map: x speed at kappa = 0 is {v_rl:g} mm/s; the "
+                            "planner needs a forward speed > 0")
+    w_lo, w_hi = maps.tip.omega_range()
+    checker = BodyChecker(grid, Footprint.from_robot(robot))
+    seed = plan_seed(checker, start, goal,
+                     SeedCosts(v_rl, min(abs(w_lo), abs(w_hi)), config.turn_penalty_s))
+    t1 = tick()
+    times["seed_s"] = t1 - t0
+    eps = config.speed_slack_fraction * v_rl
+    vertices = shortcut(_seed_vertices(seed, grid.resolution_mm), start[2], checker)
+    ref = seed_reference(vertices, start, v_rl * config.interval_s)
+    mpc = UnicycleMPC(config.interval_s, v_rl - eps, v_rl + eps, w_lo, w_hi, config.mpc_weights)
+    traj = mpc.compute_trajectory(start, ref)
+    t2 = tick()
+    times["mpc_s"] = t2 - t1
+    build = _block_builder(traj, vertices, maps, config.refine, checker)
+    forced: set[int] = set()
+    refined = refine(traj, maps, config.refine)  # the paper's pass 3, as it stands
+    found = collisions(refined.waypoints, checker)
+    problems = [m for _, m in found]
+    for _ in range(config.max_repairs):
+        if not found:
+            break
+        # repair: the points whose waypoints collide are handled by checked blocks
+        anchors = refined.anchors
+        new = {anchors[i] for i, _ in found if anchors[i] is not None} | forced
+        new |= {anchors[i - 1] + 1 for i, _ in found
+                if anchors[i] is None and i > 0 and anchors[i - 1] is not None}
+        if new == forced and forced:
+            break
+        forced = new
+        refined = refine(traj, maps, config.refine, frozenset(forced), build)
+        found = collisions(refined.waypoints, checker)
+    end = refined.waypoints[-1]
+    miss = math.hypot(end.x_mm - goal[0], end.y_mm - goal[1])
+    remaining = [m for _, m in found]
+    if miss > config.goal_tolerance_mm:
+        remaining.append(f"last waypoint is {miss:.0f} mm from the goal (tolerance "
+                         f"{config.goal_tolerance_mm:g} mm)")
+    method, wps = ("refined" if not forced else "refined+repair"), refined.waypoints
+    direct = from_polyline(start, vertices, maps, config.refine)
+    direct_problems = check_waypoints(direct, checker)
+    if remaining:
+        problems += remaining
+    if not direct_problems and (remaining or direct[-1].t_s < wps[-1].t_s):
+        method, wps = "seed", direct  # checked, and faster (or the only one that is clear)
+    elif remaining:
+        raise PlanningError("no collision-free plan: the refined plan failed (" + remaining[0]
+                            + ") and so did the seed-based one (" + direct_problems[0] + ")")
+    t3 = tick()
+    times["refine_s"] = t3 - t2
+    times["total_s"] = t3 - t0
+    plan = Plan(robot.name, created, grid.name, tuple(wps))
+    return PlanResult(plan, seed, traj, refined.waypoints, refined.sharp_runs, method,
+                      tuple(problems), times)

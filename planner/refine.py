@@ -1,0 +1,181 @@
+"""Pass 3: multi-gait refinement, as the paper states it (with |ω|, DESIGN.md point 5).
+
+Stepping through the unicycle trajectory, point i is Rectilinear-traversable when
+|ω^uni_i| ≤ 0.85·ω^RL_max (ω^RL_max = max_κ Φ^RL_ω(κ)); it then gets κ_i = (Φ^RL_ω)⁻¹(ω_i).
+A maximal run of points that are not, from the last good point j to the run's last point k,
+is replaced by: six Turn-in-Place cycles at g_j closing θ_{j→k} − θ_j at
+ω^MG = Δθ·f^TiP/6, Rectilinear cycles with κ = 0 along the straight line g_j → g_k (their
+number set by the speed Φ^RL_x(0)), and six Turn-in-Place cycles at g_k closing
+θ_k − θ_{j→k}; Ā = (Φ^TiP_ω)⁻¹(ω^MG), saturated.
+
+Where the paper is silent, and what this module does (each a named field of
+:class:`RefineConfig`):
+
+- ``tip_cycles`` is 6; when six cycles at the fastest Turn-in-Place rate cannot close the
+  turn (|Δθ| > 6·ω^TiP_max/f^TiP), the block gets the fewest cycles that can, instead of
+  a saturated Ā that would leave the heading short.
+- ``min_turn_deg``: a turn smaller than this (default 1°) gets no Turn-in-Place block.
+- ``final_turn_at_goal``: the goal is a position, so a run ending at the last point gets no
+  closing turn there (default False).
+- the number of Rectilinear cycles is rounded to the nearest whole cycle (at least one).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from gaits.maps import GaitMaps
+from planner.errors import PlanningError
+from planner.mpc import UnicycleTrajectory
+from planner.plan import Waypoint
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    tip_frequency_hz: float = 0.2      # T = 5 s (the gait's period)
+    rl_frequency_hz: float = -0.4      # the sign sets the direction; the period is 2.5 s
+    rl_fraction: float = 0.85          # isRLTraversable threshold, × ω^RL_max
+    tip_cycles: int = 6
+    min_turn_deg: float = 1.0
+    final_turn_at_goal: bool = False
+
+
+@dataclass(frozen=True)
+class Refined:
+    """Waypoints, the (j, k) index pairs of the runs replaced by Turn-in-Place blocks, and per
+    waypoint the unicycle point it sits on exactly (None inside a block)."""
+
+    waypoints: tuple[Waypoint, ...]
+    sharp_runs: tuple[tuple[int, int], ...]
+    anchors: tuple[int | None, ...] = ()
+
+
+def _wrap(a: float) -> float:
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def tip_block(x: float, y: float, theta0: float, dtheta: float, t0: float, maps: GaitMaps,
+              cfg: RefineConfig) -> list[Waypoint]:
+    """Turn-in-Place cycles at (x, y) turning by ``dtheta`` deg, one waypoint per cycle."""
+    if abs(dtheta) < cfg.min_turn_deg:
+        return []
+    w_lo, w_hi = maps.tip.omega_range()
+    w_max = min(abs(w_lo), abs(w_hi))
+    f = abs(cfg.tip_frequency_hz)
+    n = max(cfg.tip_cycles, math.ceil(abs(dtheta) * f / w_max - 1e-9))
+    omega_mg = dtheta * f / n
+    a = maps.tip.inverse_omega(omega_mg)
+    return [Waypoint(t0 + (c + 1) / f, x, y, theta0 + dtheta * (c + 1) / n, "TiP", a)
+            for c in range(n)]
+
+
+def rl_line(x0: float, y0: float, x1: float, y1: float, theta: float, t0: float,
+            maps: GaitMaps, cfg: RefineConfig) -> list[Waypoint]:
+    """Rectilinear cycles with κ = 0 along the straight line, one waypoint per cycle."""
+    d = math.hypot(x1 - x0, y1 - y0)
+    if d < 1e-6:
+        return []
+    period = 1.0 / abs(cfg.rl_frequency_hz)
+    v = float(maps.rectilinear.evaluate(0.0)[0])
+    n = max(1, round(d / (v * period)))
+    return [Waypoint(t0 + (c + 1) * period, x0 + (x1 - x0) * (c + 1) / n,
+                     y0 + (y1 - y0) * (c + 1) / n, theta, "RL", 0.0) for c in range(n)]
+
+
+def tip_rl_tip(a: Waypoint, x1: float, y1: float, theta1: float | None, maps: GaitMaps,
+               cfg: RefineConfig) -> list[Waypoint]:
+    """From waypoint ``a``: turn to face (x1, y1), crawl there, turn to ``theta1`` (if given)."""
+    th_line = a.theta_deg + _wrap(math.degrees(math.atan2(y1 - a.y_mm, x1 - a.x_mm))
+                                  - a.theta_deg)
+    out = tip_block(a.x_mm, a.y_mm, a.theta_deg, th_line - a.theta_deg, a.t_s, maps, cfg)
+    th = out[-1].theta_deg if out else a.theta_deg
+    t = out[-1].t_s if out else a.t_s
+    line = rl_line(a.x_mm, a.y_mm, x1, y1, th, t, maps, cfg)
+    out += line
+    if theta1 is not None:
+        t = out[-1].t_s if out else a.t_s
+        out += tip_block(x1, y1, th, _wrap(theta1 - th), t, maps, cfg)
+    return out
+
+
+#: builds the block replacing points j+1..k from waypoint ``a`` (at g_j); None if it cannot
+BlockBuilder = Callable[[Waypoint, int, int, "float | None"], "list[Waypoint] | None"]
+
+
+def refine(traj: UnicycleTrajectory, maps: GaitMaps, cfg: RefineConfig = RefineConfig(),
+           forced: frozenset[int] = frozenset(), block: BlockBuilder | None = None) -> Refined:
+    """Apply the paper's pass 3 to a unicycle trajectory.
+
+    ``forced`` marks points treated as not Rectilinear-traversable whatever their ω (the
+    planner's collision repair); ``block`` replaces the straight TiP–RL–TiP block (it may
+    return None, and the run is then widened by one point each way until it succeeds).
+    """
+    poses, omega = traj.poses, traj.inputs[:, 1]
+    n = len(poses) - 1
+    dt = float(traj.t_s[1] - traj.t_s[0]) if n else 0.0
+    thr = cfg.rl_fraction * maps.rectilinear.omega_range()[1]
+    ok = np.abs(omega) <= thr  # ok[i-1] ↔ point i
+    for i in forced:
+        if 1 <= i <= n:
+            ok[i - 1] = False
+    wps = [Waypoint(float(traj.t_s[0]), *map(float, poses[0]), "RL", 0.0)]
+    anchor: list[int | None] = [0]  # MPC point a waypoint sits on exactly, else None
+    runs: list[tuple[int, int]] = []
+    i = 1
+    while i <= n:
+        if ok[i - 1]:
+            last = wps[-1]
+            th = last.theta_deg + _wrap(float(poses[i, 2]) - last.theta_deg)
+            wps.append(Waypoint(last.t_s + dt, float(poses[i, 0]), float(poses[i, 1]), th, "RL",
+                                maps.rectilinear.inverse_omega(float(omega[i - 1]))))
+            anchor.append(i)
+            i += 1
+            continue
+        j, k = i - 1, i
+        while k < n and not ok[k]:
+            k += 1
+        while True:
+            final = None if (k == n and not cfg.final_turn_at_goal) else float(poses[k, 2])
+            if block is None:
+                made = tip_rl_tip(wps[-1], float(poses[k, 0]), float(poses[k, 1]), final,
+                                  maps, cfg)
+                break
+            made = block(wps[-1], j, k, final)
+            if made is not None or (j == 0 and k == n):
+                break
+            if j > 0:  # widen the run: start at the previous point the plan passes exactly
+                wps.pop()
+                anchor.pop()
+                while anchor[-1] is None:
+                    wps.pop()
+                    anchor.pop()
+                j = anchor[-1]
+            k = min(n, k + 1)
+            while k < n and not ok[k]:
+                k += 1
+        if made is None:
+            raise PlanningError("pass 3: no block joins the start to the goal")
+        while runs and runs[-1][1] >= j:  # a widened run swallows earlier ones it reaches
+            runs.pop()
+        runs.append((j, k))
+        wps += made
+        anchor += [None] * (len(made) - 1) + [k] if made else []
+        i = k + 1
+    return Refined(tuple(wps), tuple(runs), tuple(anchor))
+
+
+def from_polyline(start: tuple[float, float, float], vertices: np.ndarray, maps: GaitMaps,
+                  cfg: RefineConfig = RefineConfig(), t0_s: float = 0.0) -> tuple[Waypoint, ...]:
+    """A plan straight from a polyline (the seed): at every corner a Turn-in-Place block, along
+    every edge Rectilinear cycles with κ = 0 — the same blocks as pass 3."""
+    wps = [Waypoint(t0_s, float(start[0]), float(start[1]), float(start[2]), "RL", 0.0)]
+    pts = np.asarray(vertices, dtype=float)
+    for p in pts[1:]:
+        if math.hypot(p[0] - wps[-1].x_mm, p[1] - wps[-1].y_mm) < 1e-6:
+            continue
+        wps += tip_rl_tip(wps[-1], float(p[0]), float(p[1]), None, maps, cfg)
+    return tuple(wps)
