@@ -17,7 +17,7 @@ from gaits.errors import SnakectlError
 
 #: sub-command name → module under ``snakectl.commands`` that registers it
 COMMANDS: dict[str, str] = {
-
+    "plan": "snakectl.commands.plan",
 }
 
 

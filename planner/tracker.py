@@ -1,0 +1,100 @@
+"""Trajectory tracking (the paper's section IV-D): proportional feedback with feed-forward.
+
+:func:`track` is a pure function of the plan, the index of the waypoint being tracked, the
+robot's pose and the time. With g_err = g⁻¹·g_i (waypoint i in the robot's frame) and
+(x_err, y_err, θ_err) its parts::
+
+    ω_fb = k_θ^RL·θ_err + k_y^RL·y_err      (waypoint gait RL)
+    ω_fb = k_θ^TiP·θ_err                    (waypoint gait TiP)
+    κ   = (Φ^RL_ω)⁻¹(Φ^RL_ω(κ_i) + ω_fb),  Ā = (Φ^TiP_ω)⁻¹(Φ^TiP_ω(Ā_i) + ω_fb)  (saturated)
+
+The waypoint index advances once the waypoint's time has come and the forward error
+x_err ≤ d̄_err; while x_err > d̄_err the robot keeps tracking the same waypoint. Tracking
+ends at the last waypoint once the robot is within ``goal_tolerance_mm`` of it (or, if it
+overshoots, once x_err < 0).
+
+Units: mm, deg, s; gains k_θ in 1/s (deg/s per deg), k_y in deg/(s·mm).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from gaits.maps import GaitMaps
+from planner.plan import Plan
+
+
+@dataclass(frozen=True)
+class TrackerGains:
+    """Gains and thresholds, with the reasons for the defaults.
+
+    - ``k_theta_tip`` = 0.2 1/s = f^TiP: a heading error is closed over about one 5 s
+      Turn-in-Place cycle, the interval at which waypoints come.
+    - ``k_theta_rl`` = 0.2 1/s and ``k_y_rl`` = 0.016 deg/(s·mm): the linearised lateral loop
+      of a unicycle at v = 36 mm/s, ÿ = v·θ̇, with θ̇ = −k_θ·θ − k_y·v·y… has
+      s² + k_θ s + k_y v = 0; k_y = k_θ²/(4v) (in rad) makes it critically damped
+      (0.2²/(4·36) rad/(s·mm) = 0.016 deg/(s·mm)), time constant 10 s = four RL cycles.
+    - ``forward_error_mm`` d̄_err = 50 mm: about half the distance of one Rectilinear cycle
+      (36 mm/s × 2.5 s = 90 mm), so the robot never runs a full cycle behind its waypoint.
+    - ``goal_tolerance_mm`` = 50 mm: half the plan's acceptance radius.
+    """
+
+    k_theta_rl: float = 0.2
+    k_y_rl: float = 0.016
+    k_theta_tip: float = 0.2
+    forward_error_mm: float = 50.0
+    goal_tolerance_mm: float = 50.0
+
+
+@dataclass(frozen=True)
+class TrackCommand:
+    """What to run now: gait ("RL"/"TiP") and parameter, the waypoint tracked, the errors."""
+
+    index: int
+    gait: str
+    param: float
+    omega_fb_deg_s: float
+    x_err_mm: float
+    y_err_mm: float
+    theta_err_deg: float
+    done: bool
+
+
+def pose_error(pose: tuple[float, float, float], x_mm: float, y_mm: float, theta_deg: float
+               ) -> tuple[float, float, float]:
+    """(x_err, y_err, θ_err) of g⁻¹·g_i: the waypoint in the robot's frame; θ_err in (−180, 180]."""
+    x, y, th = pose
+    c, s = math.cos(math.radians(th)), math.sin(math.radians(th))
+    dx, dy = x_mm - x, y_mm - y
+    dth = (theta_deg - th + 180.0) % 360.0 - 180.0
+    return c * dx + s * dy, -s * dx + c * dy, dth
+
+
+def track(plan: Plan, index: int, pose: tuple[float, float, float], t_s: float,
+          maps: GaitMaps, gains: TrackerGains = TrackerGains()) -> TrackCommand:
+    """The command at time ``t_s`` for a robot at ``pose`` tracking waypoint ``index``.
+
+    Call with ``index = 1`` first, then with the returned index.
+    """
+    wps = plan.waypoints
+    last = len(wps) - 1
+    i = min(max(index, 1 if last >= 1 else 0), last)
+    t0 = wps[0].t_s
+    while True:
+        w = wps[i]
+        ex, ey, eth = pose_error(pose, w.x_mm, w.y_mm, w.theta_deg)
+        if i < last and t_s - t0 >= w.t_s - t0 and ex <= gains.forward_error_mm:
+            i += 1
+            continue
+        break
+    done = i == last and (math.hypot(ex, ey) <= gains.goal_tolerance_mm or ex < 0.0) \
+        and t_s >= w.t_s
+    if w.gait == "RL":
+        m = maps.rectilinear
+        w_fb = gains.k_theta_rl * eth + gains.k_y_rl * ey
+    else:
+        m = maps.tip
+        w_fb = gains.k_theta_tip * eth
+    param = m.inverse_omega(m.omega(w.param) + w_fb)
+    return TrackCommand(i, w.gait, param, w_fb, ex, ey, eth, done)

@@ -1,0 +1,114 @@
+"""``snakectl plan``: plan a multi-gait route on an occupancy map and print it.
+
+    snakectl plan --scenario rooms --json --out plan.json --plot plan.png
+    snakectl plan --map scenarios/rooms.yaml --start 2000,800,90 --goal 10000,7000
+
+Coordinates in mm, heading in degrees. ``--maps`` takes a control-to-action map set (JSON with
+both gaits) or a directory with ``tip.json`` and ``rectilinear.json``; the default is the
+provisional ``maps/paper_gazebo.json``. Prints a summary (length, duration, gait switches,
+planning time per pass), or with ``--json`` one object ``{"summary": …, "plan": …}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+
+def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != n:
+        raise argparse.ArgumentTypeError(f"{what} must be {n} comma-separated numbers, "
+                                         f"got {text!r}")
+    return vals
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("plan", help="plan a multi-gait route (seed, unicycle MPC, refinement)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--scenario", metavar="NAME", help="scenario name in scenarios/ (or a "
+                       "path to a .scenario.yaml)")
+    where.add_argument("--map", metavar="FILE.yaml", help="ROS map_server map YAML")
+    p.add_argument("--start", metavar="X,Y,THETA_DEG",
+                   type=lambda s: _floats(s, 3, "--start"), help="start pose, mm and deg")
+    p.add_argument("--goal", metavar="X,Y", type=lambda s: _floats(s, 2, "--goal"),
+                   help="goal position, mm")
+    p.add_argument("--maps", metavar="FILE", help="control-to-action maps (JSON set or "
+                   "directory); default maps/paper_gazebo.json")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--out", metavar="PLAN.json", help="write the plan (snakectl.plan/1)")
+    p.add_argument("--plot", metavar="PLAN.png", help="draw map, seed, MPC and plan")
+    p.set_defaults(run=run)
+
+
+def summary(result: Any) -> dict[str, Any]:
+    plan = result.plan
+    tip_spots = sum(1 for a, b in zip(plan.waypoints[1:], plan.waypoints[2:], strict=False)
+                    if a.gait != "TiP" and b.gait == "TiP")
+    tip_spots += 1 if len(plan.waypoints) > 1 and plan.waypoints[1].gait == "TiP" else 0
+    return {
+        "map": plan.map,
+        "waypoints": len(plan.waypoints),
+        "length_mm": round(plan.length_mm, 1),
+        "duration_s": round(plan.duration_s, 2),
+        "gait_switches": plan.gait_switches,
+        "tip_spots": tip_spots,
+        "method": result.method,
+        "sharp_runs": len(result.sharp_runs),
+        "planning_time_s": round(result.pass_times_s["total_s"], 3),
+        "pass_times_s": {k: round(v, 3) for k, v in result.pass_times_s.items()
+                         if k != "total_s"},
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+    from datetime import UTC, datetime
+
+    from planner.errors import OccupancyMapError
+    from planner.pipeline import plan_route
+    from planner.plan import encode_plan
+    from snakectl.config import load_robot
+    from snakectl.mapfiles import load_gait_maps, load_occupancy_map, load_scenario
+
+    robot = load_robot(args.robot)
+    maps = load_gait_maps(args.maps)
+    if args.scenario:
+        sc, grid = load_scenario(args.scenario)
+        start, goal = args.start or sc.start, args.goal or sc.goal
+    else:
+        if args.start is None or args.goal is None:
+            raise OccupancyMapError("--start/--goal", None, "are required with --map")
+        grid = load_occupancy_map(args.map)
+        start, goal = args.start, args.goal
+    created = datetime.now(UTC).isoformat(timespec="seconds")
+    result = plan_route(grid, robot, maps, tuple(start), tuple(goal), created,
+                        clock=time.perf_counter)
+    summ = summary(result)
+    if args.out:
+        with open(args.out, "w", encoding="utf-8") as f:
+            f.write(encode_plan(result.plan, indent=1) + "\n")
+    if args.plot:
+        from snakectl.plan_plot import draw_plan
+
+        draw_plan(grid, result, start, goal, args.plot)
+    if args.json:
+        json.dump({"summary": summ, "plan": result.plan.to_mapping()}, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(f"plan on {summ['map']}: {summ['waypoints']} waypoints, "
+              f"{summ['length_mm'] / 1000:.2f} m, {summ['duration_s']:.0f} s, "
+              f"{summ['gait_switches']} gait switches, {summ['tip_spots']} turn-in-place "
+              f"spots ({summ['method']}); planned in {summ['planning_time_s']:.2f} s "
+              f"(seed {summ['pass_times_s']['seed_s']:.2f}, MPC "
+              f"{summ['pass_times_s']['mpc_s']:.2f}, refine "
+              f"{summ['pass_times_s']['refine_s']:.2f})")
+        if args.out:
+            print(f"plan written to {args.out}")
+    return 0

@@ -1,0 +1,65 @@
+"""An independent collision checker for the tests: the body as the exact L × W rectangle,
+the occupied cells as squares, and the separating-axis theorem — no distance transform, none of
+the planner's code."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class RectangleChecker:
+    def __init__(self, blocked: np.ndarray, resolution_mm: float, origin_mm: tuple[float, float],
+                 length_mm: float = 800.0, width_mm: float = 60.0) -> None:
+        iy, ix = np.nonzero(blocked)
+        self.cx = origin_mm[0] + (ix + 0.5) * resolution_mm
+        self.cy = origin_mm[1] + (iy + 0.5) * resolution_mm
+        self.h = resolution_mm / 2
+        h, w = blocked.shape
+        self.bounds = (origin_mm[0], origin_mm[0] + w * resolution_mm,
+                       origin_mm[1], origin_mm[1] + h * resolution_mm)
+        self.hl, self.hw = length_mm / 2, width_mm / 2
+
+    def collides(self, x: float, y: float, theta_deg: float) -> bool:
+        t = math.radians(theta_deg)
+        c, s = math.cos(t), math.sin(t)
+        # off the map: any corner outside
+        for a, b in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+            px = x + a * self.hl * c - b * self.hw * s
+            py = y + a * self.hl * s + b * self.hw * c
+            x0, x1, y0, y1 = self.bounds
+            if not (x0 <= px <= x1 and y0 <= py <= y1):
+                return True
+        dx, dy = self.cx - x, self.cy - y
+        ex = self.hl * abs(c) + self.hw * abs(s)
+        ey = self.hl * abs(s) + self.hw * abs(c)
+        near = (np.abs(dx) < ex + self.h) & (np.abs(dy) < ey + self.h)
+        if not near.any():
+            return False
+        dx, dy = dx[near], dy[near]
+        u = dx * c + dy * s
+        n = -dx * s + dy * c
+        r = self.h * (abs(c) + abs(s))
+        hit = (np.abs(u) < self.hl + r) & (np.abs(n) < self.hw + r)
+        return bool(hit.any())
+
+    def plan_collisions(self, waypoints, turn_step_deg: float = 1.0,
+                        move_step_mm: float = 10.0) -> list[str]:
+        """Waypoints, and the in-place turns and crawls between them, sampled finely."""
+        bad = []
+        for i, w in enumerate(waypoints):
+            if self.collides(w.x_mm, w.y_mm, w.theta_deg):
+                bad.append(f"waypoint {i} at ({w.x_mm:.0f}, {w.y_mm:.0f}, {w.theta_deg:.1f})")
+            if i == 0:
+                continue
+            a = waypoints[i - 1]
+            d = math.hypot(w.x_mm - a.x_mm, w.y_mm - a.y_mm)
+            dth = w.theta_deg - a.theta_deg
+            n = max(2, math.ceil(max(d / move_step_mm, abs(dth) / turn_step_deg)) + 1)
+            for u in np.linspace(0, 1, n)[1:-1]:
+                if self.collides(a.x_mm + u * (w.x_mm - a.x_mm), a.y_mm + u * (w.y_mm - a.y_mm),
+                                 a.theta_deg + u * dth):
+                    bad.append(f"between waypoints {i - 1} and {i} (u = {u:.2f})")
+                    break
+        return bad
