@@ -10,8 +10,8 @@ Test used: the Euclidean distance transform of the free cells (distance from a c
 the nearest blocked cell centre). For a query point p in cell c, the distance from p to any
 blocked *square* is at least ``dt(c) − res·√2``; the body's axis (or swept sector) is sampled
 with spacing ``step`` so every point of it is within ``step·√2/2`` of a sample. A sample is
-clear when ``dt(c) > W/2 + res·√2 + step·√2/2`` — conservative, never optimistic. Off the
-map counts as blocked.
+clear when ``dt(c) > W/2 + res·√2 + step·√2/2 (+ an optional extra clearance)`` —
+conservative, never optimistic. Off the map counts as blocked.
 """
 
 from __future__ import annotations
@@ -49,15 +49,17 @@ class BodyChecker:
     Poses are (x mm, y mm, θ deg). Built once per map (one distance transform).
     """
 
-    def __init__(self, grid: OccupancyGrid, footprint: Footprint, step_mm: float | None = None):
+    def __init__(self, grid: OccupancyGrid, footprint: Footprint, step_mm: float | None = None,
+                 extra_clearance_mm: float = 0.0):
         self.grid = grid
         self.footprint = footprint
         res = grid.resolution_mm
         self.step_mm = float(step_mm or res / 2.0)
         padded = np.pad(grid.blocked, 1, constant_values=True)  # off the map is blocked
         dt = distance_transform_edt(~padded)[1:-1, 1:-1] * res
+        self.extra_clearance_mm = float(extra_clearance_mm)
         self.clearance_needed_mm = (0.5 * footprint.width_mm + res * math.sqrt(2.0)
-                                    + self.step_mm * math.sqrt(2.0) / 2.0)
+                                    + self.step_mm * math.sqrt(2.0) / 2.0 + extra_clearance_mm)
         #: cells whose centre is far enough from every blocked cell for a body sample
         self.ok = dt > self.clearance_needed_mm
         self.distance_mm = dt

@@ -45,7 +45,10 @@ class PlannerConfig:
     speed_slack_fraction: float = 0.1
     turn_penalty_s: float = 4.0
     goal_tolerance_mm: float = 100.0
-    max_repairs: int = 20
+    max_repairs: int = 6
+    #: extra clearance kept where there is room, for tracking errors; the planner falls back
+    #: to none when the route needs it (a plan is then still collision-free, with less slack)
+    tracking_margin_mm: float = 60.0
     mpc_weights: MPCWeights = field(default_factory=MPCWeights)
 
     @property
@@ -63,6 +66,7 @@ class PlanResult:
     method: str                       # "refined", "refined+repair" or "seed"
     refined_problems: tuple[str, ...]  # collisions of the paper's pass 3 output, if any
     pass_times_s: dict[str, float]
+    tracking_margin_mm: float = 0.0    # extra clearance the plan keeps
 
 
 def _arc_poses(a: Waypoint, b: Waypoint, step_mm: float) -> list[tuple[float, float, float]]:
@@ -168,14 +172,33 @@ def plan_route(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
                clock: Callable[[], float] | None = None) -> PlanResult:
     """Plan from ``start`` (x mm, y mm, θ deg) to ``goal`` (x mm, y mm).
 
+    Plans first keeping ``config.tracking_margin_mm`` of extra clearance; if that finds no
+    plan, plans again with none, and only that attempt's error is raised.
+
     Raises:
         StartInCollision, GoalInCollision, GoalUnreachable: see :mod:`planner.seed`.
         PlanningError: the MPC failed, or no plan passed the collision check.
         ControlToActionMapError: a map whose ω cannot be inverted.
     """
     tick = clock or (lambda: 0.0)
-    times: dict[str, float] = {}
     t0 = tick()
+    if config.tracking_margin_mm > 0:
+        try:
+            return _plan_once(grid, robot, maps, start, goal, created, config, tick, t0,
+                              config.tracking_margin_mm)
+        except PlanningError:
+            pass
+    return _plan_once(grid, robot, maps, start, goal, created, config, tick, t0, 0.0)
+
+
+def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
+               start: tuple[float, float, float], goal: tuple[float, float], created: str,
+               config: PlannerConfig, tick: Callable[[], float], t0: float,
+               margin_mm: float) -> PlanResult:
+    times: dict[str, float] = {}
+    ta = tick()
+    if margin_mm == 0 and config.tracking_margin_mm > 0:
+        times["retry_s"] = ta - t0  # the attempt with the tracking margin that found nothing
     maps.tip.check_omega_monotone()
     maps.rectilinear.check_omega_monotone()
     v_rl = float(maps.rectilinear.evaluate(0.0)[0])
@@ -183,11 +206,11 @@ def plan_route(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
         raise PlanningError(f"Rectilinear map: x speed at kappa = 0 is {v_rl:g} mm/s; the "
                             "planner needs a forward speed > 0")
     w_lo, w_hi = maps.tip.omega_range()
-    checker = BodyChecker(grid, Footprint.from_robot(robot))
+    checker = BodyChecker(grid, Footprint.from_robot(robot), extra_clearance_mm=margin_mm)
     seed = plan_seed(checker, start, goal,
                      SeedCosts(v_rl, min(abs(w_lo), abs(w_hi)), config.turn_penalty_s))
     t1 = tick()
-    times["seed_s"] = t1 - t0
+    times["seed_s"] = t1 - ta
     eps = config.speed_slack_fraction * v_rl
     vertices = shortcut(_seed_vertices(seed, grid.resolution_mm), start[2], checker)
     ref = seed_reference(vertices, start, v_rl * config.interval_s)
@@ -211,7 +234,11 @@ def plan_route(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
         if new == forced and forced:
             break
         forced = new
-        refined = refine(traj, maps, config.refine, frozenset(forced), build)
+        try:
+            refined = refine(traj, maps, config.refine, frozenset(forced), build)
+        except PlanningError as exc:  # no checked block joins some run: the seed plan decides
+            found = [(0, str(exc))]
+            break
         found = collisions(refined.waypoints, checker)
     end = refined.waypoints[-1]
     miss = math.hypot(end.x_mm - goal[0], end.y_mm - goal[1])
@@ -234,4 +261,4 @@ def plan_route(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
     times["total_s"] = t3 - t0
     plan = Plan(robot.name, created, grid.name, tuple(wps))
     return PlanResult(plan, seed, traj, refined.waypoints, refined.sharp_runs, method,
-                      tuple(problems), times)
+                      tuple(problems), times, margin_mm)

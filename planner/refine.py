@@ -30,6 +30,7 @@ import numpy as np
 
 from gaits.maps import GaitMaps
 from planner.errors import PlanningError
+from planner.kinematic import step_pose
 from planner.mpc import UnicycleTrajectory
 from planner.plan import Waypoint
 
@@ -58,19 +59,49 @@ def _wrap(a: float) -> float:
     return (a + 180.0) % 360.0 - 180.0
 
 
-def tip_block(x: float, y: float, theta0: float, dtheta: float, t0: float, maps: GaitMaps,
-              cfg: RefineConfig) -> list[Waypoint]:
-    """Turn-in-Place cycles at (x, y) turning by ``dtheta`` deg, one waypoint per cycle."""
-    if abs(dtheta) < cfg.min_turn_deg:
-        return []
+def _tip_cycles(dtheta: float, maps: GaitMaps, cfg: RefineConfig) -> tuple[int, float]:
+    """(number of cycles, Ā) of a Turn-in-Place block turning by ``dtheta`` deg."""
     w_lo, w_hi = maps.tip.omega_range()
     w_max = min(abs(w_lo), abs(w_hi))
     f = abs(cfg.tip_frequency_hz)
     n = max(cfg.tip_cycles, math.ceil(abs(dtheta) * f / w_max - 1e-9))
-    omega_mg = dtheta * f / n
-    a = maps.tip.inverse_omega(omega_mg)
-    return [Waypoint(t0 + (c + 1) / f, x, y, theta0 + dtheta * (c + 1) / n, "TiP", a)
-            for c in range(n)]
+    return n, maps.tip.inverse_omega(dtheta * f / n)
+
+
+def tip_poses(x: float, y: float, theta0: float, dtheta: float, maps: GaitMaps,
+              cfg: RefineConfig) -> tuple[float, list[tuple[float, float, float]]]:
+    """Ā and the pose after each cycle of a block turning by ``dtheta``.
+
+    Positions follow the map's own translation during the turn (Φ^TiP_x, Φ^TiP_y — 5.3 mm/s
+    forward in the paper's Gazebo map), so the plan's poses are those the maps predict.
+    """
+    if abs(dtheta) < cfg.min_turn_deg:
+        return 0.0, []
+    n, a = _tip_cycles(dtheta, maps, cfg)
+    vx, vy, _ = maps.tip.evaluate(a)
+    period = 1.0 / abs(cfg.tip_frequency_hz)
+    w = dtheta / n / period  # = Φ^TiP_ω(Ā) unless saturated; the plan's heading is exact
+    out, pose = [], (x, y, theta0)
+    for _ in range(n):
+        pose = step_pose(pose, (float(vx), float(vy), w), period)
+        out.append(pose)
+    return a, out
+
+
+def tip_drift(theta0: float, dtheta: float, maps: GaitMaps, cfg: RefineConfig
+              ) -> tuple[float, float]:
+    """Translation (mm) of a Turn-in-Place block turning by ``dtheta`` from ``theta0``."""
+    _, poses = tip_poses(0.0, 0.0, theta0, dtheta, maps, cfg)
+    return (poses[-1][0], poses[-1][1]) if poses else (0.0, 0.0)
+
+
+def tip_block(x: float, y: float, theta0: float, dtheta: float, t0: float, maps: GaitMaps,
+              cfg: RefineConfig) -> list[Waypoint]:
+    """Turn-in-Place cycles from (x, y, θ0) turning by ``dtheta`` deg, one waypoint per cycle."""
+    a, poses = tip_poses(x, y, theta0, dtheta, maps, cfg)
+    period = 1.0 / abs(cfg.tip_frequency_hz)
+    return [Waypoint(t0 + (c + 1) * period, p[0], p[1], p[2], "TiP", a)
+            for c, p in enumerate(poses)]
 
 
 def rl_line(x0: float, y0: float, x1: float, y1: float, theta: float, t0: float,
@@ -88,17 +119,29 @@ def rl_line(x0: float, y0: float, x1: float, y1: float, theta: float, t0: float,
 
 def tip_rl_tip(a: Waypoint, x1: float, y1: float, theta1: float | None, maps: GaitMaps,
                cfg: RefineConfig) -> list[Waypoint]:
-    """From waypoint ``a``: turn to face (x1, y1), crawl there, turn to ``theta1`` (if given)."""
-    th_line = a.theta_deg + _wrap(math.degrees(math.atan2(y1 - a.y_mm, x1 - a.x_mm))
-                                  - a.theta_deg)
+    """From waypoint ``a``: turn to face (x1, y1), crawl there, turn to ``theta1`` (if given).
+
+    The closing turn is started short of (x1, y1) by its own predicted translation so that it
+    ends there; the line's direction is found by a few fixed-point steps, because the opening
+    turn's translation depends on it.
+    """
+    qx, qy = x1, y1
+    px, py = a.x_mm, a.y_mm
+    th_line = a.theta_deg
+    for _ in range(4):
+        th_line = a.theta_deg + _wrap(math.degrees(math.atan2(qy - py, qx - px)) - a.theta_deg)
+        dx1, dy1 = tip_drift(a.theta_deg, th_line - a.theta_deg, maps, cfg)
+        px, py = a.x_mm + dx1, a.y_mm + dy1
+        if theta1 is not None:
+            dx2, dy2 = tip_drift(th_line, _wrap(theta1 - th_line), maps, cfg)
+            qx, qy = x1 - dx2, y1 - dy2
     out = tip_block(a.x_mm, a.y_mm, a.theta_deg, th_line - a.theta_deg, a.t_s, maps, cfg)
-    th = out[-1].theta_deg if out else a.theta_deg
-    t = out[-1].t_s if out else a.t_s
-    line = rl_line(a.x_mm, a.y_mm, x1, y1, th, t, maps, cfg)
-    out += line
+    last = out[-1] if out else a
+    out += rl_line(last.x_mm, last.y_mm, qx, qy, last.theta_deg, last.t_s, maps, cfg)
     if theta1 is not None:
-        t = out[-1].t_s if out else a.t_s
-        out += tip_block(x1, y1, th, _wrap(theta1 - th), t, maps, cfg)
+        last = out[-1] if out else a
+        out += tip_block(last.x_mm, last.y_mm, last.theta_deg, _wrap(theta1 - last.theta_deg),
+                         last.t_s, maps, cfg)
     return out
 
 
@@ -107,7 +150,8 @@ BlockBuilder = Callable[[Waypoint, int, int, "float | None"], "list[Waypoint] | 
 
 
 def refine(traj: UnicycleTrajectory, maps: GaitMaps, cfg: RefineConfig = RefineConfig(),
-           forced: frozenset[int] = frozenset(), block: BlockBuilder | None = None) -> Refined:
+           forced: frozenset[int] = frozenset(), block: BlockBuilder | None = None,
+           max_widen: int = 6) -> Refined:
     """Apply the paper's pass 3 to a unicycle trajectory.
 
     ``forced`` marks points treated as not Rectilinear-traversable whatever their ω (the
@@ -138,6 +182,7 @@ def refine(traj: UnicycleTrajectory, maps: GaitMaps, cfg: RefineConfig = RefineC
         j, k = i - 1, i
         while k < n and not ok[k]:
             k += 1
+        widened = 0
         while True:
             final = None if (k == n and not cfg.final_turn_at_goal) else float(poses[k, 2])
             if block is None:
@@ -145,8 +190,9 @@ def refine(traj: UnicycleTrajectory, maps: GaitMaps, cfg: RefineConfig = RefineC
                                   maps, cfg)
                 break
             made = block(wps[-1], j, k, final)
-            if made is not None or (j == 0 and k == n):
+            if made is not None or (j == 0 and k == n) or widened >= max_widen:
                 break
+            widened += 1
             if j > 0:  # widen the run: start at the previous point the plan passes exactly
                 wps.pop()
                 anchor.pop()
@@ -158,7 +204,7 @@ def refine(traj: UnicycleTrajectory, maps: GaitMaps, cfg: RefineConfig = RefineC
             while k < n and not ok[k]:
                 k += 1
         if made is None:
-            raise PlanningError("pass 3: no block joins the start to the goal")
+            raise PlanningError(f"pass 3: no collision-free block replaces points {j}..{k}")
         while runs and runs[-1][1] >= j:  # a widened run swallows earlier ones it reaches
             runs.pop()
         runs.append((j, k))
@@ -171,11 +217,21 @@ def refine(traj: UnicycleTrajectory, maps: GaitMaps, cfg: RefineConfig = RefineC
 def from_polyline(start: tuple[float, float, float], vertices: np.ndarray, maps: GaitMaps,
                   cfg: RefineConfig = RefineConfig(), t0_s: float = 0.0) -> tuple[Waypoint, ...]:
     """A plan straight from a polyline (the seed): at every corner a Turn-in-Place block, along
-    every edge Rectilinear cycles with κ = 0 — the same blocks as pass 3."""
+    every edge Rectilinear cycles with κ = 0 — the same blocks as pass 3. Each edge ends short
+    of its corner by the predicted translation of the turn made there, so the turn happens
+    about the corner."""
     wps = [Waypoint(t0_s, float(start[0]), float(start[1]), float(start[2]), "RL", 0.0)]
     pts = np.asarray(vertices, dtype=float)
-    for p in pts[1:]:
-        if math.hypot(p[0] - wps[-1].x_mm, p[1] - wps[-1].y_mm) < 1e-6:
+    for i in range(1, len(pts)):
+        cur = wps[-1]
+        v = pts[i]
+        if math.hypot(v[0] - cur.x_mm, v[1] - cur.y_mm) < 1e-6:
             continue
-        wps += tip_rl_tip(wps[-1], float(p[0]), float(p[1]), None, maps, cfg)
+        tx, ty = float(v[0]), float(v[1])
+        if i + 1 < len(pts):
+            th_in = math.degrees(math.atan2(v[1] - pts[i - 1][1], v[0] - pts[i - 1][0]))
+            th_out = math.degrees(math.atan2(pts[i + 1][1] - v[1], pts[i + 1][0] - v[0]))
+            dx, dy = tip_drift(th_in, _wrap(th_out - th_in), maps, cfg)
+            tx, ty = tx - dx, ty - dy
+        wps += tip_rl_tip(cur, tx, ty, None, maps, cfg)
     return tuple(wps)

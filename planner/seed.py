@@ -34,6 +34,10 @@ class SeedCosts:
     speed_mm_s: float = 36.0
     turn_rate_deg_s: float = 4.58
     turn_penalty_s: float = 4.0
+    #: crawling where the body's centre is closer than this to an obstacle costs up to
+    #: ``clearance_weight`` times more: paths keep off walls where there is room
+    preferred_clearance_mm: float = 400.0
+    clearance_weight: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -137,7 +141,9 @@ def plan_seed(checker: BodyChecker, start: tuple[float, float, float],
         s = idx[src]
         rows.append(k * h * w + s)
         cols.append(k * h * w + s + dy * w + dx)
-        cost.append(np.full(s.size, res * math.hypot(dx, dy) / costs.speed_mm_s))
+        near = np.clip(1.0 - checker.distance_mm[src] / costs.preferred_clearance_mm, 0.0, 1.0)
+        cost.append(res * math.hypot(dx, dy) / costs.speed_mm_s
+                    * (1.0 + costs.clearance_weight * near))
     turn_cost = 45.0 / costs.turn_rate_deg_s + costs.turn_penalty_s
     for k in range(HEADINGS):
         s = idx[turn[k]]

@@ -9,7 +9,10 @@ robot's pose and the time. With g_err = g⁻¹·g_i (waypoint i in the robot's f
     κ   = (Φ^RL_ω)⁻¹(Φ^RL_ω(κ_i) + ω_fb),  Ā = (Φ^TiP_ω)⁻¹(Φ^TiP_ω(Ā_i) + ω_fb)  (saturated)
 
 The waypoint index advances once the waypoint's time has come and the forward error
-x_err ≤ d̄_err; while x_err > d̄_err the robot keeps tracking the same waypoint. Tracking
+x_err ≤ d̄_err; while x_err > d̄_err the robot keeps tracking the same waypoint. One addition
+to the paper: a Rectilinear waypoint the robot has already passed (x_err ≤ 0) is left at once,
+because the gait has one speed and cannot wait for the schedule — otherwise the robot would
+overshoot the next Turn-in-Place spot. Tracking
 ends at the last waypoint once the robot is within ``goal_tolerance_mm`` of it (or, if it
 overshoots, once x_err < 0).
 
@@ -35,15 +38,16 @@ class TrackerGains:
       of a unicycle at v = 36 mm/s, ÿ = v·θ̇, with θ̇ = −k_θ·θ − k_y·v·y… has
       s² + k_θ s + k_y v = 0; k_y = k_θ²/(4v) (in rad) makes it critically damped
       (0.2²/(4·36) rad/(s·mm) = 0.016 deg/(s·mm)), time constant 10 s = four RL cycles.
-    - ``forward_error_mm`` d̄_err = 50 mm: about half the distance of one Rectilinear cycle
-      (36 mm/s × 2.5 s = 90 mm), so the robot never runs a full cycle behind its waypoint.
+    - ``forward_error_mm`` d̄_err = 20 mm: the robot turns in place within 20 mm of the planned
+      spot, which keeps its swept sectors inside the planner's clearance margin (≥ 35 mm at
+      25 mm cells); a larger value lets a late robot start a Turn-in-Place short of its spot.
     - ``goal_tolerance_mm`` = 50 mm: half the plan's acceptance radius.
     """
 
     k_theta_rl: float = 0.2
     k_y_rl: float = 0.016
     k_theta_tip: float = 0.2
-    forward_error_mm: float = 50.0
+    forward_error_mm: float = 20.0
     goal_tolerance_mm: float = 50.0
 
 
@@ -84,7 +88,10 @@ def track(plan: Plan, index: int, pose: tuple[float, float, float], t_s: float,
     while True:
         w = wps[i]
         ex, ey, eth = pose_error(pose, w.x_mm, w.y_mm, w.theta_deg)
-        if i < last and t_s - t0 >= w.t_s - t0 and ex <= gains.forward_error_mm:
+        # the forward-error hold applies to crawls; a turn in place cannot close it
+        due = t_s - t0 >= w.t_s - t0 and (w.gait == "TiP" or ex <= gains.forward_error_mm)
+        passed = w.gait == "RL" and ex <= 0.0  # a crawl cannot wait: take the next one
+        if i < last and (due or passed):
             i += 1
             continue
         break

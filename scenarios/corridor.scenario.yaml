@@ -1,6 +1,6 @@
-# winding 800 mm corridor, five right-angle corners, into a small room
+# winding 800 mm corridor, four right-angle corners in 1100 mm junctions, into a small room
 name: corridor
 map: corridor.yaml
-description: "winding 800 mm corridor, five right-angle corners, into a small room"
+description: "winding 800 mm corridor, four right-angle corners in 1100 mm junctions, into a small room"
 start: {x_mm: 700, y_mm: 800, theta_deg: 90}
 goal: {x_mm: 8800, y_mm: 4900}

@@ -70,7 +70,7 @@ def rooms() -> None:
 
 
 def corridor() -> None:
-    """A winding 800 mm corridor with four right-angle corners."""
+    """A winding 800 mm corridor; its four right-angle corners are 1100 mm square junctions."""
     c = Canvas(10000, 6000)
     c.box(100, 100, 9900, 5900)
     # carve the corridor: left leg up, top leg right, down, right, up to the exit room
@@ -80,9 +80,15 @@ def corridor() -> None:
     c.clear(4200, 1000, 8200, 1800)      # leg 4 (y 1000..1800), right
     c.clear(7400, 1000, 8200, 4000)      # leg 5 (x 7400..8200), up
     c.clear(6800, 3800, 9700, 5700)      # exit room
+    # corners: 1100 mm square junctions — the body (800 mm) turns in place there only at a
+    # few spots; the legs themselves stay 800 mm wide
+    c.clear(300, 3900, 1400, 5000)
+    c.clear(3900, 3900, 5000, 5000)
+    c.clear(4200, 1000, 5300, 2100)
+    c.clear(7100, 1000, 8200, 2100)
     c.save("corridor")
     scenario("corridor", "corridor", (700, 800, 90), (8800, 4900),
-             "winding 800 mm corridor, five right-angle corners, into a small room")
+             "winding 800 mm corridor, four right-angle corners in 1100 mm junctions, into a small room")
 
 
 def clutter() -> None:
