@@ -58,7 +58,7 @@ def load_occupancy_map(path: str | os.PathLike[str]) -> OccupancyGrid:
     try:
         with Image.open(img_path) as im:
             img = np.array(im.convert("L") if im.mode not in ("L", "P", "I", "1") else im)
-    except (OSError, UnidentifiedImageError) as exc:
+    except (OSError, UnidentifiedImageError, ValueError, SyntaxError) as exc:  # Pillow's own
         raise OccupancyMapError("image", str(img_path), f"cannot be read as PGM/PNG ({exc})",
                                 str(p)) from None
     if img.dtype == bool:
@@ -74,7 +74,8 @@ def scenario_path(name_or_path: str) -> Path:
 
 
 def scenario_names() -> list[str]:
-    return sorted(q.name.removesuffix(".scenario.yaml") for q in SCENARIO_DIR.glob("*.scenario.yaml"))
+    return sorted(q.name.removesuffix(".scenario.yaml")
+                  for q in SCENARIO_DIR.glob("*.scenario.yaml"))
 
 
 def load_scenario(name_or_path: str) -> tuple[Scenario, OccupancyGrid]:
@@ -91,7 +92,8 @@ def _json(path: Path) -> Any:
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
-        raise ControlToActionMapError("file", str(path), f"cannot be read ({exc.strerror})") from None
+        raise ControlToActionMapError("file", str(path),
+                                      f"cannot be read ({exc.strerror})") from None
     except json.JSONDecodeError as exc:
         raise ControlToActionMapError("file", str(path), f"is not valid JSON ({exc})") from None
 

@@ -1,0 +1,138 @@
+"""Pass 3 on hand-built unicycle trajectories with known answers, and the MPC (pass 2)
+against known answers (a straight line, a circle)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gaits.maps import linear_maps
+from planner.mpc import UnicycleMPC, UnicycleTrajectory, arc_step_np
+from planner.refine import RefineConfig, refine
+
+MAPS = linear_maps(tip_x=0.0)  # Φ^TiP = (0, 0, 0.0382·Ā), Φ^RL = (36, 0, −1696.7·κ)
+K_TIP, K_RL = 0.0382, -1696.7
+
+
+def unicycle(omegas_deg_s: list[float], v: float = 36.0, dt: float = 5.0) -> UnicycleTrajectory:
+    pose = np.array([0.0, 0.0, 0.0])
+    poses = [pose]
+    for w in omegas_deg_s:
+        pose = arc_step_np(pose, v, math.radians(w), dt)
+        poses.append(pose)
+    p = np.array(poses)
+    p[:, 2] = np.degrees(p[:, 2])
+    inputs = np.array([[v, w] for w in omegas_deg_s])
+    return UnicycleTrajectory(dt * np.arange(len(p)), p, inputs)
+
+
+def test_sharp_corner_gets_tip_rl_tip_with_six_cycles_each():
+    omegas = [0.0] * 5 + [4.0, 4.0] + [0.0] * 5  # 4 deg/s > 0.85 × 2.545 deg/s
+    traj = unicycle(omegas)
+    out = refine(traj, MAPS)
+    assert out.sharp_runs == ((5, 7),)
+    gaits = [w.gait for w in out.waypoints]
+    # start, 5 RL points, 6 TiP, RL line, 6 TiP, 5 RL points
+    assert gaits[:6] == ["RL"] * 6
+    assert gaits[6:12] == ["TiP"] * 6
+    n_line = gaits[12:].index("TiP")
+    g5, g7 = traj.poses[5], traj.poses[7]
+    d = math.hypot(*(g7[:2] - g5[:2]))
+    assert n_line == round(d / (36.0 * 2.5))  # RL cycles set by Φ^RL_x(0) and T^RL = 2.5 s
+    assert gaits[12 + n_line: 18 + n_line] == ["TiP"] * 6
+    assert gaits[18 + n_line:] == ["RL"] * 5
+    th_jk = math.degrees(math.atan2(g7[1] - g5[1], g7[0] - g5[0]))
+    first, second = out.waypoints[6:12], out.waypoints[12 + n_line: 18 + n_line]
+    # ω^MG = Δθ·f^TiP/6 and Ā = (Φ^TiP_ω)⁻¹(ω^MG)
+    assert first[0].param == pytest.approx((th_jk - 0.0) * 0.2 / 6 / K_TIP)
+    assert second[0].param == pytest.approx((40.0 - th_jk) * 0.2 / 6 / K_TIP)
+    assert all(w.x_mm == pytest.approx(g5[0]) and w.y_mm == pytest.approx(g5[1]) for w in first)
+    assert first[-1].theta_deg == pytest.approx(th_jk)
+    assert second[-1].theta_deg == pytest.approx(40.0)
+    assert (second[-1].x_mm, second[-1].y_mm) == pytest.approx((g7[0], g7[1]))
+    line = out.waypoints[12:12 + n_line]
+    assert all(w.param == 0.0 and w.theta_deg == pytest.approx(th_jk) for w in line)
+    # times: TiP cycles are 5 s, RL cycles 2.5 s, unicycle points 5 s
+    t = [w.t_s for w in out.waypoints]
+    assert t[6] - t[5] == pytest.approx(5.0) and t[13] - t[12] == pytest.approx(2.5)
+    assert np.all(np.diff(t) > 0)
+
+
+def test_gentle_bend_stays_rectilinear_with_the_right_curvature():
+    omegas = [0.0] * 3 + [2.0] * 4 + [-1.5] * 2 + [0.0] * 2
+    out = refine(unicycle(omegas), MAPS)
+    assert out.sharp_runs == ()
+    assert all(w.gait == "RL" for w in out.waypoints)
+    kappas = [w.param for w in out.waypoints[1:]]
+    expect = [w / K_RL for w in omegas]  # κ = (Φ^RL_ω)⁻¹(ω)
+    assert kappas == pytest.approx(expect)
+
+
+def test_threshold_compares_magnitudes():
+    """DESIGN.md point 5: a fast turn to the right is not Rectilinear-traversable either."""
+    out = refine(unicycle([0.0] * 3 + [-4.0] * 2 + [0.0] * 3), MAPS)
+    assert out.sharp_runs == ((3, 5),)
+    thr = 0.85 * 1696.7 * 1.5e-3
+    just_in = refine(unicycle([0.0, thr - 1e-6, 0.0]), MAPS)
+    just_out = refine(unicycle([0.0, thr + 1e-3, 0.0]), MAPS)
+    assert just_in.sharp_runs == () and just_out.sharp_runs == ((1, 2),)
+
+
+def test_big_turn_gets_enough_cycles_instead_of_saturating():
+    # one unicycle step turning 170°: the block has to turn about 85° twice
+    out = refine(unicycle([0.0, 34.0, 0.0], dt=5.0), MAPS,
+                 RefineConfig(min_turn_deg=1.0))
+    tip = [w for w in out.waypoints if w.gait == "TiP"]
+    assert all(abs(w.param) <= 120.0 for w in tip)
+    total = sum(1 for _ in tip)
+    assert total >= 12
+    huge = refine(unicycle([0.0, -4.0, 0.0]), MAPS)  # still six cycles for a small turn
+    assert sum(w.gait == "TiP" for w in huge.waypoints) <= 12
+
+
+def test_closing_turn_lands_on_g_k_with_turn_drift():
+    drift = linear_maps(tip_x=5.3)  # the paper's Gazebo Φ^TiP_x
+    traj = unicycle([0.0] * 3 + [4.0] * 3 + [0.0] * 3)
+    out = refine(traj, drift)
+    (j, k), = out.sharp_runs
+    tip = [w for w in out.waypoints if w.gait == "TiP"]
+    closing_end = tip[-1]
+    assert (closing_end.x_mm, closing_end.y_mm) == pytest.approx(
+        (traj.poses[k][0], traj.poses[k][1]), abs=2.0)
+    # the opening turn moves the body by about 5.3 mm/s × 30 s
+    opening_end = tip[5]
+    moved = math.hypot(opening_end.x_mm - traj.poses[j][0], opening_end.y_mm - traj.poses[j][1])
+    assert 0.9 * 5.3 * 30 < moved <= 5.3 * 30 + 1e-6
+
+
+def mpc() -> UnicycleMPC:
+    return UnicycleMPC(5.0, 36 * 0.9, 36 * 1.1, -4.58, 4.58)
+
+
+def test_mpc_straight_line_known_answer():
+    ref = np.stack([np.arange(20) * 180.0, np.zeros(20), np.zeros(20)], 1)
+    tr = mpc().compute_trajectory((0.0, 0.0, 0.0), ref)
+    assert tr.inputs[:, 0] == pytest.approx(36.0, abs=0.05)
+    assert np.abs(tr.inputs[:, 1]).max() < 1e-3
+    assert np.abs(tr.poses[:, :2] - ref[:, :2]).max() < 1.0
+
+
+def test_mpc_circle_known_answer():
+    r = 1500.0
+    w = 36.0 / r  # rad/s: ω = v/R
+    ang = w * 5.0 * np.arange(25)
+    ref = np.stack([r * np.sin(ang), r * (1 - np.cos(ang)), np.degrees(ang)], 1)
+    tr = mpc().compute_trajectory((0.0, 0.0, 0.0), ref)
+    assert np.median(tr.inputs[:, 1]) == pytest.approx(math.degrees(w), rel=0.02)
+    assert np.abs(tr.poses[:, :2] - ref[:, :2]).max() < 10.0
+    # bounds hold
+    assert np.all(tr.inputs[:, 0] >= 36 * 0.9 - 1e-6) and np.all(tr.inputs[:, 0] <= 36 * 1.1 + 1e-6)
+
+
+def test_mpc_respects_turn_rate_bound():
+    # a reference turning 90° in one step: ω must saturate at ω^TiP_max, not exceed it
+    ref = np.array([[0, 0, 0], [180, 0, 0], [180, 180, 90], [180, 360, 90]], float)
+    tr = mpc().compute_trajectory((0.0, 0.0, 0.0), ref)
+    assert np.abs(tr.inputs[:, 1]).max() <= 4.58 + 1e-6
