@@ -252,7 +252,7 @@ class _Reader:
             raise ConfigError(self.prefix + key, v, "must be a non-empty string", self.source)
         return v
 
-    def number(self, key: str, low: float, high: float, default: float | None | object = _MISSING,
+    def number(self, key: str, low: float, high: float, default: float | object | None = _MISSING,
                open_low: bool = False) -> float:
         v = self._get(key, _MISSING if default is None else default)
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):

@@ -6,7 +6,8 @@ source ``gazebo``, Ā = −150…150 mm): x of degree 0 (the paper's 5.3 mm/s), 
 Φ^RL: the paper's regression 36 mm/s, 0, −1696.7·κ deg/s sampled over κ ∈ [−1.5e−3, 1.5e−3],
 the only Rectilinear data the paper has.
 
-    python maps/build_paper_gazebo.py PATH/TO/tip_control_to_action_points.csv > maps/paper_gazebo.json
+    python maps/build_paper_gazebo.py PATH/TO/tip_control_to_action_points.csv \
+        > maps/paper_gazebo.json
 """
 
 from __future__ import annotations

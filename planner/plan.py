@@ -23,6 +23,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import datetime
+from itertools import pairwise
 from typing import Any, Literal
 
 from gaits.maps import PARAMETERS
@@ -72,13 +73,13 @@ class Plan:
     def length_mm(self) -> float:
         w = self.waypoints
         return float(sum(math.hypot(b.x_mm - a.x_mm, b.y_mm - a.y_mm)
-                         for a, b in zip(w, w[1:], strict=False)))
+                         for a, b in pairwise(w)))
 
     @property
     def gait_switches(self) -> int:
         """Number of changes of gait between consecutive commands (waypoints 1…n)."""
         g = [p.gait for p in self.waypoints[1:]]
-        return sum(1 for a, b in zip(g, g[1:], strict=False) if a != b)
+        return sum(1 for a, b in pairwise(g) if a != b)
 
     def to_mapping(self) -> dict[str, Any]:
         return {"version": self.version, "robot": self.robot, "created": self.created,

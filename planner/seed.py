@@ -65,7 +65,8 @@ class SeedPath:
             a, b = p[i] - p[keep[-1]], p[i + 1] - p[i]
             if np.hypot(*b) < 1e-9:
                 continue
-            if np.hypot(*a) > 1e-9 and abs(a[0] * b[1] - a[1] * b[0]) > 1e-6 * np.hypot(*a) * np.hypot(*b):
+            cross = abs(a[0] * b[1] - a[1] * b[0])
+            if np.hypot(*a) > 1e-9 and cross > 1e-6 * np.hypot(*a) * np.hypot(*b):
                 keep.append(i)
         keep.append(len(p) - 1)
         return p[keep]

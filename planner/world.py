@@ -71,12 +71,13 @@ def _num(data: Mapping[str, Any], key: str, lo: float, hi: float, source: str | 
     return float(v)
 
 
-def grid_from_map_server(meta: Any, image: np.ndarray, name: str = "map",
-                         source: str | None = None) -> OccupancyGrid:
-    """Build the grid from a map_server YAML mapping and its decoded image (H×W or H×W×C).
+def check_map_meta(meta: Any, source: str | None = None
+                   ) -> tuple[float, list[float], bool, float, float, str]:
+    """Check a map_server YAML mapping; return (resolution m, origin, negate, occupied_thresh,
+    free_thresh, mode).
 
     Raises:
-        OccupancyMapError: a required key is missing or out of range, or the image is unusable.
+        OccupancyMapError: naming the key, the value and the rule.
     """
     if not isinstance(meta, Mapping):
         raise OccupancyMapError("map yaml", type(meta).__name__, "must be a mapping", source)
@@ -103,6 +104,18 @@ def grid_from_map_server(meta: Any, image: np.ndarray, name: str = "map",
     mode = meta.get("mode", "trinary")
     if mode not in ("trinary", "scale", "raw"):
         raise OccupancyMapError("mode", mode, "must be 'trinary', 'scale' or 'raw'", source)
+    return res_m, list(origin), bool(negate), occ, free, mode
+
+
+def grid_from_map_server(meta: Any, image: np.ndarray, name: str = "map",
+                         source: str | None = None) -> OccupancyGrid:
+    """Build the grid from a map_server YAML mapping and its decoded image (H×W or H×W×C).
+
+    Raises:
+        OccupancyMapError: a required key is missing or out of range, or the image is unusable.
+    """
+    # occupied and unknown both block, so only free_thresh matters here
+    res_m, origin, negate, _occ, free, mode = check_map_meta(meta, source)
     img = np.asarray(image)
     if img.ndim == 3:  # map_server averages the colour channels, ignores alpha
         img = img[..., :3].mean(axis=2) if img.shape[2] >= 3 else img[..., 0]

@@ -66,7 +66,8 @@ def rooms() -> None:
     c.box(9200, 5400, 10400, 6400)     # table in room B
     c.save("rooms")
     scenario("rooms", "rooms", (2000, 800, 90), (10000, 7000),
-             "three rooms and a hall, 800 mm doorways, furniture; goal 12 body lengths away")
+             "three rooms and a hall, 800 mm doorways, furniture; "
+             "goal 12 body lengths away")
 
 
 def corridor() -> None:
@@ -88,7 +89,8 @@ def corridor() -> None:
     c.clear(7100, 1000, 8200, 2100)
     c.save("corridor")
     scenario("corridor", "corridor", (700, 800, 90), (8800, 4900),
-             "winding 800 mm corridor, four right-angle corners in 1100 mm junctions, into a small room")
+             "winding 800 mm corridor, four right-angle corners in 1100 mm junctions, "
+             "into a small room")
 
 
 def clutter() -> None:

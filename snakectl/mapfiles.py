@@ -21,7 +21,7 @@ import numpy as np
 
 from gaits.maps import ControlToActionMap, ControlToActionMapError, GaitMaps
 from planner.errors import OccupancyMapError
-from planner.world import OccupancyGrid, Scenario, grid_from_map_server
+from planner.world import OccupancyGrid, Scenario, check_map_meta, grid_from_map_server
 from snakectl.config import REPO_ROOT
 
 SCENARIO_DIR = REPO_ROOT / "scenarios"
@@ -54,6 +54,7 @@ def load_occupancy_map(path: str | os.PathLike[str]) -> OccupancyGrid:
     if not isinstance(meta, dict) or not isinstance(meta.get("image"), str):
         raise OccupancyMapError("image", meta.get("image") if isinstance(meta, dict) else meta,
                                 "must name the map image (PGM or PNG)", str(p))
+    check_map_meta(meta, str(p))  # the YAML's own faults first, before the image
     img_path = p.parent / meta["image"]
     try:
         with Image.open(img_path) as im:

@@ -12,8 +12,14 @@ import numpy as np
 import pytest
 
 from gaits.errors import ConfigError, SnakectlError
-from gaits.maps import (SCHEMA, ControlToActionMap, ControlToActionMapError, GaitMaps,
-                        fit_from_points, linear_maps)
+from gaits.maps import (
+    SCHEMA,
+    ControlToActionMap,
+    ControlToActionMapError,
+    GaitMaps,
+    fit_from_points,
+    linear_maps,
+)
 from snakectl.mapfiles import DEFAULT_MAPS, load_gait_maps
 
 CSV_CANDIDATES = [Path(__file__).resolve().parents[1] / ".." / "shared" / "paper",
@@ -132,5 +138,5 @@ def test_map_directory_and_bad_file(tmp_path):
         load_gait_maps(bad)
     swapped = {"schema": "snakectl.control_to_action_maps/1",
                "tip": maps.rectilinear.to_mapping(), "rectilinear": maps.tip.to_mapping()}
-    with pytest.raises(ControlToActionMapError, match="tip.gait"):
+    with pytest.raises(ControlToActionMapError, match=r"tip\.gait"):
         GaitMaps.from_mapping(swapped)

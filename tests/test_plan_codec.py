@@ -13,8 +13,7 @@ from hypothesis import strategies as st
 
 from gaits.errors import SnakectlError
 from planner.errors import PlanValidationError
-from planner.plan import (MAX_WAYPOINTS, PLAN_VERSION, Plan, Waypoint, decode_plan,
-                          encode_plan)
+from planner.plan import MAX_WAYPOINTS, PLAN_VERSION, Plan, Waypoint, decode_plan, encode_plan
 
 LIMITS = {"RL": (-1.5e-3, 1.5e-3), "TiP": (-120.0, 120.0)}
 
@@ -106,7 +105,8 @@ anything = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
 
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.fixed_dictionaries({
-    "t_s": st.one_of(st.floats(0, 1e3), anything), "x_mm": st.one_of(st.floats(-1e4, 1e4), anything),
+    "t_s": st.one_of(st.floats(0, 1e3), anything),
+    "x_mm": st.one_of(st.floats(-1e4, 1e4), anything),
     "y_mm": st.one_of(st.floats(-1e4, 1e4), anything),
     "theta_deg": st.one_of(st.floats(-720, 720), anything),
     "gait": st.sampled_from(["RL", "TiP", "rl", "", None]),
@@ -144,7 +144,7 @@ def test_size_limits_and_bad_json():
         decode_plan("[1, 2]")
     d = copy.deepcopy(valid_plan(2))
     d["waypoints"] = []
-    with pytest.raises(PlanValidationError, match="1..100000"):
+    with pytest.raises(PlanValidationError, match=r"1\.\.100000"):
         decode_plan(d)
     # NaN written by a non-strict encoder is caught too
     text = json.dumps(valid_plan(2)).replace('"y_mm": 0.0', '"y_mm": NaN', 1)

@@ -97,7 +97,7 @@ def test_malformed_files_give_clear_errors(tmp_path):
                  "occupied_thresh: 0.65\nfree_thresh: 0.2\n")
     with pytest.raises(OccupancyMapError, match="PGM/PNG"):
         load_occupancy_map(y)
-    with pytest.raises(OccupancyMapError, match="no such file|cannot be read"):
+    with pytest.raises(OccupancyMapError, match=r"cannot be read"):
         load_occupancy_map(tmp_path / "absent.yaml")
 
 

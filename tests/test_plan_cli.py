@@ -1,0 +1,44 @@
+"""``snakectl plan``: the flags and unit-suffixed JSON keys of the issue, files written, and
+user errors ending with exit code 2 and a one-line message."""
+
+from __future__ import annotations
+
+import json
+
+from planner.plan import decode_plan
+from snakectl.cli import main
+
+
+def test_plan_scenario_json_out_plot(tmp_path, capsys):
+    out, png = tmp_path / "plan.json", tmp_path / "plan.png"
+    assert main(["plan", "--scenario", "clutter", "--json", "--out", str(out),
+                 "--plot", str(png)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    s = doc["summary"]
+    for key in ("length_mm", "duration_s", "gait_switches", "planning_time_s", "pass_times_s"):
+        assert key in s
+    assert set(s["pass_times_s"]) >= {"seed_s", "mpc_s", "refine_s"}
+    plan = decode_plan(out.read_text())
+    assert plan.to_mapping() == doc["plan"]
+    assert set(doc["plan"]["waypoints"][0]) == {"t_s", "x_mm", "y_mm", "theta_deg", "gait",
+                                                 "param"}
+    assert png.stat().st_size > 10_000
+
+
+def test_plan_map_start_goal_text(capsys):
+    assert main(["plan", "--map", "scenarios/clutter.yaml", "--start", "800,800,0",
+                 "--goal", "4000,800"]) == 0
+    text = capsys.readouterr().out
+    assert "gait switches" in text and "planned in" in text
+
+
+def test_user_errors_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("image: x.pgm\n")
+    assert main(["plan", "--map", str(bad), "--start", "0,0,0", "--goal", "1,1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("snakectl plan: error:") and "resolution" in err
+    assert main(["plan", "--scenario", "clutter", "--goal", "2200,1700"]) == 2
+    assert "goal" in capsys.readouterr().err
+    assert main(["plan", "--scenario", "nowhere"]) == 2
+    assert "no such scenario" in capsys.readouterr().err
