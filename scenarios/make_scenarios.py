@@ -88,7 +88,7 @@ def corridor() -> None:
     c.clear(4200, 1000, 5300, 2100)
     c.clear(7100, 1000, 8200, 2100)
     c.save("corridor")
-    scenario("corridor", "corridor", (700, 800, 90), (8800, 4900),
+    scenario("corridor", "corridor", (700, 1000, 90), (8800, 4900),
              "winding 800 mm corridor, four right-angle corners in 1100 mm junctions, "
              "into a small room")
 
