@@ -35,6 +35,9 @@ class MPCWeights:
     omega: float = 1.0e3
     omega_rate: float = 5.0e3
     terminal_position: float = 50.0
+    #: penalty on ω beyond ``omega_soft_deg_s`` (the Rectilinear threshold of pass 3): turns
+    #: the Rectilinear gait can make are preferred where the reference allows them
+    omega_excess: float = 1.0e7
 
 
 @dataclass(frozen=True)
@@ -93,7 +96,7 @@ class UnicycleMPC:
 
     def __init__(self, dt_s: float, v_min: float, v_max: float, omega_min_deg_s: float,
                  omega_max_deg_s: float, weights: MPCWeights = MPCWeights(),
-                 max_iter: int = 300) -> None:
+                 max_iter: int = 300, omega_soft_deg_s: float | None = None) -> None:
         if not (0 < v_min <= v_max and omega_min_deg_s < omega_max_deg_s and dt_s > 0):
             raise PlanningError(f"MPC bounds: v in [{v_min:g}, {v_max:g}] mm/s, omega in "
                                 f"[{omega_min_deg_s:g}, {omega_max_deg_s:g}] deg/s, dt "
@@ -103,6 +106,8 @@ class UnicycleMPC:
         self.w_bounds = (math.radians(omega_min_deg_s), math.radians(omega_max_deg_s))
         self.weights = weights
         self.max_iter = max_iter
+        self.omega_soft = math.radians(omega_soft_deg_s) if omega_soft_deg_s else None
+        self.last_iterations = 0
 
     def compute_trajectory(self, x0: tuple[float, float, float], reference: np.ndarray,
                            t0_s: float = 0.0) -> UnicycleTrajectory:
@@ -126,15 +131,20 @@ class UnicycleMPC:
         U = opti.variable(2, n)
         x0r = np.array([x0[0], x0[1], math.radians(x0[2])])
         opti.subject_to(X[:, 0] == x0r)
-        cost = 0
-        for i in range(n):
-            opti.subject_to(X[:, i + 1] == _arc_step(X[:, i], U[:, i], self.dt_s, ca))
-            e = X[:2, i + 1] - ref[i + 1, :2]
-            cost += wts.position * ca.sumsqr(e) + wts.heading * (X[2, i + 1] - ref[i + 1, 2]) ** 2
-            cost += wts.omega * U[1, i] ** 2
-            if i > 0:
-                cost += wts.omega_rate * (U[1, i] - U[1, i - 1]) ** 2
-        cost += wts.terminal_position * ca.sumsqr(X[:2, n] - ref[n, :2])
+        # one symbolic step, mapped over the horizon: a small expression graph, fast to build
+        xs, us = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
+        step = ca.Function("step", [xs, us], [_arc_step(xs, us, self.dt_s, ca)]).map(n)
+        opti.subject_to(X[:, 1:] == step(X[:, :-1], U))
+        cost = (wts.position * ca.sumsqr(X[:2, 1:] - ref[1:, :2].T)
+                + wts.heading * ca.sumsqr(X[2, 1:] - ref[1:, 2].reshape(1, -1))
+                + wts.omega * ca.sumsqr(U[1, :])
+                + wts.terminal_position * ca.sumsqr(X[:2, n] - ref[n, :2]))
+        if n > 1:
+            cost += wts.omega_rate * ca.sumsqr(U[1, 1:] - U[1, :-1])
+        if self.omega_soft is not None and wts.omega_excess > 0:
+            over = U[1, :] ** 2 - self.omega_soft**2
+            # smooth max(0, over): differentiable, so ipopt's Newton steps stay well behaved
+            cost += wts.omega_excess * ca.sum2(0.5 * (over + ca.sqrt(over**2 + 1e-8)))
         opti.minimize(cost)
         opti.subject_to(opti.bounded(self.v_bounds[0], U[0, :], self.v_bounds[1]))
         opti.subject_to(opti.bounded(self.w_bounds[0], U[1, :], self.w_bounds[1]))
@@ -143,7 +153,8 @@ class UnicycleMPC:
         w0 = np.clip(np.diff(ref[:, 2]) / self.dt_s, *self.w_bounds)
         opti.set_initial(U, np.stack([np.full(n, v_nom), w0]))
         opti.solver("ipopt", {"print_time": False},
-                    {"print_level": 0, "sb": "yes", "max_iter": self.max_iter, "tol": 1e-6})
+                    {"print_level": 0, "sb": "yes", "max_iter": self.max_iter, "tol": 1e-6,
+                     "acceptable_tol": 1e-3, "acceptable_iter": 5, "mu_strategy": "adaptive"})
         try:
             sol = opti.solve()
             xs, us = np.array(sol.value(X)).reshape(3, n + 1), np.array(sol.value(U)).reshape(2, n)
@@ -154,6 +165,7 @@ class UnicycleMPC:
                 raise PlanningError(f"MPC (ipopt) failed: {stats.get('return_status')}") from exc
             xs = np.array(opti.debug.value(X)).reshape(3, n + 1)
             us = np.array(opti.debug.value(U)).reshape(2, n)
+        self.last_iterations = int(opti.stats().get("iter_count", -1))
         poses = xs.T.copy()
         poses[:, 2] = np.degrees(poses[:, 2])
         inputs = us.T.copy()

@@ -214,7 +214,9 @@ def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
     eps = config.speed_slack_fraction * v_rl
     vertices = shortcut(_seed_vertices(seed, grid.resolution_mm), start[2], checker)
     ref = seed_reference(vertices, start, v_rl * config.interval_s)
-    mpc = UnicycleMPC(config.interval_s, v_rl - eps, v_rl + eps, w_lo, w_hi, config.mpc_weights)
+    w_soft = config.refine.rl_fraction * maps.rectilinear.omega_range()[1]
+    mpc = UnicycleMPC(config.interval_s, v_rl - eps, v_rl + eps, w_lo, w_hi, config.mpc_weights,
+                      omega_soft_deg_s=0.95 * w_soft)
     traj = mpc.compute_trajectory(start, ref)
     t2 = tick()
     times["mpc_s"] = t2 - t1

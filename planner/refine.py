@@ -18,6 +18,10 @@ Where the paper is silent, and what this module does (each a named field of
 - ``final_turn_at_goal``: the goal is a position, so a run ending at the last point gets no
   closing turn there (default False).
 - the number of Rectilinear cycles is rounded to the nearest whole cycle (at least one).
+- ``retime_rl``: a Rectilinear point keeps the unicycle's arc but is timed at the gait's own
+  speed Φ^RL_x: Δt = v^uni·T^intvl/Φ^RL_x and κ = (Φ^RL_ω)⁻¹(ω^uni·Φ^RL_x/v^uni) — the
+  paper's κ = (Φ^RL_ω)⁻¹(ω^uni) when v^uni = Φ^RL_x; otherwise the ε slack of pass 2 would
+  leave the robot running ahead of, or behind, its own plan.
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ class RefineConfig:
     tip_cycles: int = 6
     min_turn_deg: float = 1.0
     final_turn_at_goal: bool = False
+    retime_rl: bool = True
 
 
 @dataclass(frozen=True)
@@ -162,6 +167,7 @@ def refine(traj: UnicycleTrajectory, maps: GaitMaps, cfg: RefineConfig = RefineC
     n = len(poses) - 1
     dt = float(traj.t_s[1] - traj.t_s[0]) if n else 0.0
     thr = cfg.rl_fraction * maps.rectilinear.omega_range()[1]
+    v_rl = float(maps.rectilinear.evaluate(0.0)[0])
     ok = np.abs(omega) <= thr  # ok[i-1] ↔ point i
     for i in forced:
         if 1 <= i <= n:
@@ -174,8 +180,13 @@ def refine(traj: UnicycleTrajectory, maps: GaitMaps, cfg: RefineConfig = RefineC
         if ok[i - 1]:
             last = wps[-1]
             th = last.theta_deg + _wrap(float(poses[i, 2]) - last.theta_deg)
-            wps.append(Waypoint(last.t_s + dt, float(poses[i, 0]), float(poses[i, 1]), th, "RL",
-                                maps.rectilinear.inverse_omega(float(omega[i - 1]))))
+            w_i, step = float(omega[i - 1]), dt
+            if cfg.retime_rl and traj.inputs[i - 1, 0] > 0:
+                # keep the unicycle's arc (length v·dt, turn ω·dt) at the gait's own speed
+                scale = v_rl / float(traj.inputs[i - 1, 0])
+                w_i, step = w_i * scale, dt / scale
+            wps.append(Waypoint(last.t_s + step, float(poses[i, 0]), float(poses[i, 1]), th,
+                                "RL", maps.rectilinear.inverse_omega(w_i)))
             anchor.append(i)
             i += 1
             continue

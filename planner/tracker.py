@@ -95,8 +95,9 @@ def track(plan: Plan, index: int, pose: tuple[float, float, float], t_s: float,
             i += 1
             continue
         break
-    done = i == last and (math.hypot(ex, ey) <= gains.goal_tolerance_mm or ex < 0.0) \
-        and t_s >= w.t_s
+    # a crawl ends when it gets there (it cannot wait); a turn in place when its time is up
+    done = (i == last and (math.hypot(ex, ey) <= gains.goal_tolerance_mm or ex < 0.0)
+            and (w.gait == "RL" or t_s >= w.t_s))
     if w.gait == "RL":
         m = maps.rectilinear
         w_fb = gains.k_theta_rl * eth + gains.k_y_rl * ey

@@ -53,7 +53,7 @@ def test_scenario_plans_are_collision_free_and_reach_the_goal(planned, name):
     assert_sound(grid, result, sc.goal)
     p = result.plan
     assert p.waypoints[0].x_mm == sc.start[0] and p.waypoints[0].theta_deg == sc.start[2]
-    assert {w.gait for w in p.waypoints[1:]} == {"RL", "TiP"}
+    assert {w.gait for w in p.waypoints[1:]} <= {"RL", "TiP"}
     assert p.robot == "snake1" and p.map == name
 
 
