@@ -18,15 +18,16 @@ import math
 import statistics
 import sys
 import time
+from itertools import pairwise
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planner.footprint import BodyChecker, Footprint  # noqa: E402
-from planner.pipeline import plan_route  # noqa: E402
-from planner.seed import SeedCosts, plan_seed, shortcut  # noqa: E402
-from snakectl.config import load_robot  # noqa: E402
-from snakectl.mapfiles import load_gait_maps, load_scenario, scenario_names  # noqa: E402
+from planner.footprint import BodyChecker, Footprint
+from planner.pipeline import plan_route
+from planner.seed import SeedCosts, plan_seed, shortcut
+from snakectl.config import load_robot
+from snakectl.mapfiles import load_gait_maps, load_scenario, scenario_names
 
 
 def lower_bound(grid, robot, maps, start, goal) -> dict:
@@ -37,10 +38,10 @@ def lower_bound(grid, robot, maps, start, goal) -> dict:
     w_max = max(abs(w_lo), abs(w_hi))
     seed = plan_seed(checker, start, goal, SeedCosts(v_max, 1e3, 0.0, clearance_weight=0.0))
     v = shortcut(seed.vertices(), start[2], checker)
-    length = sum(math.hypot(*(b - a)) for a, b in zip(v[:-1], v[1:], strict=True))
+    length = sum(math.hypot(*(b - a)) for a, b in pairwise(v))
     heads = [start[2]] + [math.degrees(math.atan2(*(b - a)[::-1]))
-                          for a, b in zip(v[:-1], v[1:], strict=True)]
-    turn = sum(abs((b - a + 180) % 360 - 180) for a, b in zip(heads[:-1], heads[1:], strict=True))
+                          for a, b in pairwise(v)]
+    turn = sum(abs((b - a + 180) % 360 - 180) for a, b in pairwise(heads))
     return {"shortest_path_mm": round(length, 1), "heading_change_deg": round(turn, 1),
             "lower_bound_s": round(length / v_max + turn / w_max, 2)}
 

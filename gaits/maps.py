@@ -191,7 +191,14 @@ class ControlToActionMap:
         """ω(param) in deg/s."""
         return float(P.polyval(param, self.fit["omega"]))
 
+    def __post_init__(self) -> None:
+        # the fit is frozen: find ω's turning points once (the inverse needs them at 100 Hz)
+        object.__setattr__(self, "_crit", self._find_omega_critical())
+
     def _omega_critical(self) -> np.ndarray:
+        return self._crit  # type: ignore[attr-defined]
+
+    def _find_omega_critical(self) -> np.ndarray:
         d = P.polyder(np.asarray(self.fit["omega"]))
         if len(d) == 0 or not np.any(d):
             return np.array([])

@@ -105,6 +105,16 @@ class BodyChecker:
         o = self.axis_offsets(theta_deg)
         return bool(np.all(self.points_clear(x + o[:, 0], y + o[:, 1])))
 
+    def poses_free(self, poses: np.ndarray) -> bool:
+        """All poses (n, 3) [mm, mm, deg] clear — one vectorised test."""
+        p = np.asarray(poses, dtype=float).reshape(-1, 3)
+        half = 0.5 * self.footprint.length_mm
+        s = np.linspace(-half, half, max(2, math.ceil(2 * half / self.step_mm) + 1))
+        t = np.radians(p[:, 2])[:, None]
+        xs = p[:, :1] + s[None, :] * np.cos(t)
+        ys = p[:, 1:2] + s[None, :] * np.sin(t)
+        return bool(np.all(self.points_clear(xs, ys)))
+
     def turn_free(self, x: float, y: float, theta0_deg: float, theta1_deg: float) -> bool:
         """The in-place turn θ0 → θ1 (the shorter way) sweeps only free space."""
         o = self.sweep_offsets(theta0_deg, theta1_deg)

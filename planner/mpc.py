@@ -38,6 +38,8 @@ class MPCWeights:
     #: penalty on ω beyond ``omega_soft_deg_s`` (the Rectilinear threshold of pass 3): turns
     #: the Rectilinear gait can make are preferred where the reference allows them
     omega_excess: float = 1.0e7
+    #: penalty (per mm²) on body points closer to obstacles than the clearance field wants
+    obstacle: float = 20.0
 
 
 @dataclass(frozen=True)
@@ -110,10 +112,14 @@ class UnicycleMPC:
         self.last_iterations = 0
 
     def compute_trajectory(self, x0: tuple[float, float, float], reference: np.ndarray,
-                           t0_s: float = 0.0) -> UnicycleTrajectory:
+                           t0_s: float = 0.0, clearance: ClearanceField | None = None
+                           ) -> UnicycleTrajectory:
         """Optimal inputs from pose ``x0`` (mm, mm, deg) tracking ``reference`` (N+1, 3).
 
-        The reference's first row is the start; θ is in deg and should be unwrapped.
+        The reference's first row is the start; θ is in deg and should be unwrapped. With a
+        ``clearance`` field, points along the body that come closer to an obstacle than the
+        field asks for are penalised (soft: the paper's MPC has no obstacle term; pass 3's
+        straight lines and the final check are what guarantee a clear plan).
 
         Raises:
             PlanningError: ipopt did not find a solution.
@@ -145,6 +151,8 @@ class UnicycleMPC:
             over = U[1, :] ** 2 - self.omega_soft**2
             # smooth max(0, over): differentiable, so ipopt's Newton steps stay well behaved
             cost += wts.omega_excess * ca.sum2(0.5 * (over + ca.sqrt(over**2 + 1e-8)))
+        if clearance is not None and wts.obstacle > 0:
+            cost += wts.obstacle * clearance.penalty(X[:, 1:], ca)
         opti.minimize(cost)
         opti.subject_to(opti.bounded(self.v_bounds[0], U[0, :], self.v_bounds[1]))
         opti.subject_to(opti.bounded(self.w_bounds[0], U[1, :], self.w_bounds[1]))
@@ -171,6 +179,46 @@ class UnicycleMPC:
         inputs = us.T.copy()
         inputs[:, 1] = np.degrees(inputs[:, 1])
         return UnicycleTrajectory(t0_s + self.dt_s * np.arange(n + 1), poses, inputs)
+
+
+@dataclass(frozen=True)
+class ClearanceField:
+    """Distance to the nearest obstacle on a grid (mm), for the MPC's soft obstacle term.
+
+    ``values[iy, ix]`` at cell centres ``xs[ix]``, ``ys[iy]``; ``needed_mm`` is the clearance a
+    body point should keep; ``body_offsets_mm`` the points along the body that are tested.
+    """
+
+    xs: np.ndarray
+    ys: np.ndarray
+    values: np.ndarray
+    needed_mm: float
+    body_offsets_mm: tuple[float, ...] = (-400.0, -200.0, 0.0, 200.0, 400.0)
+
+    @classmethod
+    def from_distance(cls, distance_mm: np.ndarray, resolution_mm: float,
+                      origin_mm: tuple[float, float], needed_mm: float, pool: int = 2
+                      ) -> ClearanceField:
+        """Min-pool the distance field by ``pool`` (conservative, and a smaller interpolant)."""
+        h, w = distance_mm.shape
+        hp, wp = h // pool, w // pool
+        d = distance_mm[:hp * pool, :wp * pool].reshape(hp, pool, wp, pool).min(axis=(1, 3))
+        res = resolution_mm * pool
+        xs = origin_mm[0] + (np.arange(wp) + 0.5) * res
+        ys = origin_mm[1] + (np.arange(hp) + 0.5) * res
+        return cls(xs, ys, d, needed_mm)
+
+    def penalty(self, X, ca):
+        """Σ over poses and body points of max(0, needed − clearance)² (smooth)."""
+        f = ca.interpolant("clearance", "linear", [self.xs, self.ys],
+                           self.values.T.ravel(order="F"))
+        total = 0
+        for s in self.body_offsets_mm:
+            px = X[0, :] + s * ca.cos(X[2, :])
+            py = X[1, :] + s * ca.sin(X[2, :])
+            gap = self.needed_mm - f(ca.vertcat(px, py))
+            total += ca.sumsqr(0.5 * (gap + ca.sqrt(gap**2 + 1.0)))
+        return total
 
 
 def seed_reference(vertices: np.ndarray, start: tuple[float, float, float],

@@ -23,7 +23,14 @@ from gaits.maps import GaitMaps
 from gaits.robot import Robot
 from planner.errors import PlanningError
 from planner.footprint import BodyChecker, Footprint
-from planner.mpc import MPCWeights, UnicycleMPC, UnicycleTrajectory, arc_step_np, seed_reference
+from planner.mpc import (
+    ClearanceField,
+    MPCWeights,
+    UnicycleMPC,
+    UnicycleTrajectory,
+    arc_step_np,
+    seed_reference,
+)
 from planner.plan import Plan, Waypoint
 from planner.refine import RefineConfig, from_polyline, refine, tip_block, tip_rl_tip
 from planner.seed import SeedCosts, SeedPath, plan_seed, shortcut
@@ -49,6 +56,8 @@ class PlannerConfig:
     #: extra clearance kept where there is room, for tracking errors; the planner falls back
     #: to none when the route needs it (a plan is then still collision-free, with less slack)
     tracking_margin_mm: float = 60.0
+    #: clearance beyond the collision test's own that the MPC's soft obstacle term asks for
+    mpc_clearance_mm: float = 50.0
     mpc_weights: MPCWeights = field(default_factory=MPCWeights)
 
     @property
@@ -83,10 +92,18 @@ def _arc_poses(a: Waypoint, b: Waypoint, step_mm: float) -> list[tuple[float, fl
     return out
 
 
+def _crawl_consistent(a: Waypoint, b: Waypoint, tol_deg: float = 5.0) -> bool:
+    """A Rectilinear step moves along an arc: its chord points at the mean of the headings."""
+    chord = math.degrees(math.atan2(b.y_mm - a.y_mm, b.x_mm - a.x_mm))
+    mean = 0.5 * (a.theta_deg + b.theta_deg)
+    return abs((chord - mean + 180.0) % 360.0 - 180.0) <= tol_deg
+
+
 def collisions(waypoints: tuple[Waypoint, ...] | list[Waypoint], checker: BodyChecker
                ) -> list[tuple[int, str]]:
     """Every collision of a waypoint list — poses, in-place turns and crawls between them — as
-    (waypoint index, what)."""
+    (waypoint index, what); also every crawl that does not move the way the body faces (a
+    plan the gaits cannot follow)."""
     problems = []
     for i, w in enumerate(waypoints):
         if not checker.body_free(w.x_mm, w.y_mm, w.theta_deg):
@@ -100,7 +117,11 @@ def collisions(waypoints: tuple[Waypoint, ...] | list[Waypoint], checker: BodyCh
             if not checker.turn_free(w.x_mm, w.y_mm, a.theta_deg, w.theta_deg):
                 problems.append((i, f"waypoints[{i}]: turn in place at ({w.x_mm:.0f}, "
                                     f"{w.y_mm:.0f}) mm sweeps an obstacle"))
-        elif not all(checker.body_free(*p) for p in _arc_poses(a, w, checker.step_mm)):
+        elif w.gait == "RL" and not _crawl_consistent(a, w):
+            problems.append((i, f"waypoints[{i}]: crawl from ({a.x_mm:.0f}, {a.y_mm:.0f}) to "
+                                f"({w.x_mm:.0f}, {w.y_mm:.0f}) mm does not go the way the body "
+                                f"faces ({a.theta_deg:.1f} → {w.theta_deg:.1f} deg)"))
+        elif not checker.poses_free(np.array(_arc_poses(a, w, checker.step_mm))):
             problems.append((i, f"waypoints[{i}]: crawl from ({a.x_mm:.0f}, {a.y_mm:.0f}) to "
                                 f"({w.x_mm:.0f}, {w.y_mm:.0f}) mm is not clear"))
     return problems
@@ -217,7 +238,9 @@ def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
     w_soft = config.refine.rl_fraction * maps.rectilinear.omega_range()[1]
     mpc = UnicycleMPC(config.interval_s, v_rl - eps, v_rl + eps, w_lo, w_hi, config.mpc_weights,
                       omega_soft_deg_s=0.95 * w_soft)
-    traj = mpc.compute_trajectory(start, ref)
+    field = ClearanceField.from_distance(checker.distance_mm, grid.resolution_mm, grid.origin_mm,
+                                         checker.clearance_needed_mm + config.mpc_clearance_mm)
+    traj = mpc.compute_trajectory(start, ref, clearance=field)
     t2 = tick()
     times["mpc_s"] = t2 - t1
     build = _block_builder(traj, vertices, maps, config.refine, checker)

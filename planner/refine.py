@@ -142,6 +142,12 @@ def tip_rl_tip(a: Waypoint, x1: float, y1: float, theta1: float | None, maps: Ga
             qx, qy = x1 - dx2, y1 - dy2
     out = tip_block(a.x_mm, a.y_mm, a.theta_deg, th_line - a.theta_deg, a.t_s, maps, cfg)
     last = out[-1] if out else a
+    # crawl the way the body faces, as far as the target lies along it: when the fixed point
+    # has not closed (a line short next to the turn's drift) the block misses the target
+    # sideways rather than crawling where the body does not face
+    u = (math.cos(math.radians(last.theta_deg)), math.sin(math.radians(last.theta_deg)))
+    along = max(0.0, (qx - last.x_mm) * u[0] + (qy - last.y_mm) * u[1])
+    qx, qy = last.x_mm + along * u[0], last.y_mm + along * u[1]
     out += rl_line(last.x_mm, last.y_mm, qx, qy, last.theta_deg, last.t_s, maps, cfg)
     if theta1 is not None:
         last = out[-1] if out else a
