@@ -105,14 +105,25 @@ class BodyChecker:
         o = self.axis_offsets(theta_deg)
         return bool(np.all(self.points_clear(x + o[:, 0], y + o[:, 1])))
 
-    def poses_free(self, poses: np.ndarray) -> bool:
-        """All poses (n, 3) [mm, mm, deg] clear — one vectorised test."""
+    def poses_free(self, poses: np.ndarray, kappa_per_mm: float = 0.0) -> bool:
+        """All poses (n, 3) [mm, mm, deg] clear — one vectorised test.
+
+        With ``kappa_per_mm`` the body is the arc of that curvature through the pose, tangent
+        to the heading (the Rectilinear gait's reference arc, DESIGN.md point 6) instead of
+        the straight segment.
+        """
         p = np.asarray(poses, dtype=float).reshape(-1, 3)
         half = 0.5 * self.footprint.length_mm
         s = np.linspace(-half, half, max(2, math.ceil(2 * half / self.step_mm) + 1))
+        if abs(kappa_per_mm) < 1e-12:
+            bx, by = s, np.zeros_like(s)
+        else:
+            bx = np.sin(kappa_per_mm * s) / kappa_per_mm
+            by = (1.0 - np.cos(kappa_per_mm * s)) / kappa_per_mm
         t = np.radians(p[:, 2])[:, None]
-        xs = p[:, :1] + s[None, :] * np.cos(t)
-        ys = p[:, 1:2] + s[None, :] * np.sin(t)
+        c, si = np.cos(t), np.sin(t)
+        xs = p[:, :1] + bx[None, :] * c - by[None, :] * si
+        ys = p[:, 1:2] + bx[None, :] * si + by[None, :] * c
         return bool(np.all(self.points_clear(xs, ys)))
 
     def turn_free(self, x: float, y: float, theta0_deg: float, theta1_deg: float) -> bool:

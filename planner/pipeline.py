@@ -121,9 +121,15 @@ def collisions(waypoints: tuple[Waypoint, ...] | list[Waypoint], checker: BodyCh
             problems.append((i, f"waypoints[{i}]: crawl from ({a.x_mm:.0f}, {a.y_mm:.0f}) to "
                                 f"({w.x_mm:.0f}, {w.y_mm:.0f}) mm does not go the way the body "
                                 f"faces ({a.theta_deg:.1f} → {w.theta_deg:.1f} deg)"))
-        elif not checker.poses_free(np.array(_arc_poses(a, w, checker.step_mm))):
-            problems.append((i, f"waypoints[{i}]: crawl from ({a.x_mm:.0f}, {a.y_mm:.0f}) to "
-                                f"({w.x_mm:.0f}, {w.y_mm:.0f}) mm is not clear"))
+        else:
+            along = np.array(_arc_poses(a, w, checker.step_mm))
+            # the straight body (the footprint) and, while it crawls with κ ≠ 0,
+            # the body bent along the gait's reference arc
+            if not (checker.poses_free(along)
+                    and (w.param == 0.0 or checker.poses_free(along, w.param))):
+                problems.append((i, f"waypoints[{i}]: crawl from ({a.x_mm:.0f}, "
+                                    f"{a.y_mm:.0f}) to ({w.x_mm:.0f}, {w.y_mm:.0f}) mm is not "
+                                    "clear"))
     return problems
 
 

@@ -44,6 +44,23 @@ class RectangleChecker:
         hit = (np.abs(u) < self.hl + r) & (np.abs(n) < self.hw + r)
         return bool(hit.any())
 
+    def arc_collides(self, x: float, y: float, theta_deg: float, kappa: float) -> bool:
+        """The body bent along an arc of curvature κ (1/mm) through the pose: its axis must
+        keep W/2 from every blocked square."""
+        s = np.linspace(-self.hl, self.hl, 81)
+        bx = np.sin(kappa * s) / kappa if kappa else s
+        by = (1 - np.cos(kappa * s)) / kappa if kappa else 0 * s
+        t = math.radians(theta_deg)
+        px = x + bx * math.cos(t) - by * math.sin(t)
+        py = y + bx * math.sin(t) + by * math.cos(t)
+        near = (np.abs(self.cx - x) < self.hl + 100) & (np.abs(self.cy - y) < self.hl + 100)
+        cx, cy = self.cx[near], self.cy[near]
+        if cx.size == 0:
+            return False
+        dx = np.maximum(np.abs(px[:, None] - cx[None]) - self.h, 0)
+        dy = np.maximum(np.abs(py[:, None] - cy[None]) - self.h, 0)
+        return bool((np.sqrt(dx**2 + dy**2) < self.hw).any())
+
     def plan_collisions(self, waypoints, turn_step_deg: float = 1.0,
                         move_step_mm: float = 10.0) -> list[str]:
         """Waypoints, and the in-place turns and crawls between them, sampled finely."""
@@ -51,6 +68,9 @@ class RectangleChecker:
         for i, w in enumerate(waypoints):
             if self.collides(w.x_mm, w.y_mm, w.theta_deg):
                 bad.append(f"waypoint {i} at ({w.x_mm:.0f}, {w.y_mm:.0f}, {w.theta_deg:.1f})")
+            if w.gait == "RL" and w.param and i > 0 and self.arc_collides(
+                    w.x_mm, w.y_mm, w.theta_deg, w.param):
+                bad.append(f"waypoint {i}: the body bent along kappa = {w.param:.2e} 1/mm")
             if i == 0:
                 continue
             a = waypoints[i - 1]
