@@ -136,3 +136,34 @@ def test_mpc_respects_turn_rate_bound():
     ref = np.array([[0, 0, 0], [180, 0, 0], [180, 180, 90], [180, 360, 90]], float)
     tr = mpc().compute_trajectory((0.0, 0.0, 0.0), ref)
     assert np.abs(tr.inputs[:, 1]).max() <= 4.58 + 1e-6
+
+
+def test_mpc_obstacle_term_keeps_the_body_off_a_pillar():
+    """A straight reference through a pillar: with the clearance field the trajectory goes
+    round it (every body point keeps the field's clearance, less a small slack)."""
+    from planner.mpc import ClearanceField
+
+    res = 25.0
+    h, w = 160, 400  # 4 m × 10 m
+    blocked = np.zeros((h, w), bool)
+    blocked[76:84, 196:204] = True  # 200 mm pillar at (5000, 2000)
+    from scipy.ndimage import distance_transform_edt
+
+    dist = distance_transform_edt(~blocked) * res
+    field = ClearanceField.from_distance(dist, res, (0.0, 0.0), needed_mm=150.0, pool=1)
+    # 40 mm off the pillar's centre line: exactly on it, the soft term's gradient is zero (a
+    # saddle) — one reason the final collision check, not this term, is the guarantee
+    ref = np.stack([1000 + np.arange(45) * 180.0, np.full(45, 2040.0), np.zeros(45)], 1)
+    plain = mpc().compute_trajectory((1000.0, 2040.0, 0.0), ref)
+    aware = mpc().compute_trajectory((1000.0, 2040.0, 0.0), ref, clearance=field)
+    def min_gap(tr):
+        p = tr.poses
+        gaps = []
+        for s in np.linspace(-400, 400, 33):
+            x = p[:, 0] + s * np.cos(np.radians(p[:, 2]))
+            y = p[:, 1] + s * np.sin(np.radians(p[:, 2]))
+            gaps.append(np.hypot(np.maximum(np.abs(x - 5000) - 100, 0),
+                                 np.maximum(np.abs(y - 2000) - 100, 0)))
+        return float(np.min(gaps))
+    assert min_gap(plain) == 0.0          # the paper's MPC runs straight through
+    assert min_gap(aware) > 100.0         # the soft term moves it round the pillar

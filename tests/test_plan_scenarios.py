@@ -43,6 +43,13 @@ def assert_sound(grid: OccupancyGrid, result: PlanResult, goal: tuple[float, flo
     assert rc.plan_collisions(result.plan.waypoints) == []
     last = result.plan.waypoints[-1]
     assert math.hypot(last.x_mm - goal[0], last.y_mm - goal[1]) <= 100.0
+    # every crawl goes the way the body faces (the chord of an arc bisects its headings)
+    wps = result.plan.waypoints
+    for a, b in zip(wps[:-1], wps[1:], strict=True):
+        if b.gait == "RL" and math.hypot(b.x_mm - a.x_mm, b.y_mm - a.y_mm) > 1.0:
+            chord = math.degrees(math.atan2(b.y_mm - a.y_mm, b.x_mm - a.x_mm))
+            mean = 0.5 * (a.theta_deg + b.theta_deg)
+            assert abs((chord - mean + 180) % 360 - 180) <= 5.0
     # the plan survives its own codec
     assert decode_plan(encode_plan(result.plan)) == result.plan
 
