@@ -6,6 +6,7 @@ bias and noise, reaches every goal without collision; clear errors for impossibl
 from __future__ import annotations
 
 import math
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -45,7 +46,7 @@ def assert_sound(grid: OccupancyGrid, result: PlanResult, goal: tuple[float, flo
     assert math.hypot(last.x_mm - goal[0], last.y_mm - goal[1]) <= 100.0
     # every crawl goes the way the body faces (the chord of an arc bisects its headings)
     wps = result.plan.waypoints
-    for a, b in zip(wps[:-1], wps[1:], strict=True):
+    for a, b in pairwise(wps):
         if b.gait == "RL" and math.hypot(b.x_mm - a.x_mm, b.y_mm - a.y_mm) > 1.0:
             chord = math.degrees(math.atan2(b.y_mm - a.y_mm, b.x_mm - a.x_mm))
             mean = 0.5 * (a.theta_deg + b.theta_deg)
