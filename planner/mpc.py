@@ -28,7 +28,16 @@ from planner.errors import PlanningError
 
 @dataclass(frozen=True)
 class MPCWeights:
-    """Cost weights (per step): position error (1/mm²), heading error (1/rad²), ω and Δω."""
+    """Cost weights per step (the paper gives none, DESIGN.md point 7), scaled against the
+    position error, 1 per mm²:
+
+    - ``heading`` 2e4 /rad²: 6° of heading error costs as much as 140 mm of position error.
+    - ``omega`` 1e3, ``omega_rate`` 5e3 /(rad/s)²: light regularisers (1 deg/s costs 0.3).
+    - ``terminal_position`` 50 /mm²: ending 20 mm off the goal costs 2e4.
+    - ``omega_excess`` 1e7 /(rad/s)²: 1 deg/s above the Rectilinear threshold costs about
+      as much as 115 mm off the reference — bends go Rectilinear unless the path needs more.
+    - ``obstacle`` 20 /mm²: 50 mm inside the wanted clearance costs 5e4.
+    """
 
     position: float = 1.0
     heading: float = 2.0e4

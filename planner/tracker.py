@@ -22,8 +22,11 @@ Units: mm, deg, s; gains k_θ in 1/s (deg/s per deg), k_y in deg/(s·mm).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
+from gaits.errors import ConfigError
 from gaits.maps import GaitMaps
 from planner.plan import Plan
 
@@ -49,6 +52,24 @@ class TrackerGains:
     k_theta_tip: float = 0.2
     forward_error_mm: float = 20.0
     goal_tolerance_mm: float = 50.0
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], source: str | None = None) -> TrackerGains:
+        """Gains from configuration (keys as the fields; missing keys keep their defaults).
+
+        Raises:
+            ConfigError: an unknown key, or a value that is not a finite number ≥ 0.
+        """
+        out = {}
+        for key, v in data.items():
+            if key not in cls.__dataclass_fields__:
+                raise ConfigError(key, v, "unknown tracker setting; known: "
+                                  + ", ".join(cls.__dataclass_fields__), source)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
+                    or v < 0:
+                raise ConfigError(key, v, "must be a finite number >= 0", source)
+            out[key] = float(v)
+        return cls(**out)
 
 
 @dataclass(frozen=True)

@@ -65,3 +65,14 @@ def test_done_at_the_last_waypoint():
     assert not track(p, 1, (100.0, 0.0, 0.0), 5.0, MAPS, G).done
     assert track(p, 1, (170.0, 5.0, 0.0), 5.0, MAPS, G).done
     assert track(p, 1, (200.0, 0.0, 0.0), 5.0, MAPS, G).done  # overshot: stop
+
+
+def test_gains_from_configuration():
+    from gaits.errors import ConfigError
+
+    g = TrackerGains.from_mapping({"k_theta_tip": 0.3, "forward_error_mm": 30})
+    assert g.k_theta_tip == 0.3 and g.forward_error_mm == 30.0 and g.k_y_rl == 0.016
+    with pytest.raises(ConfigError, match="k_theta_rl"):
+        TrackerGains.from_mapping({"k_theta_rl": -1})
+    with pytest.raises(ConfigError, match="unknown tracker setting"):
+        TrackerGains.from_mapping({"kp": 1.0})
