@@ -173,11 +173,11 @@ def _block_builder(traj: UnicycleTrajectory, vertices: np.ndarray, maps: GaitMap
         sj = 0.0 if j == 0 else _project(vertices, s_v, np.array([a.x_mm, a.y_mm]))
         sk = s_v[-1] if k == len(traj.poses) - 1 else _project(vertices, s_v, gk[:2])
         via = [v for v, s in zip(vertices, s_v, strict=True) if sj < s < sk]
-        cand, cur = [], a
-        for v in [*via, gk[:2]]:
-            part = tip_rl_tip(cur, float(v[0]), float(v[1]), None, maps, cfg)
-            cand += part
-            cur = part[-1] if part else cur
+        # the seed's corners, with the same drift-aware blocks as the seed-based plan
+        cand = list(from_polyline((a.x_mm, a.y_mm, a.theta_deg),
+                                  np.array([[a.x_mm, a.y_mm], *via, gk[:2]]), maps, cfg,
+                                  a.t_s)[1:])
+        cur = cand[-1] if cand else a
         if final is not None:
             cand += tip_block(cur.x_mm, cur.y_mm, cur.theta_deg,
                               (final - cur.theta_deg + 180.0) % 360.0 - 180.0, cur.t_s, maps, cfg)
@@ -259,9 +259,20 @@ def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
             break
         # repair: the points whose waypoints collide are handled by checked blocks
         anchors = refined.anchors
-        new = {anchors[i] for i, _ in found if anchors[i] is not None} | forced
-        new |= {anchors[i - 1] + 1 for i, _ in found
-                if anchors[i] is None and i > 0 and anchors[i - 1] is not None}
+        new = set(forced)
+        for i, _ in found:
+            if anchors[i] is not None:
+                new.add(anchors[i])
+                continue
+            # inside a block: widen its run by the unicycle points on either side
+            before = next((anchors[m] for m in range(i - 1, -1, -1) if anchors[m] is not None),
+                          None)
+            after = next((anchors[m] for m in range(i + 1, len(anchors))
+                          if anchors[m] is not None), None)
+            if before is not None and before > 0:
+                new.add(before)
+            if after is not None:
+                new.add(after + 1)
         if new == forced and forced:
             break
         forced = new
