@@ -206,7 +206,8 @@ class ClearanceField:
 
     @classmethod
     def from_distance(cls, distance_mm: np.ndarray, resolution_mm: float,
-                      origin_mm: tuple[float, float], needed_mm: float, pool: int = 2
+                      origin_mm: tuple[float, float], needed_mm: float, pool: int = 2,
+                      body_offsets_mm: tuple[float, ...] = (-400.0, -200.0, 0.0, 200.0, 400.0)
                       ) -> ClearanceField:
         """Min-pool the distance field by ``pool`` (conservative, and a smaller interpolant)."""
         h, w = distance_mm.shape
@@ -215,7 +216,7 @@ class ClearanceField:
         res = resolution_mm * pool
         xs = origin_mm[0] + (np.arange(wp) + 0.5) * res
         ys = origin_mm[1] + (np.arange(hp) + 0.5) * res
-        return cls(xs, ys, d, needed_mm)
+        return cls(xs, ys, d, needed_mm, tuple(float(s) for s in body_offsets_mm))
 
     def penalty(self, X, ca):
         """Σ over poses and body points of max(0, needed − clearance)² (smooth)."""

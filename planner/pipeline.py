@@ -78,12 +78,13 @@ class PlanResult:
     tracking_margin_mm: float = 0.0    # extra clearance the plan keeps
 
 
-def _arc_poses(a: Waypoint, b: Waypoint, step_mm: float) -> list[tuple[float, float, float]]:
+def _arc_poses(a: Waypoint, b: Waypoint, step_mm: float, half_length_mm: float
+               ) -> list[tuple[float, float, float]]:
     """Poses along the constant-curvature arc from a to b (the unicycle's motion)."""
     dth = math.radians(b.theta_deg - a.theta_deg)
     chord = math.hypot(b.x_mm - a.x_mm, b.y_mm - a.y_mm)
     s = chord if abs(dth) < 1e-9 else chord * (dth / 2) / math.sin(dth / 2)
-    n = max(2, math.ceil((s + 400.0 * abs(dth)) / step_mm) + 1)
+    n = max(2, math.ceil((s + half_length_mm * abs(dth)) / step_mm) + 1)
     p0 = np.array([a.x_mm, a.y_mm, math.radians(a.theta_deg)])
     out = []
     for u in np.linspace(0.0, 1.0, n):
@@ -122,7 +123,8 @@ def collisions(waypoints: tuple[Waypoint, ...] | list[Waypoint], checker: BodyCh
                                 f"({w.x_mm:.0f}, {w.y_mm:.0f}) mm does not go the way the body "
                                 f"faces ({a.theta_deg:.1f} → {w.theta_deg:.1f} deg)"))
         else:
-            along = np.array(_arc_poses(a, w, checker.step_mm))
+            along = np.array(_arc_poses(a, w, checker.step_mm,
+                                        0.5 * checker.footprint.length_mm))
             # the straight body (the issue's footprint) and, while it crawls with κ ≠ 0,
             # the body bent along the gait's reference arc
             if not (checker.poses_free(along)
@@ -244,8 +246,10 @@ def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
     w_soft = config.refine.rl_fraction * maps.rectilinear.omega_range()[1]
     mpc = UnicycleMPC(config.interval_s, v_rl - eps, v_rl + eps, w_lo, w_hi, config.mpc_weights,
                       omega_soft_deg_s=0.95 * w_soft)
+    half = 0.5 * robot.body_length_mm
     field = ClearanceField.from_distance(checker.distance_mm, grid.resolution_mm, grid.origin_mm,
-                                         checker.clearance_needed_mm + config.mpc_clearance_mm)
+                                         checker.clearance_needed_mm + config.mpc_clearance_mm,
+                                         body_offsets_mm=tuple(np.linspace(-half, half, 5)))
     traj = mpc.compute_trajectory(start, ref, clearance=field)
     t2 = tick()
     times["mpc_s"] = t2 - t1

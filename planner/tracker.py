@@ -100,17 +100,17 @@ def track(plan: Plan, index: int, pose: tuple[float, float, float], t_s: float,
           maps: GaitMaps, gains: TrackerGains = TrackerGains()) -> TrackCommand:
     """The command at time ``t_s`` for a robot at ``pose`` tracking waypoint ``index``.
 
-    Call with ``index = 1`` first, then with the returned index.
+    ``t_s`` is on the plan's clock (the waypoints' ``t_s``). Call with ``index = 1`` first,
+    then with the returned index.
     """
     wps = plan.waypoints
     last = len(wps) - 1
     i = min(max(index, 1 if last >= 1 else 0), last)
-    t0 = wps[0].t_s
     while True:
         w = wps[i]
         ex, ey, eth = pose_error(pose, w.x_mm, w.y_mm, w.theta_deg)
         # the forward-error hold applies to crawls; a turn in place cannot close it
-        due = t_s - t0 >= w.t_s - t0 and (w.gait == "TiP" or ex <= gains.forward_error_mm)
+        due = t_s >= w.t_s and (w.gait == "TiP" or ex <= gains.forward_error_mm)
         passed = w.gait == "RL" and ex <= 0.0  # a crawl cannot wait: take the next one
         if i < last and (due or passed):
             i += 1

@@ -148,3 +148,19 @@ def test_start_in_collision(robot, maps):
     with pytest.raises(StartInCollision, match="overlaps an obstacle") as info:
         plan_route(_box_world(), robot, maps, (1500, 2000, 90), (600, 3400), CREATED)
     assert "1500 mm, 2000 mm, 90 deg" in str(info.value)
+
+
+def test_footprint_comes_from_the_robot_description(maps):
+    """A wider body (robot.body_width_mm = 200 mm) is planned and checked as wider."""
+    import tomllib
+
+    from gaits.robot import robot_from_mapping
+    from snakectl.config import DEFAULT_ROBOT_FILE
+
+    raw = tomllib.loads(DEFAULT_ROBOT_FILE.read_text())
+    raw["body_width_mm"] = 200.0
+    wide = robot_from_mapping(raw)
+    sc, grid = load_scenario("clutter")
+    result = plan_route(grid, wide, maps, sc.start, sc.goal, CREATED)
+    rc = RectangleChecker(grid.blocked, grid.resolution_mm, grid.origin_mm, 800.0, 200.0)
+    assert rc.plan_collisions(result.plan.waypoints) == []
