@@ -1,4 +1,4 @@
-"""04 — closed loop: the tracker drives a unicycle that moves by the maps, with a bias.
+"""23 — closed loop: the tracker drives a unicycle that moves by the maps, with a bias.
 
 The unicycle stands in for the robot (until the simulator exists): each 0.5 s it moves by the
 map's body velocity for the commanded gait and parameter, 8 % slow, with a turn-rate bias of

@@ -1,6 +1,6 @@
-"""02 — plan a scenario: seed path, unicycle MPC, multi-gait refinement, and the picture.
+"""21 — plan a scenario: seed path, unicycle MPC, multi-gait refinement, and the picture.
 
-Same as ``snakectl plan --scenario corridor --plot out/02_plan_corridor.png``.
+Same as ``snakectl plan --scenario corridor --plot out/21_plan_corridor.png``.
 """
 
 import time
@@ -19,5 +19,5 @@ print(f"{sc.name}: {len(p.waypoints)} waypoints, {p.length_mm / 1000:.1f} m, "
       f"{p.duration_s:.0f} s, {p.gait_switches} gait switches, method {result.method}")
 print("pass times (s):", {k: round(v, 3) for k, v in result.pass_times_s.items()})
 Path("out").mkdir(exist_ok=True)
-draw_plan(grid, result, sc.start, sc.goal, "out/02_plan_corridor.png")
-print("picture: out/02_plan_corridor.png")
+draw_plan(grid, result, sc.start, sc.goal, "out/21_plan_corridor.png")
+print("picture: out/21_plan_corridor.png")

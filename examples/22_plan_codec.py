@@ -1,4 +1,4 @@
-"""03 — the plan on the wire: encode, decode, and a rejection that lists every problem."""
+"""22 — the plan on the wire: encode, decode, and a rejection that lists every problem."""
 
 import json
 

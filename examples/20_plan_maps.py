@@ -1,4 +1,4 @@
-"""01 — control-to-action maps: build one from points, evaluate it, invert it.
+"""20 — control-to-action maps: build one from points, evaluate it, invert it.
 
 The provisional map set ``maps/paper_gazebo.json`` is the paper's Gazebo data; here a Φ^TiP
 is fitted from a few points and inverted, as the planner and the tracker do.
