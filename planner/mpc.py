@@ -185,6 +185,7 @@ class UnicycleMPC:
         self.last_iterations = int(opti.stats().get("iter_count", -1))
         poses = xs.T.copy()
         poses[:, 2] = np.degrees(poses[:, 2])
+        poses[0] = x0  # the equality constraint holds to solver precision; state it exactly
         inputs = us.T.copy()
         inputs[:, 1] = np.degrees(inputs[:, 1])
         return UnicycleTrajectory(t0_s + self.dt_s * np.arange(n + 1), poses, inputs)

@@ -103,7 +103,7 @@ def clutter() -> None:
             y = 1700 + gy * 2700 + rng.uniform(-300, 300)
             w, h = rng.uniform(900, 1700), rng.uniform(900, 1500)
             c.box(x - w / 2, y - h / 2, x + w / 2, y + h / 2)
-    c.box(6000, 3000, 6100, 9000)  # a partition with one 800 mm gap
+    c.box(6000, 100, 6100, 9000)  # a partition, wall to wall, with one 800 mm gap
     c.clear(6000, 7000, 6100, 7800)
     c.save("clutter")
     scenario("clutter", "clutter", (800, 800, 0), (13000, 8000),
