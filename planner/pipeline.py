@@ -128,7 +128,8 @@ def collisions(waypoints: tuple[Waypoint, ...] | list[Waypoint], checker: BodyCh
             # the straight body (the footprint) and, while it crawls with κ ≠ 0,
             # the body bent along the gait's reference arc
             if not (checker.poses_free(along)
-                    and (w.param == 0.0 or checker.poses_free(along, w.param))):
+                    and (w.gait != "RL" or w.param == 0.0
+                         or checker.poses_free(along, w.param))):
                 problems.append((i, f"waypoints[{i}]: crawl from ({a.x_mm:.0f}, "
                                     f"{a.y_mm:.0f}) to ({w.x_mm:.0f}, {w.y_mm:.0f}) mm is not "
                                     "clear"))
