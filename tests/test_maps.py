@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gaits.errors import ConfigError, SnakectlError
 from gaits.maps import (
@@ -140,3 +142,21 @@ def test_map_directory_and_bad_file(tmp_path):
                "tip": maps.rectilinear.to_mapping(), "rectilinear": maps.tip.to_mapping()}
     with pytest.raises(ControlToActionMapError, match=r"tip\.gait"):
         GaitMaps.from_mapping(swapped)
+
+
+@settings(max_examples=200, deadline=None)
+@given(slope=st.floats(0.005, 0.1), cubic=st.floats(0.0, 5e-6),
+       sign=st.sampled_from([-1.0, 1.0]), target=st.floats(-20.0, 20.0))
+def test_inverse_is_the_saturated_inverse(slope, cubic, sign, target):
+    """For any monotone odd ω fit: ω(inverse(ω*)) = ω* inside the range, the limit outside."""
+    a = np.linspace(-120, 120, 13)
+    w = sign * (slope * a + cubic * a**3)
+    m = ControlToActionMap.from_points("tip", a, np.stack([0 * a, 0 * a, w], 1), "test",
+                                       degrees={"omega": 3})
+    lo, hi = m.omega_range()
+    p = m.inverse_omega(target)
+    assert -120.0 <= p <= 120.0
+    if lo <= target <= hi:
+        assert m.omega(p) == pytest.approx(target, abs=1e-6)
+    else:
+        assert p == (120.0 if (target > hi) == (sign > 0) else -120.0)
