@@ -72,7 +72,7 @@ class PlanResult:
     unicycle: UnicycleTrajectory
     refined: tuple[Waypoint, ...]
     sharp_runs: tuple[tuple[int, int], ...]
-    method: str                       # "refined", "refined+repair" or "seed"
+    method: str                       # "refined", "refined+repair", "seed" or "at goal"
     refined_problems: tuple[str, ...]  # collisions of the paper's pass 3 output, if any
     pass_times_s: dict[str, float]
     tracking_margin_mm: float = 0.0    # extra clearance the plan keeps
@@ -212,6 +212,17 @@ def plan_route(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
     """
     tick = clock or (lambda: 0.0)
     t0 = tick()
+    if math.hypot(start[0] - goal[0], start[1] - goal[1]) <= config.goal_tolerance_mm:
+        # already there: the plan is the start pose (after the same start-pose check)
+        checker = BodyChecker(grid, Footprint.from_robot(robot))
+        if not checker.body_free(*start):
+            plan_seed(checker, start, goal)  # raises StartInCollision with its message
+        only = (Waypoint(0.0, float(start[0]), float(start[1]), float(start[2]), "RL", 0.0),)
+        empty = UnicycleTrajectory(np.zeros(1), np.array([start], float), np.zeros((0, 2)))
+        return PlanResult(Plan(robot.name, created, grid.name, only),
+                          SeedPath(np.array([start], float)), empty, only, (), "at goal", (),
+                          {"seed_s": 0.0, "mpc_s": 0.0, "refine_s": 0.0,
+                           "total_s": tick() - t0})
     if config.tracking_margin_mm > 0:
         try:
             return _plan_once(grid, robot, maps, start, goal, created, config, tick, t0,
@@ -296,6 +307,9 @@ def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
     method, wps = ("refined" if not forced else "refined+repair"), refined.waypoints
     direct = from_polyline(start, vertices, maps, config.refine)
     direct_problems = check_waypoints(direct, checker)
+    miss_direct = math.hypot(direct[-1].x_mm - goal[0], direct[-1].y_mm - goal[1])
+    if miss_direct > config.goal_tolerance_mm:
+        direct_problems.append(f"seed-based plan ends {miss_direct:.0f} mm from the goal")
     if remaining:
         problems += remaining
     if not direct_problems and (remaining or direct[-1].t_s < wps[-1].t_s):

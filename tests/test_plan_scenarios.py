@@ -164,3 +164,11 @@ def test_footprint_comes_from_the_robot_description(maps):
     result = plan_route(grid, wide, maps, sc.start, sc.goal, CREATED)
     rc = RectangleChecker(grid.blocked, grid.resolution_mm, grid.origin_mm, 800.0, 200.0)
     assert rc.plan_collisions(result.plan.waypoints) == []
+
+
+def test_goal_at_the_start_is_a_one_waypoint_plan(robot, maps):
+    sc, grid = load_scenario("clutter")
+    r = plan_route(grid, robot, maps, sc.start, (sc.start[0] + 20, sc.start[1] + 10), CREATED)
+    assert r.method == "at goal" and len(r.plan.waypoints) == 1
+    assert decode_plan(encode_plan(r.plan)) == r.plan
+    assert track(r.plan, 1, sc.start, 0.0, maps).done
