@@ -121,14 +121,14 @@ class UnicycleMPC:
         self.last_iterations = 0
 
     def compute_trajectory(self, x0: tuple[float, float, float], reference: np.ndarray,
-                           t0_s: float = 0.0, clearance: ClearanceField | None = None
+                           t0_s: float = 0.0, clearance: ObstaclePoints | None = None
                            ) -> UnicycleTrajectory:
         """Optimal inputs from pose ``x0`` (mm, mm, deg) tracking ``reference`` (N+1, 3).
 
         The reference's first row is the start; θ is in deg and should be unwrapped. With a
-        ``clearance`` field, points along the body that come closer to an obstacle than the
-        field asks for are penalised (soft: the paper's MPC has no obstacle term; pass 3's
-        straight lines and the final check are what guarantee a clear plan).
+        ``clearance`` (obstacle points near the reference), body points that come closer to
+        an obstacle than it asks for are penalised (soft: the paper's MPC has no obstacle
+        term; the planner's final check is what guarantees a clear plan).
 
         Raises:
             PlanningError: ipopt did not find a solution.
@@ -192,42 +192,56 @@ class UnicycleMPC:
 
 
 @dataclass(frozen=True)
-class ClearanceField:
-    """Distance to the nearest obstacle on a grid (mm), for the MPC's soft obstacle term.
+class ObstaclePoints:
+    """The obstacles near the reference, for the MPC's soft obstacle term.
 
-    ``values[iy, ix]`` at cell centres ``xs[ix]``, ``ys[iy]``; ``needed_mm`` is the clearance a
-    body point should keep; ``body_offsets_mm`` the points along the body that are tested.
+    For every reference pose i ≥ 1 and test point m on the body (offset ``offsets_mm[m]``
+    along its axis), ``points[i-1, m]`` is the nearest blocked cell centre to that body point
+    (or to it shifted sideways by ``±lateral_mm``, so an obstacle on either side is seen). The
+    term penalises body points nearer than ``needed_mm`` to those obstacle points: smooth and
+    analytic (no interpolated field), so ipopt converges in a few tens of iterations.
     """
 
-    xs: np.ndarray
-    ys: np.ndarray
-    values: np.ndarray
+    points: np.ndarray
+    offsets_mm: np.ndarray
     needed_mm: float
-    body_offsets_mm: tuple[float, ...] = (-400.0, -200.0, 0.0, 200.0, 400.0)
 
     @classmethod
-    def from_distance(cls, distance_mm: np.ndarray, resolution_mm: float,
-                      origin_mm: tuple[float, float], needed_mm: float, pool: int = 2,
-                      body_offsets_mm: tuple[float, ...] = (-400.0, -200.0, 0.0, 200.0, 400.0)
-                      ) -> ClearanceField:
-        """Min-pool the distance field by ``pool`` (conservative, and a smaller interpolant)."""
-        h, w = distance_mm.shape
-        hp, wp = h // pool, w // pool
-        d = distance_mm[:hp * pool, :wp * pool].reshape(hp, pool, wp, pool).min(axis=(1, 3))
-        res = resolution_mm * pool
-        xs = origin_mm[0] + (np.arange(wp) + 0.5) * res
-        ys = origin_mm[1] + (np.arange(hp) + 0.5) * res
-        return cls(xs, ys, d, needed_mm, tuple(float(s) for s in body_offsets_mm))
+    def near_reference(cls, blocked: np.ndarray, resolution_mm: float,
+                       origin_mm: tuple[float, float], reference: np.ndarray, needed_mm: float,
+                       half_length_mm: float = 400.0, samples: int = 5,
+                       lateral_mm: float = 150.0) -> ObstaclePoints:
+        """Find them with the distance transform's nearest-feature indices."""
+        from scipy.ndimage import distance_transform_edt
 
-    def penalty(self, X, ca):
-        """Σ over poses and body points of max(0, needed − clearance)² (smooth)."""
-        f = ca.interpolant("clearance", "linear", [self.xs, self.ys],
-                           self.values.T.ravel(order="F"))
+        padded = np.pad(blocked, 1, constant_values=True)
+        _, (niy, nix) = distance_transform_edt(~padded, return_indices=True)
+        ref = np.asarray(reference, dtype=float)[1:]
+        th = np.radians(ref[:, 2])[:, None, None]
+        s = np.linspace(-half_length_mm, half_length_mm, samples)[None, :, None]
+        lat = np.array([-lateral_mm, 0.0, lateral_mm])[None, None, :]
+        qx = ref[:, 0, None, None] + s * np.cos(th) - lat * np.sin(th)
+        qy = ref[:, 1, None, None] + s * np.sin(th) + lat * np.cos(th)
+        h, w = padded.shape
+        ix = np.clip(np.floor((qx - origin_mm[0]) / resolution_mm).astype(int) + 1, 0, w - 1)
+        iy = np.clip(np.floor((qy - origin_mm[1]) / resolution_mm).astype(int) + 1, 0, h - 1)
+        ox = origin_mm[0] + (nix[iy, ix] - 1 + 0.5) * resolution_mm
+        oy = origin_mm[1] + (niy[iy, ix] - 1 + 0.5) * resolution_mm
+        n = len(ref)
+        pts = np.stack([ox, oy], axis=-1).reshape(n, samples * 3, 2)
+        offs = np.repeat(np.linspace(-half_length_mm, half_length_mm, samples), 3)
+        # a cell centre lies up to res·√2/2 inside its square
+        return cls(pts, offs, needed_mm + resolution_mm * math.sqrt(2.0) / 2.0)
+
+    def penalty(self, X, ca):  # X, ca: casadi symbols and module
+        """Σ over poses and test points of max(0, needed − distance)² (smooth)."""
         total = 0
-        for s in self.body_offsets_mm:
-            px = X[0, :] + s * ca.cos(X[2, :])
-            py = X[1, :] + s * ca.sin(X[2, :])
-            gap = self.needed_mm - f(ca.vertcat(px, py))
+        for m, s in enumerate(self.offsets_mm):
+            px = X[0, :] + float(s) * ca.cos(X[2, :])
+            py = X[1, :] + float(s) * ca.sin(X[2, :])
+            ox = self.points[:, m, 0].reshape(1, -1)
+            oy = self.points[:, m, 1].reshape(1, -1)
+            gap = self.needed_mm - ca.sqrt((px - ox) ** 2 + (py - oy) ** 2 + 1.0)
             total += ca.sumsqr(0.5 * (gap + ca.sqrt(gap**2 + 1.0)))
         return total
 

@@ -24,8 +24,8 @@ from gaits.robot import Robot
 from planner.errors import PlanningError
 from planner.footprint import BodyChecker, Footprint
 from planner.mpc import (
-    ClearanceField,
     MPCWeights,
+    ObstaclePoints,
     UnicycleMPC,
     UnicycleTrajectory,
     arc_step_np,
@@ -258,10 +258,9 @@ def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
     w_soft = config.refine.rl_fraction * maps.rectilinear.omega_range()[1]
     mpc = UnicycleMPC(config.interval_s, v_rl - eps, v_rl + eps, w_lo, w_hi, config.mpc_weights,
                       omega_soft_deg_s=0.95 * w_soft)
-    half = 0.5 * robot.body_length_mm
-    field = ClearanceField.from_distance(checker.distance_mm, grid.resolution_mm, grid.origin_mm,
-                                         checker.clearance_needed_mm + config.mpc_clearance_mm,
-                                         body_offsets_mm=tuple(np.linspace(-half, half, 5)))
+    field = ObstaclePoints.near_reference(
+        grid.blocked, grid.resolution_mm, grid.origin_mm, ref,
+        checker.clearance_needed_mm + config.mpc_clearance_mm, 0.5 * robot.body_length_mm)
     traj = mpc.compute_trajectory(start, ref, clearance=field)
     t2 = tick()
     times["mpc_s"] = t2 - t1

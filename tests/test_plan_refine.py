@@ -141,19 +141,16 @@ def test_mpc_respects_turn_rate_bound():
 def test_mpc_obstacle_term_keeps_the_body_off_a_pillar():
     """A straight reference through a pillar: with the clearance field the trajectory goes
     round it (every body point keeps the field's clearance, less a small slack)."""
-    from planner.mpc import ClearanceField
+    from planner.mpc import ObstaclePoints
 
     res = 25.0
     h, w = 160, 400  # 4 m × 10 m
     blocked = np.zeros((h, w), bool)
     blocked[76:84, 196:204] = True  # 200 mm pillar at (5000, 2000)
-    from scipy.ndimage import distance_transform_edt
-
-    dist = distance_transform_edt(~blocked) * res
-    field = ClearanceField.from_distance(dist, res, (0.0, 0.0), needed_mm=150.0, pool=1)
     # 40 mm off the pillar's centre line: exactly on it, the soft term's gradient is zero (a
     # saddle) — one reason the final collision check, not this term, is the guarantee
     ref = np.stack([1000 + np.arange(45) * 180.0, np.full(45, 2040.0), np.zeros(45)], 1)
+    field = ObstaclePoints.near_reference(blocked, res, (0.0, 0.0), ref, needed_mm=150.0)
     plain = mpc().compute_trajectory((1000.0, 2040.0, 0.0), ref)
     aware = mpc().compute_trajectory((1000.0, 2040.0, 0.0), ref, clearance=field)
     def min_gap(tr):
