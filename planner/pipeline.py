@@ -3,7 +3,8 @@
 :func:`plan_route` is pure apart from an optional injected ``clock`` (a callable returning
 seconds) used only to report how long each pass took. The refined plan is checked pose by pose,
 turn by turn and crawl by crawl with :class:`~planner.footprint.BodyChecker`; if pass 2 cut a
-corner the body cannot (the paper's MPC knows no obstacles), that refined plan is not returned:
+corner the body cannot (the paper's MPC knows no obstacles; ours has only a soft term), that
+refined plan is not returned:
 the colliding stretches are repaired with checked blocks (through the seed path's corners where
 the straight line is not clear; ``method = "refined+repair"``). The plan built from the
 (line-of-sight simplified) seed path itself with the same Turn-in-Place/Rectilinear blocks is
