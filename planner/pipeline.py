@@ -250,7 +250,8 @@ def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
     w_lo, w_hi = maps.tip.omega_range()
     checker = BodyChecker(grid, Footprint.from_robot(robot), extra_clearance_mm=margin_mm)
     seed = plan_seed(checker, start, goal,
-                     SeedCosts(v_rl, min(abs(w_lo), abs(w_hi)), config.turn_penalty_s))
+                     SeedCosts(v_rl, min(abs(w_lo), abs(w_hi)), config.turn_penalty_s),
+                     goal_radius_mm=0.5 * config.goal_tolerance_mm)
     t1 = tick()
     times["seed_s"] = t1 - ta
     eps = config.speed_slack_fraction * v_rl

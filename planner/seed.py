@@ -102,8 +102,11 @@ def lattice_masks(checker: BodyChecker) -> tuple[np.ndarray, np.ndarray]:
 
 
 def plan_seed(checker: BodyChecker, start: tuple[float, float, float],
-              goal: tuple[float, float], costs: SeedCosts = SeedCosts()) -> SeedPath:
-    """Cheapest lattice path from the start pose to the goal cell.
+              goal: tuple[float, float], costs: SeedCosts = SeedCosts(),
+              goal_radius_mm: float = 0.0) -> SeedPath:
+    """Cheapest lattice path from the start pose to a cell within ``goal_radius_mm`` of the
+    goal (the goal's own cell at least): the body cannot move sideways, so near a wall the goal
+    may be reachable only from a neighbouring line of cells.
 
     Raises:
         StartInCollision: the body at the start pose is not clear.
@@ -124,9 +127,15 @@ def plan_seed(checker: BodyChecker, start: tuple[float, float, float],
                               "map")
     body, turn = lattice_masks(checker)
     giy, gix = grid.cell_of(gx, gy)
-    if not body[:, giy, gix].any():
+    r = max(0, math.floor(goal_radius_mm / grid.resolution_mm))
+    cells = [(iy, ix) for iy in range(giy - r, giy + r + 1) for ix in range(gix - r, gix + r + 1)
+             if 0 <= iy < h and 0 <= ix < w
+             and math.hypot(*(np.subtract(grid.centre_of(iy, ix), goal))) <= max(
+                 goal_radius_mm, 0.75 * grid.resolution_mm)]
+    if not any(body[:, iy, ix].any() for iy, ix in cells):
         raise GoalInCollision(f"goal ({gx:g} mm, {gy:g} mm): the body fits there at no heading "
-                              f"(clearance {checker.distance_mm[giy, gix]:.0f} mm)")
+                              f"(clearance {checker.distance_mm[giy, gix]:.0f} mm, needs "
+                              f"{checker.clearance_needed_mm:.0f} mm along its whole length)")
     n = HEADINGS * h * w
     idx = np.arange(h * w).reshape(h, w)
     rows, cols, cost = [], [], []
@@ -165,7 +174,7 @@ def plan_seed(checker: BodyChecker, start: tuple[float, float, float],
     r, c, v = np.concatenate(rows), np.concatenate(cols), np.concatenate(cost)
     graph = csr_matrix((v, (r, c)), shape=(n + 1, n + 1))
     dist, pred = dijkstra(graph, directed=True, indices=n, return_predecessors=True)
-    goal_nodes = np.array([k * h * w + giy * w + gix for k in range(HEADINGS)])
+    goal_nodes = np.array([k * h * w + iy * w + ix for k in range(HEADINGS) for iy, ix in cells])
     best = goal_nodes[np.argmin(dist[goal_nodes])]
     if not np.isfinite(dist[best]):
         raise GoalUnreachable(f"goal ({gx:g} mm, {gy:g} mm) cannot be reached from "
