@@ -141,7 +141,7 @@ def test_goal_inside_obstacle(robot, maps):
         plan_route(_box_world(), robot, maps, (1500, 600, 0), (1500, 2000), CREATED)
     assert "1500" in str(info.value) and isinstance(info.value, SnakectlError)
     with pytest.raises(GoalInCollision, match="fits there at no heading"):
-        plan_route(_box_world(), robot, maps, (1500, 600, 0), (2040, 2000), CREATED)
+        plan_route(_box_world(), robot, maps, (1500, 600, 0), (2010, 2000), CREATED)
 
 
 def test_start_in_collision(robot, maps):
