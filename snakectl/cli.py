@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "upload": "snakectl.commands.upload",
     "cmd": "snakectl.commands.cmd",
     "status": "snakectl.commands.status",
+    "plan": "snakectl.commands.plan",
 }
 
 
