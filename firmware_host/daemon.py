@@ -22,13 +22,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from planner.errors import PlanValidationError
 
 from drivers import messages as m
 from drivers.zenoh_bus import declare_alive, declare_publisher, keys, serve, subscribe
 from firmware_host.controller import Controller, CycleRecord
 from gaits.chain import Base, forward_kinematics
 from gaits.errors import SnakectlError
+from planner.errors import PlanValidationError
 
 
 @dataclass(frozen=True)

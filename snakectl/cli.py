@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "cmd": "snakectl.commands.cmd",
     "status": "snakectl.commands.status",
     "plan": "snakectl.commands.plan",
+    "run": "snakectl.commands.run",
 }
 
 

@@ -1,0 +1,123 @@
+"""The daemon's configuration, from a parsed TOML mapping into a frozen object.
+
+The file (``config/daemon.toml`` is the robot's; tests write their own) is read by the
+command line (``snakectl run --config FILE``); this module only checks what it was given.
+Relative paths are resolved against ``base_dir`` (the file's folder).
+
+Tables and keys (defaults in brackets)::
+
+    [daemon]  rate_hz [robot's control rate], pose_timeout_s [0.5], blend_s [0.5],
+              maps [paper_gazebo], record [none], auto_start [false],
+              realtime [true], cpu [none], duration_s [none: until SIGTERM]
+    [can]     interface [socketcan], channel [can0], bitrate [1000000],
+              eds [config/snake_servo.eds], boot_timeout_s [5], heartbeat_timeout_s [0.25]
+    [bus]     mode [peer], listen [["tcp/127.0.0.1:7447"]], connect [[]],
+              scouting_multicast [false]
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from gaits.errors import ConfigError
+
+_TABLES = {
+    "daemon": {"rate_hz": (int, float), "pose_timeout_s": (int, float), "blend_s": (int, float),
+               "maps": (str,), "record": (str,), "auto_start": (bool,), "realtime": (bool,),
+               "cpu": (int,), "duration_s": (int, float)},
+    "can": {"interface": (str,), "channel": (str,), "bitrate": (int,), "eds": (str,),
+            "boot_timeout_s": (int, float), "heartbeat_timeout_s": (int, float)},
+    "bus": None,  # checked by drivers.zenoh_bus.BusConfig.from_table
+}
+
+
+@dataclass(frozen=True)
+class DaemonConfig:
+    """Everything ``snakectl run`` needs besides the robot description."""
+
+    rate_hz: float | None
+    pose_timeout_s: float
+    blend_s: float
+    maps: Path | None
+    record: Path | None
+    auto_start: bool
+    realtime: bool
+    cpu: int | None
+    duration_s: float | None
+    can_interface: str
+    can_channel: str
+    can_bitrate: int
+    eds: Path
+    boot_timeout_s: float
+    heartbeat_timeout_s: float
+    bus: Mapping[str, Any]
+
+
+def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
+                  source: str | None = None) -> DaemonConfig:
+    """Check ``data`` (a parsed TOML file) and build the configuration.
+
+    Raises:
+        ConfigError: an unknown table or key, a value of the wrong type or out of range.
+    """
+    for table, value in data.items():
+        if table not in _TABLES:
+            raise ConfigError(table, "…", f"unknown table (known: {', '.join(_TABLES)})", source)
+        if not isinstance(value, Mapping):
+            raise ConfigError(table, value, "must be a table", source)
+        known = _TABLES[table]
+        if known is None:
+            continue
+        for key, v in value.items():
+            if key not in known:
+                raise ConfigError(f"{table}.{key}", v, "unknown key (known: "
+                                  + ", ".join(known) + ")", source)
+            if isinstance(v, bool) and bool not in known[key]:
+                raise ConfigError(f"{table}.{key}", v, "must be a number", source)
+            if not isinstance(v, known[key]):
+                raise ConfigError(f"{table}.{key}", v,
+                                  f"must be {' or '.join(t.__name__ for t in known[key])}",
+                                  source)
+    d = data.get("daemon", {})
+    c = data.get("can", {})
+
+    def num(table: Mapping[str, Any], name: str, key: str, default: float | None, low: float,
+            high: float) -> float | None:
+        v = table.get(key, default)
+        if v is None:
+            return None
+        if not (math.isfinite(v) and low <= v <= high):
+            raise ConfigError(f"{name}.{key}", v, f"must lie in [{low:g}, {high:g}]", source)
+        return float(v)
+
+    def path(value: str | None, default: Path | None) -> Path | None:
+        if value is None:
+            return default
+        p = Path(value)
+        return p if p.is_absolute() else base_dir / p
+
+    cpu = d.get("cpu")
+    if cpu is not None and cpu < 0:
+        raise ConfigError("daemon.cpu", cpu, "must be a CPU number >= 0", source)
+    return DaemonConfig(
+        rate_hz=num(d, "daemon", "rate_hz", None, 10.0, 1000.0),
+        pose_timeout_s=num(d, "daemon", "pose_timeout_s", 0.5, 0.01, 60.0),  # type: ignore[arg-type]
+        blend_s=num(d, "daemon", "blend_s", 0.5, 0.0, 10.0),  # type: ignore[arg-type]
+        maps=path(d.get("maps"), None),
+        record=path(d.get("record"), None),
+        auto_start=bool(d.get("auto_start", False)),
+        realtime=bool(d.get("realtime", True)),
+        cpu=cpu,
+        duration_s=num(d, "daemon", "duration_s", None, 0.0, 1e9),
+        can_interface=c.get("interface", "socketcan"),
+        can_channel=c.get("channel", "can0"),
+        can_bitrate=int(c.get("bitrate", 1_000_000)),
+        eds=path(c.get("eds"), repo_root / "config" / "snake_servo.eds"),  # type: ignore[arg-type]
+        boot_timeout_s=num(c, "can", "boot_timeout_s", 5.0, 0.1, 120.0),  # type: ignore[arg-type]
+        heartbeat_timeout_s=num(c, "can", "heartbeat_timeout_s", 0.25, 0.05, 10.0),  # type: ignore[arg-type]
+        bus=dict(data.get("bus", {})),
+    )
