@@ -1,0 +1,135 @@
+"""Gait runs on either body model, and the sweeps that make the control-to-action maps.
+
+A *run* drives one gait at one parameter value for whole cycles, starting at the origin
+facing +x, and reports the net motion and the time-averaged body velocity. The two models:
+
+- ``continuous`` — the gait's body curve itself (:class:`sim.sources.CurveSource`), with
+  the paper's contact schedule (Turn-in-Place: ``ground_margin_mm = 0``);
+- ``articulated`` — the 13-link chain (:class:`sim.sources.ChainSource`) driven by the joint
+  angles the backbone fit gives for the gait's chain variant (one link of ground margin,
+  see :mod:`gaits.fit`), fitted at ``fit_phases`` instants per cycle and splined.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from gaits import rectilinear, tip
+from gaits.fit import fit_curve, fit_sigma_mm
+from gaits.registry import get_gait
+from gaits.robot import Robot
+from sim.dynamics import Model, Trajectory, simulate
+from sim.errors import SimulationError
+from sim.sources import ChainSource, CurveSource, Periodic, sampled_joints
+
+BodyModel = Literal["continuous", "articulated"]
+MODELS: tuple[str, ...] = ("continuous", "articulated")
+#: sweeps look past the robot's ±120 mm to ±150 mm, as the paper's Figure 4 does
+WIDE_AMPLITUDE_LIMIT_MM = 160.0
+WIDE_CURVATURE_LIMIT_PER_MM = 2.0e-3
+
+
+@dataclass(frozen=True, slots=True)
+class RunConfig:
+    """How to discretise a run. Defaults: 400 steps per Turn-in-Place cycle (12.5 ms; the
+    tests show halving it moves the 10-cycle rotation by far less than 0.5 %), 160 samples
+    along the continuous body (5 mm), 6 per link on the chain."""
+
+    steps_per_cycle: int = 400
+    samples: int = 160
+    samples_per_link: int = 6
+    fit_phases: int = 100
+    model: Model = field(default_factory=Model)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class RunResult:
+    gait: str
+    param: float
+    body_model: str
+    cycles: int
+    period_s: float
+    trajectory: Trajectory
+    xi_mean: np.ndarray  # (3,) mm/s, mm/s, deg/s, averaged after ``steady_from_s``
+    steady_from_s: float
+
+    @property
+    def net(self) -> np.ndarray:
+        """Net motion of the body frame: dx_mm, dy_mm (world), dθ in degrees."""
+        g = self.trajectory.pose[-1]
+        return np.array([g[0], g[1], math.degrees(g[2])])
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.trajectory.t_s[-1] - self.trajectory.t_s[0])
+
+
+def gait_params(gait: str, value: float, robot: Robot, body_model: str, wide: bool = False
+                ) -> Any:
+    """Checked gait parameters for a model; ``wide`` lifts the parameter limit for sweeps."""
+    spec = get_gait(gait)
+    chain = body_model == "articulated"
+    if spec.name == tip.NAME:
+        return tip.TipParams(value, body_length_mm=robot.body_length_mm,
+                             ground_margin_mm=robot.link_length_mm if chain else 0.0,
+                             amplitude_limit_mm=WIDE_AMPLITUDE_LIMIT_MM if wide
+                             else tip.AMPLITUDE_LIMIT_MM)
+    return rectilinear.RectilinearParams(
+        value, body_length_mm=robot.body_length_mm,
+        curvature_limit_per_mm=WIDE_CURVATURE_LIMIT_PER_MM if wide
+        else rectilinear.CURVATURE_LIMIT_PER_MM)
+
+
+def fitted_joints(gait: str, params: Any, robot: Robot, phases: int) -> tuple[np.ndarray,
+                                                                              np.ndarray]:
+    """Joint angles of the chain fitted to the gait at ``phases`` instants of one cycle."""
+    spec = get_gait(gait)
+    period = float(params.period_s)
+    sigma = fit_sigma_mm(robot)
+    t = period * np.arange(phases) / phases
+    q = np.empty((phases, robot.joint_count))
+    previous = None
+    for k, tk in enumerate(t):
+        start = None if k % 10 == 0 else previous
+        fit = fit_curve(spec.body_curve(float(tk), params, sigma), robot, start)
+        q[k] = fit.q_rad
+        previous = fit
+    return t, q
+
+
+def body_source(gait: str, params: Any, robot: Robot, body_model: str,
+                config: RunConfig) -> Periodic:
+    """The prepared, one-cycle-tabulated body of a gait on the chosen model."""
+    spec = get_gait(gait)
+    period = float(params.period_s)
+    if body_model == "continuous":
+        src: Any = CurveSource(spec.body_curve, params, robot.body_length_mm, config.samples)
+    elif body_model == "articulated":
+        t, q = fitted_joints(spec.name, params, robot, config.fit_phases)
+        src = ChainSource(sampled_joints(t, q, period), robot, config.samples_per_link)
+    else:
+        raise SimulationError(f"unknown body model {body_model!r}; known: {', '.join(MODELS)}")
+    return Periodic(src, period, config.steps_per_cycle)
+
+
+def run_gait(gait: str, value: float, robot: Robot, body_model: str = "continuous",
+             cycles: int = 10, config: RunConfig | None = None, warmup_cycles: int = 0,
+             wide: bool = False) -> RunResult:
+    """Run ``cycles`` whole gait cycles from the origin; average ξ after ``warmup_cycles``."""
+    cfg = config or RunConfig()
+    spec = get_gait(gait)
+    if cycles < 1 or not 0 <= warmup_cycles < cycles:
+        raise SimulationError(f"cycles = {cycles}, warmup_cycles = {warmup_cycles}: need "
+                              "cycles ≥ 1 and 0 ≤ warmup < cycles")
+    params = gait_params(spec.name, value, robot, body_model, wide)
+    period = float(params.period_s)
+    source = body_source(spec.name, params, robot, body_model, cfg)
+    traj = simulate(source, cfg.model, cycles * period, period / cfg.steps_per_cycle)
+    start = warmup_cycles * period
+    xi = traj.mean_xi(start)
+    return RunResult(spec.name, float(value), body_model, cycles, period, traj,
+                     np.array([xi[0], xi[1], math.degrees(xi[2])]), start)
