@@ -133,3 +133,53 @@ def run_gait(gait: str, value: float, robot: Robot, body_model: str = "continuou
     xi = traj.mean_xi(start)
     return RunResult(spec.name, float(value), body_model, cycles, period, traj,
                      np.array([xi[0], xi[1], math.degrees(xi[2])]), start)
+
+
+def default_values(gait: str) -> np.ndarray:
+    """The sweep grid: Ā from −150 to 150 mm by 10 (paper Fig. 4), κ over the robot's
+    ±1.5e−3 1/mm by 2.5e−4."""
+    if get_gait(gait).name == tip.NAME:
+        return np.linspace(-150.0, 150.0, 31)
+    return np.linspace(-1.5e-3, 1.5e-3, 13)
+
+
+def sweep_point(gait: str, value: float, robot: Robot, body_model: str, cycles: int,
+                warmup_cycles: int, config: RunConfig) -> dict[str, float]:
+    """One point of a control-to-action sweep (a plain dict, cheap to send between
+    processes): the steady mean body velocity at one parameter value."""
+    r = run_gait(gait, value, robot, body_model, cycles, config, warmup_cycles, wide=True)
+    return {"param": float(value), "xi_x_mm_s": float(r.xi_mean[0]),
+            "xi_y_mm_s": float(r.xi_mean[1]), "xi_omega_deg_s": float(r.xi_mean[2])}
+
+
+def model_parameters(gait: str, robot: Robot, body_model: str, config: RunConfig,
+                     cycles: int, warmup_cycles: int) -> dict[str, Any]:
+    """What a map or a run came from, for its file."""
+    from sim import sources
+
+    m = config.model
+    params = gait_params(gait, 0.0, robot, body_model)
+    out: dict[str, Any] = {
+        "body_model": body_model,
+        "robot": robot.name,
+        "density_kg_per_mm": m.density_kg_per_mm,
+        "mu_f_N_s_per_m2": m.friction.mu_f,
+        "mu_b_N_s_per_m2": m.friction.mu_b,
+        "mu_n_N_s_per_m2": m.friction.mu_n,
+        "quasi_static": m.quasi_static,
+        "period_s": float(params.period_s),
+        "cycles": cycles,
+        "warmup_cycles": warmup_cycles,
+        "steps_per_cycle": config.steps_per_cycle,
+        "integrator": "quasi-static exact" if m.quasi_static else
+        "implicit-friction (backward Euler) momentum, trapezoidal SE(2) exponential pose",
+    }
+    if body_model == "continuous":
+        out["samples"] = config.samples
+    else:
+        out["samples_per_link"] = config.samples_per_link
+        out["fit_phases"] = config.fit_phases
+        out["contact_band_mm"] = [sources.CONTACT_FULL_MM, sources.CONTACT_NONE_MM]
+    if gait == tip.NAME:
+        out["ground_margin_mm"] = params.ground_margin_mm
+    return out

@@ -18,6 +18,8 @@ from gaits.errors import SnakectlError
 #: sub-command name → module under ``snakectl.commands`` that registers it
 COMMANDS: dict[str, str] = {
     "gait": "snakectl.commands.gait",
+    "sim": "snakectl.commands.sim",
+    "sweep": "snakectl.commands.sweep",
 }
 
 

@@ -1,0 +1,106 @@
+"""Options and helpers shared by ``snakectl sim`` and ``snakectl sweep``.
+
+Runs in parallel use a spawn-safe :class:`concurrent.futures.ProcessPoolExecutor` with
+progress on stderr; ``--jobs 1`` runs in this process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from snakectl.config import REPO_ROOT
+
+#: where the paper's Figure 4 points are looked for (``--paper-points`` overrides): the
+#: shared folder beside the checkout, or beside its parent for a git worktree
+PAPER_POINTS = tuple(root / "shared" / "paper" / "tip_control_to_action_points.csv"
+                     for root in (REPO_ROOT.parent, REPO_ROOT.parent.parent))
+
+
+def add_model_options(p: argparse.ArgumentParser) -> None:
+    from sim.dynamics import DENSITY_KG_PER_MM
+    from sim.friction import Friction
+
+    d = Friction()
+    p.add_argument("--model", choices=("continuous", "articulated"), default="continuous",
+                   help="body model: the gait's continuous curve (default) or the 13-link "
+                   "chain driven by the fitted joint angles")
+    p.add_argument("--mu-f", type=float, default=d.mu_f, metavar="X",
+                   help=f"forward (anterior) viscous friction, N·s/m² (default {d.mu_f:g})")
+    p.add_argument("--mu-b", type=float, default=d.mu_b, metavar="X",
+                   help=f"backward (posterior) viscous friction, N·s/m² (default {d.mu_b:g})")
+    p.add_argument("--mu-n", type=float, default=d.mu_n, metavar="X",
+                   help=f"lateral viscous friction, N·s/m² (default {d.mu_n:g})")
+    p.add_argument("--density", type=float, default=DENSITY_KG_PER_MM, metavar="KG_PER_MM",
+                   help=f"mass per length, kg/mm (default {DENSITY_KG_PER_MM:g})")
+    p.add_argument("--quasi-static", action="store_true",
+                   help="massless body: solve zero net friction wrench exactly at every step")
+    p.add_argument("--steps-per-cycle", type=int, default=None, metavar="N",
+                   help="integration steps per gait cycle (default 400 TiP, 200 RL)")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="worker processes (default: all cores)")
+
+
+def run_config(args: argparse.Namespace, gait: str) -> Any:
+    from gaits.errors import check_range
+    from sim.dynamics import Model
+    from sim.friction import Friction
+    from sim.runs import RunConfig
+
+    steps = args.steps_per_cycle or (400 if gait == "tip" else 200)
+    check_range("--steps-per-cycle", steps, 20, 100_000, "steps")
+    model = Model(density_kg_per_mm=0.0 if args.quasi_static else args.density,
+                  friction=Friction(args.mu_f, args.mu_b, args.mu_n),
+                  quasi_static=args.quasi_static)
+    return RunConfig(steps_per_cycle=int(steps), model=model)
+
+
+def jobs(args: argparse.Namespace) -> int:
+    return max(1, args.jobs or os.cpu_count() or 1)
+
+
+def parallel_map(fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]], n_jobs: int,
+                 label: Callable[[int, Any], str]) -> list[Any]:
+    """``[fn(*c) for c in calls]`` on ``n_jobs`` processes, in order, with progress."""
+    out: list[Any] = [None] * len(calls)
+    if n_jobs <= 1 or len(calls) <= 1:
+        for i, c in enumerate(calls):
+            out[i] = fn(*c)
+            print(f"  [{i + 1}/{len(calls)}] {label(i, out[i])}", file=sys.stderr)
+        return out
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(n_jobs, len(calls)), mp_context=ctx) as pool:
+        futures = {pool.submit(fn, *c): i for i, c in enumerate(calls)}
+        for done, fut in enumerate(as_completed(futures), 1):
+            i = futures[fut]
+            out[i] = fut.result()
+            print(f"  [{done}/{len(calls)}] {label(i, out[i])}", file=sys.stderr)
+    return out
+
+
+def read_paper_points(path: str | os.PathLike[str] | None = None
+                      ) -> dict[str, list[dict[str, float]]]:
+    """The paper's Figure 4 points by source (empty if the file is not there)."""
+    import csv
+    from pathlib import Path
+
+    found = [Path(path)] if path else [p for p in PAPER_POINTS if p.is_file()]
+    if not found or not found[0].is_file():
+        return {}
+    f = found[0]
+    out: dict[str, list[dict[str, float]]] = {}
+    with f.open(encoding="utf-8") as fh:
+        for row in csv.DictReader(fh):
+            out.setdefault(row["source"], []).append({
+                "param": float(row["A_bar_mm"]),
+                "xi_x_mm_s": float(row["xi_x_mm_per_s"]),
+                "xi_y_mm_s": float(row["xi_y_mm_per_s"]),
+                "xi_omega_deg_s": float(row["xi_omega_deg_per_s"]),
+            })
+    return out

@@ -1,0 +1,98 @@
+"""``snakectl sweep tip|rectilinear``: the control-to-action map of a gait from the dynamics.
+
+Runs the gait at every parameter value of the grid (Turn-in-Place: Ā = −150 … 150 mm by 10;
+Rectilinear: κ = −1.5e−3 … 1.5e−3 1/mm by 2.5e−4) for ``--cycles`` cycles (default 20),
+averages the body velocity after ``--warmup`` cycles (default 2), fits the map
+(:mod:`sim.maps`) and writes the map file (JSON, schema ``snakectl.control_to_action_map/1``)
+to ``--out`` (default ``maps/<gait>_<model>.json``). ``--plot FILE`` draws the paper's
+Figure 4 layout with the paper's points beside the project's (``--compare MAP`` adds another
+map file as a column, e.g. the other body model). ``--json`` prints the map document.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from snakectl.commands._sim_common import add_model_options
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "sweep",
+        help="sweep a gait's parameter on the dynamics and write its control-to-action map",
+        description="Sweep a gait's parameter, run each value on the dynamics, average the "
+        "steady body velocity, fit and write the control-to-action map.",
+    )
+    gaits = p.add_subparsers(dest="gait", metavar="GAIT", required=True)
+    for name, hlp in (("tip", "Turn-in-Place over Ā = -150 … 150 mm by 10"),
+                      ("rectilinear", "Rectilinear over κ = -1.5e-3 … 1.5e-3 1/mm")):
+        g = gaits.add_parser(name, help=hlp, description=hlp)
+        g.add_argument("--cycles", type=int, default=20, metavar="N",
+                       help="gait cycles per value (default 20)")
+        g.add_argument("--warmup", type=int, default=2, metavar="N",
+                       help="cycles left out of the average (default 2)")
+        add_model_options(g)
+        g.add_argument("--out", metavar="FILE.json",
+                       help="map file to write (default maps/<gait>_<model>.json)")
+        g.add_argument("--plot", metavar="FILE.png", help="draw the Figure 4 layout")
+        g.add_argument("--compare", metavar="MAP.json", action="append", default=[],
+                       help="another map file to draw beside this one (repeatable)")
+        g.add_argument("--paper-points", metavar="FILE.csv",
+                       help="the paper's Figure 4 points (default: the shared paper folder)")
+        g.add_argument("--json", action="store_true", help="print the map document")
+        g.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from gaits.errors import check_range
+    from gaits.registry import get_gait
+    from sim.maps import map_document
+    from sim.runs import default_values, model_parameters, sweep_point
+    from snakectl.commands._sim_common import jobs, parallel_map, read_paper_points, run_config
+    from snakectl.config import load_robot
+
+    robot = load_robot(args.robot)
+    spec = get_gait(args.gait)
+    cycles = int(check_range("--cycles", args.cycles, 2, 10_000, "cycles"))
+    warmup = int(check_range("--warmup", args.warmup, 0, cycles - 1, "cycles"))
+    cfg = run_config(args, spec.name)
+    values = default_values(spec.name)
+    calls = [(spec.name, float(v), robot, args.model, cycles, warmup, cfg) for v in values]
+    print(f"sweep {spec.name} ({args.model}): {len(calls)} values × {cycles} cycles on "
+          f"{jobs(args)} process(es)", file=sys.stderr)
+    points = parallel_map(sweep_point, calls, jobs(args),
+                          lambda i, p: f"{spec.parameter} = {p['param']:g}: ξ̄ = "
+                          f"({p['xi_x_mm_s']:.3f}, {p['xi_y_mm_s']:.3f}, "
+                          f"{p['xi_omega_deg_s']:.4f})")
+    doc = map_document(spec.name, points, args.model,
+                       model_parameters(spec.name, robot, args.model, cfg, cycles, warmup))
+    out = Path(args.out or f"maps/{spec.name}_{args.model}.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+    if args.plot:
+        from snakectl.plots.sim import paper_rectilinear_map, plot_maps
+
+        maps = {args.model: doc}
+        for extra in args.compare:
+            other = json.loads(Path(extra).read_text(encoding="utf-8"))
+            maps[f"{other['model']}"] = other
+        if spec.name == "tip":
+            paper = read_paper_points(args.paper_points)
+        else:
+            paper = {"paper: Gazebo map": paper_rectilinear_map(values)}
+        label = "Ā (mm)" if spec.name == "tip" else "κ (1/mm)"
+        plot_maps(spec.name, maps, paper, args.plot, label)
+    if args.json:
+        json.dump(doc, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        f = doc["fit"]
+        print(f"map: {out}  fit ω = {f['omega'][1]:.6g}·p deg/s, x = {f['x'][0]:.4g} + "
+              f"{f['x'][2]:.4g}·p² mm/s, y = {f['y'][1]:.4g}·p + {f['y'][3]:.4g}·p³ mm/s")
+        if args.plot:
+            print(f"picture: {args.plot}")
+    return 0
