@@ -53,6 +53,11 @@ class Prepared:
     u_n: np.ndarray  # (C,) normal shape velocity
     weight: np.ndarray  # (C,) contact length (mm) = length × contact weight
     com_mm: np.ndarray  # (2,) centre of mass in the body frame (uniform density)
+    # sums the friction solver reuses at every Newton step
+    aw: np.ndarray  # (C, 3) a · weight
+    bwb: np.ndarray  # (3, 3) Σ w b bᵀ
+    bwu: np.ndarray  # (3,) Σ w b u_n
+    u_scale: float  # max |u_t|: the velocity scale of the sign tolerance
 
     @property
     def free_velocity(self) -> np.ndarray:
@@ -81,13 +86,20 @@ def prepare(body: Body) -> Prepared:
     rc, rdc = r[on], rd[on]
     a = np.column_stack([t, _cross(rc, t)])
     b = np.column_stack([n, _cross(rc, n)])
+    u_t = (t * rdc).sum(axis=1)
+    u_n = (n * rdc).sum(axis=1)
+    wc = cw[on]
     return Prepared(
         inertia=inertia,
         coupling=coupling,
         a=a,
         b=b,
-        u_t=(t * rdc).sum(axis=1),
-        u_n=(n * rdc).sum(axis=1),
-        weight=cw[on],
+        u_t=u_t,
+        u_n=u_n,
+        weight=wc,
         com_mm=np.array([mx, my]) / m,
+        aw=a * wc[:, None],
+        bwb=b.T @ (wc[:, None] * b),
+        bwu=b.T @ (wc * u_n),
+        u_scale=float(np.abs(u_t).max(initial=0.0)),
     )

@@ -25,6 +25,7 @@ kg/(mm·s) for the mm-based internals: 1 N·s/m² = 1e-3 kg/(mm·s).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,6 +81,26 @@ def _phi(xi: np.ndarray, m: np.ndarray, c: np.ndarray, prep: Prepared, kf: float
                  + 0.5 * (prep.weight * (mt * vt * vt + kn * vn * vn)).sum())
 
 
+def _solve3(h: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """x with h x = g for a 3×3 h, by the adjugate (a tenth of np.linalg.solve's overhead).
+
+    Raises:
+        SolverError: h is singular.
+    """
+    (a, b, c), (d, e, f), (p, q, r) = h.tolist()
+    c0, c1, c2 = e * r - f * q, f * p - d * r, d * q - e * p
+    det = a * c0 + b * c1 + c * c2
+    norm = abs(a) + abs(e) + abs(r)
+    if not math.isfinite(det) or abs(det) <= 1e-13 * norm**3:
+        raise SolverError("singular system: no mass and too little ground contact to hold "
+                          "the body")
+    g0, g1, g2 = g.tolist()
+    x0 = c0 * g0 + (c * q - b * r) * g1 + (b * f - c * e) * g2
+    x1 = c1 * g0 + (a * r - c * p) * g1 + (c * d - a * f) * g2
+    x2 = c2 * g0 + (b * p - a * q) * g1 + (a * e - b * d) * g2
+    return np.array([x0 / det, x1 / det, x2 / det])
+
+
 def solve(m: np.ndarray, c: np.ndarray, prep: Prepared, fr: Friction,
           xi0: np.ndarray) -> tuple[np.ndarray, int]:
     """ξ with ``M ξ − F(ξ) = c`` (F the friction wrench), exactly; also the Newton count.
@@ -92,29 +113,23 @@ def solve(m: np.ndarray, c: np.ndarray, prep: Prepared, fr: Friction,
             body), or Newton did not land on a consistent piece (not seen in practice).
     """
     kf, kb, kn = fr.mu_f * SI_TO_MM, fr.mu_b * SI_TO_MM, fr.mu_n * SI_TO_MM
-    w = prep.weight
-    a, b = prep.a, prep.b
-    h_n = m + b.T @ ((kn * w)[:, None] * b)
-    g_n = b.T @ (kn * w * prep.u_n) - c
+    a, aw, u_t = prep.a, prep.aw, prep.u_t
+    h_n = m + kn * prep.bwb
+    g_n = kn * prep.bwu - c
     xi = np.asarray(xi0, dtype=float).copy()
-    scale = 1.0 + float(np.abs(prep.u_t).max(initial=0.0))
+    scale = 1.0 + prep.u_scale
     for it in range(1, MAX_NEWTON + 1):
-        vt = a @ xi + prep.u_t
+        vt = a @ xi + u_t
         fwd = vt > 0.0
-        kt = np.where(fwd, kf, kb) * w
-        hess = h_n + a.T @ (kt[:, None] * a)
-        grad_lin = g_n + a.T @ (kt * prep.u_t)  # ∇Φ = hess·ξ + grad_lin on this piece
-        try:
-            xi_p = np.linalg.solve(hess, -grad_lin)
-        except np.linalg.LinAlgError:
-            raise SolverError("singular system: no mass and too little ground contact "
-                              f"({w.size} contact samples) to hold the body") from None
-        if not np.all(np.isfinite(xi_p)):
-            raise SolverError("singular system: the solution is not finite")
-        vt_p = a @ xi_p + prep.u_t
+        kt = np.where(fwd, kf, kb)
+        akt = aw.T * kt  # (3, C)
+        hess = h_n + akt @ a
+        grad_lin = g_n + akt @ u_t  # ∇Φ = hess·ξ + grad_lin on this piece
+        xi_p = _solve3(hess, -grad_lin)
+        vt_p = a @ xi_p + u_t
         tol = 1e-9 * (scale + float(np.abs(vt_p).max(initial=0.0)))
         # on the piece: forward points still move forward, the others not, up to rounding
-        if np.all(np.where(fwd, vt_p >= -tol, vt_p <= tol)):
+        if not (np.where(fwd, -vt_p, vt_p) > tol).any():
             return xi_p, it
         # off the piece: damped step towards the piece's minimiser (Φ is convex)
         d = xi_p - xi

@@ -35,11 +35,12 @@ WIDE_CURVATURE_LIMIT_PER_MM = 2.0e-3
 
 @dataclass(frozen=True, slots=True)
 class RunConfig:
-    """How to discretise a run. Defaults: 400 steps per Turn-in-Place cycle (12.5 ms; the
-    tests show halving it moves the 10-cycle rotation by far less than 0.5 %), 160 samples
-    along the continuous body (5 mm), 6 per link on the chain."""
+    """How to discretise a run. Defaults: 200 steps per cycle (25 ms for Turn-in-Place;
+    halving it moves the 10-cycle rotation by about 0.1 %, the tests bound it by 0.5 %),
+    160 samples along the continuous body (5 mm; 320 moves the rotation by 0.1 %), 6 per
+    link on the chain."""
 
-    steps_per_cycle: int = 400
+    steps_per_cycle: int = 200
     samples: int = 160
     samples_per_link: int = 6
     fit_phases: int = 100

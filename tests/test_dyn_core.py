@@ -238,7 +238,9 @@ def test_second_order_approaches_quasi_static_as_mass_vanishes(robot) -> None:
 @pytest.mark.parametrize("body_model", ["continuous", "articulated"])
 def test_halving_the_step_changes_the_ten_cycle_rotation_by_under_half_a_percent(
         robot, body_model) -> None:
-    coarse = run_gait("tip", 80.0, robot, body_model, 10, RunConfig(steps_per_cycle=400))
-    fine = run_gait("tip", 80.0, robot, body_model, 10, RunConfig(steps_per_cycle=800))
+    default = RunConfig()
+    coarse = run_gait("tip", 80.0, robot, body_model, 10, default)
+    fine = run_gait("tip", 80.0, robot, body_model, 10,
+                    RunConfig(steps_per_cycle=2 * default.steps_per_cycle))
     a, b = coarse.net[2], fine.net[2]
     assert abs(a - b) < 0.005 * abs(b)

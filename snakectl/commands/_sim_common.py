@@ -39,7 +39,7 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quasi-static", action="store_true",
                    help="massless body: solve zero net friction wrench exactly at every step")
     p.add_argument("--steps-per-cycle", type=int, default=None, metavar="N",
-                   help="integration steps per gait cycle (default 400 TiP, 200 RL)")
+                   help="integration steps per gait cycle (default 200)")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="worker processes (default: all cores)")
 
@@ -50,7 +50,7 @@ def run_config(args: argparse.Namespace, gait: str) -> Any:
     from sim.friction import Friction
     from sim.runs import RunConfig
 
-    steps = args.steps_per_cycle or (400 if gait == "tip" else 200)
+    steps = args.steps_per_cycle or RunConfig().steps_per_cycle
     check_range("--steps-per-cycle", steps, 20, 100_000, "steps")
     model = Model(density_kg_per_mm=0.0 if args.quasi_static else args.density,
                   friction=Friction(args.mu_f, args.mu_b, args.mu_n),
