@@ -4,7 +4,7 @@ A body source is a callable ``t_s → Body`` (:class:`sim.body.Body`).
 
 - :class:`CurveSource` samples a gait's body curve (``gaits`` registry: ``body_curve(t,
   params, σ)``) at N material points (midpoint rule, L̄/N each), takes the ground-plane
-  projection, the tangent by a central difference in σ and the material velocity by a
+  projection, the tangent by differences along the samples and the material velocity by a
   central difference in t. Contact is the gait's contact set (weight 1 or 0).
 - :class:`ChainSource` takes *joint angles over time* (a callable ``t → q (12,)``, e.g. from
   :func:`sampled_joints` or, later, the positions the simulated drives reach), places the
@@ -41,8 +41,7 @@ class CurveSource:
     """Body samples of a gait's continuous body curve (paper section III)."""
 
     def __init__(self, body_curve: Callable[[float, Any, np.ndarray], Any], params: Any,
-                 body_length_mm: float, samples: int = 160, dt_s: float = 1e-4,
-                 dsigma_mm: float = 0.05) -> None:
+                 body_length_mm: float, samples: int = 160, dt_s: float = 1e-4) -> None:
         if samples < 8:
             raise SimulationError(f"samples = {samples}: need at least 8 along the body")
         self.body_curve = body_curve
@@ -51,19 +50,18 @@ class CurveSource:
         self.sigma = -0.5 * body_length_mm + ell * (np.arange(samples) + 0.5)
         self.length = np.full(samples, ell)
         self.dt = dt_s
-        self.ds = dsigma_mm
 
     def __call__(self, t_s: float) -> Body:
-        n = self.sigma.size
-        s3 = np.concatenate([self.sigma, self.sigma - self.ds, self.sigma + self.ds])
-        now = self.body_curve(t_s, self.params, s3)
+        now = self.body_curve(t_s, self.params, self.sigma)
         xy = now.xyz_mm[:, :2]
-        tangent = xy[2 * n:] - xy[n:2 * n]
+        # tangent: second-order differences along the samples (5 mm apart by default; the
+        # error is ~ (Δσ·κ)²/6 of a radian, far below what moves the results)
+        tangent = np.gradient(xy, self.sigma, axis=0)
         tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
         before = self.body_curve(t_s - self.dt, self.params, self.sigma).xyz_mm[:, :2]
         after = self.body_curve(t_s + self.dt, self.params, self.sigma).xyz_mm[:, :2]
-        return Body(self.length, xy[:n].copy(), tangent, (after - before) / (2.0 * self.dt),
-                    now.contact[:n].astype(float))
+        return Body(self.length, xy.copy(), tangent, (after - before) / (2.0 * self.dt),
+                    now.contact.astype(float))
 
 
 @dataclass(frozen=True, slots=True, eq=False)
