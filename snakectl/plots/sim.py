@@ -51,7 +51,7 @@ def plot_trajectory(result: Any, path: str) -> None:
 def plot_fan(results: Sequence[Any], path: str, title: str) -> None:
     """Paper Fig. 3: orientation, x and y over 10 cycles, Ā from −120 (red) to 120 (green)."""
     plt = _plt()
-    fig, axes = plt.subplots(3, 1, figsize=(6, 7.5), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(6.6, 7.5), sharex=True)
     values = [r.param for r in results]
     lo, hi = min(values), max(values)
     for r in results:
@@ -68,7 +68,8 @@ def plot_fan(results: Sequence[Any], path: str, title: str) -> None:
     axes[2].set_xlabel("t (s)")
     for ax in axes:
         ax.grid(alpha=0.3)
-    axes[0].legend(title="Ā (mm)", fontsize=6, ncol=2, loc="upper left")
+    axes[0].legend(title="Ā (mm)", fontsize=6, title_fontsize=7, loc="upper left",
+                   bbox_to_anchor=(1.01, 1.0))
     axes[0].set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=80)
@@ -102,6 +103,7 @@ def plot_maps(gait: str, maps: Mapping[str, Mapping[str, Any]],
                 c = np.polynomial.polynomial.polyfit(par, [p[key] for p in pts], powers)
                 ax.plot(dense, np.polynomial.polynomial.polyval(dense, c), color=FIT, lw=1.2)
             ax.grid(alpha=0.3)
+            ax.ticklabel_format(axis="y", useOffset=False)
             if col == 0:
                 ax.set_ylabel(ylabel)
             if row == 0:
