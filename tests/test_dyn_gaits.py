@@ -217,3 +217,26 @@ def test_sweep_writes_a_map_file(tmp_path, capsys) -> None:
     assert len(doc["points"]) == 13
     assert doc["fit"]["omega"][1] > 0 and doc["fit"]["x"][0] > 0
     assert (tmp_path / "m.png").stat().st_size > 1000
+
+
+def test_chain_contact_set_explains_the_model_factor(robot, tip_runs) -> None:
+    # the continuous curve with the chain variant's contact set (one link of ground margin:
+    # ground wherever the curve is at z = 0) turns like the chain, not like the paper's
+    # schedule: the model factor comes from the contact set, not from the articulation
+    from gaits import tip
+    from sim.body import Body
+    from sim.dynamics import simulate
+    from sim.sources import CurveSource, Periodic
+
+    class OnGround(CurveSource):
+        def __call__(self, t: float) -> Body:
+            b = super().__call__(t)
+            z = self.body_curve(t, self.params, self.sigma).xyz_mm[:, 2]
+            return Body(b.length_mm, b.r_mm, b.tangent, b.rdot_mm_s, (z < 1e-6).astype(float))
+
+    p = tip.TipParams(80.0, ground_margin_mm=robot.link_length_mm)
+    tr = simulate(Periodic(OnGround(tip.body_curve, p, robot.body_length_mm), 5.0, 200),
+                  Model(), 50.0, 5.0 / 200)
+    chain = tip_runs["articulated", 80.0].net[2]
+    assert math.degrees(tr.pose[-1, 2]) == pytest.approx(chain, rel=0.1)
+    assert tip_runs["continuous", 80.0].net[2] > 1.5 * chain
