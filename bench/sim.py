@@ -6,7 +6,8 @@ Prints one JSON object:
      "single_run": {"<model>": {"simulated_s": ..., "wall_s": ..., "realtime_factor": ...}}}
 
 The sweep is the one ``snakectl sweep tip`` runs: 31 amplitudes × 20 cycles (100 s of
-gait each), on all cores, with the default discretisation. The machine is shared, so the
+gait each), on all cores (amplitudes in lockstep batches per process), with the default
+discretisation. The machine is shared, so the
 wall times are what they were at the time of the run, not a property of the code alone;
 ``cpu_s`` (this process and its workers) is the steadier figure.
 
@@ -26,8 +27,8 @@ from pathlib import Path
 _HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 
-from sim.runs import RunConfig, default_values, run_gait, sweep_point  # noqa: E402
-from snakectl.commands._sim_common import parallel_map  # noqa: E402
+from sim.runs import RunConfig, default_values, run_gait  # noqa: E402
+from snakectl.commands.sweep import sweep  # noqa: E402
 from snakectl.config import load_robot  # noqa: E402
 
 
@@ -44,10 +45,10 @@ def main() -> int:
     out: dict = {"cores": cores, "jobs": cores, "steps_per_cycle": cfg.steps_per_cycle,
                  "sweep": {}, "single_run": {}}
     for model in ("continuous", "articulated"):
-        calls = [("tip", float(a), robot, model, 20, 2, cfg) for a in default_values("tip")]
+        values = default_values("tip")
         c0, t0 = _cpu_s(), time.perf_counter()
-        parallel_map(sweep_point, calls, cores, lambda i, p: f"Ā = {p['param']:g}")
-        out["sweep"][model] = {"runs": len(calls), "cycles": 20,
+        sweep("tip", values, robot, model, 20, 2, cfg, cores)
+        out["sweep"][model] = {"runs": len(values), "cycles": 20,
                                "wall_s": round(time.perf_counter() - t0, 2),
                                "cpu_s": round(_cpu_s() - c0, 2)}
         t0 = time.perf_counter()

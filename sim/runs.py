@@ -13,6 +13,7 @@ facing +x, and reports the net motion and the time-averaged body velocity. The t
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -183,4 +184,23 @@ def model_parameters(gait: str, robot: Robot, body_model: str, config: RunConfig
         out["contact_band_mm"] = [sources.CONTACT_FULL_MM, sources.CONTACT_NONE_MM]
     if gait == tip.NAME:
         out["ground_margin_mm"] = params.ground_margin_mm
+    return out
+
+
+def sweep_chunk(gait: str, values: Sequence[float], robot: Robot, body_model: str,
+                cycles: int, warmup_cycles: int, config: RunConfig) -> list[dict[str, float]]:
+    """:func:`sweep_point` for several values at once, integrated in lockstep
+    (:func:`sim.batch.simulate_batch`): the same numbers, a fraction of the time."""
+    from sim.batch import simulate_batch
+
+    spec = get_gait(gait)
+    params = [gait_params(spec.name, float(v), robot, body_model, True) for v in values]
+    period = float(params[0].period_s)
+    sources = [body_source(spec.name, p, robot, body_model, config) for p in params]
+    out = []
+    for v, tr in zip(values, simulate_batch(sources, config.model, cycles * period),
+                     strict=True):
+        xi = tr.mean_xi(warmup_cycles * period)
+        out.append({"param": float(v), "xi_x_mm_s": float(xi[0]), "xi_y_mm_s": float(xi[1]),
+                    "xi_omega_deg_s": math.degrees(float(xi[2]))})
     return out

@@ -51,17 +51,38 @@ class CurveSource:
         self.length = np.full(samples, ell)
         self.dt = dt_s
 
-    def __call__(self, t_s: float) -> Body:
+    def _at(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Planar positions, unit tangents and contact weights at t."""
         now = self.body_curve(t_s, self.params, self.sigma)
-        xy = now.xyz_mm[:, :2]
+        xy = now.xyz_mm[:, :2].copy()
         # tangent: second-order differences along the samples (5 mm apart by default; the
         # error is ~ (Δσ·κ)²/6 of a radian, far below what moves the results)
         tangent = np.gradient(xy, self.sigma, axis=0)
         tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+        return xy, tangent, now.contact.astype(float)
+
+    def __call__(self, t_s: float) -> Body:
+        xy, tangent, contact = self._at(t_s)
         before = self.body_curve(t_s - self.dt, self.params, self.sigma).xyz_mm[:, :2]
         after = self.body_curve(t_s + self.dt, self.params, self.sigma).xyz_mm[:, :2]
-        return Body(self.length, xy.copy(), tangent, (after - before) / (2.0 * self.dt),
-                    now.contact.astype(float))
+        return Body(self.length, xy, tangent, (after - before) / (2.0 * self.dt), contact)
+
+    def cycle(self, period_s: float, steps: int) -> list[Body]:
+        """The bodies at ``t = k·period/steps``, k = 0 … steps−1, of a periodic gait."""
+        return _cycle(self._at, self.length, period_s, steps)
+
+
+def _cycle(at, length: np.ndarray, period_s: float, steps: int) -> list[Body]:
+    """One period of bodies with material velocities by central differences of the
+    neighbouring grid instants (periodic): second order in the step, like the pose update,
+    and a third of the kinematics of differencing at every instant."""
+    h = period_s / steps
+    frames = [at(k * h) for k in range(steps)]
+    out = []
+    for k, (xy, tangent, contact) in enumerate(frames):
+        rdot = (frames[(k + 1) % steps][0] - frames[k - 1][0]) / (2.0 * h)
+        out.append(Body(length, xy, tangent, rdot, contact))
+    return out
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -171,6 +192,15 @@ class ChainSource:
         return Body(self.length, pts, tangent, (after - before) / (2.0 * self.dt),
                     contact_weight(h))
 
+    def cycle(self, period_s: float, steps: int) -> list[Body]:
+        """The bodies at ``t = k·period/steps`` of periodic joint motion (see :func:`_cycle`)."""
+
+        def at(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            pts, h, tangent = self._samples(t)
+            return pts, tangent, contact_weight(h)
+
+        return _cycle(at, self.length, period_s, steps)
+
 
 def sampled_joints(t_s: np.ndarray, q_rad: np.ndarray,
                    period_s: float | None = None) -> Callable[[float], np.ndarray]:
@@ -189,7 +219,11 @@ def sampled_joints(t_s: np.ndarray, q_rad: np.ndarray,
 
 class Periodic:
     """A source tabulated over one period on the step grid ``t = k·h`` (h = period/steps),
-    prepared once per sample and replayed; times off the grid are computed directly."""
+    prepared once per instant and replayed; times off the grid are computed directly.
+
+    A source with a ``cycle(period, steps)`` method (both sources here) is tabulated by it,
+    with material velocities from the neighbouring grid instants.
+    """
 
     def __init__(self, source: Callable[[float], Body], period_s: float,
                  steps_per_period: int) -> None:
@@ -198,6 +232,9 @@ class Periodic:
         self.n = steps_per_period
         self.h = period_s / steps_per_period
         self.table: dict[int, Prepared] = {}
+        cycle = getattr(source, "cycle", None)
+        if cycle is not None:
+            self.table = {k: prepare(b) for k, b in enumerate(cycle(period_s, self.n))}
 
     def __call__(self, t_s: float) -> Prepared:
         u = t_s / self.h

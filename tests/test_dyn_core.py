@@ -244,3 +244,27 @@ def test_halving_the_step_changes_the_ten_cycle_rotation_by_under_half_a_percent
                     RunConfig(steps_per_cycle=2 * default.steps_per_cycle))
     a, b = coarse.net[2], fine.net[2]
     assert abs(a - b) < 0.005 * abs(b)
+
+
+@pytest.mark.parametrize("body_model", ["continuous", "articulated"])
+@pytest.mark.parametrize("model", [QS, Model()])
+def test_lockstep_batch_is_the_scalar_integrator(robot, body_model, model) -> None:
+    from sim.runs import sweep_chunk, sweep_point
+
+    cfg = RunConfig(steps_per_cycle=100, model=model, fit_phases=40)
+    values = [-130.0, 0.0, 70.0]
+    batch = sweep_chunk("tip", values, robot, body_model, 2, 1, cfg)
+    for v, b in zip(values, batch, strict=True):
+        s = sweep_point("tip", v, robot, body_model, 2, 1, cfg)
+        for key in ("xi_x_mm_s", "xi_y_mm_s", "xi_omega_deg_s"):
+            assert b[key] == pytest.approx(s[key], rel=1e-9, abs=1e-12)
+
+
+def test_grid_velocities_match_fine_differences(robot) -> None:
+    # the tabulated cycle differences neighbouring steps; the direct source uses 0.1 ms
+    params = tip.TipParams(100.0)
+    src = CurveSource(tip.body_curve, params, robot.body_length_mm, 80)
+    grid = src.cycle(5.0, 200)
+    for k in (7, 60, 133):
+        fine = src(k * 5.0 / 200).rdot_mm_s
+        assert np.abs(grid[k].rdot_mm_s - fine).max() < 1e-3 * np.abs(fine).max()

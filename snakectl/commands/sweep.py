@@ -45,14 +45,29 @@ def register(sub: argparse._SubParsersAction) -> None:
         g.set_defaults(run=run)
 
 
+def sweep(gait: str, values, robot, body_model: str, cycles: int, warmup: int, cfg,
+          n_jobs: int) -> list[dict[str, float]]:
+    """All sweep points, in the order of ``values``: the values dealt round-robin into
+    chunks (a few per process, so progress shows), each chunk integrated in lockstep."""
+    from sim.runs import sweep_chunk
+    from snakectl.commands._sim_common import parallel_map
+
+    n_chunks = min(len(values), 2 * n_jobs if n_jobs > 1 else 1)
+    chunks = [[float(v) for v in values[i::n_chunks]] for i in range(n_chunks)]
+    calls = [(gait, c, robot, body_model, cycles, warmup, cfg) for c in chunks]
+    done = parallel_map(sweep_chunk, calls, n_jobs,
+                        lambda i, pts: f"{len(pts)} values from {chunks[i][0]:g}")
+    return sorted((p for pts in done for p in pts), key=lambda p: p["param"])
+
+
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from gaits.errors import check_range
     from gaits.registry import get_gait
     from sim.maps import map_document
-    from sim.runs import default_values, model_parameters, sweep_point
-    from snakectl.commands._sim_common import jobs, parallel_map, read_paper_points, run_config
+    from sim.runs import default_values, model_parameters
+    from snakectl.commands._sim_common import jobs, read_paper_points, run_config
     from snakectl.config import load_robot
 
     robot = load_robot(args.robot)
@@ -61,13 +76,10 @@ def run(args: argparse.Namespace) -> int:
     warmup = int(check_range("--warmup", args.warmup, 0, cycles - 1, "cycles"))
     cfg = run_config(args, spec.name)
     values = default_values(spec.name)
-    calls = [(spec.name, float(v), robot, args.model, cycles, warmup, cfg) for v in values]
-    print(f"sweep {spec.name} ({args.model}): {len(calls)} values × {cycles} cycles on "
-          f"{jobs(args)} process(es)", file=sys.stderr)
-    points = parallel_map(sweep_point, calls, jobs(args),
-                          lambda i, p: f"{spec.parameter} = {p['param']:g}: ξ̄ = "
-                          f"({p['xi_x_mm_s']:.3f}, {p['xi_y_mm_s']:.3f}, "
-                          f"{p['xi_omega_deg_s']:.4f})")
+    n_jobs = jobs(args)
+    print(f"sweep {spec.name} ({args.model}): {len(values)} values × {cycles} cycles on "
+          f"{n_jobs} process(es)", file=sys.stderr)
+    points = sweep(spec.name, values, robot, args.model, cycles, warmup, cfg, n_jobs)
     doc = map_document(spec.name, points, args.model,
                        model_parameters(spec.name, robot, args.model, cfg, cycles, warmup))
     out = Path(args.out or f"maps/{spec.name}_{args.model}.json")
