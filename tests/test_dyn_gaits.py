@@ -224,15 +224,14 @@ def test_chain_contact_set_explains_the_model_factor(robot, tip_runs) -> None:
     # ground wherever the curve is at z = 0) turns like the chain, not like the paper's
     # schedule: the model factor comes from the contact set, not from the articulation
     from gaits import tip
-    from sim.body import Body
     from sim.dynamics import simulate
     from sim.sources import CurveSource, Periodic
 
     class OnGround(CurveSource):
-        def __call__(self, t: float) -> Body:
-            b = super().__call__(t)
+        def _at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            xy, tangent, _ = super()._at(t)
             z = self.body_curve(t, self.params, self.sigma).xyz_mm[:, 2]
-            return Body(b.length_mm, b.r_mm, b.tangent, b.rdot_mm_s, (z < 1e-6).astype(float))
+            return xy, tangent, (z < 1e-6).astype(float)
 
     p = tip.TipParams(80.0, ground_margin_mm=robot.link_length_mm)
     tr = simulate(Periodic(OnGround(tip.body_curve, p, robot.body_length_mm), 5.0, 200),
