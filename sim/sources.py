@@ -247,3 +247,9 @@ class Periodic:
             prep = prepare(self.source(key * self.h))
             self.table[key] = prep
         return prep
+
+
+def prepared(source: Callable[[float], Body]) -> Callable[[float], Prepared]:
+    """A source for :func:`sim.dynamics.simulate` without tabulation: each instant is
+    computed when asked (joint angles that are not periodic, e.g. the drives' positions)."""
+    return lambda t_s: prepare(source(t_s))

@@ -268,3 +268,21 @@ def test_grid_velocities_match_fine_differences(robot) -> None:
     for k in (7, 60, 133):
         fine = src(k * 5.0 / 200).rdot_mm_s
         assert np.abs(grid[k].rdot_mm_s - fine).max() < 1e-3 * np.abs(fine).max()
+
+
+def test_articulated_free_space_with_arbitrary_joint_motion(robot) -> None:
+    # joint angles that are no gait and not periodic: a bend that grows while the tail
+    # lifts; in free space the centre of mass must not move
+    from sim.sources import ChainSource, prepared
+
+    def joints(t: float) -> np.ndarray:
+        q = np.zeros(12)
+        q[robot.is_yaw] = 0.3 * math.sin(0.7 * t) + 0.1 * t
+        q[1] = 0.2 * t
+        return q
+
+    source = prepared(ChainSource(joints, robot, samples_per_link=3))
+    traj = simulate(source, FREE, 3.0, 0.01)
+    com = _world_com(traj, source)
+    assert np.abs(com - com[0]).max() < 0.05
+    assert abs(traj.pose[-1, 2]) > 0.01  # the frame did turn, to keep the momentum zero
