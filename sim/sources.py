@@ -11,7 +11,8 @@ A body source is a callable ``t_s → Body`` (:class:`sim.body.Body`).
   13 links by forward kinematics and puts the chain on the ground (:func:`ground_chain`).
 
 :class:`Periodic` tabulates a source over one gait cycle on the step grid and replays it,
-so a 20-cycle sweep pays for one cycle of kinematics.
+so a 20-cycle sweep pays for one cycle of kinematics; :func:`prepared` computes each
+instant when asked (joint motion that is not periodic).
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ from gaits.chain import forward_kinematics, middle_link
 from gaits.robot import Robot
 from sim.body import Body, Prepared, prepare
 from sim.errors import SimulationError
+
+_Frame = tuple[np.ndarray, np.ndarray, np.ndarray]  # positions, unit tangents, contact
 
 #: a link sample rests fully on the ground up to this height (the joint fit's tolerance,
 #: gaits.fit.GROUND_TOLERANCE_MM) ...
@@ -51,7 +54,7 @@ class CurveSource:
         self.length = np.full(samples, ell)
         self.dt = dt_s
 
-    def _at(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _at(self, t_s: float) -> _Frame:
         """Planar positions, unit tangents and contact weights at t."""
         now = self.body_curve(t_s, self.params, self.sigma)
         xy = now.xyz_mm[:, :2].copy()
@@ -72,7 +75,8 @@ class CurveSource:
         return _cycle(self._at, self.length, period_s, steps)
 
 
-def _cycle(at, length: np.ndarray, period_s: float, steps: int) -> list[Body]:
+def _cycle(at: Callable[[float], _Frame], length: np.ndarray, period_s: float,
+           steps: int) -> list[Body]:
     """One period of bodies with material velocities by central differences of the
     neighbouring grid instants (periodic): second order in the step, like the pose update,
     and a third of the kinematics of differencing at every instant."""
@@ -195,7 +199,7 @@ class ChainSource:
     def cycle(self, period_s: float, steps: int) -> list[Body]:
         """The bodies at ``t = k·period/steps`` of periodic joint motion (see :func:`_cycle`)."""
 
-        def at(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        def at(t: float) -> _Frame:
             pts, h, tangent = self._samples(t)
             return pts, tangent, contact_weight(h)
 
