@@ -20,6 +20,7 @@ from typing import Any, Literal
 import numpy as np
 
 from gaits import rectilinear, tip
+from gaits.errors import check_range
 from gaits.fit import fit_curve, fit_sigma_mm
 from gaits.registry import get_gait
 from gaits.robot import Robot
@@ -46,6 +47,9 @@ class RunConfig:
     samples_per_link: int = 6
     fit_phases: int = 100
     model: Model = field(default_factory=Model)
+    #: gait period; None keeps the gait's own (Turn-in-Place 5 s, the paper's T;
+    #: Rectilinear 2.5 s from f = −0.4 Hz, whose sign, the wave's direction, is kept)
+    period_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -70,20 +74,27 @@ class RunResult:
         return float(self.trajectory.t_s[-1] - self.trajectory.t_s[0])
 
 
-def gait_params(gait: str, value: float, robot: Robot, body_model: str, wide: bool = False
-                ) -> Any:
-    """Checked gait parameters for a model; ``wide`` lifts the parameter limit for sweeps."""
+def gait_params(gait: str, value: float, robot: Robot, body_model: str, wide: bool = False,
+                period_s: float | None = None) -> Any:
+    """Checked gait parameters for a model; ``wide`` lifts the parameter limit for sweeps;
+    ``period_s`` replaces the gait's period."""
     spec = get_gait(gait)
     chain = body_model == "articulated"
     if spec.name == tip.NAME:
         return tip.TipParams(value, body_length_mm=robot.body_length_mm,
                              ground_margin_mm=robot.link_length_mm if chain else 0.0,
                              amplitude_limit_mm=WIDE_AMPLITUDE_LIMIT_MM if wide
-                             else tip.AMPLITUDE_LIMIT_MM)
+                             else tip.AMPLITUDE_LIMIT_MM,
+                             **({} if period_s is None else {"period_s": period_s}))
+    extra = {}
+    if period_s is not None:
+        check_range("period_s", period_s, 0.2, 1000.0, "s")
+        extra["frequency_hz"] = math.copysign(1.0 / period_s,
+                                              rectilinear.RectilinearParams(0.0).frequency_hz)
     return rectilinear.RectilinearParams(
         value, body_length_mm=robot.body_length_mm,
         curvature_limit_per_mm=WIDE_CURVATURE_LIMIT_PER_MM if wide
-        else rectilinear.CURVATURE_LIMIT_PER_MM)
+        else rectilinear.CURVATURE_LIMIT_PER_MM, **extra)
 
 
 def fitted_joints(gait: str, params: Any, robot: Robot, phases: int) -> tuple[np.ndarray,
@@ -127,7 +138,7 @@ def run_gait(gait: str, value: float, robot: Robot, body_model: str = "continuou
     if cycles < 1 or not 0 <= warmup_cycles < cycles:
         raise SimulationError(f"cycles = {cycles}, warmup_cycles = {warmup_cycles}: need "
                               "cycles ≥ 1 and 0 ≤ warmup < cycles")
-    params = gait_params(spec.name, value, robot, body_model, wide)
+    params = gait_params(spec.name, value, robot, body_model, wide, cfg.period_s)
     period = float(params.period_s)
     source = body_source(spec.name, params, robot, body_model, cfg)
     traj = simulate(source, cfg.model, cycles * period, period / cfg.steps_per_cycle)
@@ -160,7 +171,7 @@ def model_parameters(gait: str, robot: Robot, body_model: str, config: RunConfig
     from sim import sources
 
     m = config.model
-    params = gait_params(gait, 0.0, robot, body_model)
+    params = gait_params(gait, 0.0, robot, body_model, period_s=config.period_s)
     out: dict[str, Any] = {
         "body_model": body_model,
         "robot": robot.name,
@@ -194,7 +205,8 @@ def sweep_chunk(gait: str, values: Sequence[float], robot: Robot, body_model: st
     from sim.batch import simulate_batch
 
     spec = get_gait(gait)
-    params = [gait_params(spec.name, float(v), robot, body_model, True) for v in values]
+    params = [gait_params(spec.name, float(v), robot, body_model, True, config.period_s)
+              for v in values]
     period = float(params[0].period_s)
     sources = [body_source(spec.name, p, robot, body_model, config) for p in params]
     out = []

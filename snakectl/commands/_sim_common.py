@@ -40,6 +40,8 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
                    help="massless body: solve zero net friction wrench exactly at every step")
     p.add_argument("--steps-per-cycle", type=int, default=None, metavar="N",
                    help="integration steps per gait cycle (default 200)")
+    p.add_argument("--period", type=float, default=None, metavar="S",
+                   help="gait period in s (default: the gait's, 5 s TiP, 2.5 s RL)")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="worker processes (default: all cores)")
 
@@ -55,7 +57,7 @@ def run_config(args: argparse.Namespace, gait: str) -> Any:
     model = Model(density_kg_per_mm=0.0 if args.quasi_static else args.density,
                   friction=Friction(args.mu_f, args.mu_b, args.mu_n),
                   quasi_static=args.quasi_static)
-    return RunConfig(steps_per_cycle=int(steps), model=model)
+    return RunConfig(steps_per_cycle=int(steps), model=model, period_s=args.period)
 
 
 def jobs(args: argparse.Namespace) -> int:
