@@ -239,3 +239,24 @@ def test_chain_contact_set_explains_the_model_factor(robot, tip_runs) -> None:
     chain = tip_runs["articulated", 80.0].net[2]
     assert math.degrees(tr.pose[-1, 2]) == pytest.approx(chain, rel=0.1)
     assert tip_runs["continuous", 80.0].net[2] > 1.5 * chain
+
+
+@pytest.mark.parametrize("gait,model,value", [
+    ("tip", "continuous", 80.0), ("tip", "articulated", 80.0),
+    ("rectilinear", "continuous", 1e-3), ("rectilinear", "articulated", 1e-3)])
+def test_shipped_map_files_follow_the_format_and_the_current_model(robot, gait, model,
+                                                                    value) -> None:
+    from snakectl.config import REPO_ROOT
+
+    doc = json.loads((REPO_ROOT / "maps" / f"{gait}_{model}.json").read_text())
+    assert doc["schema"] == SCHEMA and doc["gait"] == gait and doc["model"] == model
+    limit = 120.0 if gait == "tip" else 1.5e-3
+    assert doc["parameter"]["min"] == pytest.approx(-limit)
+    assert doc["parameter"]["max"] == pytest.approx(limit)
+    fit = doc["fit"]
+    assert fit["omega"][0] == 0.0 and fit["omega"][1] > 0  # odd, increasing: invertible
+    assert fit["x"][1] == 0.0 and fit["y"][0] == 0.0 and fit["y"][2] == 0.0
+    # not stale: a fresh steady run lands on the shipped point
+    point = next(p for p in doc["points"] if p["param"] == pytest.approx(value))
+    fresh = sweep_point(gait, value, robot, model, 6, 2, RunConfig())
+    assert fresh["xi_omega_deg_s"] == pytest.approx(point["xi_omega_deg_s"], rel=0.02)
