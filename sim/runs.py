@@ -54,6 +54,8 @@ class RunConfig:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class RunResult:
+    """One gait run: its trajectory, and its mean body velocity once steady."""
+
     gait: str
     param: float
     body_model: str
@@ -71,6 +73,7 @@ class RunResult:
 
     @property
     def duration_s(self) -> float:
+        """Simulated time of the run (s)."""
         return float(self.trajectory.t_s[-1] - self.trajectory.t_s[0])
 
 
