@@ -260,3 +260,9 @@ def test_shipped_map_files_follow_the_format_and_the_current_model(robot, gait, 
     point = next(p for p in doc["points"] if p["param"] == pytest.approx(value))
     fresh = sweep_point(gait, value, robot, model, 6, 2, RunConfig())
     assert fresh["xi_omega_deg_s"] == pytest.approx(point["xi_omega_deg_s"], rel=0.02)
+
+
+def test_rectilinear_continuous_body_follows_its_reference_arc(rl_runs) -> None:
+    # the troughs do not slip, so the body moves along its own arc: ω = κ·v
+    v, _, w_deg = rl_runs["continuous", 1e-3].xi_mean
+    assert math.radians(w_deg) == pytest.approx(1e-3 * v, rel=0.01)
