@@ -266,3 +266,14 @@ def test_rectilinear_continuous_body_follows_its_reference_arc(rl_runs) -> None:
     # the troughs do not slip, so the body moves along its own arc: ω = κ·v
     v, _, w_deg = rl_runs["continuous", 1e-3].xi_mean
     assert math.radians(w_deg) == pytest.approx(1e-3 * v, rel=0.01)
+
+
+def test_rectilinear_speed_is_the_shortening_per_wave_times_frequency(rl_runs) -> None:
+    # no trough slips: each wave that passes moves the body by what its hump takes out of
+    # the projected length, λ − Q(λ), so v = (λ − Q)·|f| (Q from the gait's own table)
+    from gaits.rectilinear import RectilinearParams, _projection_table
+
+    p = RectilinearParams(0.0)
+    _, _, projected = _projection_table(p)
+    expected = (p.wavelength_mm - projected) * abs(p.frequency_hz)
+    assert rl_runs["continuous", 0.0].xi_mean[0] == pytest.approx(expected, rel=0.005)
