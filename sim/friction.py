@@ -43,10 +43,12 @@ MAX_NEWTON = 60
 class Friction:
     """Viscous friction coefficients per unit contact length, N·s/m².
 
-    Defaults (see :mod:`sim.params` for the reasoning): anterior (forward) slip is the
-    easiest, posterior (backward) slip 1.5× harder, lateral slip 2× — the anisotropy
-    ``μ_f < μ_b < μ_n`` of a snake's belly and of the paper's robot, which is built to
-    resist backward and sideways sliding.
+    Defaults (docs/dynamics.md): anterior (forward) slip is the easiest, posterior
+    (backward) slip 1.5× harder, lateral slip 2× — the anisotropy ``μ_f < μ_b < μ_n`` of a
+    snake's belly and of the paper's robot, which is built to resist backward and sideways
+    sliding (its values are not given). Magnitude: a Coulomb coefficient of about 0.3 on the
+    weight per length (2.4 kg over 0.8 m: 29 N/m), linearised at the gaits' slip speeds of
+    ~30 mm/s, is ~300 N·s/m². Quasi-statically only the ratios matter.
     """
 
     mu_f: float = 200.0
