@@ -25,6 +25,8 @@ COMMANDS: dict[str, str] = {
     "status": "snakectl.commands.status",
     "plan": "snakectl.commands.plan",
     "run": "snakectl.commands.run",
+    "sim": "snakectl.commands.sim",
+    "sweep": "snakectl.commands.sweep",
 }
 
 
