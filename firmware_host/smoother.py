@@ -61,24 +61,28 @@ class JointSmoother:
         robot: joint limits (position, velocity, acceleration, jerk).
         period_s: the control period.
         position_margin_rad: distance kept from the position limits.
+        limit_fraction: share of the velocity, acceleration and jerk limits the command may
+            use; the rest is the drives' own position loop's authority to correct its lag
+            (a drive asked to move at its full acceleration cannot also catch up).
     """
 
-    def __init__(self, robot: Robot, period_s: float, position_margin_rad: float = 0.05):
+    def __init__(self, robot: Robot, period_s: float, position_margin_rad: float = 0.05,
+                 limit_fraction: float = 0.85):
         n = robot.joint_count
         self.n = n
         self.period_s = period_s
         self._qlim = robot.position_limits_rad
         self._qmax = robot.position_limits_rad - position_margin_rad
-        self._vmax = robot.velocity_limits_rad_s
-        self._amax = robot.acceleration_limits_rad_s2
-        self._jmax = robot.jerk_limits_rad_s3
+        self._vmax = robot.velocity_limits_rad_s * limit_fraction
+        self._amax = robot.acceleration_limits_rad_s2 * limit_fraction
+        self._jmax = robot.jerk_limits_rad_s3 * limit_fraction
         self._otg = Ruckig(n, period_s)
         self._inp = InputParameter(n)
         self._out = OutputParameter(n)
         inp = self._inp
         inp.max_velocity = list(self._vmax)
         inp.max_acceleration = list(self._amax)
-        inp.max_jerk = list(robot.jerk_limits_rad_s3)
+        inp.max_jerk = list(self._jmax)
         inp.max_position = list(robot.position_limits_rad)
         inp.min_position = list(-robot.position_limits_rad)
         inp.synchronization = Synchronization.No

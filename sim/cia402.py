@@ -5,11 +5,12 @@ controlwords, targets and the interpolation period; it never reads a clock. Posi
 encoder counts (float inside, rounded on the bus), velocities counts/s, accelerations
 counts/s².
 
-The servo model follows a cyclic synchronous position (CSP) target with a first-order lag
-``tau_s``, bounded by the velocity limit, the acceleration limit and the braking distance
-``v²/2a`` so it does not overshoot; targets are clamped to the software position limits
-(0x607D) and the clamp shows in statusword bit 11 (internal limit active). A following
-error above 0x6065 for longer than 0x6066 faults the drive (EMCY 0x8611).
+The servo model follows a cyclic synchronous position (CSP) target with velocity
+feed-forward (the rate of consecutive targets) plus a first-order lag ``tau_s``, bounded
+by the velocity limit, the acceleration limit and the braking distance ``v²/2a``; targets
+are clamped to the software position limits (0x607D) and the clamp shows in statusword
+bit 11 (internal limit active). A following error above 0x6065 for longer than 0x6066
+faults the drive (EMCY 0x8611).
 """
 
 from __future__ import annotations
@@ -82,6 +83,7 @@ class DriveCore:
     _fe_time: float = 0.0
     _limit_active: bool = False
     _fe_flag: bool = False
+    _prev_target: float | None = None  # last cycle's target: velocity feed-forward
 
     def power_on(self) -> None:
         """Transition 1: not ready to switch on → switch on disabled, after self-test."""
@@ -134,6 +136,7 @@ class DriveCore:
             new = s  # transition 16 only where the quick stop option code allows it
         if new is DriveState.OPERATION_ENABLED and s is not DriveState.OPERATION_ENABLED:
             self.target = self.position  # no jump on enable
+            self._prev_target = None
             self._fe_time = 0.0
         if new is not DriveState.QUICK_STOP_ACTIVE and new not in _MOVING:
             self.velocity = 0.0
@@ -184,8 +187,12 @@ class DriveCore:
         s = self.state
         if s is DriveState.OPERATION_ENABLED and self.mode == 8:
             e = self.target - self.position
-            v_des = math.copysign(min(p.v_max, abs(e) / p.tau_s,
-                                      math.sqrt(2.0 * p.a_max * abs(e))), e)
+            # CSP: the target's own rate (from consecutive targets) is fed forward, the
+            # position loop corrects the rest, as a real drive's interpolator does
+            v_ff = 0.0 if self._prev_target is None else (self.target - self._prev_target) / dt
+            self._prev_target = self.target
+            v_fb = math.copysign(min(abs(e) / p.tau_s, math.sqrt(2.0 * p.a_max * abs(e))), e)
+            v_des = min(max(v_ff + v_fb, -p.v_max), p.v_max)
             self._accelerate(v_des, p.a_max, dt, e)
             if abs(self.target - self.position) > p.fe_window:
                 self._fe_time += dt
