@@ -76,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
     session = None
     recorder = None
     daemon = None
+    end_state = "unconfigured"
     loop = WallLoop(rate)
     try:
         master.bring_up()
@@ -105,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
         loop.run(daemon.step, duration_s=duration)
     finally:
         if daemon is not None:
+            end_state = daemon.controller.state.value
             daemon.controller.shutdown(time.monotonic())
             daemon.close()
         try:
@@ -117,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         if recorder is not None:
             recorder.close()
     summary = {"cycles": loop.stats.cycles, **loop.stats.summary(),
-               "state": daemon.controller.state.value if daemon else "unconfigured",
+               "state": end_state,  # when the loop stopped, before the orderly shutdown
                "faults": daemon.controller.faults if daemon else [],
                "rejected_plans": daemon.controller.rejected_plans if daemon else 0}
     print(json.dumps(summary))

@@ -1,0 +1,164 @@
+"""The daemon's loop: compute time per cycle and its parts, wall-clock jitter, plan upload
+round trip (JSON).
+
+One process: 12 simulated drives on a virtual CAN bus, the daemon on Zenoh (loopback),
+a pose source. Figures:
+
+- ``compute_<rate>hz``: time of one ``Daemon.step`` (read → update → write plus its
+  publications), median/p99/max, and of its parts measured in the same run: gait engine,
+  Ruckig smoother, CAN read + write;
+- ``jitter_100hz``: |period − 10 ms| of the wall-clock loop over ``--jitter-s`` seconds
+  (default 60) while the drives run;
+- ``upload_round_trip``: request → reply of a plan of 100, 1,000 and 10,000 waypoints.
+
+Run: ``.venv/bin/python bench/loop.py [--jitter-s 60]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import threading
+import time
+
+import numpy as np
+
+from drivers import messages as m
+from drivers.canbus import BusConfig as CanConfig
+from drivers.canbus import open_bus
+from drivers.cia402_master import Cia402Master, MasterConfig
+from drivers.zenoh_bus import BusConfig, declare_publisher, keys, open_session, request
+from firmware_host.controller import Controller, ControllerConfig
+from firmware_host.daemon import Daemon
+from firmware_host.hardware import CanHardware
+from firmware_host.loop import WallLoop
+from gaits.table import table_for
+from sim.drives import SimDriveSet
+from snakectl.config import REPO_ROOT, load_robot
+from snakectl.mapfiles import load_gait_maps
+
+EDS = REPO_ROOT / "config" / "snake_servo.eds"
+
+
+def stats_ms(xs: list[float]) -> dict[str, float]:
+    a = np.asarray(xs) * 1e3
+    return {"median_ms": round(float(np.median(a)), 4), "p99_ms": round(float(np.percentile(a, 99)), 4),
+            "max_ms": round(float(a.max()), 4), "n": int(a.size)}
+
+
+class Timed:
+    """Wraps a method and keeps the time of each call (the parts of a cycle)."""
+
+    def __init__(self, obj: object, name: str) -> None:
+        self.times: list[float] = []
+        inner = getattr(obj, name)
+
+        def call(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return inner(*a, **k)
+            finally:
+                self.times.append(time.perf_counter() - t0)
+
+        setattr(obj, name, call)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def plan_of(n: int, robot_name: str) -> bytes:
+    wps = [{"t_s": 5.0 * i, "x_mm": 36.0 * 5 * i, "y_mm": 0.0, "theta_deg": 0.0, "gait": "RL",
+            "param": 0.0} for i in range(n)]
+    return json.dumps({"version": "snakectl.plan/1", "robot": robot_name,
+                       "created": "2026-12-14T00:00:00+00:00", "map": "bench",
+                       "waypoints": wps}).encode()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--jitter-s", type=float, default=60.0, help="length of the jitter run (s)")
+    ap.add_argument("--compute-s", type=float, default=10.0, help="length of each compute run")
+    args = ap.parse_args()
+    robot = load_robot()
+    tables = {g: table_for(g, robot) for g in ("tip", "rectilinear")}
+    maps = load_gait_maps()
+    out: dict[str, object] = {}
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    session = open_session(BusConfig(robot=robot.name, listen=(endpoint,)))
+    client = open_session(BusConfig(robot=robot.name, connect=(endpoint,), listen=()))
+    k = keys(robot.name)
+    stop = threading.Event()
+
+    def poses() -> None:
+        pub = declare_publisher(client, k.pose, m.Pose)
+        seq = 0
+        while not stop.is_set():
+            pub.put(m.Pose(t_s=time.monotonic(), x_mm=0.0, y_mm=0.0, theta_deg=0.0, seq=seq))
+            seq += 1
+            time.sleep(0.01)
+
+    threading.Thread(target=poses, daemon=True).start()
+    runs = [(100.0, args.compute_s, "compute_100hz"), (200.0, args.compute_s, "compute_200hz"),
+            (100.0, args.jitter_s, "jitter_100hz")]
+    for n_run, (rate, seconds, name) in enumerate(runs):
+        can_cfg = CanConfig("virtual", f"bench-loop-{n_run}")
+        drives = SimDriveSet(open_bus(can_cfg), robot, EDS).start().run()
+        master = Cia402Master(open_bus(can_cfg), robot, EDS,
+                              MasterConfig(rate_hz=rate, heartbeat_timeout_s=0.3))
+        master.bring_up()
+        controller = Controller(robot, CanHardware(master), tables, maps,
+                                ControllerConfig(rate_hz=rate))
+        loop = WallLoop(rate)
+        daemon = Daemon(controller, session, None, time.monotonic, loop.stats.summary).open()
+        parts = {"gait_engine": Timed(controller.engine, "update"),
+                 "ruckig": Timed(controller.smoother, "step"),
+                 "can_read": Timed(master, "read"), "can_write": Timed(master, "write")}
+        steps: list[float] = []
+
+        def step(t: float, daemon=daemon, steps=steps) -> None:
+            t0 = time.perf_counter()
+            daemon.step(t)
+            steps.append(time.perf_counter() - t0)
+
+        controller.configure(time.monotonic())
+        controller.command("start", time.monotonic())
+        controller.command("gait", time.monotonic(), "rectilinear", 5e-4)
+        if name == "jitter_100hz":
+            for size in (100, 1000, 10000):  # uploads while the loop is not yet running
+                payload = plan_of(size, robot.name)
+                rts = []
+                for _ in range(5 if size < 10000 else 3):
+                    t0 = time.perf_counter()
+                    reply = m.decode(request(client, k.plan, payload, 10.0), m.PlanReply)
+                    rts.append(time.perf_counter() - t0)
+                    assert reply.accepted, reply
+                out[f"upload_round_trip_{size}_waypoints"] = {
+                    "median_ms": round(float(np.median(rts)) * 1e3, 3),
+                    "bytes": len(payload)}
+        stats = loop.run(step, duration_s=seconds)
+        summary = stats.summary()
+        if name.startswith("compute"):
+            out[name] = {"cycle": stats_ms(steps[int(rate):]),
+                         **{p: stats_ms(t.times[int(rate):]) for p, t in parts.items()},
+                         "overruns": summary["overruns"], "state": controller.state.value}
+        else:
+            out[name] = {k2: round(v, 4) if isinstance(v, float) else v
+                         for k2, v in summary.items() if k2.startswith(("jitter", "period",
+                                                                          "overruns", "cycles"))}
+            out[name]["state"] = controller.state.value
+        daemon.close()
+        master.shutdown()
+        master.close()
+        drives.close()
+    stop.set()
+    client.close()
+    session.close()
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
