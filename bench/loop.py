@@ -18,32 +18,40 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import socket
+import sys
 import threading
 import time
 
-import numpy as np
+# bench/ holds can.py (named as its issue asks): keep this folder off the import path so
+# "import can" finds python-can
+_here = os.path.dirname(os.path.abspath(__file__))
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
 
-from drivers import messages as m
-from drivers.canbus import BusConfig as CanConfig
-from drivers.canbus import open_bus
-from drivers.cia402_master import Cia402Master, MasterConfig
-from drivers.zenoh_bus import BusConfig, declare_publisher, keys, open_session, request
-from firmware_host.controller import Controller, ControllerConfig
-from firmware_host.daemon import Daemon
-from firmware_host.hardware import CanHardware
-from firmware_host.loop import WallLoop
-from gaits.table import table_for
-from sim.drives import SimDriveSet
-from snakectl.config import REPO_ROOT, load_robot
-from snakectl.mapfiles import load_gait_maps
+import numpy as np  # noqa: E402
+
+from drivers import messages as m  # noqa: E402
+from drivers.canbus import BusConfig as CanConfig  # noqa: E402
+from drivers.canbus import open_bus  # noqa: E402
+from drivers.cia402_master import Cia402Master, MasterConfig  # noqa: E402
+from drivers.zenoh_bus import BusConfig, declare_publisher, keys, open_session, request  # noqa: E402
+from firmware_host.controller import Controller, ControllerConfig  # noqa: E402
+from firmware_host.daemon import Daemon  # noqa: E402
+from firmware_host.hardware import CanHardware  # noqa: E402
+from firmware_host.loop import WallLoop  # noqa: E402
+from gaits.table import table_for  # noqa: E402
+from sim.drives import SimDriveSet  # noqa: E402
+from snakectl.config import REPO_ROOT, load_robot  # noqa: E402
+from snakectl.mapfiles import load_gait_maps  # noqa: E402
 
 EDS = REPO_ROOT / "config" / "snake_servo.eds"
 
 
 def stats_ms(xs: list[float]) -> dict[str, float]:
     a = np.asarray(xs) * 1e3
-    return {"median_ms": round(float(np.median(a)), 4), "p99_ms": round(float(np.percentile(a, 99)), 4),
+    return {"median_ms": round(float(np.median(a)), 4),
+            "p99_ms": round(float(np.percentile(a, 99)), 4),
             "max_ms": round(float(a.max()), 4), "n": int(a.size)}
 
 
