@@ -243,12 +243,13 @@ def test_estop_quick_stops_within_a_cycle(rig, robot):
     assert rig.cmd("start").ok
     assert rig.cmd("gait", gait="tip", param=-80.0).ok
     time.sleep(1.0)
-    n = len(rig.records)
     reply = rig.cmd("estop")
     assert reply.ok and reply.state == "estop"
-    rig.wait(lambda: len(rig.records) >= n + 3, 2.0)
-    # the master was told at once; the next cycle already sends quick stop to every drive
+    # the master was told before the reply went out: the very next cycle's RPDOs carry the
+    # quick-stop controlword to every drive
     assert rig.master.state == "fault"
+    n = len(rig.records)
+    rig.wait(lambda: len(rig.records) >= n + 2, 2.0)
     rig.wait(lambda: all(s.name in ("QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED")
                          for s in rig.drives.states().values()), 1.0)
     assert rig.cmd("gait", gait="tip", param=10.0).ok is False
@@ -280,3 +281,22 @@ def test_the_log_reads_back_with_schemas_and_counts(robot, endpoint, tmp_path):
     assert counts["/foxglove/pose"] == counts["/pose"]
     first = contents.decoded("/joints")[0]
     assert len(first["target_rad"]) == 12 and math.isfinite(first["t_s"])
+
+
+def test_random_gait_switches_stay_within_limits(rig, robot):
+    """Direct gait commands at random times, gaits and parameters: the targets sent to the
+    drives never leave the joint limits, whatever the engine and the blends ask for."""
+    assert rig.cmd("start").ok
+    rng = np.random.default_rng(17)
+    end = time.monotonic() + 9.0
+    while time.monotonic() < end:
+        if rng.uniform() < 0.5:
+            reply = rig.cmd("gait", gait="tip", param=float(rng.uniform(-120, 120)))
+        else:
+            reply = rig.cmd("gait", gait="rectilinear", param=float(rng.uniform(-1.5e-3, 1.5e-3)))
+        assert reply.ok, reply.error
+        time.sleep(float(rng.uniform(0.2, 2.0)))
+    gaits = {r.gait for r in rig.records if r.mode == "direct"}
+    assert gaits == {"tip", "rectilinear"}
+    assert rig.controller.state.value == "active"
+    check_limits(robot, rig.records)
