@@ -236,3 +236,14 @@ def test_snakectl_executable_end_to_end(tmp_path, daemon_with_services, endpoint
     done = subprocess.run([*exe, "cmd", "resume", *bus_args(endpoint)], capture_output=True,
                           text=True, timeout=60)
     assert done.returncode == 3
+
+
+def test_robot_name_after_the_subcommand_as_the_issue_spells_it():
+    """``snakectl upload plan.json --robot NAME``: the issue's spelling, while
+    ``snakectl --robot FILE`` before the sub-command stays the description file."""
+    from snakectl.cli import build_parser
+
+    args = build_parser().parse_args(["--robot", "r.toml", "upload", "p.json", "--robot", "s9"])
+    assert args.robot == "r.toml" and args.robot_name == "s9"
+    args = build_parser().parse_args(["cmd", "start", "--robot-name", "s8"])
+    assert args.robot is None and args.robot_name == "s8"

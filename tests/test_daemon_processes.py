@@ -1,8 +1,9 @@
 """Multi-process, wall clock: the CAN bus server, the simulated drives and the daemon in
 their own processes, a plan uploaded from a fourth with ``snakectl upload``.
 
-The daemon runs 25 s at 100 Hz; the test plays the pose source over Zenoh. Its summary
-(loop statistics) and its MCAP log are checked afterwards: the loop kept cycling, the plan
+The daemon runs 25 s at 100 Hz after the plan is uploaded and is stopped by SIGTERM; the
+test plays the pose source over Zenoh. Its summary (loop statistics) and its MCAP log are
+checked afterwards: the loop kept cycling, the plan
 was accepted and run, every commanded target stayed within the joint limits.
 """
 
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -69,9 +71,9 @@ listen = ["{endpoint}"]
                                    channel], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                   stderr=subprocess.DEVNULL, env=env)
         procs.append(drives)
-        daemon = subprocess.Popen([*SNAKECTL, "run", "--config", str(cfg), "--duration",
-                                   str(RUN_S)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                  text=True, env=env)
+        daemon = subprocess.Popen([*SNAKECTL, "run", "--config", str(cfg)],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                  env=env)
         procs.append(daemon)
 
         session = open_session(BusConfig(robot=robot.name, connect=(endpoint,), listen=()))
@@ -93,7 +95,7 @@ listen = ["{endpoint}"]
             assert time.monotonic() < deadline, "the daemon never came up"
         plan = tmp_path / "plan.json"
         plan.write_bytes(plan_json(robot.name))
-        base = ["--connect", endpoint, "--robot-name", robot.name]
+        base = ["--connect", endpoint, "--robot", robot.name]
         res = subprocess.run([*SNAKECTL, "cmd", "start", *base, "--json"], capture_output=True,
                              text=True, env=env, timeout=30)
         assert res.returncode == 0, res.stdout + res.stderr
@@ -104,7 +106,9 @@ listen = ["{endpoint}"]
         reply = json.loads(res.stdout)
         assert reply["accepted"] and reply["waypoints"] == 4
 
-        out, err = daemon.communicate(timeout=RUN_S + 60)
+        time.sleep(RUN_S)
+        daemon.send_signal(signal.SIGTERM)  # as systemd stops it: the log must be finalised
+        out, err = daemon.communicate(timeout=60)
         stop.set()
         session.close()
         assert daemon.returncode == 0, err
@@ -120,12 +124,12 @@ listen = ["{endpoint}"]
 
     # the loop held its rate: it ran the whole time and missed few deadlines
     assert summary["state"] == "active" and not summary["faults"]
-    assert summary["cycles"] >= 0.9 * RUN_S * 100
+    assert summary["cycles"] >= 0.9 * RUN_S * 100  # the loop started before the plan came
     assert summary["overruns"] <= 0.02 * summary["cycles"]
     print("loop statistics:", json.dumps(summary))  # shown with -s; figures for the note
 
     contents = read_log(log)
-    assert contents.complete  # SIGTERM-free stop at --duration finalised the file
+    assert contents.complete  # SIGTERM finalised the file
     joints = contents.decoded("/joints")
     statuses = contents.decoded("/status")
     assert len(joints) == summary["cycles"]

@@ -21,12 +21,16 @@ EXIT_TIMEOUT = 4
 
 ROBOT_NAME_HELP = (
     "name of the robot on the bus: the keys are snake/NAME/... (default: the name in the "
-    "robot description, see the global --robot FILE option, which names a file, not a robot)")
+    "robot description). After the sub-command, --robot NAME means the same; before it, "
+    "'snakectl --robot FILE' names the robot description file")
 CONNECT_HELP = "zenoh endpoint of the daemon (or a router) to connect to (default: {default})"
 
 
 def add_bus_options(p: argparse.ArgumentParser, timeout_s: float, json_help: str) -> None:
-    p.add_argument("--robot-name", metavar="NAME", help=ROBOT_NAME_HELP)
+    # ``--robot NAME`` after the sub-command is the spelling the daemon issue gives; the
+    # global ``snakectl --robot FILE`` (before the sub-command) stays the description file
+    p.add_argument("--robot-name", "--robot", dest="robot_name", metavar="NAME",
+                   help=ROBOT_NAME_HELP)
     p.add_argument("--connect", metavar="ENDPOINT", default=DEFAULT_ENDPOINT,
                    help=CONNECT_HELP.format(default=DEFAULT_ENDPOINT))
     p.add_argument("--timeout", metavar="S", type=float, default=timeout_s,
