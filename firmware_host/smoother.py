@@ -11,7 +11,9 @@ The targets handed to Ruckig are made admissible first: positions clipped to the
 range less a margin; velocities clipped to their limit and to what can still stop before
 the position limit (√(2·a_max·room)); accelerations to what the jerk limit can ramp down
 without passing the velocity limit (Ruckig refuses a target state outside the limits).
-Ruckig's output is checked against the position limits before it is accepted. Target
+Ruckig's output is accepted only if every joint could still stop inside its position range
+from the state it reaches (:meth:`JointSmoother.stop_position`); otherwise the joints
+brake, which keeps that true from one cycle to the next. Target
 rates that disagree with how the target positions move are not believed (the target is
 taken as a point to stop at). A non-finite target, or any Ruckig error, switches to a
 *brake*: Ruckig's velocity interface takes every joint to rest within the limits; if even
@@ -148,11 +150,31 @@ class JointSmoother:
             return self.brake(f"ruckig: {str(exc).strip()}")
         if res not in (Result.Working, Result.Finished):
             return self.brake(f"ruckig: {res.name}")
-        new = np.asarray(self._out.new_position)
-        if np.any(np.abs(new) > self._qlim):  # never command past a limit, whatever happened
-            k = int(np.argmax(np.abs(new) - self._qlim))
-            return self.brake(f"joint {k + 1} would pass its limit ({new[k]:.4f} rad)")
+        out = self._out
+        stop = self.stop_position(np.asarray(out.new_position), np.asarray(out.new_velocity),
+                                  np.asarray(out.new_acceleration))
+        if np.any(np.abs(stop) > self._qlim):  # never a state that cannot stop in the range
+            k = int(np.argmax(np.abs(stop) - self._qlim))
+            return self.brake(f"joint {k + 1} could not stop before its limit "
+                              f"(would stop at {stop[k]:.4f} rad)")
         return self._accept("track", None)
+
+    def stop_position(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Where each joint comes to rest if it brakes now at the limits (an upper bound).
+
+        Braking turns the acceleration from ``a`` to −a_max at the jerk limit (t₁), then
+        decelerates at a_max, then ramps the deceleration out; the distance is bounded by
+        |v|t₁ + a_m t₁²/2 − j t₁³/6 + v₁²/(2a_max) + v₁ a_max/(2j), a_m the acceleration
+        along the motion and v₁ the speed after t₁.
+        """
+        amax, jmax = self._amax, self._jmax
+        speed = np.abs(v)
+        a_m = a * np.sign(v)
+        t1 = np.maximum(a_m + amax, 0.0) / jmax
+        v1 = np.maximum(speed + a_m * t1 - 0.5 * jmax * t1 * t1, 0.0)
+        d = (speed * t1 + 0.5 * a_m * t1 * t1 - jmax * t1**3 / 6.0
+             + v1 * v1 / (2.0 * amax) + v1 * amax / (2.0 * jmax))
+        return q + np.sign(v) * np.maximum(d, 0.0)
 
     def brake(self, reason: str) -> SmootherOutput:
         """Bring every joint to rest within the limits (velocity interface), else hold."""
@@ -167,7 +189,7 @@ class JointSmoother:
             res = Result.Error
         if res in (Result.Working, Result.Finished) and np.all(
                 np.abs(np.asarray(self._out.new_position)) <= self._qlim):
-            return self._accept("brake", reason)
+            return self._accept("brake", reason)  # time-optimal: the shortest stop there is
         # hold the last safe command at rest
         self._qd = np.zeros(self.n)
         self._qdd = np.zeros(self.n)

@@ -34,7 +34,7 @@ def test_reaches_a_static_target_and_stays(robot):
     check_limits(robot, qs)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=400, deadline=None)
 @given(st.lists(st.tuples(st.integers(1, 60),
                           st.lists(st.floats(-4.0, 4.0), min_size=12, max_size=12)),
                 min_size=1, max_size=8))
@@ -44,7 +44,7 @@ def test_random_target_jumps_never_break_a_limit(robot, segments):
     for n, target in segments:  # targets past the position limits, held for n cycles
         for _ in range(n):
             out = s.step(np.array(target), np.full(12, 9.0), np.full(12, -50.0))
-            assert out.mode == "track"
+            assert out.mode in ("track", "brake")  # never the abrupt last-resort hold
             qs.append(out.q_rad)
     check_limits(robot, np.array(qs))
 
