@@ -123,7 +123,7 @@ listen = ["{endpoint}"]
                     p.kill()
 
     # the loop held its rate: it ran the whole time and missed few deadlines
-    assert summary["state"] == "active" and not summary["faults"]
+    assert summary["state"] == "active" and not summary["faults"], summary
     assert summary["cycles"] >= 0.9 * RUN_S * 100  # the loop started before the plan came
     assert summary["overruns"] <= 0.02 * summary["cycles"]
     print("loop statistics:", json.dumps(summary))  # shown with -s; figures for the note
