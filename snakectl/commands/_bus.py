@@ -71,3 +71,31 @@ def open_client(args: argparse.Namespace, name: str):
 
 def fail(args: argparse.Namespace, text: str) -> None:
     print(f"snakectl {args.command}: {text}", file=sys.stderr)
+
+
+def ask(args: argparse.Namespace, name: str, key: str, payload: bytes, reply_type: type,
+        what: str) -> tuple[object | None, int]:
+    """One request to the daemon: ``(reply, EXIT_OK)``, or ``(None, exit code)`` after
+    saying why (nobody listening, no answer in time, a failed or malformed reply)."""
+    from drivers.messages import MessageError, decode
+    from drivers.zenoh_bus import BusTimeoutError, RemoteError, request
+
+    timeout_s = check_timeout(args)
+    session = open_client(args, name)
+    if session is None:
+        return None, EXIT_TIMEOUT
+    try:
+        data = request(session, key, payload, timeout_s)
+    except BusTimeoutError as exc:
+        fail(args, str(exc))
+        return None, EXIT_TIMEOUT
+    except RemoteError as exc:
+        fail(args, str(exc))
+        return None, EXIT_REJECTED
+    finally:
+        session.close()
+    try:
+        return decode(data, reply_type), EXIT_OK
+    except MessageError as exc:
+        fail(args, f"the daemon's reply on {key} is not a {what}: {exc}")
+        return None, EXIT_REJECTED

@@ -41,32 +41,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import msgspec
 
-    from drivers.messages import Command, CommandReply, MessageError, decode, encode
-    from drivers.zenoh_bus import BusTimeoutError, RemoteError, keys, request
+    from drivers.messages import Command, CommandReply, encode
+    from drivers.zenoh_bus import keys
 
     name = _bus.robot_name(args)
-    timeout_s = _bus.check_timeout(args)
+    _bus.check_timeout(args)  # a bad --timeout is refused before anything else
     # raises MessageError (exit 2) for --gait/--param without 'gait', or 'gait' without them
     payload = encode(Command(cmd=args.command_name, gait=args.gait, param=args.param))
-    session = _bus.open_client(args, name)
-    if session is None:
-        return _bus.EXIT_TIMEOUT
-    key = keys(name).cmd
-    try:
-        data = request(session, key, payload, timeout_s)
-    except BusTimeoutError as exc:
-        _bus.fail(args, str(exc))
-        return _bus.EXIT_TIMEOUT
-    except RemoteError as exc:
-        _bus.fail(args, str(exc))
-        return _bus.EXIT_REJECTED
-    finally:
-        session.close()
-    try:
-        reply = decode(data, CommandReply)
-    except MessageError as exc:
-        _bus.fail(args, f"the daemon's reply on {key} is not a command reply: {exc}")
-        return _bus.EXIT_REJECTED
+    reply, code = _bus.ask(args, name, keys(name).cmd, payload, CommandReply, "command reply")
+    if reply is None:
+        return code
     if args.json:
         sys.stdout.write(msgspec.json.encode(reply).decode() + "\n")
     elif reply.ok:

@@ -31,36 +31,20 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import msgspec
 
-    from drivers.messages import MessageError, PlanReply, decode
-    from drivers.zenoh_bus import BusTimeoutError, RemoteError, keys, request
+    from drivers.messages import PlanReply
+    from drivers.zenoh_bus import keys
     from gaits.errors import ConfigError
 
     name = _bus.robot_name(args)
-    timeout_s = _bus.check_timeout(args)
+    _bus.check_timeout(args)  # a bad --timeout is refused before anything else
     try:
         with open(args.plan, "rb") as f:
             payload = f.read()
     except OSError as exc:
         raise ConfigError("PLAN.json", args.plan, f"cannot be read ({exc.strerror})") from None
-    session = _bus.open_client(args, name)
-    if session is None:
-        return _bus.EXIT_TIMEOUT
-    key = keys(name).plan
-    try:
-        data = request(session, key, payload, timeout_s)
-    except BusTimeoutError as exc:
-        _bus.fail(args, str(exc))
-        return _bus.EXIT_TIMEOUT
-    except RemoteError as exc:
-        _bus.fail(args, str(exc))
-        return _bus.EXIT_REJECTED
-    finally:
-        session.close()
-    try:
-        reply = decode(data, PlanReply)
-    except MessageError as exc:
-        _bus.fail(args, f"the daemon's reply on {key} is not a plan reply: {exc}")
-        return _bus.EXIT_REJECTED
+    reply, code = _bus.ask(args, name, keys(name).plan, payload, PlanReply, "plan reply")
+    if reply is None:
+        return code
     if args.json:
         sys.stdout.write(msgspec.json.encode(reply).decode() + "\n")
     elif reply.accepted:
