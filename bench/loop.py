@@ -4,6 +4,8 @@ round trip (JSON).
 One process: 12 simulated drives on a virtual CAN bus, the daemon on Zenoh (loopback),
 a pose source. Figures:
 
+- ``daemon_step_without_bus_200hz``: the daemon's own cost — ``Daemon.step`` on ideal joints
+  (no CAN, no simulated drives competing for the interpreter);
 - ``compute_<rate>hz``: time of one ``Daemon.step`` (read → update → write plus its
   publications), median/p99/max, and of its parts measured in the same run: gait engine,
   Ruckig smoother, CAN read + write;
@@ -38,7 +40,7 @@ from drivers.cia402_master import Cia402Master, MasterConfig  # noqa: E402
 from drivers.zenoh_bus import BusConfig, declare_publisher, keys, open_session, request  # noqa: E402
 from firmware_host.controller import Controller, ControllerConfig  # noqa: E402
 from firmware_host.daemon import Daemon  # noqa: E402
-from firmware_host.hardware import CanHardware  # noqa: E402
+from firmware_host.hardware import CanHardware, HardwareState  # noqa: E402
 from firmware_host.loop import WallLoop  # noqa: E402
 from gaits.table import table_for  # noqa: E402
 from sim.drives import SimDriveSet  # noqa: E402
@@ -86,6 +88,51 @@ def plan_of(n: int, robot_name: str) -> bytes:
                        "waypoints": wps}).encode()
 
 
+class IdealJoints:
+    """Hardware that reaches every target at once: the daemon's own cost, without a bus."""
+
+    def __init__(self, n: int) -> None:
+        self.q = np.zeros(n)
+        self.enabled = False
+
+    def read(self, t_s: float) -> HardwareState:
+        return HardwareState(t_s, self.q.copy(), self.enabled, None)
+
+    def write(self, t_s: float, targets_rad) -> None:
+        if targets_rad is not None:
+            self.q = np.asarray(targets_rad, dtype=float)
+
+    def enable(self, t_s: float) -> None:
+        self.enabled = True
+
+    def disable(self, t_s: float) -> None:
+        self.enabled = False
+
+    def quick_stop(self, t_s: float, reason: str) -> None:
+        self.enabled = False
+
+    def reset(self, t_s: float) -> None:
+        return None
+
+
+def without_bus(robot, tables, maps, session, rate: float, cycles: int) -> dict[str, object]:
+    """Daemon.step on ideal joints, stepped back to back (no CAN, no simulated drives)."""
+    controller = Controller(robot, IdealJoints(robot.joint_count), tables, maps,
+                            ControllerConfig(rate_hz=rate))
+    daemon = Daemon(controller, session, None, time.monotonic, dict).open()
+    controller.configure(0.0)
+    controller.command("start", 0.0)
+    controller.command("gait", 0.0, "rectilinear", 5e-4)
+    controller.on_pose((0.0, 0.0, 0.0), 0.0)
+    steps = []
+    for i in range(cycles):
+        t0 = time.perf_counter()
+        daemon.step(i / rate)
+        steps.append(time.perf_counter() - t0)
+    daemon.close()
+    return stats_ms(steps[int(rate):])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--jitter-s", type=float, default=60.0, help="length of the jitter run (s)")
@@ -110,6 +157,8 @@ def main() -> None:
             time.sleep(0.01)
 
     threading.Thread(target=poses, daemon=True).start()
+    out["daemon_step_without_bus_200hz"] = without_bus(robot, tables, maps, session, 200.0,
+                                                       4000)
     runs = [(100.0, args.compute_s, "compute_100hz"), (200.0, args.compute_s, "compute_200hz"),
             (100.0, args.jitter_s, "jitter_100hz")]
     for n_run, (rate, seconds, name) in enumerate(runs):
