@@ -10,7 +10,8 @@ Tables and keys (defaults in brackets)::
               maps [paper_gazebo], record [none], auto_start [false],
               realtime [true], cpu [none], duration_s [none: until SIGTERM]
     [can]     interface [socketcan], channel [can0], bitrate [1000000],
-              eds [config/snake_servo.eds], boot_timeout_s [5], heartbeat_timeout_s [0.25]
+              eds [config/snake_servo.eds], boot_timeout_s [5], heartbeat_timeout_s [0.25],
+              drive_consumer_timeout_s [0.2]
     [bus]     mode [peer], listen [["tcp/127.0.0.1:7447"]], connect [[]],
               scouting_multicast [false]
 """
@@ -30,7 +31,8 @@ _TABLES = {
                "maps": (str,), "record": (str,), "auto_start": (bool,), "realtime": (bool,),
                "cpu": (int,), "duration_s": (int, float)},
     "can": {"interface": (str,), "channel": (str,), "bitrate": (int,), "eds": (str,),
-            "boot_timeout_s": (int, float), "heartbeat_timeout_s": (int, float)},
+            "boot_timeout_s": (int, float), "heartbeat_timeout_s": (int, float),
+            "drive_consumer_timeout_s": (int, float)},
     "bus": None,  # checked by drivers.zenoh_bus.BusConfig.from_table
 }
 
@@ -54,6 +56,7 @@ class DaemonConfig:
     eds: Path
     boot_timeout_s: float
     heartbeat_timeout_s: float
+    drive_consumer_timeout_s: float
     bus: Mapping[str, Any]
 
 
@@ -119,5 +122,6 @@ def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
         eds=path(c.get("eds"), repo_root / "config" / "snake_servo.eds"),  # type: ignore[arg-type]
         boot_timeout_s=num(c, "can", "boot_timeout_s", 5.0, 0.1, 120.0),  # type: ignore[arg-type]
         heartbeat_timeout_s=num(c, "can", "heartbeat_timeout_s", 0.25, 0.05, 10.0),  # type: ignore[arg-type]
+        drive_consumer_timeout_s=num(c, "can", "drive_consumer_timeout_s", 0.2, 0.06, 10.0),  # type: ignore[arg-type]
         bus=dict(data.get("bus", {})),
     )

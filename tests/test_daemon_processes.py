@@ -56,6 +56,8 @@ realtime = false
 interface = "remote"
 channel = "{channel}"
 heartbeat_timeout_s = 0.3
+# four processes share two cores here: the drives give a starved master half a second
+drive_consumer_timeout_s = 0.5
 
 [bus]
 listen = ["{endpoint}"]
@@ -123,7 +125,7 @@ listen = ["{endpoint}"]
                     p.kill()
 
     # the loop held its rate: it ran the whole time and missed few deadlines
-    assert summary["state"] == "active" and not summary["faults"], summary
+    assert summary["state"] == "active" and not summary["faults"], summary["faults"]
     assert summary["cycles"] >= 0.9 * RUN_S * 100  # the loop started before the plan came
     assert summary["overruns"] <= 0.02 * summary["cycles"]
     print("loop statistics:", json.dumps(summary))  # shown with -s; figures for the note
