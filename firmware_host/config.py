@@ -11,7 +11,7 @@ Tables and keys (defaults in brackets)::
               realtime [true], cpu [none], duration_s [none: until SIGTERM]
     [can]     interface [socketcan], channel [can0], bitrate [1000000],
               eds [config/snake_servo.eds], boot_timeout_s [5], heartbeat_timeout_s [0.25],
-              drive_consumer_timeout_s [0.2]
+              drive_consumer_timeout_s [0.2], heartbeat_period_s [0.1]
     [bus]     mode [peer], listen [["tcp/127.0.0.1:7447"]], connect [[]],
               scouting_multicast [false]
 """
@@ -32,7 +32,7 @@ _TABLES = {
                "cpu": (int,), "duration_s": (int, float)},
     "can": {"interface": (str,), "channel": (str,), "bitrate": (int,), "eds": (str,),
             "boot_timeout_s": (int, float), "heartbeat_timeout_s": (int, float),
-            "drive_consumer_timeout_s": (int, float)},
+            "drive_consumer_timeout_s": (int, float), "heartbeat_period_s": (int, float)},
     "bus": None,  # checked by drivers.zenoh_bus.BusConfig.from_table
 }
 
@@ -57,6 +57,7 @@ class DaemonConfig:
     boot_timeout_s: float
     heartbeat_timeout_s: float
     drive_consumer_timeout_s: float
+    heartbeat_period_s: float
     bus: Mapping[str, Any]
 
 
@@ -123,5 +124,6 @@ def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
         boot_timeout_s=num(c, "can", "boot_timeout_s", 5.0, 0.1, 120.0),  # type: ignore[arg-type]
         heartbeat_timeout_s=num(c, "can", "heartbeat_timeout_s", 0.25, 0.05, 10.0),  # type: ignore[arg-type]
         drive_consumer_timeout_s=num(c, "can", "drive_consumer_timeout_s", 0.2, 0.06, 10.0),  # type: ignore[arg-type]
+        heartbeat_period_s=num(c, "can", "heartbeat_period_s", 0.1, 0.01, 10.0),  # type: ignore[arg-type]
         bus=dict(data.get("bus", {})),
     )

@@ -73,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
     master = Cia402Master(open_bus(can_cfg), robot, cfg.eds,
                           MasterConfig(rate_hz=rate, heartbeat_timeout_s=cfg.heartbeat_timeout_s,
                                        boot_timeout_s=cfg.boot_timeout_s,
-                                       drive_consumer_timeout_s=cfg.drive_consumer_timeout_s))
+                                       drive_consumer_timeout_s=cfg.drive_consumer_timeout_s,
+                                       heartbeat_period_s=cfg.heartbeat_period_s))
     session = None
     recorder = None
     daemon = None
