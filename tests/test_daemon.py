@@ -60,8 +60,11 @@ class Rig:
         self.robot = robot
         can_cfg = CanConfig("virtual", f"daemon-test-{next(_channels)}")
         self.drives = SimDriveSet(open_bus(can_cfg), robot, EDS).start().run()
+        # generous heartbeats: the drives, the daemon and Zenoh share two cores with the test
         self.master = Cia402Master(open_bus(can_cfg), robot, EDS,
-                                   MasterConfig(rate_hz=RATE, heartbeat_timeout_s=0.3))
+                                   MasterConfig(rate_hz=RATE, heartbeat_period_s=0.2,
+                                                heartbeat_timeout_s=0.6,
+                                                drive_consumer_timeout_s=0.5))
         self.master.bring_up()
         tables = {g: table_for(g, robot) for g in ("tip", "rectilinear")}
         self.controller = Controller(robot, CanHardware(self.master), tables, load_gait_maps(),
