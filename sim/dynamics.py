@@ -131,42 +131,59 @@ def simulate(body_at: Callable[[float], Prepared], model: Model, duration_s: flo
     check_range("duration_s", duration_s, step_s, 1e7, "s")
     n = round(duration_s / step_s)
     h = duration_s / n
-    rho = model.density_kg_per_mm
-    free = model.friction.is_zero
     ts = t0_s + h * np.arange(n + 1)
     poses = np.empty((n + 1, 3))
     xis = np.empty((n + 1, 3))
     mus = np.zeros((n + 1, 3))
     poses[0] = np.zeros(3) if pose0 is None else pose0
-    prep = body_at(float(ts[0]))
-    if model.quasi_static:
-        xi = quasi_static_xi(prep, model)
-        mu = np.zeros(3)
-    else:
-        if momentum0 is not None:
-            mu = np.asarray(momentum0, dtype=float)
-        elif free:
-            mu = np.zeros(3)
-        else:
-            mu = rho * (prep.inertia @ quasi_static_xi(prep, model) + prep.coupling)
-        xi = np.linalg.solve(prep.inertia, mu / rho - prep.coupling)
+    xi, mu = initial_state(body_at(float(ts[0])), model, momentum0)
     xis[0], mus[0] = xi, mu
     newton_max = 0
-    zero3 = np.zeros((3, 3))
     for k in range(1, n + 1):
-        prep = body_at(float(ts[k]))
-        if model.quasi_static:
-            xi_new, it = solve(zero3, np.zeros(3), prep, model.friction, xi)
-            mu_new = mu
-        else:
-            rhs = mu - rho * prep.coupling + h * coadjoint(xi, mu)
-            if free:
-                xi_new, it = np.linalg.solve(rho * prep.inertia, rhs), 0
-            else:
-                xi_new, it = solve(rho * prep.inertia / h, rhs / h, prep, model.friction, xi)
-            mu_new = rho * (prep.inertia @ xi_new + prep.coupling)
+        xi_new, mu_new, it = step(body_at(float(ts[k])), model, h, xi, mu)
         newton_max = max(newton_max, it)
-        poses[k] = compose(poses[k - 1], se2_exp(0.5 * h * (xi + xi_new)))
+        poses[k] = advance_pose(poses[k - 1], h, xi, xi_new)
         xis[k], mus[k] = xi_new, mu_new
         xi, mu = xi_new, mu_new
     return Trajectory(ts, poses, xis, mus, newton_max)
+
+
+def initial_state(prep: Prepared, model: Model,
+                  momentum0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(ξ, μ) to start from with body ``prep``: the given momentum, else zero in free space
+    and the quasi-static velocity's momentum otherwise (as after a smooth start)."""
+    rho = model.density_kg_per_mm
+    if model.quasi_static:
+        return quasi_static_xi(prep, model), np.zeros(3)
+    if momentum0 is not None:
+        mu = np.asarray(momentum0, dtype=float)
+    elif model.friction.is_zero:
+        mu = np.zeros(3)
+    else:
+        mu = rho * (prep.inertia @ quasi_static_xi(prep, model) + prep.coupling)
+    return np.linalg.solve(prep.inertia, mu / rho - prep.coupling), mu
+
+
+def step(prep: Prepared, model: Model, h: float, xi: np.ndarray,
+         mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """One step of length ``h`` to the body ``prep`` at its end (see the module doc):
+    returns ξₙ₊₁, μₙ₊₁ and the Newton pieces visited. The pose update is the caller's:
+    ``g ← g · exp(h (ξₙ + ξₙ₊₁)/2)`` (:func:`advance_pose`)."""
+    rho = model.density_kg_per_mm
+    if model.quasi_static:
+        xi_new, it = solve(_ZERO33, np.zeros(3), prep, model.friction, xi)
+        return xi_new, mu, it
+    rhs = mu - rho * prep.coupling + h * coadjoint(xi, mu)
+    if model.friction.is_zero:
+        xi_new, it = np.linalg.solve(rho * prep.inertia, rhs), 0
+    else:
+        xi_new, it = solve(rho * prep.inertia / h, rhs / h, prep, model.friction, xi)
+    return xi_new, rho * (prep.inertia @ xi_new + prep.coupling), it
+
+
+def advance_pose(pose: np.ndarray, h: float, xi: np.ndarray, xi_new: np.ndarray) -> np.ndarray:
+    """The pose after a step: the SE(2) exponential of the trapezoidal twist."""
+    return compose(pose, se2_exp(0.5 * h * (xi + xi_new)))
+
+
+_ZERO33 = np.zeros((3, 3))
