@@ -29,19 +29,19 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from gaits.maps import GaitMaps
-from planner.errors import PlanValidationError
-from planner.plan import Plan, decode_plan
-from planner.tracker import TrackerGains, track
 
 from firmware_host.hardware import Hardware, HardwareState
 from firmware_host.lifecycle import Lifecycle, State, TransitionError
 from firmware_host.smoother import JointSmoother, SmootherOutput
 from gaits.engine import GaitCommand, GaitEngine
 from gaits.errors import SnakectlError, check_range
+from gaits.maps import GaitMaps
 from gaits.registry import get_gait
 from gaits.robot import Robot
 from gaits.table import JointTable
+from planner.errors import PlanValidationError
+from planner.plan import Plan, decode_plan
+from planner.tracker import TrackerGains, track
 
 Pose = tuple[float, float, float]  # x_mm, y_mm, theta_deg
 
@@ -324,6 +324,11 @@ class Controller:
     def pose(self) -> Pose | None:
         """The latest pose (mm, mm, deg), however old."""
         return self._pose
+
+    @property
+    def pose_received_s(self) -> float:
+        """When the latest pose arrived, on the daemon's clock (−inf before the first)."""
+        return self._pose_t
 
     @property
     def plan_id(self) -> int | None:

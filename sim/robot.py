@@ -1,0 +1,200 @@
+"""The simulated robot: 12 drives on the CAN bus, the articulated body they move, and a
+motion-capture-like pose stream.
+
+:class:`SimRobot` is what stands where the real robot would: the daemon's CAN master talks
+to its :class:`~sim.drives.SimDriveSet`, and the body moves by the joint angles those drives
+actually reached (:meth:`SimDriveSet.positions_rad`, not the command), through
+:class:`~sim.robot_physics.RobotPhysics`. Its pose goes out through :class:`PoseStream`
+at a rate, with a latency and Gaussian noise (seeded), to whatever ``publish`` is given
+(a Zenoh publisher on ``snake/<robot>/pose``).
+
+Two ways to run it, chosen by the caller, never by the daemon:
+
+- **lockstep** (:meth:`SimRobot.step`): the caller owns a :class:`~drivers.clock.SimClock`
+  shared with the master and the drives, and after each control cycle calls ``step(t, dt)``:
+  wait until the drives have answered that cycle's SYNC (bounded; :class:`LockstepError`
+  names the silent nodes), run the drives' timers at ``t``, move the body one period, publish
+  the poses due. Faster than real time, and the same run twice.
+- **wall clock** (:meth:`SimRobot.run_wall`): the drives on their own thread, the body
+  sampled every period of ``time.monotonic`` (``snakectl sim robot``).
+"""
+
+from __future__ import annotations
+
+import random
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from drivers import messages as m
+from gaits.errors import check_range
+from sim.drive_node import NMT_OPERATIONAL
+from sim.drives import SimDriveSet
+from sim.errors import SimulationError
+from sim.robot_physics import RobotPhysics
+
+
+class LockstepError(SimulationError):
+    """The simulated robot could not keep in step with the daemon (frames did not arrive)."""
+
+
+@dataclass(frozen=True)
+class PoseStreamConfig:
+    """A motion-capture stream: ``rate_hz`` samples a second, each delivered ``latency_s``
+    after it was taken, with zero-mean Gaussian noise of ``noise_mm`` (x, y) and
+    ``noise_deg`` (θ), from ``seed``. Defaults: 50 Hz, 10 ms, 1 mm, 0.2° — a modest
+    motion-capture system."""
+
+    rate_hz: float = 50.0
+    latency_s: float = 0.01
+    noise_mm: float = 1.0
+    noise_deg: float = 0.2
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        check_range("rate_hz", self.rate_hz, 0.1, 1000.0, "Hz")
+        check_range("latency_s", self.latency_s, 0.0, 10.0, "s")
+        check_range("noise_mm", self.noise_mm, 0.0, 1000.0, "mm")
+        check_range("noise_deg", self.noise_deg, 0.0, 180.0, "deg")
+
+
+class PoseStream:
+    """Samples of the true pose, noised and delayed (see :class:`PoseStreamConfig`).
+
+    :meth:`sample` is called with the true pose at time ``t``; it returns the messages whose
+    delivery time has come. :meth:`drop` loses every sample taken in a window (a tracking
+    outage)."""
+
+    def __init__(self, config: PoseStreamConfig | None = None) -> None:
+        self.config = config or PoseStreamConfig()
+        self._rng = random.Random(self.config.seed)
+        self._period = 1.0 / self.config.rate_hz
+        self._next_k = 0
+        self._queue: deque[tuple[float, m.Pose]] = deque()
+        self._seq = 0
+        self._drops: list[tuple[float, float]] = []
+        self.sent = 0
+        self.dropped = 0
+
+    def drop(self, start_s: float, duration_s: float) -> None:
+        self._drops.append((start_s, start_s + duration_s))
+
+    def sample(self, t_s: float, pose_mm_deg: tuple[float, float, float]) -> list[m.Pose]:
+        c = self.config
+        while self._next_k * self._period <= t_s + 1e-9:
+            tk = self._next_k * self._period
+            self._next_k += 1
+            if any(a <= tk < b for a, b in self._drops):
+                self.dropped += 1
+                continue
+            x, y, th = pose_mm_deg  # the pose of this instant (samples within one period)
+            msg = m.Pose(t_s=tk, x_mm=x + self._rng.gauss(0.0, c.noise_mm) if c.noise_mm else x,
+                         y_mm=y + self._rng.gauss(0.0, c.noise_mm) if c.noise_mm else y,
+                         theta_deg=_wrap(th + (self._rng.gauss(0.0, c.noise_deg)
+                                               if c.noise_deg else 0.0)),
+                         seq=self._seq)
+            self._seq += 1
+            self._queue.append((tk + c.latency_s, msg))
+        out = []
+        while self._queue and self._queue[0][0] <= t_s + 1e-9:
+            out.append(self._queue.popleft()[1])
+        self.sent += len(out)
+        return out
+
+
+def _wrap(deg: float) -> float:
+    return (deg + 180.0) % 360.0 - 180.0
+
+
+class SimRobot:
+    """Drives, body and pose stream of the simulated robot (see the module doc).
+
+    Args:
+        drives: the simulated drives, not yet started (their clock is the robot's clock).
+        physics: the body, at its start pose, with the drives' start angles.
+        publish: called with each pose message when it is delivered.
+        stream: the pose stream's settings.
+    """
+
+    def __init__(self, drives: SimDriveSet, physics: RobotPhysics,
+                 publish: Callable[[m.Pose], None], stream: PoseStreamConfig | None = None
+                 ) -> None:
+        self.drives = drives
+        self.physics = physics
+        self.publish = publish
+        self.poses = PoseStream(stream)
+        self.t_s = 0.0
+        self.published = 0
+        self._stop = threading.Event()
+
+    # ------------------------------------------------------------------ lockstep
+    def wait_answered(self, sync_count: int, tpdo_seen: Callable[[int], bool],
+                      timeout_s: float = 2.0) -> None:
+        """Wait until the drives have handled SYNC number ``sync_count`` and every drive
+        that answers SYNCs has been heard (``tpdo_seen(node_id)``, the master's side).
+
+        Raises:
+            LockstepError: naming what did not arrive within ``timeout_s`` of wall time.
+        """
+        deadline = time.monotonic() + timeout_s
+        d = self.drives
+        while d.sync_count < sync_count:
+            if time.monotonic() > deadline:
+                raise LockstepError(f"the simulated drives saw {d.sync_count} SYNCs, the "
+                                    f"master sent {sync_count}: not within {timeout_s} s")
+            time.sleep(2e-5)
+        with d._lock:
+            answering = [n for n, dr in d.drives.items()
+                         if not dr.inj.dead and dr.nmt == NMT_OPERATIONAL and dr.tpdo_enabled
+                         and dr.inj.delay_s == 0.0
+                         and not ("tpdo" in dr.inj.drop and dr.inj.drop_probability > 0)]
+        waiting = answering
+        while waiting:
+            waiting = [n for n in waiting if not tpdo_seen(n)]
+            if not waiting:
+                break
+            if time.monotonic() > deadline:
+                raise LockstepError(f"no TPDO from nodes {waiting} for SYNC {sync_count} "
+                                    f"within {timeout_s} s")
+            time.sleep(2e-5)
+
+    def step(self, t_s: float, dt_s: float) -> list[m.Pose]:
+        """After the cycle at ``t_s`` (its SYNC answered): drives' timers at ``t_s``, the
+        body moved to ``t_s + dt_s`` by the positions the drives reached, poses published."""
+        self.drives.tick(t_s)
+        self.physics.step(dt_s, self.drives.positions_rad())
+        self.t_s = t_s + dt_s
+        return self._publish_due()
+
+    def _publish_due(self) -> list[m.Pose]:
+        out = self.poses.sample(self.t_s, self.physics.pose_mm_deg)
+        for msg in out:
+            self.publish(msg)
+        self.published += len(out)
+        return out
+
+    # ------------------------------------------------------------------ wall clock
+    def run_wall(self, period_s: float, duration_s: float | None = None,
+                 on_step: Callable[[float], None] | None = None) -> None:
+        """Sample the drives and move the body every ``period_s`` of wall time until
+        :meth:`stop` (or ``duration_s``); the drives run on their own thread."""
+        t0 = time.monotonic()
+        k = 1
+        while not self._stop.is_set():
+            deadline = t0 + k * period_s
+            left = deadline - time.monotonic()
+            if left > 0:
+                time.sleep(left)
+            self.physics.step(period_s, self.drives.positions_rad())
+            self.t_s = k * period_s
+            self._publish_due()
+            if on_step is not None:
+                on_step(self.t_s)
+            k += 1
+            if duration_s is not None and self.t_s >= duration_s:
+                break
+
+    def stop(self) -> None:
+        self._stop.set()
