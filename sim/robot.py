@@ -144,7 +144,7 @@ class SimRobot:
             if time.monotonic() > deadline:
                 raise LockstepError(f"the simulated drives saw {d.sync_count} SYNCs, the "
                                     f"master sent {sync_count}: not within {timeout_s} s")
-            time.sleep(2e-5)
+            time.sleep(0)
         with d._lock:
             answering = [n for n, dr in d.drives.items()
                          if not dr.inj.dead and dr.nmt == NMT_OPERATIONAL and dr.tpdo_enabled
@@ -158,7 +158,7 @@ class SimRobot:
             if time.monotonic() > deadline:
                 raise LockstepError(f"no TPDO from nodes {waiting} for SYNC {sync_count} "
                                     f"within {timeout_s} s")
-            time.sleep(2e-5)
+            time.sleep(0)
 
     def step(self, t_s: float, dt_s: float) -> list[m.Pose]:
         """After the cycle at ``t_s`` (its SYNC answered): drives' timers at ``t_s``, the
