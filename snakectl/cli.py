@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "run": "snakectl.commands.run",
     "sim": "snakectl.commands.sim",
     "sweep": "snakectl.commands.sweep",
+    "scenario": "snakectl.commands.scenario",
 }
 
 

@@ -1,0 +1,152 @@
+"""``snakectl scenario``: plan a route, upload it over Zenoh, and let the daemon track it
+against the simulated robot.
+
+    snakectl scenario rooms --json --record out/rooms.mcap --plot out/rooms.png
+    snakectl scenario --map scenarios/clutter.yaml --start 800,800,0 --goal 13000,8000
+    snakectl scenario corridor --fault pose_drop@20:2 --fault bad_plan@30 --time-limit 60
+
+By default the whole robot runs in this process on a simulated clock, in lockstep, faster
+than real time: planner → Zenoh (loopback, a fresh port) → daemon → virtual CAN →
+simulated drives → articulated body → pose stream → Zenoh → daemon. ``--realtime`` runs the
+daemon (``snakectl run``), the simulated robot (``snakectl sim robot``) and the CAN bus
+server in their own processes on the wall clock; this process plans and uploads.
+
+``--json`` prints one object: ``reached``, ``final_error_mm`` (body frame to the goal),
+``collisions`` (trajectory samples with a link closer than half the body width to a
+blocked cell), ``min_clearance_mm``, ``sim_time_s``, ``wall_time_s``, ``gait_switches``,
+``trajectory`` (``t_s``, ``pose`` [x_mm, y_mm, theta_deg], ``links_xy_mm`` — 14 points),
+and ``faults`` when faults were injected. Exit codes: 0 goal reached, 1 not reached, 2 user
+error.
+
+The planner uses ``maps/articulated.json`` by default: the control-to-action maps regressed
+from the articulated model that executes here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from snakectl.commands.plan import _floats
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("scenario", help="plan, upload and run a route on the simulated robot",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("name", nargs="?", metavar="NAME", help="scenario in scenarios/ "
+                   "(rooms, corridor, clutter) or a .scenario.yaml path")
+    p.add_argument("--map", metavar="FILE.yaml", help="ROS map_server map (with --start, --goal)")
+    p.add_argument("--start", metavar="X,Y,THETA_DEG", type=lambda s: _floats(s, 3, "--start"))
+    p.add_argument("--goal", metavar="X,Y", type=lambda s: _floats(s, 2, "--goal"))
+    p.add_argument("--maps", metavar="FILE", help="control-to-action maps for the planner and "
+                   "the tracker (default maps/articulated.json)")
+    p.add_argument("--time-limit", type=float, metavar="S", help="simulated seconds "
+                   "(default: 1.5 × the plan's duration + 60 s)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the pose noise (default 0)")
+    p.add_argument("--rate", type=float, metavar="HZ", help="control rate (default: the "
+                   "robot description's)")
+    p.add_argument("--pose-rate", type=float, default=50.0, metavar="HZ")
+    p.add_argument("--pose-latency", type=float, default=0.01, metavar="S")
+    p.add_argument("--pose-noise", type=float, default=1.0, metavar="MM",
+                   help="σ of x and y (θ: a fifth of it in degrees)")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND@T[:V]",
+                   help="pose_drop@T:SECONDS, kill@T:NODE, bad_plan@T (repeatable)")
+    p.add_argument("--realtime", action="store_true", help="separate processes, wall clock")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--record", metavar="RUN.mcap", help="MCAP log of the daemon")
+    p.add_argument("--plot", metavar="RUN.png", help="Figures 5 and 6 of the paper")
+    p.add_argument("--plan-out", metavar="PLAN.json", help="write the plan")
+    p.set_defaults(run=run)
+
+
+def prepare(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, tuple, tuple, Any]:
+    """Robot, maps, grid, plan result, start, goal, created — everything before the run."""
+    from datetime import UTC, datetime
+
+    from planner.errors import OccupancyMapError
+    from planner.pipeline import plan_route
+    from snakectl.config import REPO_ROOT, load_robot
+    from snakectl.mapfiles import load_gait_maps, load_occupancy_map, load_scenario
+
+    robot = load_robot(args.robot)
+    maps = load_gait_maps(args.maps or REPO_ROOT / "maps" / "articulated.json")
+    if args.name and args.map:
+        raise OccupancyMapError("NAME/--map", args.map, "give a scenario name or --map, not both")
+    if args.name:
+        sc, grid = load_scenario(args.name)
+        start, goal = args.start or sc.start, args.goal or sc.goal
+    elif args.map:
+        if args.start is None or args.goal is None:
+            raise OccupancyMapError("--start/--goal", None, "are required with --map")
+        grid = load_occupancy_map(args.map)
+        start, goal = args.start, args.goal
+    else:
+        raise OccupancyMapError("NAME", None, "give a scenario name or --map FILE")
+    created = datetime.now(UTC).isoformat(timespec="seconds")
+    result = plan_route(grid, robot, maps, tuple(start), tuple(goal), created)
+    return robot, maps, grid, result, tuple(start), tuple(goal), created
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    from planner.plan import encode_plan
+    from sim.robot import PoseStreamConfig
+    from snakectl.scenario import Fault, RunSettings
+
+    wall0 = time.perf_counter()
+    try:
+        faults = tuple(Fault.parse(f) for f in args.fault)
+    except ValueError as exc:
+        print(f"snakectl scenario: {exc}", file=sys.stderr)
+        return 2
+    robot, maps, grid, planned, start, goal, _ = prepare(args)
+    plan = planned.plan
+    payload = encode_plan(plan).encode()
+    if args.plan_out:
+        Path(args.plan_out).write_text(encode_plan(plan, indent=1) + "\n", encoding="utf-8")
+    limit = args.time_limit if args.time_limit is not None else 1.5 * plan.duration_s + 60.0
+    rate = args.rate or robot.control_rate_hz
+    settings = RunSettings(
+        time_limit_s=limit, rate_hz=rate, seed=args.seed,
+        pose=PoseStreamConfig(rate_hz=args.pose_rate, latency_s=args.pose_latency,
+                              noise_mm=args.pose_noise, noise_deg=args.pose_noise / 5.0,
+                              seed=args.seed),
+        faults=faults, record=Path(args.record) if args.record else None)
+    if settings.record is not None:
+        settings.record.parent.mkdir(parents=True, exist_ok=True)
+    if args.realtime:
+        from snakectl.scenario_processes import run_realtime
+
+        result = run_realtime(robot, grid, plan, payload, goal, settings, args)
+    else:
+        from gaits.table import table_for
+        from snakectl.config import REPO_ROOT
+        from snakectl.scenario import run_lockstep
+
+        tables = {g: table_for(g, robot) for g in ("tip", "rectilinear")}
+        result = run_lockstep(robot, grid, plan, payload, goal, tables, maps,
+                              REPO_ROOT / "config" / "snake_servo.eds", settings)
+    result.wall_time_s = time.perf_counter() - wall0 if args.realtime else result.wall_time_s
+    if args.plot:
+        from snakectl.plots.scenario import draw_scenario
+
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+        draw_scenario(grid, plan, result, start, goal, args.plot,
+                      title=args.name or Path(args.map).stem)
+    if args.json:
+        json.dump(result.to_mapping(), sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        s = result.summary()
+        print(f"scenario {args.name or args.map}: {'reached' if s['reached'] else 'NOT reached'}"
+              f" — final error {s['final_error_mm']:.0f} mm, {s['collisions']} collisions, "
+              f"min clearance {s['min_clearance_mm']:.0f} mm, {s['gait_switches']} gait "
+              f"switches; {s['sim_time_s']:.0f} s simulated (plan {s['plan_duration_s']:.0f} s)"
+              f" in {s['wall_time_s']:.1f} s wall ({s['speedup']}×), ended: {s['end']}")
+        for f in result.faults or []:
+            print(f"  fault {f['kind']} at {f['at_s']} s: {f['outcome']}")
+    return 0 if result.reached else 1
