@@ -1,0 +1,133 @@
+"""The whole robot in simulation: planner → Zenoh → daemon → CAN → simulated robot → pose.
+
+Full scenarios take 740–1240 s of planned motion (Rectilinear at the articulated map's
+21.6 mm/s), 3–5× faster than real time here: minutes each, too slow for CI. These tests run
+each scenario's map, start pose and planner on the smallest honest leg — the first metre or
+so of the scenario from its own start — at the robot's own rate (100 Hz) with the default
+pose stream (50 Hz, 10 ms, 1 mm noise). Collisions are checked here on the runner's
+``links_xy_mm`` with the independent rectangle checker of tests/plan_checks.py (each link a
+61.5 × 60 mm rectangle), not with the runner's own distance transform.
+"""
+
+from __future__ import annotations
+
+import math
+from datetime import UTC, datetime
+
+import numpy as np
+import pytest
+
+from gaits.table import table_for
+from planner.pipeline import plan_route
+from planner.plan import encode_plan
+from sim.robot import PoseStreamConfig
+from snakectl.config import REPO_ROOT
+from snakectl.mapfiles import load_gait_maps, load_scenario
+from snakectl.scenario import Fault, RunSettings, run_lockstep
+from tests.plan_checks import RectangleChecker
+
+EDS = REPO_ROOT / "config" / "snake_servo.eds"
+MAPS = REPO_ROOT / "maps" / "articulated.json"
+
+
+@pytest.fixture(scope="module")
+def tables(robot):
+    return {g: table_for(g, robot) for g in ("tip", "rectilinear")}
+
+
+def run_leg(robot, tables, name, goal, time_limit_s=None, **kw):
+    sc, grid = load_scenario(name)
+    maps = load_gait_maps(MAPS)
+    planned = plan_route(grid, robot, maps, sc.start, goal,
+                         datetime(2026, 12, 14, tzinfo=UTC).isoformat())
+    plan = planned.plan
+    limit = time_limit_s if time_limit_s is not None else 2.5 * plan.duration_s + 30.0
+    settings = RunSettings(time_limit_s=limit, rate_hz=robot.control_rate_hz, **kw)
+    res = run_lockstep(robot, grid, plan, encode_plan(plan).encode(), goal, tables, maps, EDS,
+                       settings)
+    return res, grid, plan
+
+
+def link_collisions(robot, grid, result) -> list[str]:
+    chk = RectangleChecker(grid.blocked, grid.resolution_mm, grid.origin_mm,
+                           length_mm=robot.link_length_mm, width_mm=robot.body_width_mm)
+    bad = []
+    for s in result.trajectory:
+        p = s.links_xy_mm
+        for i in range(len(p) - 1):
+            mid = 0.5 * (p[i] + p[i + 1])
+            d = p[i + 1] - p[i]
+            if chk.collides(mid[0], mid[1], math.degrees(math.atan2(d[1], d[0]))):
+                bad.append(f"t = {s.t_s:.2f} s, link {i + 1}")
+    return bad
+
+
+def check_result_document(result, goal) -> None:
+    doc = result.to_mapping()
+    assert set(doc) == {"reached", "final_error_mm", "collisions", "min_clearance_mm",
+                        "sim_time_s", "wall_time_s", "gait_switches", "trajectory"}
+    t = np.array([s["t_s"] for s in doc["trajectory"]])
+    assert np.diff(t).max() <= 0.5 + 1e-9  # 2 Hz or more
+    for s in doc["trajectory"][:: max(1, len(t) // 20)]:
+        pts = np.array(s["links_xy_mm"])
+        assert pts.shape == (14, 2)
+        # the chain's links keep their length in the ground plane, or shorter where lifted
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        assert seg.max() <= 800.0 / 13 + 0.5
+    last = doc["trajectory"][-1]["pose"]
+    assert doc["final_error_mm"] == pytest.approx(math.hypot(last[0] - goal[0],
+                                                             last[1] - goal[1]), abs=0.01)
+
+
+@pytest.mark.parametrize(("name", "goal", "distance_mm"), [
+    ("corridor", (700.0, 1800.0), 800.0),  # straight up the corridor
+    ("clutter", (1800.0, 800.0), 1000.0),  # along the hall towards the first boxes
+    ("rooms", (2000.0, 1100.0), 300.0),  # towards the furniture, small turns in place
+])
+def test_leg_reaches_its_goal_without_a_link_collision(robot, tables, name, goal, distance_mm):
+    res, grid, _ = run_leg(robot, tables, name, goal)
+    assert res.end == "goal"
+    assert res.reached and res.final_error_mm <= 150.0
+    assert link_collisions(robot, grid, res) == []
+    assert res.collisions == 0 and res.min_clearance_mm > 0
+    check_result_document(res, goal)
+    # it got there from where the scenario starts
+    start = np.array(res.trajectory[0].pose[:2])
+    assert np.linalg.norm(np.array(goal) - start) == pytest.approx(distance_mm, abs=5.0)
+
+
+def test_the_same_run_twice_gives_the_same_result(robot, tables):
+    kw = dict(time_limit_s=15.0, seed=3, pose=PoseStreamConfig(seed=3, noise_mm=2.0))
+    a, _, _ = run_leg(robot, tables, "corridor", (700.0, 1800.0), **kw)
+    b, _, _ = run_leg(robot, tables, "corridor", (700.0, 1800.0), **kw)
+    assert a.sim_time_s == b.sim_time_s
+    pa = np.array([s.links_xy_mm for s in a.trajectory])
+    pb = np.array([s.links_xy_mm for s in b.trajectory])
+    assert np.ptp(pa[:, :, 1]) > 50.0  # it moved
+    np.testing.assert_array_equal(pa, pb)
+    assert a.final_error_mm == b.final_error_mm
+    # and another seed of the pose noise gives another run
+    c, _, _ = run_leg(robot, tables, "corridor", (700.0, 1800.0), time_limit_s=15.0, seed=4,
+                      pose=PoseStreamConfig(seed=4, noise_mm=2.0))
+    assert not np.array_equal(np.array([s.links_xy_mm for s in c.trajectory]), pa)
+
+
+def test_faults_mid_run_end_as_the_daemon_specifies_and_are_reported(robot, tables):
+    faults = (Fault.parse("pose_drop@4:2"), Fault.parse("bad_plan@9"),
+              Fault.parse("kill@12:5"))
+    res, _, _ = run_leg(robot, tables, "corridor", (700.0, 1800.0), time_limit_s=20.0,
+                        faults=faults)
+    rep = {f["kind"]: f for f in res.to_mapping()["faults"]}
+    drop = rep["pose_drop"]
+    # held within the pose timeout (0.5 s) plus the stream's latency, for about 2 s
+    assert 4.0 < drop["held_from_s"] <= 4.0 + 0.5 + 0.05
+    assert drop["outcome"] == "held, then resumed"
+    assert 6.0 <= drop["resumed_at_s"] <= 6.2
+    bad = rep["bad_plan"]
+    assert bad["accepted"] is False and bad["reasons"]
+    assert bad["motion_continued"] and bad["outcome"] == "rejected, motion continued"
+    kill = rep["kill"]
+    assert kill["outcome"] == "fault reported, naming the node"
+    assert 12.0 < kill["fault_at_s"] <= 12.0 + 0.3 + 0.15  # the heartbeat timeout, 0.3 s
+    assert any("node 5" in f for f in kill["faults"])
+    assert res.end == "fault" and not res.reached
