@@ -131,3 +131,29 @@ def test_faults_mid_run_end_as_the_daemon_specifies_and_are_reported(robot, tabl
     assert 12.0 < kill["fault_at_s"] <= 12.0 + 0.3 + 0.15  # the heartbeat timeout, 0.3 s
     assert any("node 5" in f for f in kill["faults"])
     assert res.end == "fault" and not res.reached
+
+
+@pytest.mark.slow
+def test_realtime_run_in_separate_processes(robot):
+    """Daemon (``snakectl run``), simulated robot (``snakectl sim robot``) and the CAN bus
+    server in their own processes on the wall clock; this process plans and uploads. 35 s
+    of motion: the leg is not finished by then (Rectilinear executes at about half the map's
+    speed), so the checks are that it ran end to end and moved along its plan."""
+    import argparse
+
+    from snakectl.scenario_processes import run_realtime
+
+    goal = (700.0, 1800.0)
+    sc, grid = load_scenario("corridor")
+    maps = load_gait_maps(MAPS)
+    plan = plan_route(grid, robot, maps, sc.start, goal,
+                      datetime(2026, 12, 14, tzinfo=UTC).isoformat()).plan
+    res = run_realtime(robot, grid, plan, encode_plan(plan).encode(), goal,
+                       RunSettings(time_limit_s=35.0), argparse.Namespace(robot=None))
+    assert res.end in ("time_limit", "goal")
+    assert res.sim_time_s >= 30.0  # the robot process ran at least that long
+    t = np.array([s.t_s for s in res.trajectory])
+    assert np.diff(t).max() <= 0.5 + 0.1  # ≥ 2 Hz (wall clock: a little jitter)
+    y = np.array([s.pose[1] for s in res.trajectory])
+    assert y[-1] - y[0] > 150.0  # crawled up the corridor, towards the goal
+    assert res.collisions == 0

@@ -41,6 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                           description="Rectilinear: reference curvature κ in 1/mm.")
     rl.add_argument("--curvature", type=float, required=True, metavar="PER_MM",
                     help="reference curvature κ in 1/mm, within [-1.5e-3, 1.5e-3]")
+    from snakectl.commands import sim_robot
+
+    sim_robot.add_parser(gaits)
     for g in (tip, rl):
         g.add_argument("--cycles", type=int, default=10, metavar="N",
                        help="gait cycles to run (default 10)")

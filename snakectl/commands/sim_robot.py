@@ -1,0 +1,113 @@
+"""``snakectl sim robot``: the simulated robot as its own process, on the wall clock.
+
+    snakectl sim robot -i remote -c ws://127.0.0.1:54701/ --scenario rooms \\
+        --connect tcp/127.0.0.1:7447 --trajectory out/robot.jsonl
+
+What stands where the robot would: the 12 simulated drives on the CAN bus (the daemon's
+master brings them up), the articulated body moved by the positions the drives reach, and
+the pose stream on ``snake/<robot>/pose`` (rate, latency and noise as motion capture). The
+body starts at the scenario's start pose (or ``--start``). ``--trajectory`` writes one JSON
+line per sample (``t_s``, ``pose`` [x_mm, y_mm, theta_deg], ``links_xy_mm``), flushed as it
+goes. Runs until SIGINT/SIGTERM or ``--duration``; prints 'ready' when the drives are on the
+bus and a JSON summary at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+from typing import Any
+
+
+def add_parser(gaits: Any) -> None:
+    from drivers.canbus import add_bus_arguments
+    from snakectl.commands.plan import _floats
+
+    p = gaits.add_parser("robot", help="the simulated robot (drives, body, pose) on a bus",
+                         description=__doc__,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_bus_arguments(p)
+    p.add_argument("--scenario", metavar="NAME", help="start at this scenario's start pose")
+    p.add_argument("--start", metavar="X,Y,THETA_DEG", type=lambda s: _floats(s, 3, "--start"))
+    p.add_argument("--connect", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
+                   help="the daemon's Zenoh endpoint (default tcp/127.0.0.1:7447)")
+    p.add_argument("--robot-name", metavar="NAME", help="robot name on the bus (default: the "
+                   "robot description's)")
+    p.add_argument("--pose-rate", type=float, default=50.0, metavar="HZ")
+    p.add_argument("--pose-latency", type=float, default=0.01, metavar="S")
+    p.add_argument("--pose-noise", type=float, default=1.0, metavar="MM")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--period", type=float, default=0.01, metavar="S",
+                   help="body step (default 0.01 s)")
+    p.add_argument("--sample-hz", type=float, default=4.0, metavar="HZ",
+                   help="trajectory samples a second (default 4)")
+    p.add_argument("--trajectory", metavar="FILE.jsonl", help="write the true trajectory")
+    p.add_argument("--duration", type=float, metavar="S")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import math
+    import threading
+
+    from drivers import messages as m
+    from drivers.canbus import bus_config_from_args, open_bus
+    from drivers.zenoh_bus import BusConfig, declare_publisher, keys, open_session
+    from sim.drives import SimDriveSet
+    from sim.dynamics import Model
+    from sim.robot import PoseStreamConfig, SimRobot
+    from sim.robot_physics import RobotPhysics
+    from sim.scenario import Sample
+    from snakectl.config import REPO_ROOT, load_robot
+    from snakectl.mapfiles import load_scenario
+
+    robot = load_robot(args.robot)
+    start = args.start
+    if start is None and args.scenario:
+        start = load_scenario(args.scenario)[0].start
+    start = start or (0.0, 0.0, 0.0)
+    name = args.robot_name or robot.name
+    cfg = bus_config_from_args(args)
+    drives = SimDriveSet(open_bus(cfg), robot, REPO_ROOT / "config" / "snake_servo.eds",
+                         seed=args.seed)
+    session = open_session(BusConfig(robot=name, connect=(args.connect,), listen=()))
+    pub = declare_publisher(session, keys(name).pose, m.Pose)
+    physics = RobotPhysics(robot, Model(), (start[0], start[1], math.radians(start[2])),
+                           drives.positions_rad())
+    stream = PoseStreamConfig(rate_hz=args.pose_rate, latency_s=args.pose_latency,
+                              noise_mm=args.pose_noise, noise_deg=args.pose_noise / 5.0,
+                              seed=args.seed)
+    sim = SimRobot(drives, physics, pub.put, stream)
+    out = open(args.trajectory, "w", encoding="utf-8") if args.trajectory else None
+    next_sample = [0.0]
+
+    def on_step(t: float) -> None:
+        if out is not None and t >= next_sample[0]:
+            next_sample[0] += 1.0 / args.sample_hz
+            s = Sample(t, physics.pose_mm_deg, physics.links_xy_mm())
+            out.write(json.dumps(s.to_mapping()) + "\n")
+            out.flush()
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: sim.stop())
+    drives.start().run()
+    print(f"sim robot: {len(drives.drives)} drives on {cfg.interface} {cfg.channel}, pose on "
+          f"{keys(name).pose} via {args.connect}, ready", flush=True)
+    worker = threading.Thread(target=sim.run_wall, args=(args.period, args.duration, on_step))
+    worker.start()
+    try:
+        while worker.is_alive():
+            worker.join(0.2)
+    finally:
+        sim.stop()
+        worker.join(2.0)
+        drives.close()
+        pub.close()
+        session.close()
+        if out is not None:
+            out.close()
+    x, y, th = physics.pose_mm_deg
+    print(json.dumps({"t_s": round(sim.t_s, 3), "pose": [x, y, th], "poses_sent": sim.published,
+                      "newton_max": physics.newton_max}), flush=True)
+    return 0
