@@ -1,5 +1,5 @@
 # Two commands for a fresh machine with nothing but Python >= 3.11:
-#   make demo   — create .venv, install, run the main job on the built-in default, show the result
+#   make demo   — create .venv, install, run scenario 1 (rooms) on the simulated robot, show the result
 #   make test   — create .venv, install, run the test suite
 PY ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
@@ -22,8 +22,11 @@ demo: install
 	@mkdir -p $(OUT)
 	$(BIN)/snakectl gait tip --amplitude 100 --cycles 1 --rate 10 --plot $(OUT)/tip_gait.png > $(OUT)/tip_gait.txt
 	$(BIN)/snakectl gait rectilinear --curvature 1e-3 --cycles 1 --rate 10 --plot $(OUT)/rectilinear_gait.png > $(OUT)/rectilinear_gait.txt
-	@cat $(OUT)/tip_gait.txt $(OUT)/rectilinear_gait.txt
-	@echo "pictures: $(OUT)/tip_gait.png $(OUT)/rectilinear_gait.png"
+	@echo "gait pictures: $(OUT)/tip_gait.png $(OUT)/rectilinear_gait.png"
+	@echo "scenario 1 (rooms): planning, then the whole robot in simulation (a few minutes) ..."
+	@MPLBACKEND=Agg $(BIN)/snakectl scenario rooms --record $(OUT)/rooms.mcap --plot $(OUT)/rooms.png; \
+	  rc=$$?; test $$rc -le 1 || exit $$rc  # 1: ran, goal not reached (the summary says so)
+	@echo "picture: $(OUT)/rooms.png  log (MCAP, opens in Foxglove): $(OUT)/rooms.mcap"
 
 test: install
 	MPLBACKEND=Agg $(BIN)/python -m pytest

@@ -157,3 +157,15 @@ def test_realtime_run_in_separate_processes(robot):
     y = np.array([s.pose[1] for s in res.trajectory])
     assert y[-1] - y[0] > 150.0  # crawled up the corridor, towards the goal
     assert res.collisions == 0
+
+
+def test_the_articulated_maps_set_is_the_two_articulated_sweeps():
+    """maps/articulated.json (what the scenarios plan and track with) holds exactly the
+    sweeps of the articulated model, maps/{tip,rectilinear}_articulated.json."""
+    import json
+
+    both = json.loads(MAPS.read_text())
+    assert both["schema"] == "snakectl.control_to_action_maps/1"
+    for gait in ("tip", "rectilinear"):
+        one = json.loads((REPO_ROOT / "maps" / f"{gait}_articulated.json").read_text())
+        assert both[gait] == one
