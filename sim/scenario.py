@@ -57,6 +57,7 @@ class ScenarioResult:
     series: list[SeriesPoint] = field(default_factory=list)
     faults: list[dict[str, Any]] | None = None
     end: str = ""  # why the run stopped: goal | time_limit | fault
+    end_detail: str = ""  # the daemon's faults, when it stopped on one
     plan_duration_s: float = 0.0
 
     def to_mapping(self) -> dict[str, Any]:
@@ -79,6 +80,8 @@ class ScenarioResult:
         d = self.to_mapping()
         d.pop("trajectory")
         d["end"] = self.end
+        if self.end_detail:
+            d["end_detail"] = self.end_detail
         d["plan_duration_s"] = round(self.plan_duration_s, 1)
         d["speedup"] = round(self.sim_time_s / self.wall_time_s, 2) if self.wall_time_s else None
         return d

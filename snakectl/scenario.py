@@ -288,6 +288,7 @@ def _run(sim: SimRobot, daemon: Daemon, master: Cia402Master, drives: SimDriveSe
         min_clearance_mm=min_clear, sim_time_s=loop.t_s,
         wall_time_s=time.perf_counter() - wall0, gait_switches=gait_switches(gaits),
         trajectory=samples, series=series, faults=fault_reports if s.faults else None, end=end,
+        end_detail="; ".join(controller.faults) if end == "fault" else "",
         plan_duration_s=plan.duration_s)
 
 

@@ -117,6 +117,7 @@ listen = ["{endpoint}"]
                 raise RuntimeError(f"the daemon refused start: {cmd.error}")
             last = len(plan.waypoints) - 1
             end = "time_limit"
+            detail = ""
             while time.monotonic() - start_t < s.time_limit_s:
                 time.sleep(0.2)
                 with lock:
@@ -124,7 +125,7 @@ listen = ["{endpoint}"]
                 if st is None:
                     continue
                 if st.state == "fault":
-                    end = "fault"
+                    end, detail = "fault", "; ".join(st.faults)
                     break
                 if st.plan_id == reply.plan_id and st.waypoint == last and st.gait is None:
                     end = "goal"
@@ -164,4 +165,4 @@ listen = ["{endpoint}"]
         collisions=sum(c < 0 for c in cs), min_clearance_mm=min(cs),
         sim_time_s=samples[-1].t_s, wall_time_s=time.perf_counter() - wall0,
         gait_switches=gait_switches(with_gait), trajectory=samples, series=series,
-        end=end, plan_duration_s=plan.duration_s)
+        end=end, end_detail=detail, plan_duration_s=plan.duration_s)

@@ -150,7 +150,7 @@ def test_realtime_run_in_separate_processes(robot):
                       datetime(2026, 12, 14, tzinfo=UTC).isoformat()).plan
     res = run_realtime(robot, grid, plan, encode_plan(plan).encode(), goal,
                        RunSettings(time_limit_s=35.0), argparse.Namespace(robot=None))
-    assert res.end in ("time_limit", "goal")
+    assert res.end in ("time_limit", "goal"), res.end_detail
     assert res.sim_time_s >= 30.0  # the robot process ran at least that long
     t = np.array([s.t_s for s in res.trajectory])
     assert np.diff(t).max() <= 0.5 + 0.1  # ≥ 2 Hz (wall clock: a little jitter)
