@@ -38,7 +38,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", action="append", help="default: all three")
     ap.add_argument("--time-limit", type=float, metavar="S",
-                    help="simulated seconds (default 1.5 × the plan's duration + 60 s)")
+                    help="simulated seconds (default 2.5 × the plan's duration + 60 s)")
     ap.add_argument("--out", metavar="DIR")
     args = ap.parse_args()
     robot = load_robot()
@@ -51,7 +51,7 @@ def main() -> int:
         sc, grid = load_scenario(name)
         plan = plan_route(grid, robot, maps, sc.start, sc.goal,
                           datetime.now(UTC).isoformat(timespec="seconds")).plan
-        limit = args.time_limit or 1.5 * plan.duration_s + 60.0
+        limit = args.time_limit or 2.5 * plan.duration_s + 60.0
         res = run_lockstep(robot, grid, plan, encode_plan(plan).encode(), sc.goal, tables,
                            maps, REPO_ROOT / "config" / "snake_servo.eds",
                            RunSettings(time_limit_s=limit, rate_hz=robot.control_rate_hz))

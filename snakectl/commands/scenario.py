@@ -44,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--maps", metavar="FILE", help="control-to-action maps for the planner and "
                    "the tracker (default maps/articulated.json)")
     p.add_argument("--time-limit", type=float, metavar="S", help="simulated seconds "
-                   "(default: 1.5 × the plan's duration + 60 s)")
+                   "(default: 2.5 × the plan's duration + 60 s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the pose noise (default 0)")
     p.add_argument("--rate", type=float, metavar="HZ", help="control rate (default: the "
                    "robot description's)")
@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     payload = encode_plan(plan).encode()
     if args.plan_out:
         Path(args.plan_out).write_text(encode_plan(plan, indent=1) + "\n", encoding="utf-8")
-    limit = args.time_limit if args.time_limit is not None else 1.5 * plan.duration_s + 60.0
+    limit = args.time_limit if args.time_limit is not None else 2.5 * plan.duration_s + 60.0
     rate = args.rate or robot.control_rate_hz
     settings = RunSettings(
         time_limit_s=limit, rate_hz=rate, seed=args.seed,
