@@ -169,3 +169,22 @@ def test_the_articulated_maps_set_is_the_two_articulated_sweeps():
     for gait in ("tip", "rectilinear"):
         one = json.loads((REPO_ROOT / "maps" / f"{gait}_articulated.json").read_text())
         assert both[gait] == one
+
+
+def test_the_simulated_robot_is_a_configuration_of_the_same_daemon():
+    """config/daemon_sim.toml differs from config/daemon.toml only where the robot is: the
+    CAN bus (and the maps regressed from the simulator's model); both load the same way."""
+    import tomllib
+
+    from firmware_host.config import daemon_config
+
+    loaded = {}
+    for name in ("daemon.toml", "daemon_sim.toml"):
+        p = REPO_ROOT / "config" / name
+        data = tomllib.loads(p.read_text())
+        loaded[name] = (data, daemon_config(data, p.parent, REPO_ROOT, source=str(p)))
+    real, sim = loaded["daemon.toml"][0], loaded["daemon_sim.toml"][0]
+    assert real["bus"] == sim["bus"]
+    assert {k for k in real["can"] if real["can"][k] != sim["can"].get(k)} <= {
+        "interface", "channel", "heartbeat_timeout_s"}
+    assert loaded["daemon_sim.toml"][1].can_interface == "remote"
