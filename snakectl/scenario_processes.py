@@ -6,7 +6,9 @@ sim robot`` (drives, body, pose stream; it writes its true trajectory as JSON li
 ``snakectl run`` (the daemon, configured by a generated TOML file exactly as on the robot but
 for the CAN interface). The run ends when the daemon's status says the plan is done (last
 waypoint, no gait), on a fault, or at the time limit (wall seconds); then every process is
-sent SIGTERM and the result is computed from the robot's trajectory file.
+sent SIGTERM and the result is computed from the robot's trajectory file. ``sim_time_s`` is
+then the robot process's own time, from its start (before the daemon is up and the plan
+starts) to its last sample; the time limit counts wall seconds from ``start``.
 """
 
 from __future__ import annotations

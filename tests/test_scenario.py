@@ -112,11 +112,12 @@ def test_the_same_run_twice_gives_the_same_result(robot, tables):
     assert not np.array_equal(np.array([s.links_xy_mm for s in c.trajectory]), pa)
 
 
-def test_faults_mid_run_end_as_the_daemon_specifies_and_are_reported(robot, tables):
+def test_faults_mid_run_end_as_the_daemon_specifies_and_are_reported(robot, tables, tmp_path):
     faults = (Fault.parse("pose_drop@4:2"), Fault.parse("bad_plan@9"),
               Fault.parse("kill@12:5"))
+    log = tmp_path / "run.mcap"
     res, _, _ = run_leg(robot, tables, "corridor", (700.0, 1800.0), time_limit_s=20.0,
-                        faults=faults)
+                        faults=faults, record=log)
     rep = {f["kind"]: f for f in res.to_mapping()["faults"]}
     drop = rep["pose_drop"]
     # held within the pose timeout (0.5 s) plus the stream's latency, for about 2 s
@@ -131,6 +132,16 @@ def test_faults_mid_run_end_as_the_daemon_specifies_and_are_reported(robot, tabl
     assert 12.0 < kill["fault_at_s"] <= 12.0 + 0.3 + 0.15  # the heartbeat timeout, 0.3 s
     assert any("node 5" in f for f in kill["faults"])
     assert res.end == "fault" and not res.reached
+    # the daemon's log, on the simulated clock: both uploads and their replies, the poses
+    from drivers.recorder import read_log
+
+    contents = read_log(log)
+    counts = contents.counts()
+    assert contents.complete
+    assert counts["/plan"] == 2 and counts["/plan/reply"] == 2
+    assert 0 < counts["/pose"] < 50 * 20
+    t_last = contents.decoded("/joints")[-1]["t_s"]
+    assert t_last == pytest.approx(res.sim_time_s, abs=0.02)
 
 
 @pytest.mark.slow
