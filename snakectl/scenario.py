@@ -24,6 +24,7 @@ import math
 import os
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -121,8 +122,13 @@ def gait_switches(records: list[tuple[str | None, str]]) -> int:
 
 def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: bytes,
                  goal: tuple[float, float], tables: dict[str, JointTable], maps: GaitMaps,
-                 eds: str | os.PathLike[str], settings: RunSettings) -> ScenarioResult:
+                 eds: str | os.PathLike[str], settings: RunSettings,
+                 progress: Callable[[float, float, float], None] | None = None
+                 ) -> ScenarioResult:
     """Run a plan on the whole simulated robot in lockstep (see the module doc).
+
+    ``progress(sim_time_s, time_limit_s, distance_to_goal_mm)`` is called every 10 s of
+    simulated time, for a long run's progress line.
 
     Raises:
         LockstepError: frames or poses did not arrive (a stack problem, not the robot's).
@@ -174,7 +180,7 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
         if not cmd.ok:
             raise LockstepError(f"the daemon refused start: {cmd.error}")
         return _run(sim, daemon, master, drives, clock, loop, operator, grid, goal, plan, s,
-                    wall0)
+                    wall0, progress)
     finally:
         if daemon is not None:
             daemon.close()
@@ -205,8 +211,8 @@ def _wait_pose(controller: Controller, t_s: float, timeout_s: float) -> None:
 
 def _run(sim: SimRobot, daemon: Daemon, master: Cia402Master, drives: SimDriveSet,
          clock: SimClock, loop: SimulatedLoop, operator: Any, grid: OccupancyGrid,
-         goal: tuple[float, float], plan: Plan, s: RunSettings, wall0: float
-         ) -> ScenarioResult:
+         goal: tuple[float, float], plan: Plan, s: RunSettings, wall0: float,
+         progress: Callable[[float, float, float], None] | None = None) -> ScenarioResult:
     controller = daemon.controller
     k = keys(controller.robot.name)
     clear = Clearance(grid.blocked, grid.resolution_mm, grid.origin_mm,
@@ -244,6 +250,7 @@ def _run(sim: SimRobot, daemon: Daemon, master: Cia402Master, drives: SimDriveSe
         if sim.published > before:
             _wait_pose(controller, t + h, s.lockstep_timeout_s)
 
+    next_progress = 10.0
     while loop.t_s < s.time_limit_s - 1e-9:
         t = loop.t_s
         while pending and pending[0].at_s <= t + 1e-9:
@@ -261,6 +268,10 @@ def _run(sim: SimRobot, daemon: Daemon, master: Cia402Master, drives: SimDriveSe
             min_clear = min(min_clear, c)
             collisions += int(c < 0.0)
             samples.append(Sample(t_new, sim.physics.pose_mm_deg, pts))
+        if progress is not None and t_new >= next_progress - 1e-9:
+            next_progress += 10.0
+            px, py, _ = sim.physics.pose_mm_deg
+            progress(t_new, s.time_limit_s, math.hypot(px - goal[0], py - goal[1]))
         if t_new >= next_series - 1e-9:
             next_series += 1.0 / s.series_hz
             series.append(SeriesPoint(t_new, sim.physics.pose_mm_deg[2],

@@ -128,8 +128,19 @@ def run(args: argparse.Namespace) -> int:
         from snakectl.scenario import run_lockstep
 
         tables = {g: table_for(g, robot) for g in ("tip", "rectilinear")}
+
+        def progress(t_s: float, limit_s: float, to_goal_mm: float) -> None:
+            wall = time.perf_counter() - wall0
+            print(f"\r  simulated {t_s:6.0f} of {limit_s:.0f} s, wall {wall:5.0f} s, "
+                  f"{to_goal_mm / 1000:5.2f} m from the goal", end="", file=sys.stderr,
+                  flush=True)
+
+        tty = sys.stderr.isatty()
         result = run_lockstep(robot, grid, plan, payload, goal, tables, maps,
-                              REPO_ROOT / "config" / "snake_servo.eds", settings)
+                              REPO_ROOT / "config" / "snake_servo.eds", settings,
+                              progress if tty else None)
+        if tty:
+            print(file=sys.stderr)
     result.wall_time_s = time.perf_counter() - wall0 if args.realtime else result.wall_time_s
     if args.plot:
         from snakectl.plots.scenario import draw_scenario
