@@ -96,25 +96,35 @@ def _catmull_rom_d2(x: float) -> np.ndarray:
     return np.array([-3.0 * x + 2.0, 9.0 * x - 5.0, -9.0 * x + 4.0, 3.0 * x - 1.0])
 
 
+def fit_cycle(spec: GaitSpec, params: object, robot: Robot, phases: int
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Fitted joint angles (phases, n_joints) and fit errors (phases,) of one gait cycle at
+    ``t = k·T/phases``: each fit starts from the previous one, re-anchored at the chord start
+    every ten phases."""
+    period = spec.period_s(params)
+    sigma = fit_sigma_mm(robot)
+    q = np.empty((phases, robot.joint_count))
+    err = np.empty(phases)
+    previous = None
+    for k in range(phases):
+        start = None if k % 10 == 0 else previous
+        fit = fit_curve(spec.body_curve(period * k / phases, params, sigma), robot, start)
+        q[k] = fit.q_rad
+        err[k] = fit.fit_error_mm
+        previous = fit
+    return q, err
+
+
 def build_table(spec: GaitSpec, robot: Robot, param_step: float | None = None,
                 phases: int = 100) -> JointTable:
     """Fit ``spec`` on its whole parameter range (``limit`` / 12 steps by default)."""
     step = param_step if param_step is not None else spec.limit / 12.0
     n = round(2.0 * spec.limit / step)
     grid = np.linspace(-spec.limit, spec.limit, n + 1)
-    sigma = fit_sigma_mm(robot)
     q = np.empty((grid.size, phases, robot.joint_count))
     err = np.empty((grid.size, phases))
     for a, value in enumerate(grid):
-        params = spec.make_params(float(value), robot, True)
-        period = spec.period_s(params)
-        previous = None
-        for k in range(phases):
-            start = None if k % 10 == 0 else previous  # re-anchor at the chord start now and then
-            fit = fit_curve(spec.body_curve(period * k / phases, params, sigma), robot, start)
-            q[a, k] = fit.q_rad
-            err[a, k] = fit.fit_error_mm
-            previous = fit
+        q[a], err[a] = fit_cycle(spec, spec.make_params(float(value), robot, True), robot, phases)
     return JointTable(spec.name, grid, q, err)
 
 

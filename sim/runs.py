@@ -21,9 +21,9 @@ import numpy as np
 
 from gaits import rectilinear, tip
 from gaits.errors import check_range
-from gaits.fit import fit_curve, fit_sigma_mm
 from gaits.registry import get_gait
 from gaits.robot import Robot
+from gaits.table import fit_cycle
 from sim.dynamics import Model, Trajectory, simulate
 from sim.errors import SimulationError
 from sim.sources import ChainSource, CurveSource, Periodic, sampled_joints
@@ -104,17 +104,8 @@ def fitted_joints(gait: str, params: Any, robot: Robot, phases: int) -> tuple[np
                                                                               np.ndarray]:
     """Joint angles of the chain fitted to the gait at ``phases`` instants of one cycle."""
     spec = get_gait(gait)
-    period = float(params.period_s)
-    sigma = fit_sigma_mm(robot)
-    t = period * np.arange(phases) / phases
-    q = np.empty((phases, robot.joint_count))
-    previous = None
-    for k, tk in enumerate(t):
-        start = None if k % 10 == 0 else previous
-        fit = fit_curve(spec.body_curve(float(tk), params, sigma), robot, start)
-        q[k] = fit.q_rad
-        previous = fit
-    return t, q
+    q, _ = fit_cycle(spec, params, robot, phases)
+    return float(params.period_s) * np.arange(phases) / phases, q
 
 
 def body_source(gait: str, params: Any, robot: Robot, body_model: str,
