@@ -16,14 +16,13 @@ from __future__ import annotations
 import argparse
 import sys
 
+from drivers.messages import COMMANDS  # the wire type's list: one list, not two
 from snakectl.commands import _bus
-
-COMMANDS = ("start", "pause", "resume", "stop", "estop", "reset", "deactivate", "gait")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "cmd", help="send start, pause, resume, stop, estop or a gait command to the daemon",
+        "cmd", help="send " + ", ".join(COMMANDS) + " to the daemon",
         description="Send one command to the daemon of a robot (a get on snake/NAME/cmd) and "
         "print its answer. Exit codes: 0 done, 2 user error, 3 refused or failed, 4 no "
         "answer in time.")
