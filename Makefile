@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 OUT := out
 
-.PHONY: install demo test lint bench examples clean
+.PHONY: install demo test lint bench maps examples clean
 
 $(STAMP): pyproject.toml
 	@$(PY) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "snakectl needs Python >= 3.11, found " + sys.version.split()[0])'
@@ -36,6 +36,11 @@ lint: install
 
 bench: install
 	@for f in bench/*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
+
+maps: install  # the articulated sweeps the simulated robot plans with (about a minute)
+	$(BIN)/snakectl sweep tip --model articulated --out maps/tip_articulated.json --plot docs/img/tip_map.png --compare maps/tip_continuous.json
+	$(BIN)/snakectl sweep rectilinear --model articulated --out maps/rectilinear_articulated.json --plot docs/img/rectilinear_map.png --compare maps/rectilinear_continuous.json
+	$(BIN)/python maps/build_articulated.py maps
 
 examples: install
 	@for f in examples/[0-9]*.py; do echo "== $$f"; MPLBACKEND=Agg $(BIN)/python $$f || exit 1; done

@@ -33,7 +33,6 @@ from ruckig import (
     Result,
     Ruckig,
     RuckigError,
-    Synchronization,
 )
 
 from gaits.robot import Robot
@@ -78,16 +77,22 @@ class JointSmoother:
         self._vmax = robot.velocity_limits_rad_s * limit_fraction
         self._amax = robot.acceleration_limits_rad_s2 * limit_fraction
         self._jmax = robot.jerk_limits_rad_s3 * limit_fraction
-        self._otg = Ruckig(n, period_s)
-        self._inp = InputParameter(n)
-        self._out = OutputParameter(n)
-        inp = self._inp
-        inp.max_velocity = list(self._vmax)
-        inp.max_acceleration = list(self._amax)
-        inp.max_jerk = list(self._jmax)
-        inp.max_position = list(robot.position_limits_rad)
-        inp.min_position = list(-robot.position_limits_rad)
-        inp.synchronization = Synchronization.No
+        # One Ruckig per joint, each asked to take at least one control period: a target
+        # reachable sooner is then reached exactly at the next cycle. Without the minimum
+        # duration Ruckig arrives early and the cycle's output is the target run past, which
+        # on a moving target builds up into overshoots (a feasible Turn-in-Place target was
+        # followed with 0.09 rad of lag and a two-cycle limit cycle; with it: 0.0006 rad p99).
+        # A 12-DoF Ruckig without synchronisation does not apply a minimum duration per joint.
+        self._otg = [Ruckig(1, period_s) for _ in range(n)]
+        self._inp = [InputParameter(1) for _ in range(n)]
+        self._out = [OutputParameter(1) for _ in range(n)]
+        for k, inp in enumerate(self._inp):
+            inp.max_velocity = [float(self._vmax[k])]
+            inp.max_acceleration = [float(self._amax[k])]
+            inp.max_jerk = [float(self._jmax[k])]
+            inp.max_position = [float(robot.position_limits_rad[k])]
+            inp.min_position = [float(-robot.position_limits_rad[k])]
+            inp.minimum_duration = period_s
         self.errors = 0
         self.reset(np.zeros(n))
 
@@ -119,8 +124,6 @@ class JointSmoother:
                                      & np.isfinite(acc)))[0])
             return self.brake(f"target of joint {k + 1} is not finite "
                               f"(q={target[k]!r}, qd={vel[k]!r}, qdd={acc[k]!r})")
-        inp = self._inp
-        inp.control_interface = ControlInterface.Position
         target = np.clip(target, -self._qmax, self._qmax)
         # the rates must belong to the targets: where they disagree with how the target
         # positions actually move, the target is taken as a point to stop at (a target that
@@ -141,18 +144,19 @@ class JointSmoother:
         # so |a| ≤ √(2j·(vmax − |v|))
         room = np.maximum(self._vmax - np.abs(vel), 0.0)
         acc = np.clip(acc, -np.sqrt(2.0 * self._jmax * room), np.sqrt(2.0 * self._jmax * room))
-        inp.target_position = list(target)
-        inp.target_velocity = list(vel)
-        inp.target_acceleration = list(acc)
-        try:
-            res = self._otg.update(inp, self._out)
-        except RuckigError as exc:
-            return self.brake(f"ruckig: {str(exc).strip()}")
-        if res not in (Result.Working, Result.Finished):
-            return self.brake(f"ruckig: {res.name}")
-        out = self._out
-        stop = self.stop_position(np.asarray(out.new_position), np.asarray(out.new_velocity),
-                                  np.asarray(out.new_acceleration))
+        for k, (otg, inp, out) in enumerate(zip(self._otg, self._inp, self._out, strict=True)):
+            inp.control_interface = ControlInterface.Position
+            inp.target_position = [float(target[k])]
+            inp.target_velocity = [float(vel[k])]
+            inp.target_acceleration = [float(acc[k])]
+            try:
+                res = otg.update(inp, out)
+            except RuckigError as exc:
+                return self.brake(f"ruckig, joint {k + 1}: {str(exc).strip()}")
+            if res not in (Result.Working, Result.Finished):
+                return self.brake(f"ruckig, joint {k + 1}: {res.name}")
+        q_new, v_new, a_new = self._new_state()
+        stop = self.stop_position(q_new, v_new, a_new)
         if np.any(np.abs(stop) > self._qlim):  # never a state that cannot stop in the range
             k = int(np.argmax(np.abs(stop) - self._qlim))
             return self.brake(f"joint {k + 1} could not stop before its limit "
@@ -179,33 +183,96 @@ class JointSmoother:
     def brake(self, reason: str) -> SmootherOutput:
         """Bring every joint to rest within the limits (velocity interface), else hold."""
         self.errors += 1
-        inp = self._inp
-        inp.control_interface = ControlInterface.Velocity
-        inp.target_velocity = [0.0] * self.n
-        inp.target_acceleration = [0.0] * self.n
-        try:
-            res = self._otg.update(inp, self._out)
-        except RuckigError:
-            res = Result.Error
-        if res in (Result.Working, Result.Finished) and np.all(
-                np.abs(np.asarray(self._out.new_position)) <= self._qlim):
+        ok = True
+        for otg, inp, out in zip(self._otg, self._inp, self._out, strict=True):
+            inp.control_interface = ControlInterface.Velocity
+            inp.target_velocity = [0.0]
+            inp.target_acceleration = [0.0]
+            try:
+                res = otg.update(inp, out)
+            except RuckigError:
+                res = Result.Error
+            ok = ok and res in (Result.Working, Result.Finished)
+        if ok and np.all(np.abs(self._new_state()[0]) <= self._qlim):
             return self._accept("brake", reason)  # time-optimal: the shortest stop there is
         # hold the last safe command at rest
         self._qd = np.zeros(self.n)
         self._qdd = np.zeros(self.n)
         self._set_current()
         return SmootherOutput(self._q.copy(), self._qd.copy(), self._qdd.copy(), "hold",
-                              f"{reason}; braking failed ({res.name}), holding")
+                              f"{reason}; braking failed, holding")
+
+    def _new_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The state every joint's last Ruckig update reached."""
+        out = self._out
+        return (np.array([o.new_position[0] for o in out]),
+                np.array([o.new_velocity[0] for o in out]),
+                np.array([o.new_acceleration[0] for o in out]))
 
     def _accept(self, mode: str, error: str | None) -> SmootherOutput:
-        out = self._out
-        self._q = np.array(out.new_position)
-        self._qd = np.array(out.new_velocity)
-        self._qdd = np.array(out.new_acceleration)
-        out.pass_to_input(self._inp)
+        self._q, self._qd, self._qdd = self._new_state()
+        for out, inp in zip(self._out, self._inp, strict=True):
+            out.pass_to_input(inp)
         return SmootherOutput(self._q.copy(), self._qd.copy(), self._qdd.copy(), mode, error)
 
     def _set_current(self) -> None:
-        self._inp.current_position = list(self._q)
-        self._inp.current_velocity = list(self._qd)
-        self._inp.current_acceleration = list(self._qdd)
+        for k, inp in enumerate(self._inp):
+            inp.current_position = [float(self._q[k])]
+            inp.current_velocity = [float(self._qd[k])]
+            inp.current_acceleration = [float(self._qdd[k])]
+
+
+@dataclass(frozen=True, slots=True)
+class PeriodicResponse:
+    """What the smoother commands, in steady state, for a periodic joint target."""
+
+    t_s: np.ndarray  # (K,) the control instants of one period, from 0
+    q_rad: np.ndarray  # (K, n) the command at them
+    residual_rad: float  # largest change of the command from the previous period
+    lag_rad: float  # largest distance of the command from the target over the period
+
+
+def periodic_response(robot: Robot, t_s: np.ndarray, q_rad: np.ndarray, period_s: float,
+                      control_period_s: float = 0.01, max_periods: int = 20,
+                      tolerance_rad: float = 1e-6) -> PeriodicResponse:
+    """Steady-state smoother command for the periodic target sampled at ``t_s`` (one period
+    from 0, without its end point): the positions the drives are asked to reach when the
+    gait has run for a while. The target is a periodic cubic spline with its rates as
+    feed-forward; the smoother runs from rest at the target's start until one period's
+    command differs from the one before by less than ``tolerance_rad`` (or
+    ``max_periods``). Sweeps use it to regress maps from what the robot executes.
+
+    ``period_s`` must be a whole number of control periods (it is rounded to one).
+    """
+    from scipy.interpolate import CubicSpline
+
+    t = np.asarray(t_s, dtype=float)
+    q = np.asarray(q_rad, dtype=float)
+    spline = CubicSpline(np.append(t, t[0] + period_s), np.vstack([q, q[:1]]), axis=0,
+                         bc_type="periodic")
+    k = max(1, round(period_s / control_period_s))
+    grid = t[0] + period_s * np.arange(k) / k
+    qt, vt, at = spline(grid), spline(grid, 1), spline(grid, 2)
+    sm = JointSmoother(robot, period_s / k)
+    sm.reset(qt[0])
+    prev: np.ndarray | None = None
+    cmd = np.empty_like(qt)
+    residual = float("inf")
+    for _ in range(max_periods):
+        for i in range(k):
+            # the command for instant i + 1 (one control period after the target at i)
+            cmd[(i + 1) % k] = sm.step(qt[(i + 1) % k], vt[(i + 1) % k], at[(i + 1) % k]).q_rad
+        if prev is not None:
+            residual = float(np.abs(cmd - prev).max())
+            if residual < tolerance_rad:
+                break
+        prev = cmd.copy()
+    return PeriodicResponse(grid - t[0], cmd, residual, float(np.abs(cmd - qt).max()))
+
+
+def smoother(robot: Robot, t_s: np.ndarray, q_rad: np.ndarray, period_s: float
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """The joint smoother's steady command for a periodic target at the robot's control rate
+    (a ``sim.runs.RunConfig.servo``): the positions the drives are asked to reach."""
+    r = periodic_response(robot, t_s, q_rad, period_s, 1.0 / robot.control_rate_hz)
+    return r.t_s, r.q_rad

@@ -38,6 +38,19 @@ def smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * x * (x * (6.0 * x - 15.0) + 10.0)
 
 
+def smooth_max(a: float, b: float, width: float) -> float:
+    """max(a, b), rounded C³ where |a − b| < ``width`` (exactly max outside; width 0: max).
+
+    ``b + g(a − b)`` with ``g`` the integral of the C² smoothstep across [−width, width]:
+    0 below, the identity above, so the rate of the result turns from 0 to 1 smoothly.
+    """
+    if width <= 0.0:
+        return max(a, b)
+    t = min(max((a - b + width) / (2.0 * width), 0.0), 1.0)
+    ramp = 2.0 * width * t ** 4 * (t * (t - 3.0) + 2.5)  # 2w ∫₀ᵗ smoothstep
+    return b + ramp + max(a - b - width, 0.0)
+
+
 def cycle_phase(t_s: float, period_s: float) -> float:
     """Phase τ/T in [0, 1) of time ``t_s`` in a cycle of ``period_s`` (t may be negative)."""
     p = (t_s / period_s) % 1.0

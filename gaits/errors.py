@@ -34,12 +34,16 @@ class ConfigError(SnakectlError, ValueError):
 class GaitParameterError(SnakectlError, ValueError):
     """A gait parameter is not finite or lies outside its limits."""
 
-    def __init__(self, name: str, value: float, low: float, high: float, unit: str) -> None:
+    def __init__(self, name: str, value: object, low: float = float("nan"),
+                 high: float = float("nan"), unit: str = "", rule: str | None = None) -> None:
         self.name = name
         self.value = value
         self.low = low
         self.high = high
         self.unit = unit
+        if rule is not None:  # a parameter that is not a number in a range
+            super().__init__(f"{name} = {value!r}: {rule}")
+            return
         super().__init__(
             f"{name} = {value!r} {unit} is outside the allowed range [{low:g}, {high:g}] {unit}"
         )

@@ -22,6 +22,7 @@ The body frame is at the projection of the body centre (σ = 0), x along the arc
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -33,6 +34,12 @@ from gaits.errors import GaitParameterError, check_range
 
 NAME = "rectilinear"
 CURVATURE_LIMIT_PER_MM = 1.5e-3
+#: what the chain variant changes so that its joints stay near the servos' limits (4.8 rad/s,
+#: 20 rad/s², 200 rad/s³; config/robot.toml): at the paper's −0.4 Hz the fitted pitch joints
+#: need 4.9 rad/s and 55 rad/s², and the smoothed command crawls 0.6 mm/s instead of 22; at
+#: −0.25 Hz they need 3.0 rad/s and 22 rad/s² and the smoothed command crawls as the gait
+#: does (13.0 against 13.6 mm/s). The amplitude and wavelength stay the paper's.
+CHAIN_VARIANT = {"frequency_hz": -0.25}
 _TABLE_POINTS = 2049
 
 
@@ -75,6 +82,11 @@ class RectilinearParams:
     def wave_speed_mm_s(self) -> float:
         """Speed of the lift wave along the body, + towards the head."""
         return -self.frequency_hz * self.wavelength_mm
+
+
+def chain_variant(p: RectilinearParams) -> RectilinearParams:
+    """The gait as the 12-joint chain runs it (:data:`CHAIN_VARIANT`)."""
+    return dataclasses.replace(p, **CHAIN_VARIANT)
 
 
 def lift_mm(sigma_mm: np.ndarray, t_s: float, p: RectilinearParams) -> np.ndarray:

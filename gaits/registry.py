@@ -45,14 +45,14 @@ class GaitSpec:
 
 
 def _tip_params(amplitude_mm: float, robot: Robot, for_chain: bool) -> tip.TipParams:
-    margin = robot.link_length_mm if for_chain else 0.0
-    return tip.TipParams(amplitude_mm, body_length_mm=robot.body_length_mm,
-                         ground_margin_mm=margin)
+    p = tip.TipParams(amplitude_mm, body_length_mm=robot.body_length_mm)
+    return tip.chain_variant(p, robot.link_length_mm) if for_chain else p
 
 
 def _rl_params(curvature_per_mm: float, robot: Robot, for_chain: bool
                ) -> rectilinear.RectilinearParams:
-    return rectilinear.RectilinearParams(curvature_per_mm, body_length_mm=robot.body_length_mm)
+    p = rectilinear.RectilinearParams(curvature_per_mm, body_length_mm=robot.body_length_mm)
+    return rectilinear.chain_variant(p) if for_chain else p
 
 
 GAITS: dict[str, GaitSpec] = {

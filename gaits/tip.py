@@ -27,19 +27,32 @@ other joint and a link of the contact set lies flat only if the next pitch joint
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import ellipeinc
 
-from gaits.curve import Curve, cycle_phase, smoothstep
-from gaits.errors import check_range
+from gaits.curve import Curve, cycle_phase, smooth_max, smoothstep
+from gaits.errors import GaitParameterError, check_range
 from gaits.wavelength import A_OVER_L_MAX, wavelength_mm
 
 NAME = "tip"
 #: the peak amplitude the 12-joint robot can realise (paper: "saturation limits")
 AMPLITUDE_LIMIT_MM = 120.0
+#: the shapes A(τ)/Ā may take over a cycle (see :func:`amplitude_at`)
+AMPLITUDE_PROFILES = frozenset({"sine", "raised_cosine"})
+#: what the chain variant changes so that its joints stay within the servos' limits
+#: (4.8 rad/s, 20 rad/s², 200 rad/s³; config/robot.toml). The paper's sharp timing asks up to
+#: 260 rad/s² of the pitch joints (the corner of max(·, ℓ̄_cont) and 40 mm lift ramps) and
+#: 220 rad/s² of the yaw joints (the kink of Ā sin(πτ/T) at each cycle boundary); the smoothed
+#: command then hardly turns (−0.005 °/s at Ā = −120 mm against the gait's −1.17). With these
+#: the fitted joints need at most 1.4 rad/s and 12 rad/s² (jerk 270 rad/s³ for a moment, which
+#: the smoother trims with 0.06 rad of lag) and the command turns −0.92 °/s at Ā = −120 mm.
+#: The wider ramps overlap in the gaps, so the clearance is raised to keep ~20 mm of lift.
+CHAIN_VARIANT = {"amplitude_profile": "raised_cosine", "ramp_mm": 120.0,
+                 "contact_blend_mm": 80.0, "clearance_mm": 25.0}
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,6 +74,8 @@ class TipParams:
     ramp_mm: float = 40.0
     ground_margin_mm: float = 0.0  # ground kept beyond the contact set before the ramps start
     amplitude_limit_mm: float = AMPLITUDE_LIMIT_MM
+    amplitude_profile: str = "sine"  # A(τ)/Ā over a cycle, one of AMPLITUDE_PROFILES
+    contact_blend_mm: float = 0.0  # ℓ_cont's max(·, ℓ̄_cont) rounded over ± this (0: sharp)
 
     def __post_init__(self) -> None:
         check_range("body_length_mm", self.body_length_mm, 1.0, 1e5, "mm")
@@ -74,15 +89,34 @@ class TipParams:
         check_range("ramp_mm", self.ramp_mm, 1.0, self.body_length_mm / 2, "mm")
         check_range("ground_margin_mm", self.ground_margin_mm, 0.0, self.body_length_mm / 4,
                     "mm")
+        check_range("contact_blend_mm", self.contact_blend_mm, 0.0, self.body_length_mm / 4,
+                    "mm")
+        if self.amplitude_profile not in AMPLITUDE_PROFILES:
+            raise GaitParameterError("amplitude_profile", self.amplitude_profile,
+                                     rule="must be one of "
+                                     + ", ".join(sorted(AMPLITUDE_PROFILES)))
 
     @property
     def frequency_hz(self) -> float:
         return 1.0 / self.period_s
 
 
+def chain_variant(p: TipParams, link_length_mm: float) -> TipParams:
+    """The gait as the 12-joint chain runs it: one link of ground kept beyond each contact
+    segment (the chain bends vertically only at every other joint, see :mod:`gaits.fit`) and
+    the servo-friendly timing of :data:`CHAIN_VARIANT`."""
+    return dataclasses.replace(p, ground_margin_mm=link_length_mm, **CHAIN_VARIANT)
+
+
 def amplitude_at(t_s: float, p: TipParams) -> float:
-    """A(τ) = Ā sin(π τ/T), τ = t mod T: same sign as Ā throughout every cycle."""
-    return p.amplitude_mm * math.sin(math.pi * cycle_phase(t_s, p.period_s))
+    """A(τ), τ = t mod T: same sign as Ā throughout every cycle, 0 at the boundaries, Ā at T/2.
+
+    ``"sine"`` is the paper's ``Ā sin(πτ/T)``; its rate jumps from −πĀ/T to +πĀ/T at every
+    cycle boundary. ``"raised_cosine"`` is ``Ā sin²(πτ/T)``: the same peak rate, but smooth
+    across the boundaries (the robot's servos are jerk-limited; see :func:`gaits.registry`).
+    """
+    x = math.sin(math.pi * cycle_phase(t_s, p.period_s))
+    return p.amplitude_mm * (x * x if p.amplitude_profile == "raised_cosine" else x)
 
 
 def contact_length_mm(t_s: float, p: TipParams) -> float:
@@ -91,7 +125,8 @@ def contact_length_mm(t_s: float, p: TipParams) -> float:
     half_body = 0.5 * p.body_length_mm
     if ph >= 0.5:
         return half_body
-    return max(0.25 * p.body_length_mm * (1.0 + math.cos(4.0 * math.pi * ph)), p.min_contact_mm)
+    wave = 0.25 * p.body_length_mm * (1.0 + math.cos(4.0 * math.pi * ph))
+    return smooth_max(wave, p.min_contact_mm, p.contact_blend_mm)
 
 
 def contact_mask(sigma_mm: np.ndarray, t_s: float, p: TipParams) -> np.ndarray:

@@ -42,7 +42,8 @@ from planner.world import OccupancyGrid
 class PlannerConfig:
     """Every planner setting, with its default and why.
 
-    - ``rl_cycles_per_interval`` N̄^RL = 2 (paper) → T^intvl = N̄^RL/|f^RL| = 5 s.
+    - ``rl_cycles_per_interval`` N̄^RL = 2 (paper) → T^intvl = N̄^RL/|f^RL| = 8 s at the
+      robot's −0.25 Hz (5 s at the paper's −0.4 Hz).
     - ``speed_slack_fraction`` ε = 10 % of Φ^RL_x: enough for the resampled path's length to be
       matched exactly, small enough that the Rectilinear speed stays what the gait gives.
     - ``goal_tolerance_mm`` 100 mm: the issue's acceptance radius.

@@ -33,16 +33,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from gaits.maps import GaitMaps
+from gaits.rectilinear import CHAIN_VARIANT as _RL_CHAIN
+from gaits.tip import TipParams
 from planner.errors import PlanningError
 from planner.kinematic import step_pose
 from planner.mpc import UnicycleTrajectory
 from planner.plan import Waypoint
 
+RL_CHAIN_FREQUENCY_HZ: float = _RL_CHAIN["frequency_hz"]
+
 
 @dataclass(frozen=True)
 class RefineConfig:
-    tip_frequency_hz: float = 0.2      # T = 5 s (the gait's period)
-    rl_frequency_hz: float = -0.4      # the sign sets the direction; the period is 2.5 s
+    # the gaits as the robot runs them (their chain variants): TiP T = 5 s; RL −0.25 Hz,
+    # T = 4 s (the paper's −0.4 Hz asks more than the servos give, gaits.rectilinear)
+    tip_frequency_hz: float = 1.0 / TipParams(0.0).period_s
+    rl_frequency_hz: float = RL_CHAIN_FREQUENCY_HZ  # the sign sets the direction
     rl_fraction: float = 0.85          # isRLTraversable threshold, × ω^RL_max
     tip_cycles: int = 6
     min_turn_deg: float = 1.0

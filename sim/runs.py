@@ -6,14 +6,17 @@ facing +x, and reports the net motion and the time-averaged body velocity. The t
 - ``continuous`` — the gait's body curve itself (:class:`sim.sources.CurveSource`), with
   the paper's contact schedule (Turn-in-Place: ``ground_margin_mm = 0``);
 - ``articulated`` — the 13-link chain (:class:`sim.sources.ChainSource`) driven by the joint
-  angles the backbone fit gives for the gait's chain variant (one link of ground margin,
-  see :mod:`gaits.fit`), fitted at ``fit_phases`` instants per cycle and splined.
+  angles the backbone fit gives for the gait's chain variant (one link of ground margin and
+  servo-friendly timing, see :mod:`gaits.fit`, :func:`gaits.tip.chain_variant`), fitted at
+  ``fit_phases`` instants per cycle and splined — or by what the drives reach for them
+  (``RunConfig.servo``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -29,6 +32,7 @@ from sim.errors import SimulationError
 from sim.sources import ChainSource, CurveSource, Periodic, sampled_joints
 
 BodyModel = Literal["continuous", "articulated"]
+ServoResponse = Callable[[Robot, np.ndarray, np.ndarray, float], tuple[np.ndarray, np.ndarray]]
 MODELS: tuple[str, ...] = ("continuous", "articulated")
 #: sweeps look past the robot's ±120 mm to ±150 mm, as the paper's Figure 4 does
 WIDE_AMPLITUDE_LIMIT_MM = 160.0
@@ -48,8 +52,13 @@ class RunConfig:
     fit_phases: int = 100
     model: Model = field(default_factory=Model)
     #: gait period; None keeps the gait's own (Turn-in-Place 5 s, the paper's T;
-    #: Rectilinear 2.5 s from f = −0.4 Hz, whose sign, the wave's direction, is kept)
+    #: Rectilinear 2.5 s from the paper's f = −0.4 Hz on the continuous model, 4 s on the
+    #: chain; the sign of f, the wave's direction, is kept)
     period_s: float | None = None
+    #: articulated model: what the drives reach for the fitted joint targets over one
+    #: period, ``servo(robot, t_s, q_rad, period_s) -> (t_s, q_rad)`` (the snakectl command
+    #: line passes the joint smoother's steady response); None: the targets themselves
+    servo: ServoResponse | None = None
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -84,20 +93,21 @@ def gait_params(gait: str, value: float, robot: Robot, body_model: str, wide: bo
     spec = get_gait(gait)
     chain = body_model == "articulated"
     if spec.name == tip.NAME:
-        return tip.TipParams(value, body_length_mm=robot.body_length_mm,
-                             ground_margin_mm=robot.link_length_mm if chain else 0.0,
-                             amplitude_limit_mm=WIDE_AMPLITUDE_LIMIT_MM if wide
-                             else tip.AMPLITUDE_LIMIT_MM,
-                             **({} if period_s is None else {"period_s": period_s}))
-    extra = {}
-    if period_s is not None:
-        check_range("period_s", period_s, 0.2, 1000.0, "s")
-        extra["frequency_hz"] = math.copysign(1.0 / period_s,
-                                              rectilinear.RectilinearParams(0.0).frequency_hz)
-    return rectilinear.RectilinearParams(
+        p = tip.TipParams(value, body_length_mm=robot.body_length_mm,
+                          amplitude_limit_mm=WIDE_AMPLITUDE_LIMIT_MM if wide
+                          else tip.AMPLITUDE_LIMIT_MM,
+                          **({} if period_s is None else {"period_s": period_s}))
+        return tip.chain_variant(p, robot.link_length_mm) if chain else p
+    p = rectilinear.RectilinearParams(
         value, body_length_mm=robot.body_length_mm,
         curvature_limit_per_mm=WIDE_CURVATURE_LIMIT_PER_MM if wide
-        else rectilinear.CURVATURE_LIMIT_PER_MM, **extra)
+        else rectilinear.CURVATURE_LIMIT_PER_MM)
+    if chain:
+        p = rectilinear.chain_variant(p)
+    if period_s is not None:
+        check_range("period_s", period_s, 0.2, 1000.0, "s")
+        p = dataclasses.replace(p, frequency_hz=math.copysign(1.0 / period_s, p.frequency_hz))
+    return p
 
 
 def fitted_joints(gait: str, params: Any, robot: Robot, phases: int) -> tuple[np.ndarray,
@@ -117,6 +127,8 @@ def body_source(gait: str, params: Any, robot: Robot, body_model: str,
         src: Any = CurveSource(spec.body_curve, params, robot.body_length_mm, config.samples)
     elif body_model == "articulated":
         t, q = fitted_joints(spec.name, params, robot, config.fit_phases)
+        if config.servo is not None:
+            t, q = config.servo(robot, t, q, period)
         src = ChainSource(sampled_joints(t, q, period), robot, config.samples_per_link)
     else:
         raise SimulationError(f"unknown body model {body_model!r}; known: {', '.join(MODELS)}")
@@ -186,9 +198,14 @@ def model_parameters(gait: str, robot: Robot, body_model: str, config: RunConfig
     else:
         out["samples_per_link"] = config.samples_per_link
         out["fit_phases"] = config.fit_phases
+        out["servo"] = ("ideal" if config.servo is None
+                        else getattr(config.servo, "__name__", "custom"))
         out["contact_band_mm"] = [sources.CONTACT_FULL_MM, sources.CONTACT_NONE_MM]
     if gait == tip.NAME:
         out["ground_margin_mm"] = params.ground_margin_mm
+        out["amplitude_profile"] = params.amplitude_profile
+        out["ramp_mm"] = params.ramp_mm
+        out["contact_blend_mm"] = params.contact_blend_mm
     return out
 
 

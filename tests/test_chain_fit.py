@@ -149,19 +149,21 @@ def _link_ends_in_contact(curve):
 
 def test_tip_contact_links_rest_and_the_others_are_lifted(robot):
     seen_lifted = 0
-    for params, _, curve, fit in _cases(robot, "tip", TIP_AMPLITUDES, 40):
+    for _, _, curve, fit in _cases(robot, "tip", TIP_AMPLITUDES, 40):
         z = fit.pose.points_mm[:, 2]
         ends = np.maximum(np.abs(z[:-1]), np.abs(z[1:]))
         on = _link_ends_in_contact(curve)
         assert np.all(ends[on] <= 2.0)  # every link of the contact set rests on the ground
         assert np.all(fit.link_contact[on])
-        # links the curve lifts at both ends by at least half the clearance are off the
-        # ground: one end is a pitch joint the chain follows, the other at least 0, so the
-        # midpoint is at least a quarter of the clearance up
+        # links the curve lifts at both ends by 5 mm or more (where the dynamics' contact
+        # weight is 0) are off the ground: one end is a pitch joint the chain follows, the
+        # other at least 0, so the midpoint is at least half the lower end's lift up. (The
+        # chain variant's wide ramps overlap in the gaps: the curve lifts link ends ~6 mm.)
         zc = curve.xyz_mm[:, 2]
-        lifted = np.minimum(zc[0:-1:2], zc[2::2]) >= 0.5 * params.clearance_mm
+        low_end = np.minimum(zc[0:-1:2], zc[2::2])
+        lifted = low_end >= 5.0
         mid = 0.5 * (z[:-1] + z[1:])
-        assert np.all(mid[lifted] >= 0.25 * params.clearance_mm - 1.0)
+        assert np.all(mid[lifted] >= 0.5 * low_end[lifted] - 1.0)
         assert not np.any(fit.link_contact[lifted])
         seen_lifted += int(lifted.sum())
     assert seen_lifted > 0  # the test saw lifted links at all
@@ -212,3 +214,21 @@ def test_joint_targets_have_the_gait_period_not_twice_it(robot, gait, value):
         a = fit_curve(spec.body_curve(0.3 * period, params, sigma), robot).q_rad
         b = fit_curve(spec.body_curve(0.8 * period, params, sigma), robot).q_rad
         assert np.abs(a - b).max() > 0.05
+
+
+@pytest.mark.parametrize("amplitude", [-120.0, -60.0, 30.0, 90.0, 120.0])
+def test_tip_chain_variant_asks_what_the_servos_give(robot, amplitude):
+    """The robot's Turn-in-Place joints move within the share of the velocity and
+    acceleration limits the smoother may use (85 %), at every amplitude (the paper's sharp
+    timing asks up to 260 rad/s² of them). Rates from the periodic spline of 100 fits."""
+    from scipy.interpolate import CubicSpline
+
+    from sim.runs import fitted_joints, gait_params
+
+    p = gait_params("tip", amplitude, robot, "articulated")
+    t, q = fitted_joints("tip", p, robot, 100)
+    spline = CubicSpline(np.append(t, p.period_s), np.vstack([q, q[:1]]), axis=0,
+                         bc_type="periodic")
+    tt = np.linspace(0.0, p.period_s, 2000, endpoint=False)
+    assert np.all(np.abs(spline(tt, 1)).max(axis=0) <= 0.85 * robot.velocity_limits_rad_s)
+    assert np.all(np.abs(spline(tt, 2)).max(axis=0) <= 0.85 * robot.acceleration_limits_rad_s2)

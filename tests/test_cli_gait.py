@@ -9,6 +9,7 @@ import tomllib
 
 import pytest
 
+from gaits.rectilinear import CHAIN_VARIANT
 from snakectl.cli import main
 from snakectl.config import DEFAULT_ROBOT_FILE
 
@@ -37,8 +38,9 @@ def test_tip_json_contract(capsys):
 
 def test_rectilinear_json_and_cycles(capsys):
     out = run_json(capsys, "rectilinear", "--curvature", "-1e-3", "--rate", "10", "--cycles", "2")
-    assert out["curvature_per_mm"] == -1e-3 and out["period_s"] == pytest.approx(2.5)
-    assert len(out["samples"]) == 2 * 25 + 1
+    assert out["curvature_per_mm"] == -1e-3 and out["period_s"] == pytest.approx(
+        1.0 / abs(CHAIN_VARIANT["frequency_hz"]))  # the gait as the robot runs it
+    assert len(out["samples"]) == round(2 * out["period_s"] * 10) + 1  # 2 cycles at 10 Hz
 
 
 def test_plot_writes_a_png(tmp_path, capsys):

@@ -220,11 +220,15 @@ def test_sweep_writes_a_map_file(tmp_path, capsys) -> None:
 
 
 def test_chain_contact_set_explains_the_model_factor(robot, tip_runs) -> None:
-    # the continuous curve with the chain variant's contact set (one link of ground margin:
-    # ground wherever the curve is at z = 0) turns like the chain, not like the paper's
-    # schedule: the model factor comes from the contact set, not from the articulation
+    # the continuous curve with the contact set of the paper-timed curve with one link of
+    # ground margin (ground wherever the curve is at z = 0) turns like the chain fitted to
+    # that curve, not like the paper's schedule: the model factor comes from the contact set,
+    # not from the articulation. (The robot's chain variant also smooths the timing for the
+    # servos, tip.CHAIN_VARIANT; its lift is then marginal where the ramps overlap, and it
+    # turns less than this again.)
     from gaits import tip
     from sim.dynamics import simulate
+    from sim.runs import RunConfig, body_source
     from sim.sources import CurveSource, Periodic
 
     class OnGround(CurveSource):
@@ -236,9 +240,12 @@ def test_chain_contact_set_explains_the_model_factor(robot, tip_runs) -> None:
     p = tip.TipParams(80.0, ground_margin_mm=robot.link_length_mm)
     tr = simulate(Periodic(OnGround(tip.body_curve, p, robot.body_length_mm), 5.0, 200),
                   Model(), 50.0, 5.0 / 200)
-    chain = tip_runs["articulated", 80.0].net[2]
+    chain_tr = simulate(body_source("tip", p, robot, "articulated", RunConfig()), Model(),
+                        50.0, 5.0 / 200)
+    chain = math.degrees(chain_tr.pose[-1, 2])
     assert math.degrees(tr.pose[-1, 2]) == pytest.approx(chain, rel=0.1)
     assert tip_runs["continuous", 80.0].net[2] > 1.5 * chain
+    assert 0 < tip_runs["articulated", 80.0].net[2] < chain
 
 
 @pytest.mark.parametrize("gait,model,value", [
@@ -258,7 +265,15 @@ def test_shipped_map_files_follow_the_format_and_the_current_model(robot, gait, 
     assert fit["x"][1] == 0.0 and fit["y"][0] == 0.0 and fit["y"][2] == 0.0
     # not stale: a fresh steady run lands on the shipped point
     point = next(p for p in doc["points"] if p["param"] == pytest.approx(value))
-    fresh = sweep_point(gait, value, robot, model, 6, 2, RunConfig())
+    # (the articulated maps are regressed from what the joint smoother commands)
+    servo = doc["model_parameters"].get("servo", "ideal")
+    assert model == "continuous" or servo == "smoother"
+    if servo == "smoother":
+        from firmware_host.smoother import smoother
+        config = RunConfig(servo=smoother)
+    else:
+        config = RunConfig()
+    fresh = sweep_point(gait, value, robot, model, 6, 2, config)
     assert fresh["xi_omega_deg_s"] == pytest.approx(point["xi_omega_deg_s"], rel=0.02)
 
 

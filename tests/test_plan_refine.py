@@ -31,7 +31,7 @@ def unicycle(omegas_deg_s: list[float], v: float = 36.0, dt: float = 5.0) -> Uni
 def test_sharp_corner_gets_tip_rl_tip_with_six_cycles_each():
     omegas = [0.0] * 5 + [4.0, 4.0] + [0.0] * 5  # 4 deg/s > 0.85 × 2.545 deg/s
     traj = unicycle(omegas)
-    out = refine(traj, MAPS)
+    out = refine(traj, MAPS, RefineConfig(rl_frequency_hz=-0.4))  # the paper's f^RL
     assert out.sharp_runs == ((5, 7),)
     gaits = [w.gait for w in out.waypoints]
     # start, 5 RL points, 6 TiP, RL line, 6 TiP, 5 RL points

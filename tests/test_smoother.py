@@ -77,3 +77,57 @@ def test_reset_starts_at_rest_where_the_drives_are(robot):
     s.reset(q0)
     out = s.step(q0)
     np.testing.assert_allclose(out.q_rad, q0)
+
+
+def _periodic_target(robot, period_s: float = 2.0, k: int = 200):
+    """A smooth periodic target well within every limit: per joint a sum of two harmonics."""
+    t = period_s * np.arange(k) / k
+    w = 2 * np.pi / period_s
+    amp = np.linspace(0.2, 0.5, robot.joint_count)
+    ph = np.linspace(0.0, 2.0, robot.joint_count)
+    q = 0.5 * amp * (np.sin(w * t[:, None] + ph) + 0.3 * np.sin(2 * w * t[:, None] - ph))
+    return t, q, w, amp
+
+
+def test_a_target_within_the_limits_is_followed_exactly(robot):
+    """A target the joints can follow is commanded as it is: no lag, no overshoot (Ruckig
+    asked to reach each cycle's target at the next cycle, one instance per joint)."""
+    from firmware_host.smoother import periodic_response
+
+    t, q, w, amp = _periodic_target(robot)
+    # the target's peak rates, from its harmonics: within half of every limit
+    v = 0.5 * amp * w * 1.6
+    a = 0.5 * amp * w**2 * 2.2
+    j = 0.5 * amp * w**3 * 3.4
+    assert np.all(v < 0.5 * robot.velocity_limits_rad_s)
+    assert np.all(a < 0.5 * robot.acceleration_limits_rad_s2)
+    assert np.all(j < 0.5 * robot.jerk_limits_rad_s3)
+    r = periodic_response(robot, t, q, 2.0, DT)
+    assert r.residual_rad < 1e-6  # a periodic target gives a periodic command
+    assert r.lag_rad < 1e-4
+
+
+def test_the_turn_in_place_gait_is_followed_and_still_turns(robot):
+    """The robot's Turn-in-Place (the chain variant, within the servos' limits) is commanded
+    with little lag, and the body moved by the command turns as the gait's own joints do
+    (a sharp paper-timed gait lagged by up to 0.7 rad and hardly turned at all)."""
+    import math
+
+    from firmware_host.smoother import periodic_response
+    from sim.dynamics import Model, simulate
+    from sim.runs import fitted_joints, gait_params
+    from sim.sources import ChainSource, Periodic, sampled_joints
+
+    p = gait_params("tip", -120.0, robot, "articulated")
+    t, q = fitted_joints("tip", p, robot, 100)
+    r = periodic_response(robot, t, q, p.period_s, DT)
+    assert r.residual_rad < 1e-6
+    assert r.lag_rad < 0.1
+    turn = []
+    for tt, qq in ((t, q), (r.t_s, r.q_rad)):
+        src = Periodic(ChainSource(sampled_joints(tt, qq, p.period_s), robot), p.period_s, 200)
+        tr = simulate(src, Model(), 4 * p.period_s, p.period_s / 200)
+        turn.append(math.degrees(tr.pose[-1, 2]))
+    gait, commanded = turn
+    assert gait < 0 and commanded < 0  # Ā < 0 turns clockwise
+    assert commanded == pytest.approx(gait, rel=0.25)

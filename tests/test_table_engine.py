@@ -87,8 +87,11 @@ def test_switch_waits_for_the_cycle_boundary_and_stays_continuous(robot, tables)
     assert np.all(gaits[ts >= 5.0] == "rectilinear")
     jumps = np.abs(np.diff(np.array(qs), axis=0)).max()
     assert jumps < 0.02  # rad per ms: continuous through the switch and the blend
-    i = int(np.argmin(np.abs(ts - 5.75)))  # after the blend: the Rectilinear table, phase 0.3
-    np.testing.assert_allclose(qs[i], tables["rectilinear"].joint_targets(1e-3, 0.3), atol=1e-9)
+    # after the blend: the Rectilinear table, 0.75 s into its cycle
+    period = get_gait("RL").make_params(1e-3, robot, True).period_s
+    i = int(np.argmin(np.abs(ts - 5.75)))
+    np.testing.assert_allclose(qs[i], tables["rectilinear"].joint_targets(1e-3, 0.75 / period),
+                               atol=1e-9)
 
 
 def test_amplitude_changes_take_effect_at_the_next_cycle(robot, tables):

@@ -167,3 +167,36 @@ def test_analysis_may_look_past_the_robot_limit_but_not_past_the_table():
     assert tip.TipParams(150.0, amplitude_limit_mm=150.0).amplitude_mm == 150.0
     with pytest.raises(GaitParameterError, match="amplitude_limit_mm"):
         tip.TipParams(100.0, amplitude_limit_mm=200.0)
+
+
+def test_smooth_max_is_max_outside_its_width_and_smooth_inside():
+    from gaits.curve import smooth_max
+
+    for x in (-50.0, -20.0, 20.0, 50.0):
+        assert smooth_max(100.0 + x, 100.0, 20.0) == pytest.approx(max(100.0 + x, 100.0))
+    assert smooth_max(130.0, 100.0, 0.0) == 130.0
+    xs = np.linspace(-30.0, 30.0, 6001)
+    y = np.array([smooth_max(100.0 + x, 100.0, 20.0) for x in xs])
+    assert np.all(y >= np.maximum(100.0 + xs, 100.0) - 1e-12)  # never below the max
+    d1 = np.diff(y) / np.diff(xs)
+    assert np.all(np.diff(d1) >= -1e-9) and d1[0] == pytest.approx(0.0, abs=1e-9)
+    assert d1[-1] == pytest.approx(1.0)
+    assert np.abs(np.diff(d1)).max() < 1e-3  # the slope turns without a jump
+
+
+def test_raised_cosine_amplitude_is_smooth_across_the_cycle_boundary():
+    p = tip.TipParams(100.0, amplitude_profile="raised_cosine")
+    T, h = p.period_s, 1e-4
+    rate = [(tip.amplitude_at(t + h, p) - tip.amplitude_at(t - h, p)) / (2 * h)
+            for t in (T - 10 * h, T + 10 * h)]
+    # 1 ms either side: 0.08 mm/s, going to 0 (the sine's rate jumps by 2πĀ/T = 126 mm/s)
+    assert rate == pytest.approx([0.0, 0.0], abs=0.1)
+    assert tip.amplitude_at(T / 2, p) == pytest.approx(100.0)
+    assert tip.amplitude_at(T / 4, p) == pytest.approx(50.0)
+
+
+def test_unknown_amplitude_profile_is_refused_by_name():
+    from gaits.errors import GaitParameterError
+
+    with pytest.raises(GaitParameterError, match="amplitude_profile = 'square'"):
+        tip.TipParams(100.0, amplitude_profile="square")

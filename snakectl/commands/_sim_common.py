@@ -42,6 +42,10 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
                    help="integration steps per gait cycle (default 200)")
     p.add_argument("--period", type=float, default=None, metavar="S",
                    help="gait period in s (default: the gait's, 5 s TiP, 2.5 s RL)")
+    p.add_argument("--servo", choices=("smoother", "ideal"), default="smoother",
+                   help="articulated model: drive the chain with the joint smoother's steady "
+                   "command, what the servos are asked to reach (default), or with the fitted "
+                   "joint targets themselves (ideal)")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="worker processes (default: all cores)")
 
@@ -57,7 +61,11 @@ def run_config(args: argparse.Namespace, gait: str) -> Any:
     model = Model(density_kg_per_mm=0.0 if args.quasi_static else args.density,
                   friction=Friction(args.mu_f, args.mu_b, args.mu_n),
                   quasi_static=args.quasi_static)
-    return RunConfig(steps_per_cycle=int(steps), model=model, period_s=args.period)
+    servo = None
+    if args.model == "articulated" and args.servo == "smoother":
+        from firmware_host.smoother import smoother as servo
+    return RunConfig(steps_per_cycle=int(steps), model=model, period_s=args.period,
+                     servo=servo)
 
 
 def jobs(args: argparse.Namespace) -> int:
