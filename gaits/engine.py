@@ -10,6 +10,14 @@ a C² smoothstep, so targets stay continuous across any switch. With no gait run
 engine holds the straight body (all angles 0); ``command(None, t)`` stops at the next
 boundary and blends back to straight.
 
+One exception: a new parameter for the running gait when the gait's spec allows it
+(:attr:`~gaits.registry.GaitSpec.retune_blend_s`, Rectilinear's κ) does not wait. The
+targets blend from the table at (old parameter, phase) to (new parameter, phase) over the
+spec's blend time, both read at the running phase, so the cycle and its phase run on and
+the targets, their rates and accelerations stay continuous. A retune asked while any blend
+runs starts when that blend ends (the latest value asked wins); a gait switch or a stop
+asked meanwhile waits for the boundary as always and cancels it.
+
 Joint targets come from precomputed :class:`~gaits.table.JointTable` s, a few tens of
 microseconds per update.
 """
@@ -76,7 +84,10 @@ class GaitEngine:
         self._pending_t = -math.inf
         self._stop_pending = False
         self._blend_from = np.zeros(robot.joint_count)
+        self._blend_from_param: float | None = None  # a retune: blend from this table row
         self._blend_start = -math.inf
+        self._blend_len = self._blend_s
+        self._retune: float | None = None  # a retune waiting for the running blend to end
         self._last_t = -math.inf
 
     @property
@@ -86,7 +97,7 @@ class GaitEngine:
 
     # ------------------------------------------------------------------ commands
     def command(self, cmd: GaitCommand | None, t_s: float) -> None:
-        """Queue ``cmd`` (None: stop) for the next cycle boundary.
+        """Queue ``cmd`` (None: stop) for the next cycle boundary, or retune now (module doc).
 
         Raises:
             UnknownGaitError, GaitParameterError: the command is refused and nothing changes.
@@ -95,14 +106,26 @@ class GaitEngine:
         self._check_time(t_s)
         self._last_t = t_s
         if cmd is None:
-            self._pending, self._stop_pending = None, True
+            self._pending, self._stop_pending, self._retune = None, True, None
             return
         spec = get_gait(cmd.gait)
         spec.make_params(cmd.param, self._robot, True)  # raises on a bad parameter
         if spec.name not in self._tables:
             raise SnakectlError(f"no joint table for gait {spec.name!r} in this engine")
+        run = self._running
+        if run is not None and run.gait == spec.name and spec.retune_blend_s is not None:
+            self._pending, self._stop_pending = None, False
+            self._retune = None
+            if float(cmd.param) == run.param:
+                return
+            if t_s < self._blend_start + self._blend_len:
+                self._retune = float(cmd.param)  # after the running blend
+            else:
+                self._start_retune(float(cmd.param), t_s, spec.retune_blend_s)
+            return
         self._pending, self._stop_pending = GaitCommand(spec.name, float(cmd.param)), False
         self._pending_t = t_s
+        self._retune = None
 
     # ------------------------------------------------------------------ stepping
     def update(self, t_s: float) -> EngineOutput:
@@ -110,25 +133,32 @@ class GaitEngine:
         self._check_time(t_s)
         self._last_t = t_s
         run = self._running
+        end = self._blend_start + self._blend_len
+        if self._retune is not None and run is not None and t_s >= end:
+            at = end  # the retune starts exactly when the blend it waited for ended
+            if at >= run.start_s + run.period_s:  # a boundary came first: roll the cycle on
+                self._roll(run, at)
+                run = self._running
+            self._start_retune(self._retune, at, get_gait(run.gait).retune_blend_s)  # type: ignore[union-attr, arg-type]
+            self._retune = None
+            run = self._running
         if run is None:
             if self._pending is not None:  # idle: a command starts when it was given
                 self._start(self._pending, self._pending_t, self._output(self._pending_t).q_rad)
                 return self.update(t_s)
         elif t_s >= run.start_s + run.period_s:
-            n = math.floor((t_s - run.start_s) / run.period_s)
             boundary = run.start_s + run.period_s  # the first boundary since the command
             if self._pending is not None:
-                self._start(self._pending, boundary, self._table_q(run, boundary))
+                self._start(self._pending, boundary, self._output(boundary).q_rad)
                 if t_s >= boundary + self._running.period_s:  # type: ignore[union-attr]
                     return self.update(t_s)  # several cycles passed in one call
             elif self._stop_pending:
-                self._blend_from = self._table_q(run, boundary)
-                self._blend_start = boundary
+                self._blend_from = self._output(boundary).q_rad
+                self._blend_from_param = None
+                self._blend_start, self._blend_len = boundary, self._blend_s
                 self._running, self._stop_pending, self._cycle = None, False, 0
             else:
-                self._running = _Running(run.gait, run.param, run.period_s,
-                                         run.start_s + n * run.period_s)
-                self._cycle += n
+                self._roll(run, t_s)
         return self._output(t_s)
 
     # ------------------------------------------------------------------ internals
@@ -145,11 +175,28 @@ class GaitEngine:
         self._pending = None
         self._cycle = 0
         self._blend_from = q_from
-        self._blend_start = at_s
+        self._blend_from_param = None
+        self._blend_start, self._blend_len = at_s, self._blend_s
 
-    def _table_q(self, run: _Running, t_s: float) -> np.ndarray:
-        phase = ((t_s - run.start_s) / run.period_s) % 1.0
-        return self._tables[run.gait].joint_targets(run.param, phase)
+    def _start_retune(self, param: float, at_s: float, blend_s: float) -> None:
+        """The running gait's parameter becomes ``param`` at ``at_s``; its cycle runs on."""
+        run = self._running
+        assert run is not None
+        self._blend_from_param = run.param
+        self._running = _Running(run.gait, param, run.period_s, run.start_s)
+        self._blend_start, self._blend_len = at_s, blend_s
+
+    def _roll(self, run: _Running, t_s: float) -> None:
+        """Advance the running cycle to the one containing ``t_s`` (no command waiting)."""
+        n = math.floor((t_s - run.start_s) / run.period_s)
+        self._running = _Running(run.gait, run.param, run.period_s,
+                                 run.start_s + n * run.period_s)
+        self._cycle += n
+
+    def _rates(self, gait: str, param: float, phase: float, period_s: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        q, dq, ddq = self._tables[gait].joint_targets_and_rates(param, phase)
+        return q, dq / period_s, ddq / period_s**2
 
     def _output(self, t_s: float) -> EngineOutput:
         run = self._running
@@ -159,17 +206,22 @@ class GaitEngine:
             gait, param, phase = None, 0.0, 0.0
         else:
             phase = ((t_s - run.start_s) / run.period_s) % 1.0
-            q, dq, ddq = self._tables[run.gait].joint_targets_and_rates(run.param, phase)
-            qd, qdd = dq / run.period_s, ddq / run.period_s**2
+            q, qd, qdd = self._rates(run.gait, run.param, phase, run.period_s)
             gait, param = run.gait, run.param
-        blending = self._blend_s > 0 and t_s < self._blend_start + self._blend_s
+        b = self._blend_len
+        blending = b > 0 and t_s < self._blend_start + b
         if blending:
-            b = self._blend_s
             x = min(max((t_s - self._blend_start) / b, 0.0), 1.0)
             w = x * x * x * (x * (6.0 * x - 15.0) + 10.0)  # smoothstep and its derivatives
             w1 = 30.0 * x * x * (1.0 - x) ** 2 / b
             w2 = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / b**2
-            d = q - self._blend_from
-            q, qd, qdd = (self._blend_from + w * d, w1 * d + w * qd,
-                          w2 * d + 2.0 * w1 * qd + w * qdd)
+            if self._blend_from_param is not None and run is not None:
+                # a retune: from the old parameter's table at the same, running phase
+                q0, qd0, qdd0 = self._rates(run.gait, self._blend_from_param, phase,
+                                            run.period_s)
+            else:  # a switch: from the configuration the old gait left at its boundary
+                q0, qd0, qdd0 = self._blend_from, np.zeros(n), np.zeros(n)
+            d, dd, ddd = q - q0, qd - qd0, qdd - qdd0
+            q, qd, qdd = (q0 + w * d, qd0 + w1 * d + w * dd,
+                          qdd0 + w2 * d + 2.0 * w1 * dd + w * ddd)
         return EngineOutput(t_s, q, qd, qdd, gait, param, phase, self._cycle, blending)

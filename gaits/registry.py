@@ -39,6 +39,11 @@ class GaitSpec:
     #: the variant the 12-joint chain can realise (see gaits.fit)
     make_params: Callable[[float, Robot, bool], Any]
     body_curve: Callable[[float, Any, np.ndarray], Curve]
+    #: None: a new parameter waits for the cycle boundary, like a gait switch (Turn-in-Place:
+    #: its net turn is made over a whole cycle, and it is straight at the boundary). A
+    #: duration in s: the shape depends smoothly on the parameter at every phase, so a new
+    #: value blends in at the running phase over this long, the cycle running on.
+    retune_blend_s: float | None = None
 
     def period_s(self, params: Any) -> float:
         return float(params.period_s)
@@ -55,12 +60,19 @@ def _rl_params(curvature_per_mm: float, robot: Robot, for_chain: bool
     return rectilinear.RectilinearParams(curvature_per_mm, body_length_mm=robot.body_length_mm)
 
 
+#: Rectilinear κ blend, half a cycle. A full −1.5e−3 → +1.5e−3 step swings yaw joints by up
+#: to 0.71 rad; the smoothstep over b seconds adds at most 20.9, 7.5, 5.6 rad/s² and 452, 164,
+#: 120 rad/s³ for b = 0.5, 1, 1.25 s (measured on the tables at every phase,
+#: tests/test_table_engine.py). At 1.25 s the jerk keeps a margin under the 170 rad/s³ the
+#: smoother allows (85 % of the servos' 200) and the acceleration stays under 30 % of 20 rad/s².
+RL_RETUNE_BLEND_S = 1.25
+
 GAITS: dict[str, GaitSpec] = {
     tip.NAME: GaitSpec(tip.NAME, "amplitude_mm", "mm", tip.AMPLITUDE_LIMIT_MM,
                        _tip_params, tip.body_curve),
     rectilinear.NAME: GaitSpec(rectilinear.NAME, "curvature_per_mm", "1/mm",
                                rectilinear.CURVATURE_LIMIT_PER_MM, _rl_params,
-                               rectilinear.body_curve),
+                               rectilinear.body_curve, retune_blend_s=RL_RETUNE_BLEND_S),
 }
 #: short names used by plans (DESIGN.md, plan schema)
 ALIASES = {"TiP": tip.NAME, "RL": rectilinear.NAME}
