@@ -10,8 +10,10 @@ cycle the tracker turns (plan, waypoint, pose, plan time) into a command and han
 engine.
 
 What it leaves out: the gait's motion within a cycle (the maps are cycle averages) and the
-dynamics of the body. It is the cheap model in which a latency-driven limit cycle of the
-tracker shows; the lockstep scenario (``snakectl scenario``) is the expensive confirmation.
+dynamics of the body — except, optionally (:class:`BendResponse`), the one transient that
+matters to the tracker: bending the body to a new κ moves the body frame at once, the wrong
+way. It is the cheap model in which the tracker's limit cycle shows; the lockstep scenario
+(``snakectl scenario``) is the expensive confirmation.
 
 Units: mm, deg, s. Pure: no clock, no files.
 """
@@ -53,6 +55,38 @@ class _ProbeTable:
 
 
 @dataclass(frozen=True)
+class BendResponse:
+    """How the body frame moves when the Rectilinear κ changes by dκ (at once, not averaged).
+
+    The frame's origin is the middle link, the apex of the arc: as the body bends, friction
+    keeps its contact-weighted centre where it was, so the frame moves a lateral
+    ``-lateral_mm2·dκ`` in its own y (κL²/24 for a uniform arc on the ground; the articulated
+    robot: ≈ 22 mm per 1e−3/mm, 14–31 mm over the phases). Its heading turns by
+    ``(heading_mean + heading_cos·cos 2πφ + heading_sin·sin 2πφ)·dκ`` deg at the phase φ
+    where the change happens: the contact set of the wave is not symmetric head to tail.
+    Both are the wrong way — a +κ asks for a left turn (Φ^RL_ω > 0), the frame first steps
+    right — so κ acts on the pose through a right-half-plane zero.
+    """
+
+    lateral_mm2: float = 0.0  # mm per (1/mm)
+    heading_mean: float = 0.0  # deg per (1/mm)
+    heading_cos: float = 0.0
+    heading_sin: float = 0.0
+
+    def heading_deg(self, d_kappa: float, phase: float) -> float:
+        a = 2.0 * math.pi * phase
+        return (self.heading_mean + self.heading_cos * math.cos(a)
+                + self.heading_sin * math.sin(a)) * d_kappa
+
+
+#: the articulated robot (sim.robot_physics, default model), measured with the gait engine:
+#: RL at κ = 0, a step to 1e−3/mm blended over 0.2 s at 8 phases; heading jump −5.3…+3.5°
+#: (the old cycle-boundary switch sat at the worst, −5.3°), lateral jump −14…−28 mm
+ARTICULATED_BEND = BendResponse(lateral_mm2=22_000.0, heading_mean=-870.0,
+                                heading_cos=-3740.0, heading_sin=1200.0)
+
+
+@dataclass(frozen=True)
 class ClosedLoopRun:
     """Per control cycle: time, pose, the parameter the tracker commanded and the one run."""
 
@@ -71,11 +105,12 @@ def run_closed_loop(plan: Plan, maps: GaitMaps, robot: Robot,
                     blend_s: float = 0.5, duration_s: float | None = None,
                     start: tuple[float, float, float] | None = None,
                     pose_noise: tuple[float, float] = (0.0, 0.0), omega_bias_deg_s: float = 0.0,
-                    seed: int = 0) -> ClosedLoopRun:
+                    bend: BendResponse | None = None, seed: int = 0) -> ClosedLoopRun:
     """Track ``plan`` from ``start`` (default: its first waypoint) for ``duration_s``.
 
     ``pose_noise`` = (mm, deg) standard deviations added to the pose the tracker sees;
-    ``omega_bias_deg_s`` is added to the robot's turn rate (a map that is a little off).
+    ``omega_bias_deg_s`` is added to the robot's turn rate (a map that is a little off);
+    ``bend`` moves the body frame when the running κ changes (None: not at all).
     Stops early when the tracker reports the plan done.
     """
     n = robot.joint_count
@@ -90,6 +125,7 @@ def run_closed_loop(plan: Plan, maps: GaitMaps, robot: Robot,
     t_end = duration_s if duration_s is not None else 1.5 * plan.duration_s + 30.0
     ts, poses, cmds, effs, gaits, idx = [], [], [], [], [], []
     index, t, done = 1, 0.0, False
+    last_kappa = 0.0
     while t < t_end - 1e-9:
         seen = (pose[0] + rng.normal(0, pose_noise[0]), pose[1] + rng.normal(0, pose_noise[0]),
                 pose[2] + rng.normal(0, pose_noise[1]))
@@ -101,7 +137,10 @@ def run_closed_loop(plan: Plan, maps: GaitMaps, robot: Robot,
         lim = get_gait(tc.gait).limit
         engine.command(GaitCommand(tc.gait, min(max(tc.param, -lim), lim)), t)
         out = engine.update(t)
-        xi, eff = _velocity(maps, out.q_rad)
+        xi, eff, kappa = _velocity(maps, out.q_rad)
+        if bend is not None and kappa != last_kappa:
+            pose = _bend(pose, kappa - last_kappa, out.phase, bend)
+        last_kappa = kappa
         ts.append(t)
         poses.append(pose)
         cmds.append(tc.param)
@@ -114,8 +153,10 @@ def run_closed_loop(plan: Plan, maps: GaitMaps, robot: Robot,
                          np.array(effs), tuple(gaits), np.array(idx), done)
 
 
-def _velocity(maps: GaitMaps, q: np.ndarray) -> tuple[tuple[float, float, float], float]:
-    """Body velocity of the probe output: each gait's map at its blended parameter, weighted."""
+def _velocity(maps: GaitMaps, q: np.ndarray
+              ) -> tuple[tuple[float, float, float], float, float]:
+    """Body velocity of the probe output (each gait's map at its blended parameter,
+    weighted), the weighted parameter, and the κ the body is bent to (weight × κ)."""
     xi = np.zeros(3)
     eff = 0.0
     for i, g in enumerate(_GAITS):
@@ -124,7 +165,15 @@ def _velocity(maps: GaitMaps, q: np.ndarray) -> tuple[tuple[float, float, float]
             p = float(q[i]) / w
             xi += w * np.array(maps.for_gait(g).evaluate(p), dtype=float)
             eff += w * p
-    return (float(xi[0]), float(xi[1]), float(xi[2])), eff
+    return (float(xi[0]), float(xi[1]), float(xi[2])), eff, float(q[_GAITS.index("rectilinear")])
+
+
+def _bend(pose: tuple[float, float, float], d_kappa: float, phase: float, bend: BendResponse
+          ) -> tuple[float, float, float]:
+    x, y, th = pose
+    dy = -bend.lateral_mm2 * d_kappa
+    c, s = math.cos(math.radians(th)), math.sin(math.radians(th))
+    return x - s * dy, y + c * dy, th + bend.heading_deg(d_kappa, phase)
 
 
 def arc_plan(maps: GaitMaps, robot: Robot, curvature_per_mm: float, duration_s: float,
@@ -153,7 +202,7 @@ class TrackingFigures:
     heading_error_pp_deg: float  # peak to peak of the heading error
     lateral_error_max_mm: float  # |signed distance from the path|, largest
     lateral_error_rms_mm: float
-    sign_changes_per_min: float  # of the parameter the robot runs (κ), ignoring |κ| < eps
+    sign_changes_per_min: float  # of the parameter the robot runs (κ), beyond ±eps
     saturated_fraction: float  # of the time at ≥ 95 % of the gait's limit
 
 
@@ -181,11 +230,12 @@ def path_errors(plan: Plan, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def figures(run: ClosedLoopRun, plan: Plan, settle_s: float = 0.0, gait: str = "rectilinear",
             eps: float | None = None) -> TrackingFigures:
-    """The figures of ``run`` from ``settle_s`` on (``eps``: default 2 % of the limit)."""
+    """The figures of ``run`` from ``settle_s`` on. Sign changes count only swings from
+    beyond −eps to beyond +eps or back (default eps: 10 % of the limit), not noise about 0."""
     keep = run.t_s >= settle_s
     he, le = path_errors(plan, run.pose[keep])
     lim = get_gait(gait).limit
-    eps = 0.02 * lim if eps is None else eps
+    eps = 0.1 * lim if eps is None else eps
     sel = np.array([g == gait for g in run.gait])[keep]
     p = run.effective[keep][sel]
     return TrackingFigures(

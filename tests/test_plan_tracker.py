@@ -71,7 +71,8 @@ def test_gains_from_configuration():
     from gaits.errors import ConfigError
 
     g = TrackerGains.from_mapping({"k_theta_tip": 0.3, "forward_error_mm": 30})
-    assert g.k_theta_tip == 0.3 and g.forward_error_mm == 30.0 and g.k_y_rl == 0.016
+    assert g.k_theta_tip == 0.3 and g.forward_error_mm == 30.0
+    assert g.k_y_rl == TrackerGains().k_y_rl  # missing keys keep the defaults
     with pytest.raises(ConfigError, match="k_theta_rl"):
         TrackerGains.from_mapping({"k_theta_rl": -1})
     with pytest.raises(ConfigError, match="unknown tracker setting"):
