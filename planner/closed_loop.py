@@ -81,7 +81,9 @@ class BendResponse:
 
 #: the articulated robot (sim.robot_physics, default model), measured with the gait engine:
 #: RL at κ = 0, a step to 1e−3/mm blended over 0.2 s at 8 phases; heading jump −5.3…+3.5°
-#: (the old cycle-boundary switch sat at the worst, −5.3°), lateral jump −14…−28 mm
+#: (the old cycle-boundary switch sat at the worst, −5.3°), lateral jump −14…−28 mm — on the
+#: −0.4 Hz crawl; re-measured on the robot's −0.25 Hz crawl with the 1.25 s retune blend:
+#: −6.0…+3.7° and −17…−29 mm, the same within the phase spread, so it is kept
 ARTICULATED_BEND = BendResponse(lateral_mm2=22_000.0, heading_mean=-870.0,
                                 heading_cos=-3740.0, heading_sin=1200.0)
 

@@ -37,15 +37,16 @@ class TrackerGains:
 
     - ``k_theta_tip`` = 0.2 1/s = f^TiP: a heading error is closed over about one 5 s
       Turn-in-Place cycle, the interval at which waypoints come.
-    - ``k_theta_rl`` = 0.1 1/s and ``k_y_rl`` = 0.0066 deg/(s·mm): the pose does not answer
+    - ``k_theta_rl`` = 0.1 1/s and ``k_y_rl`` = 0.011 deg/(s·mm): the pose does not answer
       a κ step the way the unicycle does. Bending the body moves its frame at once the wrong
       way — ≈ 22 mm sideways and, by the phase of the wave, −5…+3.5° per 1e−3/mm
       (:data:`planner.closed_loop.ARTICULATED_BEND`, measured on the articulated robot) —
       against a turn of only Φ^RL_ω ≈ 0.95 deg/s per 1e−3/mm: right-half-plane zeros near
       0.13 1/s (lateral) and 0.18 1/s (heading). The loop must stay well below them: with
       ÿ = v·θ̇, θ̇ = −k_θ·θ − k_y·y, s² + k_θ s + k_y v = 0, k_θ = 0.1 puts the closed-loop
-      poles at ≈ 0.05 1/s, and k_y = k_θ²/(4v) (in rad, v = Φ^RL_x = 21.6 mm/s of
-      maps/articulated.json) makes them critically damped (at the paper's 36 mm/s: ζ ≈ 0.8).
+      poles at ≈ 0.05 1/s, and k_y = k_θ²/(4v) (in rad, v = Φ^RL_x = 13.0 mm/s of
+      maps/articulated.json, the robot's −0.25 Hz crawl) makes them critically damped (at the
+      paper's 36 mm/s: ζ ≈ 0.6).
       The paper-style 0.2 1/s and 0.016 deg/(s·mm) (critical at 36 mm/s) sat on the zeros:
       in the lockstep scenario κ went bang-bang between its limits, ±20° of heading.
     - ``forward_error_mm`` d̄_err = 20 mm: the robot turns in place within 20 mm of the planned
@@ -55,7 +56,7 @@ class TrackerGains:
     """
 
     k_theta_rl: float = 0.1
-    k_y_rl: float = 0.0066
+    k_y_rl: float = 0.011
     k_theta_tip: float = 0.2
     forward_error_mm: float = 20.0
     goal_tolerance_mm: float = 50.0

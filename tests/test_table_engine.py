@@ -173,10 +173,11 @@ def test_curvature_change_blends_in_at_the_running_phase(robot, tables):
     """A κ change mid-cycle starts now: the cycle and its phase run on, q, its rate and its
     acceleration stay continuous, and after the blend the targets are the new κ's table."""
     b = get_gait("RL").retune_blend_s
+    period = get_gait("RL").make_params(0.0, robot, True).period_s
     e = _engine(robot, tables)
     dt = 1e-3
-    ts = np.arange(0.0, 3.0 + b + 1.0, dt)
-    i_cmd = round(3.3 / dt)  # phase 0.32 of the second cycle
+    ts = np.arange(0.0, 1.2 * period + b + 1.0, dt)
+    i_cmd = round(1.32 * period / dt)  # phase 0.32 of the second cycle
     outs = _run(e, ts, {0: GaitCommand("RL", -1.5e-3), i_cmd: GaitCommand("RL", 1.5e-3)})
     after = outs[i_cmd:]
     # the change takes effect at once, the cycle goes on counting
@@ -184,7 +185,7 @@ def test_curvature_change_blends_in_at_the_running_phase(robot, tables):
     assert [o.cycle for o in outs[i_cmd - 1:i_cmd + 1]] == [1, 1]
     phases = np.array([o.phase for o in outs])
     np.testing.assert_allclose(np.diff(np.unwrap(2 * np.pi * phases)) / (2 * np.pi),
-                               dt / 2.5, atol=1e-9)  # the phase runs on, never reset
+                               dt / period, atol=1e-9)  # the phase runs on, never reset
     q = np.array([o.q_rad for o in outs])
     qd = np.array([o.qd_rad_s for o in outs])
     qdd = np.array([o.qdd_rad_s2 for o in outs])
@@ -274,11 +275,13 @@ def test_a_switch_asked_during_a_retune_waits_for_the_boundary_and_stays_continu
         robot, tables):
     e = _engine(robot, tables)
     dt = 1e-3
-    ts = np.arange(0.0, 6.0, dt)
-    # κ retune at 1.9 s runs across the boundary at 2.5 s, where the switch to TiP happens
-    outs = _run(e, ts, {0: GaitCommand("RL", -1e-3), 1900: GaitCommand("RL", 1e-3),
-                        2000: GaitCommand("tip", 50.0)})
+    period = get_gait("RL").make_params(0.0, robot, True).period_s
+    n = round(period / dt)  # the first boundary, in steps
+    ts = np.arange(0.0, period + 3.5, dt)
+    # κ retune 0.6 s before the boundary runs across it, where the switch to TiP happens
+    outs = _run(e, ts, {0: GaitCommand("RL", -1e-3), n - 600: GaitCommand("RL", 1e-3),
+                        n - 500: GaitCommand("tip", 50.0)})
     gaits = [o.gait for o in outs]
-    assert gaits[2499] == "rectilinear" and gaits[2500] == "tip"
+    assert gaits[n - 1] == "rectilinear" and gaits[n] == "tip"
     q = np.array([o.q_rad for o in outs])
     assert np.abs(np.diff(q, axis=0)).max() < 0.02

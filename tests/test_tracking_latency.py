@@ -42,8 +42,10 @@ def test_old_gains_with_boundary_switching_make_a_limit_cycle(robot, monkeypatch
 
 
 @pytest.mark.parametrize("kappa, heading_deg, lateral_mm", [
-    (0.0, 1.5, 20.0),  # straight: 0.5–0.8° and 10–14 mm measured
-    (1e-3, 3.0, 40.0),  # curved (R = 1 m): 1.6–2.4° and 24–32 mm (the bend's 22 mm offset)
+    (0.0, 1.5, 20.0),  # straight: 1.4° and 10 mm measured
+    # curved (R = 1.4 m, 70 % of the crawl's turn; at the limit it turns 1.0 deg/s):
+    # 1.8° and 19 mm measured (the bend's 22 mm offset)
+    (7e-4, 3.0, 40.0),
 ])
 def test_defaults_track_a_crawl_without_a_limit_cycle(robot, kappa, heading_deg, lateral_mm):
     f = _run(robot, kappa)
