@@ -1,12 +1,12 @@
 """The whole robot in simulation: planner → Zenoh → daemon → CAN → simulated robot → pose.
 
-Full scenarios take 740–1240 s of planned motion (Rectilinear at the articulated map's
-21.6 mm/s), 3–5× faster than real time here: minutes each, too slow for CI. These tests run
+The full scenarios (1800–2500 s simulated) are tests/test_scenario_full.py. These tests run
 each scenario's map, start pose and planner on the smallest honest leg — the first metre or
 so of the scenario from its own start — at the robot's own rate (100 Hz) with the default
-pose stream (50 Hz, 10 ms, 1 mm noise). Collisions are checked here on the runner's
-``links_xy_mm`` with the independent rectangle checker of tests/plan_checks.py (each link a
-61.5 × 60 mm rectangle), not with the runner's own distance transform.
+pose stream (50 Hz, 10 ms, 1 mm noise): determinism, faults and the legs are cheap here.
+Collisions are checked here on the runner's ``links_xy_mm`` with the independent rectangle
+checker of tests/plan_checks.py (each link a 61.5 × 60 mm rectangle), not with the runner's
+own distance transform.
 """
 
 from __future__ import annotations
