@@ -3,8 +3,10 @@
 Which bus is a setting, never a code path: ``socketcan``/``can0`` on the robot,
 ``socketcan``/``vcan0`` for hardware-in-loop tests where the kernel has vcan, ``remote``
 (a python-can-remote server, channel ``ws://127.0.0.1:PORT/``) for multi-process tests on
-a kernel without CAN, ``virtual`` inside one process. Every backend is python-can's own,
-chosen by name and imported only when opened.
+a kernel without CAN, ``virtual`` inside one process, ``lockstep`` inside one process with
+every frame delivered before ``send`` returns (:mod:`drivers.lockstep_bus`, for simulation
+in lockstep). Every backend is python-can's own or, for ``lockstep``, this project's (in
+:data:`OWN_INTERFACES`), chosen by name and imported only when opened.
 
 :func:`add_bus_arguments` gives a command the options python-can's own tools take
 (``-i/--interface``, ``-c/--channel``, ``-b/--bitrate``). :func:`serve_remote` starts a
@@ -16,6 +18,7 @@ Errors: :class:`~drivers.errors.BusConfigError`, :class:`~drivers.errors.BusOpen
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import threading
 from dataclasses import dataclass
@@ -30,10 +33,15 @@ if TYPE_CHECKING:
 DEFAULT_CHANNELS: dict[str, str] = {
     "socketcan": "can0",
     "virtual": "snakebus",
+    "lockstep": "snakebus",
     "remote": "ws://127.0.0.1:54701/",
 }
 DEFAULT_INTERFACE = "socketcan"
 DEFAULT_BITRATE = 1_000_000
+#: this project's python-can backends: interface name → (module, class)
+OWN_INTERFACES: dict[str, tuple[str, str]] = {
+    "lockstep": ("drivers.lockstep_bus", "LockstepBus"),
+}
 _BITRATES = (10_000, 20_000, 50_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
 
 
@@ -72,14 +80,19 @@ def open_bus(config: BusConfig, *, receive_own_messages: bool = False) -> can.Bu
     """
     import can
 
-    if config.interface not in can.VALID_INTERFACES:
+    own = OWN_INTERFACES.get(config.interface)
+    if own is None and config.interface not in can.VALID_INTERFACES:
         raise BusConfigError(
             f"interface = {config.interface!r}: not a python-can interface "
-            f"(known: {', '.join(sorted(can.VALID_INTERFACES))})")
+            f"(known: {', '.join(sorted(can.VALID_INTERFACES | OWN_INTERFACES.keys()))})")
     kwargs: dict[str, object] = {"bitrate": config.bitrate}
-    if config.interface == "virtual":
+    if config.interface in ("virtual", "lockstep"):
         kwargs["receive_own_messages"] = receive_own_messages
     try:
+        if own is not None:
+            module, cls = own
+            return getattr(importlib.import_module(module), cls)(channel=config.channel,
+                                                                 **kwargs)
         return can.Bus(interface=config.interface, channel=config.channel, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError, ConnectionError) as exc:
         raise BusOpenError(
@@ -104,11 +117,12 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     """Add ``-i/--interface``, ``-c/--channel``, ``-b/--bitrate`` as python-can's tools do."""
     parser.add_argument("-i", "--interface", default=DEFAULT_INTERFACE,
                         help="python-can interface: socketcan (robot: can0, HIL: vcan0), "
-                        "remote (python-can-remote server), virtual (one process) "
+                        "remote (python-can-remote server), virtual (one process), lockstep (one "
+                        "process, synchronous delivery) "
                         f"(default: {DEFAULT_INTERFACE})")
     parser.add_argument("-c", "--channel", default=None,
                         help="channel: can0, vcan0, ws://127.0.0.1:PORT/ for remote, any "
-                        "name for virtual (default per interface: "
+                        "name for virtual and lockstep (default per interface: "
                         + ", ".join(f"{k} {v}" for k, v in DEFAULT_CHANNELS.items()) + ")")
     parser.add_argument("-b", "--bitrate", type=int, default=DEFAULT_BITRATE,
                         help=f"bit rate in bit/s (default: {DEFAULT_BITRATE})")

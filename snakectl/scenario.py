@@ -100,6 +100,10 @@ class RunSettings:
     faults: tuple[Fault, ...] = ()
     record: Path | None = None
     lockstep_timeout_s: float = 5.0
+    # the CAN bus between the daemon's master and the simulated drives: python-can
+    # interface name (drivers.canbus.open_bus); "lockstep" delivers every frame before its
+    # send returns, "virtual" through python-can's queues and notifier threads
+    can_interface: str = "lockstep"
 
 
 def free_endpoint() -> str:
@@ -138,7 +142,7 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
     s = settings
     clock = SimClock()
     channel = f"scenario-{os.getpid()}-{next(_channels)}"
-    can_cfg = CanConfig("virtual", channel)
+    can_cfg = CanConfig(s.can_interface, channel)
     drives = SimDriveSet(open_bus(can_cfg), robot, eds, clock=clock, seed=s.seed).start()
     master = Cia402Master(open_bus(can_cfg), robot, eds,
                           MasterConfig(rate_hz=s.rate_hz, heartbeat_timeout_s=0.3),

@@ -1,6 +1,7 @@
-"""One test class, every bus backend: python-can ``virtual`` (one process), ``remote``
-(a python-can-remote server this test starts on a free port) and ``socketcan`` on vcan0
-(skipped, with the reason, where the kernel has no vcan)."""
+"""One test class, every bus backend: python-can ``virtual`` (one process), this project's
+``lockstep`` (one process, synchronous), ``remote`` (a python-can-remote server this test
+starts on a free port) and ``socketcan`` on vcan0 (skipped, with the reason, where the
+kernel has no vcan)."""
 
 from __future__ import annotations
 
@@ -102,6 +103,12 @@ class TestVirtual(BusContract):
     @pytest.fixture
     def config(self) -> BusConfig:
         return BusConfig("virtual", f"contract{next(_names)}")
+
+
+class TestLockstep(BusContract):
+    @pytest.fixture
+    def config(self) -> BusConfig:
+        return BusConfig("lockstep", f"contract{next(_names)}")
 
 
 class TestRemote(BusContract):

@@ -1,0 +1,192 @@
+"""A synchronous in-process CAN bus: python-can interface ``lockstep``.
+
+Every :class:`LockstepBus` opened on the same channel in one process is a node on one bus.
+:meth:`~LockstepBus.send` puts the frame on the channel and, before it returns, hands it
+to every other connection on that channel — no queue between threads, no reader thread,
+no copy of the frame but one per receiver. That is what a simulation in lockstep wants:
+when the master's SYNC has been sent, the simulated drives have already handled it and
+their TPDOs have already reached the master.
+
+How a frame reaches a connection:
+
+- a connection read by a :class:`can.Notifier` (canopen's ``Network.connect`` attaches one)
+  gets the frame from its notifier's listeners, called on the sending thread (the notifier's
+  own reader thread then only ever waits);
+- any other connection gets it in its receive queue, for :meth:`~can.BusABC.recv`.
+
+Frames are delivered in the order they were put on the bus, to every connection in that
+order, as on a real bus: a frame sent by a listener while another is being delivered (a
+drive's TPDO in answer to SYNC) waits until the current frame has reached every
+connection, and is delivered before the outer :meth:`~LockstepBus.send` returns. Frames
+sent from several threads at once are delivered by whichever thread is delivering, in
+the order they were sent. Receive filters (:meth:`~can.BusABC.set_filters`) apply to both
+paths; ``receive_own_messages`` reflects a connection's frames back to it, as with
+python-can's ``virtual`` interface.
+
+Limits: a listener must not wait for the answer to a frame it sends (the answer is
+delivered only after the listener returns). A listener that raises is reported to its
+notifier's listeners' ``on_error`` (and stored in ``Notifier.exception``); if none
+handles it, that notifier gets no more frames, as python-can's reader thread stops on an
+unhandled error. The sender never sees a receiver's error, as on a real bus.
+
+Errors: :class:`can.CanOperationError` for a send or receive on a closed connection.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections import deque
+from typing import Any
+
+import can
+from can import CanOperationError, Message
+from can.bus import BusABC, CanProtocol
+
+log = logging.getLogger(__name__)
+
+_channels: dict[Any, _Channel] = {}
+_channels_lock = threading.Lock()
+
+
+class _Channel:
+    """The connections on one channel and the frames waiting to be delivered."""
+
+    def __init__(self) -> None:
+        self.buses: tuple[LockstepBus, ...] = ()  # replaced, never changed: safe to iterate
+        self.lock = threading.Lock()
+        self.pending: deque[tuple[LockstepBus, Message]] = deque()
+        self.delivering = False
+
+
+class LockstepBus(BusABC):
+    """One connection to a synchronous in-process channel (see the module doc).
+
+    Args:
+        channel: any hashable name; connections with the same name share the bus.
+        receive_own_messages: also deliver this connection's frames to itself.
+        preserve_timestamps: keep the sent frame's timestamp (else ``time.time()`` at send).
+    """
+
+    def __init__(self, channel: Any = "lockstep", receive_own_messages: bool = False,
+                 preserve_timestamps: bool = False, **kwargs: Any) -> None:
+        kwargs.pop("bitrate", None)  # an in-process bus has no bit timing
+        super().__init__(channel=channel, receive_own_messages=receive_own_messages, **kwargs)
+        self.channel_id = channel
+        self.channel_info = f"Lockstep bus channel {channel}"
+        self._can_protocol = CanProtocol.CAN_20
+        self.receive_own_messages = receive_own_messages
+        self.preserve_timestamps = preserve_timestamps
+        self._queue: queue.SimpleQueue[Message] = queue.SimpleQueue()
+        self._broken: set[int] = set()  # ids of notifiers stopped by an unhandled error
+        self._open = True
+        with _channels_lock:
+            self._channel = _channels.setdefault(channel, _Channel())
+            with self._channel.lock:
+                self._channel.buses = (*self._channel.buses, self)
+
+    # ------------------------------------------------------------------ python-can API
+    def send(self, msg: Message, timeout: float | None = None) -> None:
+        """Put ``msg`` on the bus; every other connection has it when this returns (unless
+        another thread is delivering: then that thread delivers it, in order).
+
+        Raises:
+            can.CanOperationError: this connection is closed.
+        """
+        self._check_open()
+        stamp = msg.timestamp if self.preserve_timestamps else time.time()
+        ch = self._channel
+        with ch.lock:
+            if ch.delivering:  # this thread is inside a delivery, or another thread delivers
+                # a copy: the caller may reuse msg once send returns, before it is delivered
+                ch.pending.append((self, _copy(msg, stamp, self.channel_id)))
+                return
+            ch.delivering = True
+        sender, frame = self, msg  # delivered before send returns: msg itself is the source
+        try:
+            while True:
+                for bus in ch.buses:
+                    if bus is not sender or bus.receive_own_messages:
+                        bus._deliver(frame, stamp, bus is sender)
+                with ch.lock:
+                    if not ch.pending:
+                        ch.delivering = False
+                        return
+                    sender, frame = ch.pending.popleft()
+                    stamp = frame.timestamp
+        except BaseException:
+            with ch.lock:
+                ch.delivering = False
+            raise
+
+    def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
+        self._check_open()
+        try:
+            return self._queue.get(block=True, timeout=timeout), True
+        except queue.Empty:
+            return None, True
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        if not self._open:
+            return
+        self._open = False
+        with _channels_lock:
+            with self._channel.lock:
+                self._channel.buses = tuple(b for b in self._channel.buses if b is not self)
+                empty = not self._channel.buses
+            if empty and _channels.get(self.channel_id) is self._channel:
+                del _channels[self.channel_id]
+
+    # ------------------------------------------------------------------ delivery
+    def _deliver(self, frame: Message, stamp: float, own: bool) -> None:
+        if not self._open or not self._matches_filters(frame):
+            return
+        msg = _copy(frame, stamp, self.channel_id)  # each receiver its own frame
+        msg.is_rx = not own
+        notifiers = [n for n in can.Notifier.find_instances(self) if not n.stopped]
+        if not notifiers:
+            self._queue.put(msg)
+            return
+        for n in notifiers:
+            if id(n) in self._broken:
+                continue
+            try:
+                for listener in list(n.listeners):
+                    listener(msg)
+            except Exception as exc:  # what the notifier's reader thread would do
+                n.exception = exc
+                if not _on_error(n, exc):
+                    log.error("a listener on %s failed; its notifier gets no more frames: %r",
+                              self.channel_info, exc)
+                    self._broken.add(id(n))
+
+    def _check_open(self) -> None:
+        if not self._open:
+            raise CanOperationError(f"{self.channel_info}: the connection is closed")
+
+
+def _copy(msg: Message, timestamp: float, channel: Any) -> Message:
+    """An independent copy of ``msg`` (its own data), cheaper than ``copy.deepcopy``."""
+    return Message(timestamp=timestamp, arbitration_id=msg.arbitration_id,
+                   is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                   is_error_frame=msg.is_error_frame, channel=channel, dlc=msg.dlc,
+                   data=bytes(msg.data), is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch,
+                   error_state_indicator=msg.error_state_indicator, check=False)
+
+
+def _on_error(notifier: can.Notifier, exc: Exception) -> bool:
+    """Call ``on_error`` of the notifier's listeners; whether one handled it."""
+    handled = False
+    for listener in notifier.listeners:
+        on_error = getattr(listener, "on_error", None)
+        if on_error is None:
+            continue
+        try:
+            on_error(exc)
+        except NotImplementedError:
+            continue
+        handled = True
+    return handled
