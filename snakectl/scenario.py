@@ -2,9 +2,14 @@
 
 :func:`run_lockstep` is the whole robot in one process on a simulated clock (the default of
 ``snakectl scenario``): the daemon (controller, CAN master, Zenoh) exactly as ``snakectl
-run`` builds it, the simulated robot (:class:`sim.robot.SimRobot`: drives on a virtual CAN
-bus, articulated body, pose stream) in lockstep with it, and an operator session that
-uploads the plan and sends ``start`` over Zenoh on loopback. Each control cycle:
+run`` builds it, the simulated robot (:class:`sim.robot.SimRobot`: drives on an in-process
+CAN bus, articulated body, pose stream) in lockstep with it, and an operator session that
+uploads the plan and sends ``start`` over Zenoh on loopback. The CAN bus is a setting
+(:attr:`RunSettings.can_interface`): ``lockstep`` (the default, :mod:`drivers.lockstep_bus`)
+hands every frame to the other side before its send returns, so the drives have answered
+a SYNC when the master's write returns; ``virtual`` (python-can's) goes through queues and
+notifier threads, and the runner waits for the answers. The frames and the protocol are
+the same on both, and so is the run. Each control cycle:
 
 1. the clock is set to ``t``; the daemon steps (reads the TPDOs of the last SYNC, tracks,
    writes RPDOs and SYNC);
