@@ -109,6 +109,15 @@ class RunSettings:
     # interface name (drivers.canbus.open_bus); "lockstep" delivers every frame before its
     # send returns, "virtual" through python-can's queues and notifier threads
     can_interface: str = "lockstep"
+    # where the simulated robot publishes its poses: "shared", on the daemon's own Zenoh
+    # session (the daemon's subscriber decodes each pose before the put returns); "own", on
+    # a session of its own connected over TCP loopback, as a motion-capture process would
+    # (a thread handoff and ~0.1-0.3 ms of latency per pose, which the runner waits out)
+    pose_session: str = "shared"
+
+    def __post_init__(self) -> None:
+        if self.pose_session not in ("shared", "own"):
+            raise ValueError(f"pose_session = {self.pose_session!r}: must be shared or own")
 
 
 def free_endpoint() -> str:
@@ -156,7 +165,8 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
     name = robot.name
     k = keys(name)
     session = open_session(BusConfig(robot=name, listen=(endpoint,)))
-    robot_session = open_session(BusConfig(robot=name, connect=(endpoint,), listen=()))
+    robot_session = (open_session(BusConfig(robot=name, connect=(endpoint,), listen=()))
+                     if s.pose_session == "own" else None)
     operator = open_session(BusConfig(robot=name, connect=(endpoint,), listen=()))
     recorder = (RecorderThread(Recorder(s.record, metadata={"robot": name}))
                 if s.record is not None else None)
@@ -172,7 +182,7 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
         loop = SimulatedLoop(s.rate_hz)
         daemon = Daemon(controller, session, recorder, clock, loop.stats.summary).open()
         controller.configure(clock())
-        pose_pub = declare_publisher(robot_session, k.pose, m.Pose)
+        pose_pub = declare_publisher(robot_session or session, k.pose, m.Pose)
         if not pose_pub.wait_matched(5.0):
             raise LockstepError("the daemon's pose subscriber was not seen within 5 s")
         sim = SimRobot(drives, physics, pose_pub.put, s.pose)
@@ -196,7 +206,8 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
         master.close()
         drives.close()
         for sess in (operator, robot_session, session):
-            sess.close()
+            if sess is not None:
+                sess.close()
         if recorder is not None:
             recorder.close()
 

@@ -112,6 +112,20 @@ def test_the_same_run_twice_gives_the_same_result(robot, tables):
     assert not np.array_equal(np.array([s.links_xy_mm for s in c.trajectory]), pa)
 
 
+def test_the_run_is_the_same_on_either_can_bus_and_either_pose_session(robot, tables):
+    """The lockstep bus and the daemon's own Zenoh session only remove thread handoffs: the
+    frames, the protocol and so the run are those of python-can's virtual bus and a pose
+    session of its own over TCP, bit for bit."""
+    kw = dict(time_limit_s=10.0, seed=3, pose=PoseStreamConfig(seed=3, noise_mm=2.0))
+    a, _, _ = run_leg(robot, tables, "corridor", (700.0, 1800.0), **kw)
+    b, _, _ = run_leg(robot, tables, "corridor", (700.0, 1800.0), can_interface="virtual",
+                      pose_session="own", **kw)
+    pa = np.array([s.links_xy_mm for s in a.trajectory])
+    assert np.ptp(pa[:, :, 1]) > 20.0  # it moved
+    np.testing.assert_array_equal(pa, np.array([s.links_xy_mm for s in b.trajectory]))
+    assert (a.sim_time_s, a.final_error_mm) == (b.sim_time_s, b.final_error_mm)
+
+
 def test_faults_mid_run_end_as_the_daemon_specifies_and_are_reported(robot, tables, tmp_path):
     faults = (Fault.parse("pose_drop@4:2"), Fault.parse("bad_plan@9"),
               Fault.parse("kill@12:5"))
