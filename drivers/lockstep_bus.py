@@ -104,18 +104,20 @@ class LockstepBus(BusABC):
                 ch.pending.append((self, _copy(msg, stamp, self.channel_id)))
                 return
             ch.delivering = True
-        sender, frame = self, msg  # delivered before send returns: msg itself is the source
+        sender, frame, private = self, msg, False  # msg itself: delivered before return
         try:
             while True:
-                for bus in ch.buses:
-                    if bus is not sender or bus.receive_own_messages:
-                        bus._deliver(frame, stamp, bus is sender)
+                receivers = [b for b in ch.buses if b is not sender or b.receive_own_messages]
+                for k, bus in enumerate(receivers):
+                    # each receiver its own frame; a queued copy can go to the last one
+                    own = frame if private and k == len(receivers) - 1 else None
+                    bus._deliver(frame, stamp, bus is sender, own)
                 with ch.lock:
                     if not ch.pending:
                         ch.delivering = False
                         return
                     sender, frame = ch.pending.popleft()
-                    stamp = frame.timestamp
+                    stamp, private = frame.timestamp, True
         except BaseException:
             with ch.lock:
                 ch.delivering = False
@@ -141,11 +143,14 @@ class LockstepBus(BusABC):
                 del _channels[self.channel_id]
 
     # ------------------------------------------------------------------ delivery
-    def _deliver(self, frame: Message, stamp: float, own: bool) -> None:
+    def _deliver(self, frame: Message, stamp: float, echo: bool,
+                 mine: Message | None = None) -> None:
+        """Hand ``frame`` to this connection: ``mine`` if given (a copy no one else holds),
+        else a new copy of it."""
         if not self._open or not self._matches_filters(frame):
             return
-        msg = _copy(frame, stamp, self.channel_id)  # each receiver its own frame
-        msg.is_rx = not own
+        msg = mine if mine is not None else _copy(frame, stamp, self.channel_id)
+        msg.is_rx = not echo
         notifiers = [n for n in can.Notifier.find_instances(self) if not n.stopped]
         if not notifiers:
             self._queue.put(msg)

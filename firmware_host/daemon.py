@@ -185,8 +185,11 @@ def _ns(t_s: float) -> int:
 
 
 def _joints(q: np.ndarray) -> tuple[float, ...]:
-    """Joint angles for the wire (within ±π there by contract; the limits are ±π/2)."""
-    return tuple(float(v) for v in np.clip(np.nan_to_num(q), -math.pi, math.pi))
+    """Joint angles for the wire (within ±π there by contract; the limits are ±π/2): NaN
+    as 0, the rest clipped to ±π (what ``np.clip(np.nan_to_num(q), -π, π)`` gives, in plain
+    Python: for 12 values a tenth of the time, every cycle)."""
+    pi = math.pi
+    return tuple(0.0 if v != v else min(max(v, -pi), pi) for v in np.asarray(q).tolist())
 
 
 def _problems(reasons: list[str]) -> list[m.Problem]:

@@ -20,48 +20,73 @@ import gc
 import os
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 
+class _Window:
+    """The last ``size`` values of a series, in a preallocated array (no per-value object,
+    and a summary reads the array as it is instead of converting a deque of floats)."""
+
+    __slots__ = ("_buf", "_n", "_next")
+
+    def __init__(self, size: int) -> None:
+        self._buf = np.empty(size)
+        self._n = 0
+        self._next = 0
+
+    def append(self, value: float) -> None:
+        self._buf[self._next] = value
+        self._next = (self._next + 1) % self._buf.size
+        self._n = min(self._n + 1, self._buf.size)
+
+    def __len__(self) -> int:
+        return self._n
+
+    def values(self) -> np.ndarray:
+        """The values held, oldest first."""
+        if self._n < self._buf.size:
+            return self._buf[:self._n]
+        return np.roll(self._buf, -self._next)
+
+
 @dataclass
 class LoopStats:
-    """Period and compute time of the last cycles, and counts over the whole run."""
+    """Period and compute time of the last ``window`` cycles, and counts over the whole run."""
 
     nominal_s: float
     window: int = 6000
     cycles: int = 0
     overruns: int = 0
-    periods_s: deque[float] = field(default_factory=deque)
-    compute_s: deque[float] = field(default_factory=deque)
+    periods_s: _Window = field(init=False)
+    compute_s: _Window = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.periods_s = _Window(self.window)
+        self.compute_s = _Window(self.window)
 
     def add(self, period_s: float | None, compute_s: float, overrun: bool) -> None:
         self.cycles += 1
         self.overruns += int(overrun)
         if period_s is not None:
             self.periods_s.append(period_s)
-            if len(self.periods_s) > self.window:
-                self.periods_s.popleft()
         self.compute_s.append(compute_s)
-        if len(self.compute_s) > self.window:
-            self.compute_s.popleft()
 
     def summary(self) -> dict[str, float | int]:
         """Figures in ms (keys say so), over the window."""
         out: dict[str, float | int] = {"cycles": self.cycles, "overruns": self.overruns,
                                        "nominal_period_ms": self.nominal_s * 1e3}
-        if self.periods_s:
-            p = np.asarray(self.periods_s)
+        if len(self.periods_s):
+            p = self.periods_s.values()
             jit = np.abs(p - self.nominal_s)
             out |= {"period_ms_mean": float(p.mean() * 1e3), "period_ms_max": float(p.max() * 1e3),
                     "jitter_ms_median": float(np.median(jit) * 1e3),
                     "jitter_ms_p99": float(np.percentile(jit, 99) * 1e3),
                     "jitter_ms_max": float(jit.max() * 1e3)}
-        if self.compute_s:
-            c = np.asarray(self.compute_s)
+        if len(self.compute_s):
+            c = self.compute_s.values()
             out |= {"compute_ms_median": float(np.median(c) * 1e3),
                     "compute_ms_p99": float(np.percentile(c, 99) * 1e3),
                     "compute_ms_max": float(c.max() * 1e3)}
