@@ -1,13 +1,20 @@
 """Scenario benchmark: each scenario planned and run whole on the simulated robot, in
 lockstep on the simulated clock at the robot's rate (100 Hz). Prints one JSON object: per
-scenario the simulated time, the wall time, their ratio, the final error, whether the goal
-was reached, collisions and why the run ended. Goal of the issue: ratio ≥ 10.
+scenario the simulated time, the wall time, their ratio, the process's CPU time, the cost
+of a control cycle (wall and CPU, ms), the final error, whether the goal was reached,
+collisions and why the run ended. Goal of the issue: ratio ≥ 10.
 
     python bench/scenario.py [--scenario NAME ...] [--time-limit S] [--out DIR]
+                             [--can-interface lockstep|virtual] [--pose-session shared|own]
+                             [--compare]
 
+``--compare`` runs each scenario twice, as before and after the lockstep bus: python-can's
+``virtual`` bus with the robot's poses on a Zenoh session of its own (``before``), then the
+defaults, ``lockstep`` bus and poses on the daemon's session (``after``); it prints both
+side by side with the speed-up and whether the two runs are the same, bit for bit. The CPU
+time is the figure to compare on a shared machine (the wall time counts the others' load).
 ``--out`` also writes each run's JSON result and its picture (Figures 5 and 6) there.
-Full runs take minutes each (740–1240 s of planned motion, 3–5× faster than real time on a
-shared 2-core machine).
+Full runs take minutes each (740–1240 s of planned motion).
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ import sys
 import time
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 # bench/ holds can.py and planner.py: keep this folder off the import path so that
 # "import can" and "import planner" find python-can and the project's planner
@@ -33,36 +41,73 @@ from snakectl.config import REPO_ROOT, load_robot  # noqa: E402
 from snakectl.mapfiles import load_gait_maps, load_scenario, scenario_names  # noqa: E402
 from snakectl.scenario import RunSettings, run_lockstep  # noqa: E402
 
+BEFORE = {"can_interface": "virtual", "pose_session": "own"}
+AFTER = {"can_interface": "lockstep", "pose_session": "shared"}
+
+
+def run_one(robot: Any, grid: Any, plan: Any, goal: Any, tables: Any, maps: Any, limit: float,
+            setup: dict[str, str]) -> tuple[dict[str, Any], Any]:
+    """One lockstep run; its figures and its result."""
+    cpu0 = time.process_time()
+    res = run_lockstep(robot, grid, plan, encode_plan(plan).encode(), goal, tables, maps,
+                       REPO_ROOT / "config" / "snake_servo.eds",
+                       RunSettings(time_limit_s=limit, rate_hz=robot.control_rate_hz, **setup))
+    cpu = time.process_time() - cpu0
+    s = res.summary()
+    cycles = max(round(res.sim_time_s * robot.control_rate_hz), 1)
+    return {**setup,
+            "sim_time_s": s["sim_time_s"], "wall_time_s": s["wall_time_s"],
+            "ratio": s["speedup"], "cpu_time_s": round(cpu, 3),
+            "cpu_ratio": round(res.sim_time_s / cpu, 2) if cpu else None,
+            "wall_ms_per_cycle": round(1e3 * res.wall_time_s / cycles, 3),
+            "cpu_ms_per_cycle": round(1e3 * cpu / cycles, 3),
+            "final_error_mm": s["final_error_mm"],
+            "reached": s["reached"], "collisions": s["collisions"],
+            "min_clearance_mm": s["min_clearance_mm"], "gait_switches": s["gait_switches"],
+            "plan_duration_s": s["plan_duration_s"], "end": s["end"]}, res
+
+
+def _same_run(a: Any, b: Any) -> bool:
+    return a.sim_time_s == b.sim_time_s and len(a.trajectory) == len(b.trajectory) and all(
+        bool((x.links_xy_mm == y.links_xy_mm).all()) for x, y in zip(a.trajectory, b.trajectory,
+                                                                      strict=True))
+
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", action="append", help="default: all three")
     ap.add_argument("--time-limit", type=float, metavar="S",
                     help="simulated seconds (default 2.5 × the plan's duration + 60 s)")
+    ap.add_argument("--can-interface", choices=("lockstep", "virtual"), default="lockstep")
+    ap.add_argument("--pose-session", choices=("shared", "own"), default="shared")
+    ap.add_argument("--compare", action="store_true",
+                    help="run before (virtual bus, own pose session) and after (the defaults)")
     ap.add_argument("--out", metavar="DIR")
     args = ap.parse_args()
     robot = load_robot()
     maps = load_gait_maps(REPO_ROOT / "maps" / "articulated.json")
     t0 = time.perf_counter()
     tables = {g: table_for(g, robot) for g in ("tip", "rectilinear")}
-    out: dict[str, object] = {"tables_s": round(time.perf_counter() - t0, 2),
-                              "rate_hz": robot.control_rate_hz, "scenarios": {}}
+    out: dict[str, Any] = {"tables_s": round(time.perf_counter() - t0, 2),
+                           "rate_hz": robot.control_rate_hz, "scenarios": {}}
+    setup = {"can_interface": args.can_interface, "pose_session": args.pose_session}
     for name in args.scenario or scenario_names():
         sc, grid = load_scenario(name)
         plan = plan_route(grid, robot, maps, sc.start, sc.goal,
                           datetime.now(UTC).isoformat(timespec="seconds")).plan
         limit = args.time_limit or 2.5 * plan.duration_s + 60.0
-        res = run_lockstep(robot, grid, plan, encode_plan(plan).encode(), sc.goal, tables,
-                           maps, REPO_ROOT / "config" / "snake_servo.eds",
-                           RunSettings(time_limit_s=limit, rate_hz=robot.control_rate_hz))
-        s = res.summary()
-        out["scenarios"][name] = {  # type: ignore[index]
-            "sim_time_s": s["sim_time_s"], "wall_time_s": s["wall_time_s"],
-            "ratio": s["speedup"], "final_error_mm": s["final_error_mm"],
-            "reached": s["reached"], "collisions": s["collisions"],
-            "min_clearance_mm": s["min_clearance_mm"], "gait_switches": s["gait_switches"],
-            "plan_duration_s": s["plan_duration_s"], "end": s["end"]}
-        print(f"{name}: {json.dumps(out['scenarios'][name])}", file=sys.stderr)  # type: ignore[index]
+        if args.compare:
+            before, res_before = run_one(robot, grid, plan, sc.goal, tables, maps, limit, BEFORE)
+            after, res = run_one(robot, grid, plan, sc.goal, tables, maps, limit, AFTER)
+            entry: dict[str, Any] = {
+                "before": before, "after": after,
+                "speedup_wall": round(before["wall_time_s"] / after["wall_time_s"], 2),
+                "speedup_cpu": round(before["cpu_time_s"] / after["cpu_time_s"], 2),
+                "same_run": _same_run(res_before, res)}
+        else:
+            entry, res = run_one(robot, grid, plan, sc.goal, tables, maps, limit, setup)
+        out["scenarios"][name] = entry
+        print(f"{name}: {json.dumps(entry)}", file=sys.stderr)
         if args.out:
             from snakectl.plots.scenario import draw_scenario
 
