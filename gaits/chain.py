@@ -76,18 +76,20 @@ def forward_kinematics(q_rad: np.ndarray, robot: Robot, base: Base = Base()) -> 
 def joint_rotations(q: np.ndarray, is_yaw: np.ndarray) -> np.ndarray:
     """Rotation matrices of all joints at once, (n_joints, 3, 3)."""
     c, s = np.cos(q), np.sin(q)
-    out = np.zeros((q.size, 3, 3))
-    y, p = is_yaw, ~is_yaw
-    out[y, 0, 0] = c[y]
-    out[y, 0, 1] = -s[y]
-    out[y, 1, 0] = s[y]
-    out[y, 1, 1] = c[y]
-    out[y, 2, 2] = 1.0
-    out[p, 0, 0] = c[p]
-    out[p, 0, 2] = s[p]
-    out[p, 2, 0] = -s[p]
-    out[p, 2, 2] = c[p]
-    out[p, 1, 1] = 1.0
+    out = np.empty((q.size, 3, 3))
+    flat = out.reshape(q.size, 9)  # entry (r, k) of each matrix is column 3·r + k
+    zero, one = np.zeros(q.size), np.ones(q.size)
+    # yaw: Rot_z(q) = [[c, −s, 0], [s, c, 0], [0, 0, 1]]; pitch: Rot_y(q) =
+    # [[c, 0, s], [0, 1, 0], [−s, 0, c]] — one np.where per entry, no boolean scatter
+    flat[:, 0] = c
+    flat[:, 1] = np.where(is_yaw, -s, zero)
+    flat[:, 2] = np.where(is_yaw, zero, s)
+    flat[:, 3] = np.where(is_yaw, s, zero)
+    flat[:, 4] = np.where(is_yaw, c, one)
+    flat[:, 5] = zero
+    flat[:, 6] = np.where(is_yaw, zero, -s)
+    flat[:, 7] = zero
+    flat[:, 8] = np.where(is_yaw, one, c)
     return out
 
 
@@ -98,9 +100,9 @@ def _fk(q: np.ndarray, is_yaw: np.ndarray, ell: float, m: int, centre: np.ndarra
     rots = np.empty((n_links, 3, 3))
     rots[m] = rot_z(yaw) @ rot_y(pitch)
     for i in range(m + 1, n_links):  # head side: joint i joins link i-1 to link i
-        rots[i] = rots[i - 1] @ jr[i - 1]
+        np.matmul(rots[i - 1], jr[i - 1], out=rots[i])
     for i in range(m - 1, -1, -1):  # tail side: R_i = R_{i+1} · Rot(q_{i+1})ᵀ
-        rots[i] = rots[i + 1] @ jr[i].T
+        np.matmul(rots[i + 1], jr[i].T, out=rots[i])
     steps = ell * rots[:, :, 0]  # each link's vector from its tail end to its head end
     pts = np.empty((n_links + 1, 3))
     pts[m] = centre - 0.5 * steps[m]
