@@ -6,8 +6,10 @@ against the simulated robot.
     snakectl scenario corridor --fault pose_drop@20:2 --fault bad_plan@30 --time-limit 60
 
 By default the whole robot runs in this process on a simulated clock, in lockstep, faster
-than real time: planner → Zenoh (loopback, a fresh port) → daemon → virtual CAN →
-simulated drives → articulated body → pose stream → Zenoh → daemon. ``--realtime`` runs the
+than real time: planner → Zenoh (loopback, a fresh port) → daemon → in-process CAN
+(``--can-interface``: ``lockstep`` by default, each frame delivered before its send returns;
+``virtual``, python-can's, gives the same run more slowly) → simulated drives → articulated
+body → pose stream → Zenoh → daemon. ``--realtime`` runs the
 daemon (``snakectl run``), the simulated robot (``snakectl sim robot``) and the CAN bus
 server in their own processes on the wall clock; this process plans and uploads.
 
@@ -55,6 +57,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fault", action="append", default=[], metavar="KIND@T[:V]",
                    help="pose_drop@T:SECONDS, kill@T:NODE, bad_plan@T (repeatable)")
     p.add_argument("--realtime", action="store_true", help="separate processes, wall clock")
+    p.add_argument("--can-interface", choices=("lockstep", "virtual"), default="lockstep",
+                   help="lockstep runs only: the CAN bus between the daemon and the simulated "
+                   "drives — lockstep (synchronous, the default) or python-can's virtual "
+                   "(queues and notifier threads; the same run, slower)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--record", metavar="RUN.mcap", help="MCAP log of the daemon")
     p.add_argument("--plot", metavar="RUN.png", help="Figures 5 and 6 of the paper")
@@ -115,7 +121,8 @@ def run(args: argparse.Namespace) -> int:
         pose=PoseStreamConfig(rate_hz=args.pose_rate, latency_s=args.pose_latency,
                               noise_mm=args.pose_noise, noise_deg=args.pose_noise / 5.0,
                               seed=args.seed),
-        faults=faults, record=Path(args.record) if args.record else None)
+        faults=faults, record=Path(args.record) if args.record else None,
+        can_interface=args.can_interface)
     if settings.record is not None:
         settings.record.parent.mkdir(parents=True, exist_ok=True)
     if args.realtime:
