@@ -106,6 +106,8 @@ class DriveCore:
     def controlword(self, cw: int) -> None:
         """Apply a controlword (0x6040), as CiA 402's transition table says."""
         cw &= 0xFFFF
+        if cw == self._last_cw and cw & 0x8F == 0x0F and self.state is DriveState.OPERATION_ENABLED:
+            return  # enable operation held while enabled, as every cycle: no transition
         rising_reset = bool(cw & 0x80) and not self._last_cw & 0x80
         self._last_cw = cw
         s = self.state
