@@ -93,6 +93,7 @@ class JointSmoother:
             inp.max_position = [float(robot.position_limits_rad[k])]
             inp.min_position = [float(-robot.position_limits_rad[k])]
             inp.minimum_duration = period_s
+        self._interface = ControlInterface.Position  # what every input is set to now
         self.errors = 0
         self.reset(np.zeros(n))
 
@@ -144,24 +145,29 @@ class JointSmoother:
         # so |a| ≤ √(2j·(vmax − |v|))
         room = np.maximum(self._vmax - np.abs(vel), 0.0)
         acc = np.clip(acc, -np.sqrt(2.0 * self._jmax * room), np.sqrt(2.0 * self._jmax * room))
-        for k, (otg, inp, out) in enumerate(zip(self._otg, self._inp, self._out, strict=True)):
-            inp.control_interface = ControlInterface.Position
-            inp.target_position = [float(target[k])]
-            inp.target_velocity = [float(vel[k])]
-            inp.target_acceleration = [float(acc[k])]
+        switch = self._interface is not ControlInterface.Position  # after a brake
+        self._interface = ControlInterface.Position
+        for k, (otg, inp, out, q, v, a) in enumerate(zip(
+                self._otg, self._inp, self._out, target.tolist(), vel.tolist(), acc.tolist(),
+                strict=True)):
+            if switch:
+                inp.control_interface = ControlInterface.Position
+            inp.target_position = [q]
+            inp.target_velocity = [v]
+            inp.target_acceleration = [a]
             try:
                 res = otg.update(inp, out)
             except RuckigError as exc:
                 return self.brake(f"ruckig, joint {k + 1}: {str(exc).strip()}")
             if res not in (Result.Working, Result.Finished):
                 return self.brake(f"ruckig, joint {k + 1}: {res.name}")
-        q_new, v_new, a_new = self._new_state()
-        stop = self.stop_position(q_new, v_new, a_new)
+        new = self._new_state()
+        stop = self.stop_position(*new)
         if np.any(np.abs(stop) > self._qlim):  # never a state that cannot stop in the range
             k = int(np.argmax(np.abs(stop) - self._qlim))
             return self.brake(f"joint {k + 1} could not stop before its limit "
                               f"(would stop at {stop[k]:.4f} rad)")
-        return self._accept("track", None)
+        return self._accept("track", None, new)
 
     def stop_position(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Where each joint comes to rest if it brakes now at the limits (an upper bound).
@@ -184,6 +190,7 @@ class JointSmoother:
         """Bring every joint to rest within the limits (velocity interface), else hold."""
         self.errors += 1
         ok = True
+        self._interface = ControlInterface.Velocity
         for otg, inp, out in zip(self._otg, self._inp, self._out, strict=True):
             inp.control_interface = ControlInterface.Velocity
             inp.target_velocity = [0.0]
@@ -193,8 +200,9 @@ class JointSmoother:
             except RuckigError:
                 res = Result.Error
             ok = ok and res in (Result.Working, Result.Finished)
-        if ok and np.all(np.abs(self._new_state()[0]) <= self._qlim):
-            return self._accept("brake", reason)  # time-optimal: the shortest stop there is
+        new = self._new_state()
+        if ok and np.all(np.abs(new[0]) <= self._qlim):
+            return self._accept("brake", reason, new)  # time-optimal: the shortest stop
         # hold the last safe command at rest
         self._qd = np.zeros(self.n)
         self._qdd = np.zeros(self.n)
@@ -209,8 +217,10 @@ class JointSmoother:
                 np.array([o.new_velocity[0] for o in out]),
                 np.array([o.new_acceleration[0] for o in out]))
 
-    def _accept(self, mode: str, error: str | None) -> SmootherOutput:
-        self._q, self._qd, self._qdd = self._new_state()
+    def _accept(self, mode: str, error: str | None,
+                new: tuple[np.ndarray, np.ndarray, np.ndarray]) -> SmootherOutput:
+        """Take ``new`` (what :meth:`_new_state` gave) as the command, and go on from it."""
+        self._q, self._qd, self._qdd = new
         for out, inp in zip(self._out, self._inp, strict=True):
             out.pass_to_input(inp)
         return SmootherOutput(self._q.copy(), self._qd.copy(), self._qdd.copy(), mode, error)
