@@ -9,7 +9,11 @@ handed the session.
 Threads: zenoh runs every callback given here on a Python thread of its own, one thread per
 subscriber or queryable (zenoh's ``indirect`` callbacks), so the callbacks of one subscriber
 never overlap each other but do run beside the caller's threads. Keep them short (hand the
-message to the control loop, e.g. through a lock-protected slot or a queue).
+message to the control loop, e.g. through a lock-protected slot or a queue). A subscriber
+declared ``direct`` runs its callback on the thread that delivers the sample instead: for a
+sample put on the same session, the publisher's own thread, before its ``put`` returns (a
+simulator in lockstep with the daemon); for a sample from the network, a zenoh network
+thread, which the callback then holds up — not for a robot.
 
 Shutdown: ``close()`` of a subscriber or service, and ``session.close()``, return at once;
 a callback already running finishes on its thread, samples and queries still queued are
@@ -322,10 +326,12 @@ class MessageSubscriber(Generic[M]):
     A malformed sample never reaches the callback and never raises: it is counted in
     :attr:`malformed` (the last error kept in :attr:`last_error`). An exception raised by the
     callback is logged and counted in :attr:`callback_errors`; the subscriber keeps going.
+    ``direct``: the callback runs on the delivering thread (see the module doc), where this
+    zenoh can do that; :attr:`direct` says whether it does.
     """
 
     def __init__(self, session: zenoh.Session, key: str, type_: type[M],
-                 callback: Callable[[M], object]) -> None:
+                 callback: Callable[[M], object], direct: bool = False) -> None:
         self.key = key
         self.type = type_
         self.received = 0
@@ -334,7 +340,15 @@ class MessageSubscriber(Generic[M]):
         self.last_error: MessageError | None = None
         self._callback = callback
         self._closed = False
-        self._sub = session.declare_subscriber(key, self._on_sample)
+        handler: Any = self._on_sample
+        self.direct = False
+        if direct:
+            try:  # zenoh's own word for it: not indirect (marked unstable by zenoh)
+                handler = zenoh.handlers.Callback(self._on_sample, indirect=False)
+                self.direct = True
+            except (AttributeError, TypeError):  # a zenoh without the choice: a thread
+                log.warning("this zenoh cannot run callbacks directly; %s uses a thread", key)
+        self._sub = session.declare_subscriber(key, handler)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         if self._closed:  # zenoh still hands over samples queued before the undeclare
@@ -360,10 +374,12 @@ class MessageSubscriber(Generic[M]):
 
 
 def subscribe(session: zenoh.Session, key: str, type_: type[M],
-              callback: Callable[[M], object]) -> MessageSubscriber[M]:
-    """Subscribe to ``key``; ``callback(msg)`` runs on the subscriber's zenoh thread for each
-    valid ``type_`` message. See :class:`MessageSubscriber` for malformed samples."""
-    return MessageSubscriber(session, key, type_, callback)
+              callback: Callable[[M], object], *, direct: bool = False
+              ) -> MessageSubscriber[M]:
+    """Subscribe to ``key``; ``callback(msg)`` runs on the subscriber's zenoh thread (or, if
+    ``direct``, on the delivering thread) for each valid ``type_`` message. See
+    :class:`MessageSubscriber` for malformed samples."""
+    return MessageSubscriber(session, key, type_, callback, direct)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -34,10 +34,17 @@ from planner.errors import PlanValidationError
 @dataclass(frozen=True)
 class DaemonSettings:
     """Publication rates. ``status_period_s`` 0.1 s: ten status updates a second are plenty
-    for a console and a supervisor; the body picture in the log at the same rate."""
+    for a console and a supervisor; the body picture in the log at the same rate.
+
+    ``pose_direct``: hand each pose to the controller on the thread that delivers it
+    (:func:`drivers.zenoh_bus.subscribe`, ``direct``) instead of a zenoh thread of its own.
+    For a simulator that publishes poses on the daemon's own session in lockstep: the pose
+    is in before its put returns. Off on a robot (it would run on zenoh's network thread).
+    """
 
     status_period_s: float = 0.1
     body_period_s: float = 0.1
+    pose_direct: bool = False
 
 
 class Daemon:
@@ -64,7 +71,8 @@ class Daemon:
     def open(self) -> Daemon:
         s = self.session
         k = self.keys
-        self._pose_sub = subscribe(s, k.pose, m.Pose, self._on_pose)
+        self._pose_sub = subscribe(s, k.pose, m.Pose, self._on_pose,
+                                   direct=self.settings.pose_direct)
         self._plan_srv = serve(s, k.plan, self._on_plan)
         self._cmd_srv = serve(s, k.cmd, self._on_cmd)
         self._status_pub = declare_publisher(s, k.status, m.Status)

@@ -42,7 +42,7 @@ from drivers.clock import SimClock
 from drivers.recorder import Recorder, RecorderThread
 from drivers.zenoh_bus import BusConfig, declare_publisher, keys, open_session, request
 from firmware_host.controller import Controller, ControllerConfig
-from firmware_host.daemon import Daemon
+from firmware_host.daemon import Daemon, DaemonSettings
 from firmware_host.hardware import CanHardware
 from firmware_host.loop import SimulatedLoop
 from gaits.maps import GaitMaps
@@ -110,9 +110,10 @@ class RunSettings:
     # send returns, "virtual" through python-can's queues and notifier threads
     can_interface: str = "lockstep"
     # where the simulated robot publishes its poses: "shared", on the daemon's own Zenoh
-    # session (the daemon's subscriber decodes each pose before the put returns); "own", on
-    # a session of its own connected over TCP loopback, as a motion-capture process would
-    # (a thread handoff and ~0.1-0.3 ms of latency per pose, which the runner waits out)
+    # session, whose pose subscriber then runs on the publishing thread (DaemonSettings
+    # .pose_direct): the daemon has each pose before the put returns; "own", on a session of
+    # its own connected over TCP loopback, as a motion-capture process would (a thread
+    # handoff and ~0.1-0.3 ms of latency per pose, which the runner waits out)
     pose_session: str = "shared"
 
     def __post_init__(self) -> None:
@@ -180,7 +181,8 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
                                 ControllerConfig(rate_hz=s.rate_hz,
                                                  pose_timeout_s=s.pose_timeout_s))
         loop = SimulatedLoop(s.rate_hz)
-        daemon = Daemon(controller, session, recorder, clock, loop.stats.summary).open()
+        daemon = Daemon(controller, session, recorder, clock, loop.stats.summary,
+                        DaemonSettings(pose_direct=s.pose_session == "shared")).open()
         controller.configure(clock())
         pose_pub = declare_publisher(robot_session or session, k.pose, m.Pose)
         if not pose_pub.wait_matched(5.0):

@@ -114,6 +114,31 @@ def test_pub_sub_round_trip_in_order(daemon, peer):
     pub.close()
 
 
+def test_a_direct_subscriber_has_a_sample_of_its_own_session_before_the_put_returns(daemon):
+    """What a simulator in lockstep relies on: published on the daemon's session, each pose
+    is decoded and handed over on the publisher's thread, in order, none left behind."""
+    got: list[Pose] = []
+    threads: set[int] = set()
+
+    def on_pose(msg: Pose) -> None:
+        threads.add(threading.get_ident())
+        got.append(msg)
+
+    sub = subscribe(daemon, K.pose, Pose, on_pose, direct=True)
+    if not sub.direct:
+        pytest.skip("this zenoh cannot run callbacks on the delivering thread")
+    pub = declare_publisher(daemon, K.pose, Pose)
+    assert pub.wait_matched(5.0)
+    for i in range(50):
+        pub.put(pose(i))
+        assert len(got) == i + 1  # no wait: it is in already
+    assert got == [pose(i) for i in range(50)] and threads == {threading.get_ident()}
+    daemon.put(K.pose, b"{not json")  # malformed: counted, not raised, on this thread too
+    assert sub.malformed == 1 and sub.received == 50
+    sub.close()
+    pub.close()
+
+
 def test_publish_one_shot_and_type_check(daemon, peer):
     got: list[Status] = []
     subscribe(peer, K.status, Status, got.append)
