@@ -106,17 +106,30 @@ class Robot:
         """Joint angles (rad) → encoder counts, through each joint's zero offset and direction."""
         q = np.asarray(q_rad, dtype=float)
         scale = self.counts_per_rev / (2.0 * math.pi)
-        d = np.array([j.direction for j in self.joints])
-        z = np.array([j.zero_offset_counts for j in self.joints])
+        d, z = _encoder_arrays(self.joints)
         return np.rint(z + d * q * scale).astype(np.int64)
 
     def counts_to_rad(self, counts: np.ndarray) -> np.ndarray:
         """Encoder counts → joint angles (rad); the inverse of :meth:`rad_to_counts`."""
         c = np.asarray(counts, dtype=float)
         scale = 2.0 * math.pi / self.counts_per_rev
-        d = np.array([j.direction for j in self.joints])
-        z = np.array([j.zero_offset_counts for j in self.joints])
+        d, z = _encoder_arrays(self.joints)
         return (c - z) * d * scale
+
+
+# joints tuple (kept alive here, so its id is not reused) → (directions, zero offsets): the
+# conversions run several times per control cycle; a Robot is frozen, so these never change
+_ENCODER: dict[int, tuple[tuple[Joint, ...], np.ndarray, np.ndarray]] = {}
+
+
+def _encoder_arrays(joints: tuple[Joint, ...]) -> tuple[np.ndarray, np.ndarray]:
+    known = _ENCODER.get(id(joints))
+    if known is None or known[0] is not joints:
+        d = np.array([j.direction for j in joints])
+        z = np.array([j.zero_offset_counts for j in joints])
+        d.flags.writeable = z.flags.writeable = False
+        known = _ENCODER[id(joints)] = (joints, d, z)
+    return known[1], known[2]
 
 
 # --------------------------------------------------------------------------- parsing
