@@ -81,14 +81,14 @@ class LoopStats:
         if len(self.periods_s):
             p = self.periods_s.values()
             jit = np.abs(p - self.nominal_s)
+            j50, j99 = np.percentile(jit, (50, 99))  # one selection for both
             out |= {"period_ms_mean": float(p.mean() * 1e3), "period_ms_max": float(p.max() * 1e3),
-                    "jitter_ms_median": float(np.median(jit) * 1e3),
-                    "jitter_ms_p99": float(np.percentile(jit, 99) * 1e3),
+                    "jitter_ms_median": float(j50 * 1e3), "jitter_ms_p99": float(j99 * 1e3),
                     "jitter_ms_max": float(jit.max() * 1e3)}
         if len(self.compute_s):
             c = self.compute_s.values()
-            out |= {"compute_ms_median": float(np.median(c) * 1e3),
-                    "compute_ms_p99": float(np.percentile(c, 99) * 1e3),
+            c50, c99 = np.percentile(c, (50, 99))
+            out |= {"compute_ms_median": float(c50 * 1e3), "compute_ms_p99": float(c99 * 1e3),
                     "compute_ms_max": float(c.max() * 1e3)}
         return out
 
