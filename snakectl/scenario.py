@@ -39,7 +39,7 @@ from drivers.canbus import BusConfig as CanConfig
 from drivers.canbus import open_bus
 from drivers.cia402_master import Cia402Master, MasterConfig
 from drivers.clock import SimClock
-from drivers.recorder import Recorder, RecorderThread
+from drivers.recorder import Recorder
 from drivers.zenoh_bus import BusConfig, declare_publisher, keys, open_session, request
 from firmware_host.controller import Controller, ControllerConfig
 from firmware_host.daemon import Daemon, DaemonSettings
@@ -169,7 +169,13 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
     robot_session = (open_session(BusConfig(robot=name, connect=(endpoint,), listen=()))
                      if s.pose_session == "own" else None)
     operator = open_session(BusConfig(robot=name, connect=(endpoint,), listen=()))
-    recorder = (RecorderThread(Recorder(s.record, metadata={"robot": name}))
+    # The daemon's log, written on this thread: the daemon on a robot hands it to a thread
+    # of its own (RecorderThread) so that its loop never waits for the disk; in lockstep
+    # there is no deadline to miss, and the handoff of every message costs more than the
+    # write (~0.3 ms a cycle). Flushed every 0.5 s of log time like the daemon's, without
+    # fsync: a run that is killed keeps what was flushed (fsync guards against power loss,
+    # and at 10× real time would come 20 times a second).
+    recorder = (Recorder(s.record, metadata={"robot": name}, fsync=False)
                 if s.record is not None else None)
     daemon = None
     try:
