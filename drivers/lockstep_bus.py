@@ -17,17 +17,26 @@ How a frame reaches a connection:
 Frames are delivered in the order they were put on the bus, to every connection in that
 order, as on a real bus: a frame sent by a listener while another is being delivered (a
 drive's TPDO in answer to SYNC) waits until the current frame has reached every
-connection, and is delivered before the outer :meth:`~LockstepBus.send` returns. Frames
-sent from several threads at once are delivered by whichever thread is delivering, in
-the order they were sent. Receive filters (:meth:`~can.BusABC.set_filters`) apply to both
-paths; ``receive_own_messages`` reflects a connection's frames back to it, as with
-python-can's ``virtual`` interface.
+connection, and is delivered before the outer :meth:`~LockstepBus.send` returns. Receive
+filters (:meth:`~can.BusABC.set_filters`) apply to both paths; ``receive_own_messages``
+reflects a connection's frames back to it, as with python-can's ``virtual`` interface.
+
+Threads: each thread delivers the frames it sends (and those its listeners send in turn);
+it never waits for another thread's delivery and never delivers another thread's frames.
+A sender may hold locks of its own while it sends (canopen's ``Network.send_lock``, for
+one), so either would risk a deadlock. One thread — a lockstep simulation — sees one bus
+order; with several sending at once, each thread's frames keep their order, but two
+threads' frames may reach two connections interleaved differently, and a connection's
+listeners may run on two threads at once (canopen's, the master's and the simulated drives'
+take their own locks).
 
 Limits: a listener must not wait for the answer to a frame it sends (the answer is
-delivered only after the listener returns). A listener that raises is reported to its
-notifier's listeners' ``on_error`` (and stored in ``Notifier.exception``); if none
-handles it, that notifier gets no more frames, as python-can's reader thread stops on an
-unhandled error. The sender never sees a receiver's error, as on a real bus.
+delivered only after the listener returns), nor send on a connection whose own send is
+being delivered on its thread (canopen's send lock would be taken twice; canopen's masters
+and the simulated drives never do). A listener that raises is reported to its notifier's
+listeners' ``on_error`` (and stored in ``Notifier.exception``); if none handles it, that
+notifier gets no more frames, as python-can's reader thread stops on an unhandled error.
+The sender never sees a receiver's error, as on a real bus.
 
 Errors: :class:`can.CanOperationError` for a send or receive on a closed connection.
 """
@@ -52,13 +61,29 @@ _channels_lock = threading.Lock()
 
 
 class _Channel:
-    """The connections on one channel and the frames waiting to be delivered."""
+    """The connections on one channel, and per thread the frames waiting for delivery."""
 
     def __init__(self) -> None:
         self.buses: tuple[LockstepBus, ...] = ()  # replaced, never changed: safe to iterate
-        self.lock = threading.Lock()
+        self.lock = threading.Lock()  # for replacing buses
+        self._local = threading.local()
+
+    def delivery(self) -> _Delivery:
+        """This thread's delivery state on the channel."""
+        d: _Delivery | None = getattr(self._local, "d", None)
+        if d is None:
+            d = self._local.d = _Delivery()
+        return d
+
+
+class _Delivery:
+    """What one thread is delivering: whether it is, and the frames its listeners sent."""
+
+    __slots__ = ("active", "pending")
+
+    def __init__(self) -> None:
+        self.active = False
         self.pending: deque[tuple[LockstepBus, Message]] = deque()
-        self.delivering = False
 
 
 class LockstepBus(BusABC):
@@ -89,39 +114,36 @@ class LockstepBus(BusABC):
 
     # ------------------------------------------------------------------ python-can API
     def send(self, msg: Message, timeout: float | None = None) -> None:
-        """Put ``msg`` on the bus; every other connection has it when this returns (unless
-        another thread is delivering: then that thread delivers it, in order).
+        """Put ``msg`` on the bus; every other connection has it when this returns (when
+        called by a listener during a delivery: once that delivery is done).
 
         Raises:
             can.CanOperationError: this connection is closed.
         """
         self._check_open()
         stamp = msg.timestamp if self.preserve_timestamps else time.time()
-        ch = self._channel
-        with ch.lock:
-            if ch.delivering:  # this thread is inside a delivery, or another thread delivers
-                # a copy: the caller may reuse msg once send returns, before it is delivered
-                ch.pending.append((self, _copy(msg, stamp, self.channel_id)))
-                return
-            ch.delivering = True
+        d = self._channel.delivery()
+        if d.active:  # a listener sends: after the frame being delivered, in order
+            # a copy: the caller may reuse msg once send returns, before it is delivered
+            d.pending.append((self, _copy(msg, stamp, self.channel_id)))
+            return
+        d.active = True
         sender, frame, private = self, msg, False  # msg itself: delivered before return
         try:
             while True:
-                receivers = [b for b in ch.buses if b is not sender or b.receive_own_messages]
+                receivers = [b for b in self._channel.buses
+                             if b is not sender or b.receive_own_messages]
                 for k, bus in enumerate(receivers):
                     # each receiver its own frame; a queued copy can go to the last one
                     own = frame if private and k == len(receivers) - 1 else None
                     bus._deliver(frame, stamp, bus is sender, own)
-                with ch.lock:
-                    if not ch.pending:
-                        ch.delivering = False
-                        return
-                    sender, frame = ch.pending.popleft()
-                    stamp, private = frame.timestamp, True
-        except BaseException:
-            with ch.lock:
-                ch.delivering = False
-            raise
+                if not d.pending:
+                    return
+                sender, frame = d.pending.popleft()
+                stamp, private = frame.timestamp, True
+        finally:
+            d.active = False
+            d.pending.clear()  # only left over when a delivery raised
 
     def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
         self._check_open()

@@ -126,6 +126,43 @@ def test_no_frame_is_lost_or_reordered_when_threads_send_at_once(buses):
             assert seq == list(range(n))  # all of them, each sender's in its order
 
 
+def test_threads_that_send_under_their_own_locks_do_not_deadlock(buses):
+    """canopen holds a node's send lock while it sends. A drive thread sends heartbeats
+    (under its lock) while the master's thread sends SYNCs the drive answers with a TPDO
+    (under the same lock): each thread delivers its own frames, so neither ever needs a lock
+    the other holds, and every SYNC is answered."""
+    bus, heard = buses
+    master, drive = bus(), bus()
+    drive_lock, master_lock = threading.Lock(), threading.Lock()  # non-reentrant, as canopen's
+    n = 3000
+
+    def answer(msg: can.Message) -> None:
+        if msg.arbitration_id == SYNC:
+            with drive_lock:
+                drive.send(frame(TPDO + 1, b"\x01"))
+
+    got_master = heard(master)
+    heard(drive, answer)
+
+    def heartbeats() -> None:
+        for _ in range(n):
+            with drive_lock:
+                drive.send(frame(0x701, b"\x05"))
+
+    def syncs() -> None:
+        for _ in range(n):
+            with master_lock:
+                master.send(frame(SYNC))
+
+    threads = [threading.Thread(target=f, daemon=True) for f in (heartbeats, syncs)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60.0)  # only bounds a deadlocked test
+    assert not any(t.is_alive() for t in threads), "deadlock"
+    assert ids(got_master).count(TPDO + 1) == n and ids(got_master).count(0x701) == n
+
+
 def test_filters_apply_on_both_delivery_paths(buses):
     bus, heard = buses
     a, b, c = bus(), bus(), bus()
