@@ -34,10 +34,17 @@ from planner.errors import PlanValidationError
 @dataclass(frozen=True)
 class DaemonSettings:
     """Publication rates. ``status_period_s`` 0.1 s: ten status updates a second are plenty
-    for a console and a supervisor; the body picture in the log at the same rate."""
+    for a console and a supervisor; the body picture in the log at the same rate.
+
+    ``pose_direct``: hand each pose to the controller on the thread that delivers it
+    (:func:`drivers.zenoh_bus.subscribe`, ``direct``) instead of a zenoh thread of its own.
+    For a simulator that publishes poses on the daemon's own session in lockstep: the pose
+    is in before its put returns. Off on a robot (it would run on zenoh's network thread).
+    """
 
     status_period_s: float = 0.1
     body_period_s: float = 0.1
+    pose_direct: bool = False
 
 
 class Daemon:
@@ -64,7 +71,8 @@ class Daemon:
     def open(self) -> Daemon:
         s = self.session
         k = self.keys
-        self._pose_sub = subscribe(s, k.pose, m.Pose, self._on_pose)
+        self._pose_sub = subscribe(s, k.pose, m.Pose, self._on_pose,
+                                   direct=self.settings.pose_direct)
         self._plan_srv = serve(s, k.plan, self._on_plan)
         self._cmd_srv = serve(s, k.cmd, self._on_cmd)
         self._status_pub = declare_publisher(s, k.status, m.Status)
@@ -185,8 +193,11 @@ def _ns(t_s: float) -> int:
 
 
 def _joints(q: np.ndarray) -> tuple[float, ...]:
-    """Joint angles for the wire (within ±π there by contract; the limits are ±π/2)."""
-    return tuple(float(v) for v in np.clip(np.nan_to_num(q), -math.pi, math.pi))
+    """Joint angles for the wire (within ±π there by contract; the limits are ±π/2): NaN
+    as 0, the rest clipped to ±π (what ``np.clip(np.nan_to_num(q), -π, π)`` gives, in plain
+    Python: for 12 values a tenth of the time, every cycle)."""
+    pi = math.pi
+    return tuple(0.0 if v != v else min(max(v, -pi), pi) for v in np.asarray(q).tolist())
 
 
 def _problems(reasons: list[str]) -> list[m.Problem]:

@@ -2,9 +2,14 @@
 
 :func:`run_lockstep` is the whole robot in one process on a simulated clock (the default of
 ``snakectl scenario``): the daemon (controller, CAN master, Zenoh) exactly as ``snakectl
-run`` builds it, the simulated robot (:class:`sim.robot.SimRobot`: drives on a virtual CAN
-bus, articulated body, pose stream) in lockstep with it, and an operator session that
-uploads the plan and sends ``start`` over Zenoh on loopback. Each control cycle:
+run`` builds it, the simulated robot (:class:`sim.robot.SimRobot`: drives on an in-process
+CAN bus, articulated body, pose stream) in lockstep with it, and an operator session that
+uploads the plan and sends ``start`` over Zenoh on loopback. The CAN bus is a setting
+(:attr:`RunSettings.can_interface`): ``lockstep`` (the default, :mod:`drivers.lockstep_bus`)
+hands every frame to the other side before its send returns, so the drives have answered
+a SYNC when the master's write returns; ``virtual`` (python-can's) goes through queues and
+notifier threads, and the runner waits for the answers. The frames and the protocol are
+the same on both, and so is the run. Each control cycle:
 
 1. the clock is set to ``t``; the daemon steps (reads the TPDOs of the last SYNC, tracks,
    writes RPDOs and SYNC);
@@ -34,10 +39,10 @@ from drivers.canbus import BusConfig as CanConfig
 from drivers.canbus import open_bus
 from drivers.cia402_master import Cia402Master, MasterConfig
 from drivers.clock import SimClock
-from drivers.recorder import Recorder, RecorderThread
+from drivers.recorder import Recorder
 from drivers.zenoh_bus import BusConfig, declare_publisher, keys, open_session, request
 from firmware_host.controller import Controller, ControllerConfig
-from firmware_host.daemon import Daemon
+from firmware_host.daemon import Daemon, DaemonSettings
 from firmware_host.hardware import CanHardware
 from firmware_host.loop import SimulatedLoop
 from gaits.maps import GaitMaps
@@ -100,6 +105,20 @@ class RunSettings:
     faults: tuple[Fault, ...] = ()
     record: Path | None = None
     lockstep_timeout_s: float = 5.0
+    # the CAN bus between the daemon's master and the simulated drives: python-can
+    # interface name (drivers.canbus.open_bus); "lockstep" delivers every frame before its
+    # send returns, "virtual" through python-can's queues and notifier threads
+    can_interface: str = "lockstep"
+    # where the simulated robot publishes its poses: "shared", on the daemon's own Zenoh
+    # session, whose pose subscriber then runs on the publishing thread (DaemonSettings
+    # .pose_direct): the daemon has each pose before the put returns; "own", on a session of
+    # its own connected over TCP loopback, as a motion-capture process would (a thread
+    # handoff and ~0.1-0.3 ms of latency per pose, which the runner waits out)
+    pose_session: str = "shared"
+
+    def __post_init__(self) -> None:
+        if self.pose_session not in ("shared", "own"):
+            raise ValueError(f"pose_session = {self.pose_session!r}: must be shared or own")
 
 
 def free_endpoint() -> str:
@@ -138,7 +157,7 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
     s = settings
     clock = SimClock()
     channel = f"scenario-{os.getpid()}-{next(_channels)}"
-    can_cfg = CanConfig("virtual", channel)
+    can_cfg = CanConfig(s.can_interface, channel)
     drives = SimDriveSet(open_bus(can_cfg), robot, eds, clock=clock, seed=s.seed).start()
     master = Cia402Master(open_bus(can_cfg), robot, eds,
                           MasterConfig(rate_hz=s.rate_hz, heartbeat_timeout_s=0.3),
@@ -147,9 +166,16 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
     name = robot.name
     k = keys(name)
     session = open_session(BusConfig(robot=name, listen=(endpoint,)))
-    robot_session = open_session(BusConfig(robot=name, connect=(endpoint,), listen=()))
+    robot_session = (open_session(BusConfig(robot=name, connect=(endpoint,), listen=()))
+                     if s.pose_session == "own" else None)
     operator = open_session(BusConfig(robot=name, connect=(endpoint,), listen=()))
-    recorder = (RecorderThread(Recorder(s.record, metadata={"robot": name}))
+    # The daemon's log, written on this thread: the daemon on a robot hands it to a thread
+    # of its own (RecorderThread) so that its loop never waits for the disk; in lockstep
+    # there is no deadline to miss, and the handoff of every message costs more than the
+    # write (~0.3 ms a cycle). Flushed every 0.5 s of log time like the daemon's, without
+    # fsync: a run that is killed keeps what was flushed (fsync guards against power loss,
+    # and at 10× real time would come 20 times a second).
+    recorder = (Recorder(s.record, metadata={"robot": name}, fsync=False)
                 if s.record is not None else None)
     daemon = None
     try:
@@ -161,9 +187,10 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
                                 ControllerConfig(rate_hz=s.rate_hz,
                                                  pose_timeout_s=s.pose_timeout_s))
         loop = SimulatedLoop(s.rate_hz)
-        daemon = Daemon(controller, session, recorder, clock, loop.stats.summary).open()
+        daemon = Daemon(controller, session, recorder, clock, loop.stats.summary,
+                        DaemonSettings(pose_direct=s.pose_session == "shared")).open()
         controller.configure(clock())
-        pose_pub = declare_publisher(robot_session, k.pose, m.Pose)
+        pose_pub = declare_publisher(robot_session or session, k.pose, m.Pose)
         if not pose_pub.wait_matched(5.0):
             raise LockstepError("the daemon's pose subscriber was not seen within 5 s")
         sim = SimRobot(drives, physics, pose_pub.put, s.pose)
@@ -187,7 +214,8 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
         master.close()
         drives.close()
         for sess in (operator, robot_session, session):
-            sess.close()
+            if sess is not None:
+                sess.close()
         if recorder is not None:
             recorder.close()
 
