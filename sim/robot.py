@@ -119,10 +119,15 @@ class SimRobot:
     """
 
     def __init__(self, drives: SimDriveSet, physics: RobotPhysics,
-                 publish: Callable[[m.Pose], None], stream: PoseStreamConfig | None = None
-                 ) -> None:
+                 publish: Callable[[m.Pose], None], stream: PoseStreamConfig | None = None,
+                 body_every: int = 1) -> None:
+        if not (isinstance(body_every, int) and body_every >= 1):
+            raise SimulationError(f"body_every = {body_every!r}: must be an integer >= 1")
         self.drives = drives
         self.physics = physics
+        self.body_every = body_every
+        self._cycles = 0
+        self._body_dt = 0.0
         self.publish = publish
         self.poses = PoseStream(stream)
         self.t_s = 0.0
@@ -162,9 +167,14 @@ class SimRobot:
 
     def step(self, t_s: float, dt_s: float) -> list[m.Pose]:
         """After the cycle at ``t_s`` (its SYNC answered): drives' timers at ``t_s``, the
-        body moved to ``t_s + dt_s`` by the positions the drives reached, poses published."""
+        body moved to ``t_s + dt_s`` by the positions the drives reached (every
+        ``body_every`` cycles, over their sum), poses published."""
         self.drives.tick(t_s)
-        self.physics.step(dt_s, self.drives.positions_rad())
+        self._cycles += 1
+        self._body_dt += dt_s
+        if self._cycles % self.body_every == 0:  # the body steps every body_every cycles
+            self.physics.step(self._body_dt, self.drives.positions_rad())
+            self._body_dt = 0.0
         self.t_s = t_s + dt_s
         return self._publish_due()
 

@@ -105,6 +105,10 @@ class RunSettings:
     faults: tuple[Fault, ...] = ()
     record: Path | None = None
     lockstep_timeout_s: float = 5.0
+    #: the simulated body's step rate: 50 Hz (20 ms) is the resolution the maps were swept
+    #: at (200 steps a cycle: 25 ms Turn-in-Place, 20 ms Rectilinear) and saves a third of
+    #: a lockstep cycle's work; the drives still run every control cycle. Must divide rate_hz.
+    body_rate_hz: float = 50.0
     # the CAN bus between the daemon's master and the simulated drives: python-can
     # interface name (drivers.canbus.open_bus); "lockstep" delivers every frame before its
     # send returns, "virtual" through python-can's queues and notifier threads
@@ -125,6 +129,19 @@ def free_endpoint() -> str:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def body_every(s: RunSettings) -> int:
+    """Control cycles per body step.
+
+    Raises:
+        ValueError: the body's rate does not divide the control rate.
+    """
+    n = s.rate_hz / s.body_rate_hz if s.body_rate_hz > 0 else math.nan
+    if not (math.isfinite(n) and n >= 1.0 and abs(n - round(n)) < 1e-9):
+        raise ValueError(f"body_rate_hz = {s.body_rate_hz!r}: must divide the control rate "
+                         f"rate_hz = {s.rate_hz!r} (e.g. {s.rate_hz / 2:g} or {s.rate_hz:g})")
+    return round(n)
 
 
 def gait_switches(records: list[tuple[str | None, str]]) -> int:
@@ -193,7 +210,7 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
         pose_pub = declare_publisher(robot_session or session, k.pose, m.Pose)
         if not pose_pub.wait_matched(5.0):
             raise LockstepError("the daemon's pose subscriber was not seen within 5 s")
-        sim = SimRobot(drives, physics, pose_pub.put, s.pose)
+        sim = SimRobot(drives, physics, pose_pub.put, s.pose, body_every(s))
         for f in s.faults:
             if f.kind == "pose_drop":
                 sim.poses.drop(f.at_s, f.value)

@@ -213,3 +213,14 @@ def test_the_simulated_robot_is_a_configuration_of_the_same_daemon():
     assert {k for k in real["can"] if real["can"][k] != sim["can"].get(k)} <= {
         "interface", "channel", "heartbeat_timeout_s"}
     assert loaded["daemon_sim.toml"][1].can_interface == "remote"
+
+
+def test_body_rate_must_divide_the_control_rate():
+    from snakectl.scenario import body_every
+
+    assert body_every(RunSettings(10.0)) == 2  # 50 Hz body at 100 Hz control
+    assert body_every(RunSettings(10.0, rate_hz=200.0)) == 4
+    assert body_every(RunSettings(10.0, body_rate_hz=100.0)) == 1
+    for bad in (30.0, 150.0, 0.0, float("nan")):
+        with pytest.raises(ValueError, match="body_rate_hz"):
+            body_every(RunSettings(10.0, body_rate_hz=bad))

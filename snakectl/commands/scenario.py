@@ -50,6 +50,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the pose noise (default 0)")
     p.add_argument("--rate", type=float, metavar="HZ", help="control rate (default: the "
                    "robot description's)")
+    p.add_argument("--body-rate", type=float, default=50.0, metavar="HZ",
+                   help="lockstep: the simulated body's step rate, a divisor of the control "
+                   "rate (default 50 Hz, the maps' resolution; the drives run every cycle)")
     p.add_argument("--pose-rate", type=float, default=50.0, metavar="HZ")
     p.add_argument("--pose-latency", type=float, default=0.01, metavar="S")
     p.add_argument("--pose-noise", type=float, default=1.0, metavar="MM",
@@ -101,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
 
     from planner.plan import encode_plan
     from sim.robot import PoseStreamConfig
-    from snakectl.scenario import Fault, RunSettings
+    from snakectl.scenario import Fault, RunSettings, body_every
 
     wall0 = time.perf_counter()
     try:
@@ -122,7 +125,12 @@ def run(args: argparse.Namespace) -> int:
                               noise_mm=args.pose_noise, noise_deg=args.pose_noise / 5.0,
                               seed=args.seed),
         faults=faults, record=Path(args.record) if args.record else None,
-        can_interface=args.can_interface)
+        can_interface=args.can_interface, body_rate_hz=args.body_rate)
+    try:
+        body_every(settings)
+    except ValueError as exc:
+        print(f"snakectl scenario: --body-rate: {exc}", file=sys.stderr)
+        return 2
     if settings.record is not None:
         settings.record.parent.mkdir(parents=True, exist_ok=True)
     if args.realtime:
