@@ -83,3 +83,20 @@ class RectangleChecker:
                     bad.append(f"between waypoints {i - 1} and {i} (u = {u:.2f})")
                     break
         return bad
+
+
+def chain_collisions(robot, grid, samples) -> list[str]:
+    """Every (time, link) at which a link of the chain touches an obstacle of ``grid``:
+    ``samples`` are (t_s, the 14 chain points in the world, mm); each link is checked as a
+    link-length × body-width rectangle between its two points."""
+    chk = RectangleChecker(grid.blocked, grid.resolution_mm, grid.origin_mm,
+                           length_mm=robot.link_length_mm, width_mm=robot.body_width_mm)
+    bad = []
+    for t_s, links in samples:
+        p = np.asarray(links, dtype=float)
+        for i in range(len(p) - 1):
+            mid = 0.5 * (p[i] + p[i + 1])
+            d = p[i + 1] - p[i]
+            if chk.collides(mid[0], mid[1], math.degrees(math.atan2(d[1], d[0]))):
+                bad.append(f"t = {t_s:.2f} s, link {i + 1}")
+    return bad

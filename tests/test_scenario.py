@@ -24,7 +24,7 @@ from sim.robot import PoseStreamConfig
 from snakectl.config import REPO_ROOT
 from snakectl.mapfiles import load_gait_maps, load_scenario
 from snakectl.scenario import Fault, RunSettings, run_lockstep
-from tests.plan_checks import RectangleChecker
+from tests.plan_checks import chain_collisions
 
 EDS = REPO_ROOT / "config" / "snake_servo.eds"
 MAPS = REPO_ROOT / "maps" / "articulated.json"
@@ -49,17 +49,7 @@ def run_leg(robot, tables, name, goal, time_limit_s=None, **kw):
 
 
 def link_collisions(robot, grid, result) -> list[str]:
-    chk = RectangleChecker(grid.blocked, grid.resolution_mm, grid.origin_mm,
-                           length_mm=robot.link_length_mm, width_mm=robot.body_width_mm)
-    bad = []
-    for s in result.trajectory:
-        p = s.links_xy_mm
-        for i in range(len(p) - 1):
-            mid = 0.5 * (p[i] + p[i + 1])
-            d = p[i + 1] - p[i]
-            if chk.collides(mid[0], mid[1], math.degrees(math.atan2(d[1], d[0]))):
-                bad.append(f"t = {s.t_s:.2f} s, link {i + 1}")
-    return bad
+    return chain_collisions(robot, grid, ((s.t_s, s.links_xy_mm) for s in result.trajectory))
 
 
 def check_result_document(result, goal) -> None:

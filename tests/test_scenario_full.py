@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from snakectl.mapfiles import load_scenario
-from tests.plan_checks import RectangleChecker
+from tests.plan_checks import chain_collisions
 
 SCENARIOS = ("corridor", "clutter", "rooms")
 #: generous: a run that has not ended by then is broken, whatever the machine
@@ -54,17 +54,7 @@ def results(tmp_path_factory):
 
 def link_collisions(robot, name, doc) -> list[str]:
     _, grid = load_scenario(name)
-    chk = RectangleChecker(grid.blocked, grid.resolution_mm, grid.origin_mm,
-                           length_mm=robot.link_length_mm, width_mm=robot.body_width_mm)
-    bad = []
-    for s in doc["trajectory"]:
-        p = np.asarray(s["links_xy_mm"], dtype=float)
-        for i in range(len(p) - 1):
-            mid = 0.5 * (p[i] + p[i + 1])
-            d = p[i + 1] - p[i]
-            if chk.collides(mid[0], mid[1], math.degrees(math.atan2(d[1], d[0]))):
-                bad.append(f"t = {s['t_s']:.2f} s, link {i + 1}")
-    return bad
+    return chain_collisions(robot, grid, ((s["t_s"], s["links_xy_mm"]) for s in doc["trajectory"]))
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
