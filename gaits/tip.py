@@ -23,6 +23,10 @@ contact points stay at z = 0 and the curve is smooth in σ and continuous in tim
 opens and closes at zero width). The continuous model uses no margin; the joint fit uses
 one link length (see :mod:`gaits.fit`), because the chain bends vertically only at every
 other joint and a link of the contact set lies flat only if the next pitch joint is down.
+
+The chain variant (:func:`chain_variant`, what the robot runs) also smooths the timing for
+the servos: ``A(τ) = Ā sin²(πτ/T)``, the corner of the max rounded, wider ramps
+(:data:`CHAIN_VARIANT`).
 """
 
 from __future__ import annotations
@@ -113,7 +117,7 @@ def amplitude_at(t_s: float, p: TipParams) -> float:
 
     ``"sine"`` is the paper's ``Ā sin(πτ/T)``; its rate jumps from −πĀ/T to +πĀ/T at every
     cycle boundary. ``"raised_cosine"`` is ``Ā sin²(πτ/T)``: the same peak rate, but smooth
-    across the boundaries (the robot's servos are jerk-limited; see :func:`gaits.registry`).
+    across the boundaries (the robot's servos are jerk-limited; see :func:`chain_variant`).
     """
     x = math.sin(math.pi * cycle_phase(t_s, p.period_s))
     return p.amplitude_mm * (x * x if p.amplitude_profile == "raised_cosine" else x)
