@@ -270,7 +270,7 @@ def periodic_response(robot: Robot, t_s: np.ndarray, q_rad: np.ndarray, period_s
     residual = float("inf")
     for _ in range(max_periods):
         for i in range(k):
-            # the command for instant i + 1 (one control period after the target at i)
+            # one control period on: the command at instant i + 1, towards the target there
             cmd[(i + 1) % k] = sm.step(qt[(i + 1) % k], vt[(i + 1) % k], at[(i + 1) % k]).q_rad
         if prev is not None:
             residual = float(np.abs(cmd - prev).max())
