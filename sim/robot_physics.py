@@ -19,7 +19,7 @@ from gaits.robot import Robot
 from sim.body import Body, prepare
 from sim.dynamics import Model, advance_pose, initial_state, step
 from sim.errors import SimulationError
-from sim.sources import contact_weight, ground_chain
+from sim.sources import contact_weight, ground_chain, link_samples
 
 
 class RobotPhysics:
@@ -56,15 +56,7 @@ class RobotPhysics:
         self.newton_max = 0
 
     def _samples(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        gc = ground_chain(q, self.robot)
-        p, hgt = gc.points_mm, gc.height_mm
-        f = self._frac[None, :, None]
-        pts = (p[:-1, None, :] * (1.0 - f) + p[1:, None, :] * f).reshape(-1, 2)
-        fh = self._frac[None, :]
-        h = (hgt[:-1, None] * (1.0 - fh) + hgt[1:, None] * fh).ravel()
-        d = p[1:] - p[:-1]
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        return pts, h, np.repeat(d, self._frac.size, axis=0)
+        return link_samples(ground_chain(q, self.robot), self._frac)
 
     def step(self, dt_s: float, q_rad: np.ndarray) -> np.ndarray:
         """Advance by ``dt_s`` to the joint angles ``q_rad`` reached at its end; the new

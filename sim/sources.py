@@ -158,6 +158,20 @@ def _chain_layout(robot: Robot) -> _ChainLayout:
     return lay
 
 
+def link_samples(gc: GroundedChain, frac: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Body samples along the links of a grounded chain, at the fractions ``frac`` of each
+    link: planar positions (K, 2), heights above the ground (K,), unit link tangents (K, 2)."""
+    p, hgt = gc.points_mm, gc.height_mm
+    f = frac[None, :, None]
+    pts = (p[:-1, None, :] * (1.0 - f) + p[1:, None, :] * f).reshape(-1, 2)
+    fh = frac[None, :]
+    h = (hgt[:-1, None] * (1.0 - fh) + hgt[1:, None] * fh).ravel()
+    d = p[1:] - p[:-1]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return pts, h, np.repeat(d, frac.size, axis=0)
+
+
 def contact_weight(height_mm: np.ndarray) -> np.ndarray:
     """1 on the ground, 0 from :data:`CONTACT_NONE_MM` up, linear in between."""
     return np.clip((CONTACT_NONE_MM - height_mm) / (CONTACT_NONE_MM - CONTACT_FULL_MM), 0.0, 1.0)
@@ -178,16 +192,7 @@ class ChainSource:
         self.dt = dt_s
 
     def _samples(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        gc = ground_chain(self.joints_at(t_s), self.robot)
-        p, hgt = gc.points_mm, gc.height_mm
-        f = self.frac[None, :, None]
-        pts = (p[:-1, None, :] * (1.0 - f) + p[1:, None, :] * f).reshape(-1, 2)
-        fh = self.frac[None, :]
-        h = (hgt[:-1, None] * (1.0 - fh) + hgt[1:, None] * fh).ravel()
-        d = p[1:] - p[:-1]
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        tangent = np.repeat(d, self.frac.size, axis=0)
-        return pts, h, tangent
+        return link_samples(ground_chain(self.joints_at(t_s), self.robot), self.frac)
 
     def __call__(self, t_s: float) -> Body:
         pts, h, tangent = self._samples(t_s)
