@@ -24,8 +24,8 @@ from gaits.maps import (
 )
 from snakectl.mapfiles import DEFAULT_MAPS, load_gait_maps
 
-CSV_CANDIDATES = [Path(__file__).resolve().parents[1] / ".." / "shared" / "paper",
-                  Path(__file__).resolve().parents[3] / "shared" / "paper"]
+#: the paper's control-to-action points (Figure 4), vendored: see tests/data/README.md
+PAPER_POINTS = Path(__file__).resolve().parent / "data" / "tip_control_to_action_points.csv"
 
 
 def test_parity_fit_recovers_known_polynomial():
@@ -118,12 +118,9 @@ def test_provisional_paper_map_has_the_paper_numbers():
 
 
 def test_provisional_map_points_are_the_csv_gazebo_points():
-    path = next((p / "tip_control_to_action_points.csv" for p in CSV_CANDIDATES
-                 if (p / "tip_control_to_action_points.csv").exists()), None)
-    if path is None:
-        pytest.skip("paper CSV not beside the checkout")
-    with path.open(newline="") as f:
+    with PAPER_POINTS.open(newline="", encoding="utf-8") as f:
         rows = [r for r in csv.DictReader(f) if r["source"] == "gazebo"]
+    assert len(rows) == 31  # Ā = −150 … 150 mm by 10
     pts = load_gait_maps().tip.points
     assert [p[0] for p in pts] == [float(r["A_bar_mm"]) for r in rows]
     assert [p[3] for p in pts] == [float(r["xi_omega_deg_per_s"]) for r in rows]
