@@ -1,13 +1,14 @@
-# Two commands for a fresh machine with nothing but Python >= 3.11:
-#   make demo   — create .venv, install, run scenario 1 (rooms) on the simulated robot, show the result
-#   make test   — create .venv, install, run the test suite
+# Commands for a fresh machine with nothing but Python >= 3.11:
+#   make demo     — create .venv, install, run scenario 1 (rooms) on the simulated robot, show the result
+#   make test     — create .venv, install, run the test suite but the whole scenarios (minutes)
+#   make test-e2e — the three whole scenarios end to end (tests marked e2e; CI runs them too)
 PY ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 OUT := out
 
-.PHONY: install demo test lint bench maps examples clean
+.PHONY: install demo test test-e2e lint bench maps examples clean
 
 $(STAMP): pyproject.toml
 	@$(PY) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "snakectl needs Python >= 3.11, found " + sys.version.split()[0])'
@@ -29,7 +30,10 @@ demo: install
 	@echo "picture: $(OUT)/rooms.png  log (MCAP, opens in Foxglove): $(OUT)/rooms.mcap"
 
 test: install
-	MPLBACKEND=Agg $(BIN)/python -m pytest
+	MPLBACKEND=Agg $(BIN)/python -m pytest -m "not e2e"
+
+test-e2e: install
+	MPLBACKEND=Agg $(BIN)/python -m pytest -m e2e
 
 lint: install
 	$(BIN)/ruff check .

@@ -1,13 +1,14 @@
-"""The three scenarios whole, as ``snakectl scenario NAME --json`` runs them (the issue's
-acceptance): planner → Zenoh → daemon → CAN → simulated robot → pose, in lockstep on the
-simulated clock at 100 Hz with the default pose stream, until the daemon reports the plan
-done or the time limit.
+"""The three scenarios whole, as ``snakectl scenario NAME --json`` runs them (what the project
+promises of the simulated robot): planner → Zenoh → daemon → CAN → simulated robot → pose, in
+lockstep on the simulated clock at 100 Hz with the default pose stream, until the daemon
+reports the plan done or the time limit.
 
 Each must end within 150 mm of its goal with no link touching an obstacle — checked here on
 the result's ``links_xy_mm`` with the rectangle checker of tests/plan_checks.py (each link a
 61.5 × 60 mm rectangle, separating axes), independent of the runner's own distance
 transform. The three runs are minutes each (1800–2500 s simulated); they run at once, in
-their own processes, while this module waits.
+their own processes, while this module waits. Marked ``e2e``: ``make test-e2e`` runs them,
+``make test`` does not (tests/test_scenario.py runs the first leg of each scenario there).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import pytest
 from snakectl.mapfiles import load_scenario
 from tests.plan_checks import chain_collisions
 
+pytestmark = pytest.mark.e2e
 SCENARIOS = ("corridor", "clutter", "rooms")
 #: generous: a run that has not ended by then is broken, whatever the machine
 WAIT_S = 3600.0
