@@ -33,7 +33,7 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
 
 import numpy as np  # noqa: E402
 
-from drivers.canbus import BusConfig, open_bus  # noqa: E402
+from drivers.canbus import CanBusConfig, open_bus  # noqa: E402
 from drivers.cia402_master import Cia402Master, MasterConfig  # noqa: E402
 from sim.drives import SimDriveSet  # noqa: E402
 from snakectl.config import REPO_ROOT, load_robot  # noqa: E402
@@ -116,7 +116,7 @@ def main() -> None:
         "nodes": robot.joint_count,
     }
     for rate in (100.0, 200.0):
-        cfg = BusConfig("virtual", f"bench{rate:g}")
+        cfg = CanBusConfig("virtual", f"bench{rate:g}")
         drives = SimDriveSet(open_bus(cfg), robot, EDS).start().run()
         master = Cia402Master(open_bus(cfg), robot, EDS, MasterConfig(rate_hz=rate))
         try:
@@ -133,7 +133,7 @@ def main() -> None:
     try:
         drives_p.stdout.readline()  # type: ignore[union-attr]
         for rate in (100.0, 200.0):
-            master = Cia402Master(open_bus(BusConfig("remote", url)), robot, EDS,
+            master = Cia402Master(open_bus(CanBusConfig("remote", url)), robot, EDS,
                                   MasterConfig(rate_hz=rate))
             try:
                 result[f"remote_{rate:g}_hz"] = run_master(master, rate, args.seconds)

@@ -34,10 +34,9 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
 import numpy as np  # noqa: E402
 
 from drivers import messages as m  # noqa: E402
-from drivers.canbus import BusConfig as CanConfig  # noqa: E402
-from drivers.canbus import open_bus  # noqa: E402
+from drivers.canbus import CanBusConfig, open_bus  # noqa: E402
 from drivers.cia402_master import Cia402Master, MasterConfig  # noqa: E402
-from drivers.zenoh_bus import BusConfig, declare_publisher, keys, open_session, request  # noqa: E402
+from drivers.zenoh_bus import ZenohConfig, declare_publisher, keys, open_session, request  # noqa: E402
 from firmware_host.controller import Controller, ControllerConfig  # noqa: E402
 from firmware_host.daemon import Daemon  # noqa: E402
 from firmware_host.hardware import CanHardware, HardwareState  # noqa: E402
@@ -143,8 +142,8 @@ def main() -> None:
     maps = load_gait_maps()
     out: dict[str, object] = {}
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    session = open_session(BusConfig(robot=robot.name, listen=(endpoint,)))
-    client = open_session(BusConfig(robot=robot.name, connect=(endpoint,), listen=()))
+    session = open_session(ZenohConfig(robot=robot.name, listen=(endpoint,)))
+    client = open_session(ZenohConfig(robot=robot.name, connect=(endpoint,), listen=()))
     k = keys(robot.name)
     stop = threading.Event()
 
@@ -162,7 +161,7 @@ def main() -> None:
     runs = [(100.0, args.compute_s, "compute_100hz"), (200.0, args.compute_s, "compute_200hz"),
             (100.0, args.jitter_s, "jitter_100hz")]
     for n_run, (rate, seconds, name) in enumerate(runs):
-        can_cfg = CanConfig("virtual", f"bench-loop-{n_run}")
+        can_cfg = CanBusConfig("virtual", f"bench-loop-{n_run}")
         drives = SimDriveSet(open_bus(can_cfg), robot, EDS).start().run()
         master = Cia402Master(open_bus(can_cfg), robot, EDS,
                               MasterConfig(rate_hz=rate, heartbeat_timeout_s=0.3))

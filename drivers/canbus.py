@@ -1,4 +1,4 @@
-"""The bus factory: a python-can bus from a :class:`BusConfig`, and candump logging.
+"""The bus factory: a python-can bus from a :class:`CanBusConfig`, and candump logging.
 
 Which bus is a setting, never a code path: ``socketcan``/``can0`` on the robot,
 ``socketcan``/``vcan0`` for hardware-in-loop tests where the kernel has vcan, ``remote``
@@ -13,6 +13,9 @@ in lockstep). Every backend is python-can's own or, for ``lockstep``, this proje
 python-can-remote server that shares one virtual channel between processes.
 
 Errors: :class:`~drivers.errors.BusConfigError`, :class:`~drivers.errors.BusOpenError`.
+
+Deprecated: ``BusConfig`` is the old name of :class:`CanBusConfig`; it still imports, with a
+:class:`DeprecationWarning`, until the next release.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import threading
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, TextIO
 
+from drivers._deprecated import deprecated_names
 from drivers.errors import BusConfigError, BusOpenError
 
 if TYPE_CHECKING:
@@ -42,11 +46,12 @@ DEFAULT_BITRATE = 1_000_000
 OWN_INTERFACES: dict[str, tuple[str, str]] = {
     "lockstep": ("drivers.lockstep_bus", "LockstepBus"),
 }
+__getattr__ = deprecated_names(__name__, {"BusConfig": "CanBusConfig"})
 _BITRATES = (10_000, 20_000, 50_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
 
 
 @dataclass(frozen=True, slots=True)
-class BusConfig:
+class CanBusConfig:
     """Which CAN bus to open: python-can interface name, channel, bitrate (bit/s)."""
 
     interface: str = DEFAULT_INTERFACE
@@ -65,13 +70,13 @@ class BusConfig:
 
     @classmethod
     def make(cls, interface: str | None = None, channel: str | None = None,
-             bitrate: int | None = None) -> BusConfig:
+             bitrate: int | None = None) -> CanBusConfig:
         """A config with the documented defaults filled in for what is ``None``."""
         itf = interface or DEFAULT_INTERFACE
         return cls(itf, channel or DEFAULT_CHANNELS.get(itf, ""), bitrate or DEFAULT_BITRATE)
 
 
-def open_bus(config: BusConfig, *, receive_own_messages: bool = False) -> can.BusABC:
+def open_bus(config: CanBusConfig, *, receive_own_messages: bool = False) -> can.BusABC:
     """Open the python-can bus the config names.
 
     Raises:
@@ -106,7 +111,7 @@ def vcan_available(channel: str = "vcan0") -> tuple[bool, str]:
     if not os.path.exists(f"/sys/class/net/{channel}"):
         return False, f"no network interface {channel} (kernel without vcan, or not created)"
     try:
-        bus = open_bus(BusConfig("socketcan", channel))
+        bus = open_bus(CanBusConfig("socketcan", channel))
     except BusOpenError as exc:
         return False, str(exc)
     bus.shutdown()
@@ -128,9 +133,9 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"bit rate in bit/s (default: {DEFAULT_BITRATE})")
 
 
-def bus_config_from_args(args: argparse.Namespace) -> BusConfig:
-    """The :class:`BusConfig` of parsed :func:`add_bus_arguments` options."""
-    return BusConfig.make(args.interface, args.channel, args.bitrate)
+def bus_config_from_args(args: argparse.Namespace) -> CanBusConfig:
+    """The :class:`CanBusConfig` of parsed :func:`add_bus_arguments` options."""
+    return CanBusConfig.make(args.interface, args.channel, args.bitrate)
 
 
 class CandumpWriter:
@@ -237,7 +242,7 @@ class BusLog:
     log holds what every participant sent, whatever the backend.
     """
 
-    def __init__(self, config: BusConfig, path: str | os.PathLike[str]) -> None:
+    def __init__(self, config: CanBusConfig, path: str | os.PathLike[str]) -> None:
         import can
 
         self.writer = candump_logger(path)

@@ -1,10 +1,9 @@
-"""The robot's Zenoh bus: session configuration, key expressions, typed publish/subscribe,
-queryables and requests.
+"""The robot's Zenoh bus: typed publish/subscribe, queryables and requests, liveliness.
 
-One namespace per robot, ``snake/<robot>/...`` (:func:`keys`). Localhost by default: peer
-mode, multicast scouting off, explicit ``tcp/127.0.0.1`` endpoints (:class:`BusConfig`).
-This module opens a session only when asked (:func:`open_session`); everything else is
-handed the session.
+Joining the bus — :class:`ZenohConfig`, :func:`keys` (``snake/<robot>/...``),
+:func:`open_session` and the errors — is :mod:`drivers.zenoh_config`, re-exported here so
+``from drivers.zenoh_bus import ...`` reaches all of it. Everything in this module is handed
+an open session.
 
 Threads: zenoh runs every callback given here on a Python thread of its own, one thread per
 subscriber or queryable (zenoh's ``indirect`` callbacks), so the callbacks of one subscriber
@@ -18,38 +17,55 @@ thread, which the callback then holds up — not for a robot.
 Shutdown: ``close()`` of a subscriber or service, and ``session.close()``, return at once;
 a callback already running finishes on its thread, samples and queries still queued are
 dropped. Close the subscribers and services first, then the session; a publisher or
-:func:`request` used after that raises :class:`BusError`.
+:func:`request` used after that raises :class:`ZenohError`.
 
-Errors (all :class:`~gaits.errors.SnakectlError`): :class:`BusError` for a session that
-cannot open, :class:`BusTimeoutError` when no reply came in time, :class:`RemoteError` when
-the remote handler failed; a bad :class:`BusConfig` raises :class:`~gaits.errors.ConfigError`.
+Errors (all :class:`~gaits.errors.SnakectlError`): :class:`ZenohError` for a session that
+cannot open or is closed, :class:`ZenohTimeoutError` when no reply came in time,
+:class:`ZenohRemoteError` when the remote handler failed; a bad :class:`ZenohConfig` raises
+:class:`~gaits.errors.ConfigError`.
+
+Deprecated: the old names ``BusConfig``, ``BusError``, ``BusTimeoutError`` and
+``RemoteError`` still import from here, with a :class:`DeprecationWarning`, until the next
+release (they are :class:`ZenohConfig`, :class:`ZenohError`, :class:`ZenohTimeoutError`,
+:class:`ZenohRemoteError`).
 """
 
 from __future__ import annotations
 
-import json
 import logging
-import re
 import time
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
-from typing import Any, Generic, Literal, TypeVar
+from collections.abc import Callable
+from typing import Any, Generic, TypeVar
 
 import zenoh
 
+from drivers._deprecated import deprecated_names
 from drivers.messages import Message, MessageError, decode, encode
+from drivers.zenoh_config import (
+    DEFAULT_ENDPOINT,
+    Keys,
+    ZenohConfig,
+    ZenohError,
+    ZenohRemoteError,
+    ZenohTimeoutError,
+    check_robot_name,
+    describe_session,
+    keys,
+    open_session,
+    short_error,
+)
 from gaits.errors import ConfigError, SnakectlError
 
 __all__ = [
     "DEFAULT_ENDPOINT",
-    "BusConfig",
-    "BusError",
-    "BusTimeoutError",
     "Keys",
     "MessagePublisher",
     "MessageSubscriber",
-    "RemoteError",
     "Service",
+    "ZenohConfig",
+    "ZenohError",
+    "ZenohRemoteError",
+    "ZenohTimeoutError",
     "check_robot_name",
     "declare_alive",
     "declare_publisher",
@@ -62,191 +78,16 @@ __all__ = [
     "subscribe",
 ]
 
+__getattr__ = deprecated_names(__name__, {
+    "BusConfig": "ZenohConfig", "BusError": "ZenohError",
+    "BusTimeoutError": "ZenohTimeoutError", "RemoteError": "ZenohRemoteError"})
+
 log = logging.getLogger(__name__)
 
-#: where the daemon listens by default, and where the command-line clients connect
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 #: the zenoh encoding of every message payload
 JSON = zenoh.Encoding.APPLICATION_JSON
 
 M = TypeVar("M", bound=Message)
-
-_ROBOT_NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
-_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
-
-
-class BusError(SnakectlError):
-    """The bus cannot do what was asked: a session that cannot open, a closed session."""
-
-
-class BusTimeoutError(BusError, TimeoutError):
-    """No reply to a request within its timeout; the message names the key and endpoints."""
-
-    def __init__(self, key: str, timeout_s: float, where: str) -> None:
-        self.key = key
-        self.timeout_s = timeout_s
-        super().__init__(f"no reply on {key} within {timeout_s:g} s ({where})")
-
-
-class RemoteError(BusError):
-    """The queryable answered with an error (its handler raised); the text is the remote's."""
-
-    def __init__(self, key: str, text: str) -> None:
-        self.key = key
-        self.text = text
-        super().__init__(f"{key}: the remote handler failed: {text}")
-
-
-# ---------------------------------------------------------------------------------------------
-# configuration and keys
-
-
-@dataclass(frozen=True)
-class BusConfig:
-    """How to join the bus. Frozen; built once at the configuration edge.
-
-    ``mode`` is zenoh's: ``peer`` (the default; the daemon and the pose source), ``client``
-    (short-lived tools: they fail at once when nothing listens at ``connect``) or
-    ``router``. ``listen`` and ``connect`` are zenoh endpoints (``tcp/127.0.0.1:7447``).
-    Multicast scouting is off unless asked for, so nothing leaves the machine by itself.
-
-    Raises:
-        ConfigError: a robot name that is not a plain key-expression chunk, an unknown
-            mode, or an endpoint that is not ``proto/address``.
-    """
-
-    robot: str
-    mode: Literal["peer", "client", "router"] = "peer"
-    connect: tuple[str, ...] = ()
-    listen: tuple[str, ...] = (DEFAULT_ENDPOINT,)
-    scouting_multicast: bool = False
-
-    def __post_init__(self) -> None:
-        check_robot_name(self.robot)
-        if self.mode not in ("peer", "client", "router"):
-            raise ConfigError("bus.mode", self.mode, "must be peer, client or router")
-        for name in ("connect", "listen"):
-            value = getattr(self, name)
-            if isinstance(value, str):
-                raise ConfigError(f"bus.{name}", value, "must be a list of endpoints")
-            object.__setattr__(self, name, tuple(value))
-            for ep in value:
-                if not isinstance(ep, str) or not _ENDPOINT.match(ep):
-                    raise ConfigError(f"bus.{name}", ep,
-                                      "must be an endpoint such as tcp/127.0.0.1:7447")
-        if self.mode == "client" and not self.connect:
-            raise ConfigError("bus.connect", list(self.connect),
-                              "a client needs at least one endpoint to connect to")
-
-    @classmethod
-    def from_table(cls, table: Mapping[str, Any], *, robot: str,
-                   source: str | None = None) -> BusConfig:
-        """From a configuration table such as the ``[bus]`` table of a TOML file (already
-        read by the configuration edge): keys ``mode``, ``connect``, ``listen``,
-        ``scouting_multicast``; missing keys take the defaults.
-
-        Raises:
-            ConfigError: an unknown key, a value of the wrong type, or a rule of the class.
-        """
-        known = {"mode": str, "connect": list, "listen": list, "scouting_multicast": bool}
-        for key, value in table.items():
-            if key not in known:
-                raise ConfigError(f"bus.{key}", value, "unknown key (known: "
-                                  + ", ".join(known) + ")", source)
-            if not isinstance(value, known[key]):
-                raise ConfigError(f"bus.{key}", value, f"must be a {known[key].__name__}",
-                                  source)
-        try:
-            return cls(robot=robot, **{k: (tuple(v) if isinstance(v, list) else v)
-                                       for k, v in table.items()})
-        except ConfigError as exc:
-            if source is None:
-                raise
-            raise ConfigError(exc.key, exc.value, exc.rule, source) from None
-
-    @classmethod
-    def client(cls, robot: str, connect: str = DEFAULT_ENDPOINT) -> BusConfig:
-        """A short-lived client (the command-line tools) connecting to one endpoint."""
-        return cls(robot=robot, mode="client", connect=(connect,), listen=())
-
-    def to_zenoh(self) -> zenoh.Config:
-        """The zenoh configuration (JSON5 inserts on zenoh's defaults)."""
-        cfg = zenoh.Config()
-        cfg.insert_json5("mode", json.dumps(self.mode))
-        cfg.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
-        cfg.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
-        cfg.insert_json5("scouting/multicast/enabled", json.dumps(self.scouting_multicast))
-        return cfg
-
-    def describe(self) -> str:
-        """Where this session talks, for error messages."""
-        parts = []
-        if self.connect:
-            parts.append("connect " + ", ".join(self.connect))
-        if self.listen:
-            parts.append("listen " + ", ".join(self.listen))
-        return f"{self.mode} mode, " + ("; ".join(parts) or "no endpoints")
-
-
-def check_robot_name(name: str) -> str:
-    """``name`` if it can be one chunk of a key expression (letters, digits, ``_.-``).
-
-    Raises:
-        ConfigError: naming the value and the rule.
-    """
-    if not isinstance(name, str) or not _ROBOT_NAME.match(name):
-        raise ConfigError("robot name", name,
-                          "must be 1-64 letters, digits, '_', '.' or '-' (one key chunk)")
-    return name
-
-
-@dataclass(frozen=True)
-class Keys:
-    """The key expressions of one robot."""
-
-    pose: str
-    plan: str
-    cmd: str
-    status: str
-    joints: str
-    alive: str
-
-
-def keys(robot: str) -> Keys:
-    """The keys of ``snake/<robot>/...``.
-
-    Raises:
-        ConfigError: ``robot`` is not a valid key chunk.
-    """
-    base = f"snake/{check_robot_name(robot)}"
-    return Keys(pose=f"{base}/pose", plan=f"{base}/plan", cmd=f"{base}/cmd",
-                status=f"{base}/status", joints=f"{base}/joints", alive=f"{base}/alive")
-
-
-# where each open session talks, by zenoh id, for the timeout message of request()
-_WHERE: dict[str, str] = {}
-
-
-def open_session(cfg: BusConfig) -> zenoh.Session:
-    """Open a zenoh session. The caller owns it: close it with ``session.close()`` after
-    closing what was declared on it (or let the close undeclare them).
-
-    Raises:
-        BusError: zenoh refused (a listen port in use, an endpoint it cannot parse, a client
-            with nothing listening at its endpoint); the message says which.
-    """
-    try:
-        session = zenoh.open(cfg.to_zenoh())
-    except zenoh.ZError as exc:
-        raise BusError(f"cannot open a zenoh session ({cfg.describe()}): "
-                       f"{_short(str(exc))}") from None
-    _WHERE[str(session.zid())] = cfg.describe()
-    return session
-
-
-def _short(text: str) -> str:
-    """Zenoh's error text without its source locations."""
-    return re.sub(r"\s*at /\S+\.rs:\d+\.?", "", text).strip()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -269,7 +110,7 @@ class MessagePublisher(Generic[M]):
         Raises:
             MessageError: ``msg`` breaks a rule of its type (nothing is sent).
             TypeError: ``msg`` is not of this publisher's type.
-            BusError: the session is closed.
+            ZenohError: the session is closed.
         """
         if not isinstance(msg, self.type):
             raise TypeError(f"{self.key} carries {self.type.__name__}, "
@@ -278,7 +119,7 @@ class MessagePublisher(Generic[M]):
         try:
             self._pub.put(data)
         except zenoh.ZError as exc:
-            raise BusError(f"put on {self.key} failed: {_short(str(exc))}") from None
+            raise ZenohError(f"put on {self.key} failed: {short_error(str(exc))}") from None
         self.sent += 1
 
     @property
@@ -311,13 +152,13 @@ def publish(session: zenoh.Session, key: str, msg: Message) -> None:
 
     Raises:
         MessageError: ``msg`` breaks a rule of its type (nothing is sent).
-        BusError: the session is closed.
+        ZenohError: the session is closed.
     """
     data = encode(msg)
     try:
         session.put(key, data, encoding=JSON)
     except zenoh.ZError as exc:
-        raise BusError(f"put on {key} failed: {_short(str(exc))}") from None
+        raise ZenohError(f"put on {key} failed: {short_error(str(exc))}") from None
 
 
 class MessageSubscriber(Generic[M]):
@@ -391,7 +232,7 @@ class Service:
 
     The handler gets the query's payload bytes (``b""`` when it has none) and returns the
     reply bytes, sent as JSON. If it raises, the query gets an error reply carrying the
-    exception's type and text (:class:`RemoteError` at the requester), the failure is
+    exception's type and text (:class:`ZenohRemoteError` at the requester), the failure is
     counted in :attr:`failed`, and the service keeps answering.
     """
 
@@ -431,7 +272,7 @@ class Service:
         try:
             reply()
         except zenoh.ZError as exc:  # the session closed under us, or the requester left
-            log.warning("reply on %s not sent: %s", self.key, _short(str(exc)))
+            log.warning("reply on %s not sent: %s", self.key, short_error(str(exc)))
 
     def close(self) -> None:
         """Undeclare. Returns at once: a handler already running finishes and answers;
@@ -454,10 +295,10 @@ def request(session: zenoh.Session, key: str, payload: bytes, timeout_s: float) 
     again every 50 ms until ``timeout_s``. A query that reached a queryable is never resent.
 
     Raises:
-        BusTimeoutError: no reply within ``timeout_s``; names the key, the session's
+        ZenohTimeoutError: no reply within ``timeout_s``; names the key, the session's
             endpoints and how many peers or routers it is connected to.
-        RemoteError: the queryable's handler failed (its error text).
-        BusError: the session is closed.
+        ZenohRemoteError: the queryable's handler failed (its error text).
+        ZenohError: the session is closed.
         ConfigError: ``timeout_s`` is not > 0.
     """
     if not timeout_s > 0:
@@ -470,7 +311,7 @@ def request(session: zenoh.Session, key: str, payload: bytes, timeout_s: float) 
         try:
             replies = list(session.get(key, payload=payload, encoding=JSON, timeout=left))
         except zenoh.ZError as exc:
-            raise BusError(f"get on {key} failed: {_short(str(exc))}") from None
+            raise ZenohError(f"get on {key} failed: {short_error(str(exc))}") from None
         for reply in replies:
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
@@ -478,20 +319,10 @@ def request(session: zenoh.Session, key: str, payload: bytes, timeout_s: float) 
             assert err is not None
             text = err.payload.to_bytes().decode("utf-8", "replace")
             if text == "Timeout":  # zenoh's own (a handler error reads "Type: text")
-                raise BusTimeoutError(key, timeout_s, _where(session))
-            raise RemoteError(key, text)
+                raise ZenohTimeoutError(key, timeout_s, describe_session(session))
+            raise ZenohRemoteError(key, text)
         time.sleep(min(0.05, max(0.0, deadline - time.monotonic())))
-    raise BusTimeoutError(key, timeout_s, _where(session) + "; no queryable answered")
-
-
-def _where(session: zenoh.Session) -> str:
-    where = _WHERE.get(str(session.zid()), "session endpoints unknown")
-    try:
-        info = session.info
-        links = len(info.peers_zid()) + len(info.routers_zid())
-    except zenoh.ZError:  # pragma: no cover - a closed session
-        return where
-    return f"{where}; connected to {links} peer(s)/router(s)"
+    raise ZenohTimeoutError(key, timeout_s, describe_session(session) + "; no queryable answered")
 
 
 def declare_alive(session: zenoh.Session, robot: str) -> zenoh.LivelinessToken:

@@ -1,21 +1,21 @@
 """CAN servo bus, step 1: bring up 12 simulated CiA 402 drives and move the joints.
 
-Everything runs in this process on python-can's ``virtual`` bus; swap the BusConfig for
-``BusConfig("socketcan", "can0")`` and the same master drives the robot.
+Everything runs in this process on python-can's ``virtual`` bus; swap the CanBusConfig for
+``CanBusConfig("socketcan", "can0")`` and the same master drives the robot.
 """
 
 import time
 
 import numpy as np
 
-from drivers.canbus import BusConfig, open_bus
+from drivers.canbus import CanBusConfig, open_bus
 from drivers.cia402_master import Cia402Master
 from sim.drives import SimDriveSet
 from snakectl.config import REPO_ROOT, load_robot
 
 robot = load_robot()
 eds = REPO_ROOT / "config" / "snake_servo.eds"
-bus = BusConfig("virtual", "example01")
+bus = CanBusConfig("virtual", "example01")
 
 with SimDriveSet(open_bus(bus), robot, eds).start().run() as drives, \
         Cia402Master(open_bus(bus), robot, eds) as master:

@@ -3,14 +3,14 @@ periods and quick-stops the others (statusword x00x 0111)."""
 
 import time
 
-from drivers.canbus import BusConfig, open_bus
+from drivers.canbus import CanBusConfig, open_bus
 from drivers.cia402_master import Cia402Master
 from sim.drives import SimDriveSet
 from snakectl.config import REPO_ROOT, load_robot
 
 robot = load_robot()
 eds = REPO_ROOT / "config" / "snake_servo.eds"
-bus = BusConfig("virtual", "example02")
+bus = CanBusConfig("virtual", "example02")
 
 with SimDriveSet(open_bus(bus), robot, eds).start().run() as drives, \
         Cia402Master(open_bus(bus), robot, eds) as master:

@@ -4,14 +4,14 @@ brings every drive back to operation enabled."""
 
 import numpy as np
 
-from drivers.canbus import BusConfig, open_bus
+from drivers.canbus import CanBusConfig, open_bus
 from drivers.cia402_master import Cia402Master
 from sim.drives import SimDriveSet
 from snakectl.config import REPO_ROOT, load_robot
 
 robot = load_robot()
 eds = REPO_ROOT / "config" / "snake_servo.eds"
-bus = BusConfig("virtual", "example03")
+bus = CanBusConfig("virtual", "example03")
 
 with SimDriveSet(open_bus(bus), robot, eds).start().run(), \
         Cia402Master(open_bus(bus), robot, eds) as master:

@@ -10,7 +10,7 @@ import time
 
 from drivers.messages import Command, CommandReply, Pose, decode, encode
 from drivers.zenoh_bus import (
-    BusConfig,
+    ZenohConfig,
     declare_publisher,
     keys,
     open_session,
@@ -24,8 +24,8 @@ with socket.socket() as s:  # a free port: bind port 0, read it, release it
     endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 k = keys("snake1")
-daemon = open_session(BusConfig(robot="snake1", listen=(endpoint,)))
-source = open_session(BusConfig(robot="snake1", connect=(endpoint,), listen=()))
+daemon = open_session(ZenohConfig(robot="snake1", listen=(endpoint,)))
+source = open_session(ZenohConfig(robot="snake1", connect=(endpoint,), listen=()))
 
 poses: list[Pose] = []
 sub = subscribe(daemon, k.pose, Pose, poses.append)  # runs on a zenoh thread

@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 
 from drivers.messages import CommandReply, PlanReply, Problem, encode
-from drivers.zenoh_bus import BusConfig, keys, open_session, serve
+from drivers.zenoh_bus import ZenohConfig, keys, open_session, serve
 from snakectl.cli import main
 
 with socket.socket() as s:
@@ -28,7 +28,7 @@ def on_plan(payload: bytes) -> bytes:
                             waypoints=len(plan["waypoints"])))
 
 
-daemon = open_session(BusConfig(robot="demo", listen=(endpoint,)))
+daemon = open_session(ZenohConfig(robot="demo", listen=(endpoint,)))
 serve(daemon, keys("demo").plan, on_plan)
 serve(daemon, keys("demo").cmd, lambda payload: encode(CommandReply(ok=True, state="active")))
 

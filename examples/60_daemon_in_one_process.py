@@ -11,10 +11,9 @@ import time
 import numpy as np
 
 from drivers import messages as m
-from drivers.canbus import BusConfig as CanConfig
-from drivers.canbus import open_bus
+from drivers.canbus import CanBusConfig, open_bus
 from drivers.cia402_master import Cia402Master
-from drivers.zenoh_bus import BusConfig, keys, open_session, request
+from drivers.zenoh_bus import ZenohConfig, keys, open_session, request
 from firmware_host.controller import Controller
 from firmware_host.daemon import Daemon
 from firmware_host.hardware import CanHardware
@@ -33,13 +32,13 @@ with socket.socket() as s:
     s.bind(("127.0.0.1", 0))
     endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
-can_cfg = CanConfig("virtual", "example60")
+can_cfg = CanBusConfig("virtual", "example60")
 with SimDriveSet(open_bus(can_cfg), robot, eds).start().run() as drives, \
         Cia402Master(open_bus(can_cfg), robot, eds) as master:
     master.bring_up()
     controller = Controller(robot, CanHardware(master), tables, load_gait_maps())
-    session = open_session(BusConfig(robot=robot.name, listen=(endpoint,)))
-    client = open_session(BusConfig(robot=robot.name, connect=(endpoint,), listen=()))
+    session = open_session(ZenohConfig(robot=robot.name, listen=(endpoint,)))
+    client = open_session(ZenohConfig(robot=robot.name, connect=(endpoint,), listen=()))
     loop = WallLoop(100.0)
     daemon = Daemon(controller, session, None, time.monotonic, loop.stats.summary).open()
     controller.configure(time.monotonic())

@@ -33,7 +33,7 @@ _TABLES = {
     "can": {"interface": (str,), "channel": (str,), "bitrate": (int,), "eds": (str,),
             "boot_timeout_s": (int, float), "heartbeat_timeout_s": (int, float),
             "drive_consumer_timeout_s": (int, float), "heartbeat_period_s": (int, float)},
-    "bus": None,  # checked by drivers.zenoh_bus.BusConfig.from_table
+    "bus": None,  # checked by drivers.zenoh_bus.ZenohConfig.from_table
 }
 
 

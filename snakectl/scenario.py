@@ -35,12 +35,11 @@ from pathlib import Path
 from typing import Any
 
 from drivers import messages as m
-from drivers.canbus import BusConfig as CanConfig
-from drivers.canbus import open_bus
+from drivers.canbus import CanBusConfig, open_bus
 from drivers.cia402_master import Cia402Master, MasterConfig
 from drivers.clock import SimClock
 from drivers.recorder import Recorder
-from drivers.zenoh_bus import BusConfig, declare_publisher, keys, open_session, request
+from drivers.zenoh_bus import ZenohConfig, declare_publisher, keys, open_session, request
 from firmware_host.controller import Controller, ControllerConfig
 from firmware_host.daemon import Daemon, DaemonSettings
 from firmware_host.hardware import CanHardware
@@ -168,13 +167,13 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
 
     Raises:
         LockstepError: frames or poses did not arrive (a stack problem, not the robot's).
-        BusError: Zenoh could not open on loopback.
+        ZenohError: Zenoh could not open on loopback.
     """
     wall0 = time.perf_counter()
     s = settings
     clock = SimClock()
     channel = f"scenario-{os.getpid()}-{next(_channels)}"
-    can_cfg = CanConfig(s.can_interface, channel)
+    can_cfg = CanBusConfig(s.can_interface, channel)
     drives = SimDriveSet(open_bus(can_cfg), robot, eds, clock=clock, seed=s.seed).start()
     master = Cia402Master(open_bus(can_cfg), robot, eds,
                           MasterConfig(rate_hz=s.rate_hz, heartbeat_timeout_s=0.3),
@@ -182,10 +181,10 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
     endpoint = free_endpoint()
     name = robot.name
     k = keys(name)
-    session = open_session(BusConfig(robot=name, listen=(endpoint,)))
-    robot_session = (open_session(BusConfig(robot=name, connect=(endpoint,), listen=()))
+    session = open_session(ZenohConfig(robot=name, listen=(endpoint,)))
+    robot_session = (open_session(ZenohConfig(robot=name, connect=(endpoint,), listen=()))
                      if s.pose_session == "own" else None)
-    operator = open_session(BusConfig(robot=name, connect=(endpoint,), listen=()))
+    operator = open_session(ZenohConfig(robot=name, connect=(endpoint,), listen=()))
     # The daemon's log, written on this thread: the daemon on a robot hands it to a thread
     # of its own (RecorderThread) so that its loop never waits for the disk; in lockstep
     # there is no deadline to miss, and the handoff of every message costs more than the

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from drivers import messages as m
-from drivers.zenoh_bus import BusConfig, is_alive, keys, open_session, request, subscribe
+from drivers.zenoh_bus import ZenohConfig, is_alive, keys, open_session, request, subscribe
 from sim.scenario import Clearance, Sample, ScenarioResult, SeriesPoint
 from snakectl.config import REPO_ROOT
 from snakectl.scenario import free_endpoint, gait_switches
@@ -93,7 +93,7 @@ listen = ["{endpoint}"]
         daemon = subprocess.Popen([*SNAKECTL, *robot_args, "run", "--config", str(cfg)],
                                   stdout=dlog, stderr=subprocess.STDOUT, text=True, env=env)
         procs.append(daemon)
-        operator = open_session(BusConfig(robot=name, connect=(endpoint,), listen=()))
+        operator = open_session(ZenohConfig(robot=name, connect=(endpoint,), listen=()))
         try:
             statuses: list[m.Status] = []
             lock = threading.Lock()

@@ -37,9 +37,9 @@ def endpoint() -> str:
 @pytest.fixture
 def daemon(endpoint: str) -> Iterator:
     """The listening peer, as the daemon would open it."""
-    from drivers.zenoh_bus import BusConfig, open_session
+    from drivers.zenoh_bus import ZenohConfig, open_session
 
-    session = open_session(BusConfig(robot=ROBOT, listen=(endpoint,)))
+    session = open_session(ZenohConfig(robot=ROBOT, listen=(endpoint,)))
     yield session
     session.close()
 
@@ -47,8 +47,8 @@ def daemon(endpoint: str) -> Iterator:
 @pytest.fixture
 def peer(daemon, endpoint: str) -> Iterator:
     """A second peer, connected to the daemon's endpoint, listening nowhere."""
-    from drivers.zenoh_bus import BusConfig, open_session
+    from drivers.zenoh_bus import ZenohConfig, open_session
 
-    session = open_session(BusConfig(robot=ROBOT, connect=(endpoint,), listen=()))
+    session = open_session(ZenohConfig(robot=ROBOT, connect=(endpoint,), listen=()))
     yield session
     session.close()

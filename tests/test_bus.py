@@ -19,10 +19,10 @@ from drivers.messages import (
     encode,
 )
 from drivers.zenoh_bus import (
-    BusConfig,
-    BusError,
-    BusTimeoutError,
-    RemoteError,
+    ZenohConfig,
+    ZenohError,
+    ZenohRemoteError,
+    ZenohTimeoutError,
     declare_alive,
     declare_publisher,
     is_alive,
@@ -66,7 +66,7 @@ def test_bad_robot_names_are_refused(name):
 
 
 def test_config_defaults_are_localhost_peer_without_multicast():
-    cfg = BusConfig(robot="rex")
+    cfg = ZenohConfig(robot="rex")
     assert cfg.mode == "peer" and cfg.listen == ("tcp/127.0.0.1:7447",) and not cfg.connect
     z = cfg.to_zenoh()
     assert json.loads(z.get_json("mode")) == "peer"
@@ -82,12 +82,12 @@ def test_config_defaults_are_localhost_peer_without_multicast():
 ])
 def test_bad_config_names_the_key(kwargs, key):
     with pytest.raises(ConfigError) as info:
-        BusConfig(robot="rex", **kwargs)
+        ZenohConfig(robot="rex", **kwargs)
     assert info.value.key == key
 
 
 def test_config_is_frozen_and_lists_become_tuples():
-    cfg = BusConfig(robot="rex", connect=["tcp/127.0.0.1:1"])  # type: ignore[arg-type]
+    cfg = ZenohConfig(robot="rex", connect=["tcp/127.0.0.1:1"])  # type: ignore[arg-type]
     assert cfg.connect == ("tcp/127.0.0.1:1",)
     with pytest.raises(AttributeError):
         cfg.robot = "other"  # type: ignore[misc]
@@ -208,10 +208,10 @@ def test_handler_exceptions_become_error_replies(daemon, peer):
         return b'{"accepted": true}'
 
     service = serve(daemon, K.plan, on_plan)
-    with pytest.raises(RemoteError) as info:
+    with pytest.raises(ZenohRemoteError) as info:
         request(peer, K.plan, b"bad", 5.0)
     assert "ValueError: plan is not JSON" in str(info.value) and K.plan in str(info.value)
-    with pytest.raises(RemoteError):
+    with pytest.raises(ZenohRemoteError):
         request(peer, K.plan, b"wrong type", 5.0)
     # the service still answers after both failures
     assert request(peer, K.plan, b"ok", 5.0) == b'{"accepted": true}'
@@ -225,7 +225,7 @@ def test_empty_payload_reaches_the_handler_as_empty_bytes(daemon, peer):
 
 
 def test_timeout_when_nobody_answers_names_key_and_endpoint(peer, endpoint):
-    with pytest.raises(BusTimeoutError) as info:
+    with pytest.raises(ZenohTimeoutError) as info:
         request(peer, K.plan, b"{}", 0.3)
     text = str(info.value)
     assert K.plan in text and endpoint in text and "0.3 s" in text
@@ -235,7 +235,7 @@ def test_timeout_when_nobody_answers_names_key_and_endpoint(peer, endpoint):
 def test_timeout_when_the_handler_is_too_slow(daemon, peer):
     release = threading.Event()
     serve(daemon, K.cmd, lambda payload: (release.wait(5.0), b"{}")[1])
-    with pytest.raises(BusTimeoutError) as info:
+    with pytest.raises(ZenohTimeoutError) as info:
         request(peer, K.cmd, b"{}", 0.3)
     release.set()
     assert K.cmd in str(info.value)
@@ -252,20 +252,20 @@ def test_request_waits_for_a_queryable_declared_late(daemon, peer):
 
 def test_client_with_nobody_listening_fails_at_once():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with pytest.raises(BusError) as info:
-        open_session(BusConfig.client(ROBOT, endpoint))
+    with pytest.raises(ZenohError) as info:
+        open_session(ZenohConfig.client(ROBOT, endpoint))
     assert endpoint in str(info.value)
 
 
 def test_listen_port_in_use_is_a_bus_error(daemon, endpoint):
-    with pytest.raises(BusError) as info:
-        open_session(BusConfig(robot=ROBOT, listen=(endpoint,)))
+    with pytest.raises(ZenohError) as info:
+        open_session(ZenohConfig(robot=ROBOT, listen=(endpoint,)))
     assert "in use" in str(info.value) and ".rs:" not in str(info.value)
 
 
 def test_client_mode_reaches_a_peer_daemon(daemon, endpoint):
     serve(daemon, K.cmd, lambda p: b"pong")
-    client = open_session(BusConfig.client(ROBOT, endpoint))
+    client = open_session(ZenohConfig.client(ROBOT, endpoint))
     try:
         assert request(client, K.cmd, b"", 5.0) == b"pong"
     finally:
@@ -291,7 +291,7 @@ def test_a_thousand_malformed_requests_leave_the_service_answering(daemon, peer)
     for i in range(1000):
         try:
             request(peer, K.cmd, b"garbage %d" % i, 5.0)
-        except RemoteError as exc:
+        except ZenohRemoteError as exc:
             failures += 1
             assert "MessageError" in exc.text
     assert failures == 1000 and service.failed == 1000
@@ -330,23 +330,23 @@ def test_close_drops_queued_samples_and_returns_at_once(daemon, peer):
 
 
 def test_use_after_close_is_a_bus_error(endpoint):
-    session = open_session(BusConfig(robot=ROBOT, listen=(endpoint,)))
+    session = open_session(ZenohConfig(robot=ROBOT, listen=(endpoint,)))
     pub = declare_publisher(session, K.pose, Pose)
     session.close()
-    with pytest.raises(BusError, match="closed"):
+    with pytest.raises(ZenohError, match="closed"):
         pub.put(pose(0))
-    with pytest.raises(BusError, match="closed"):
+    with pytest.raises(ZenohError, match="closed"):
         publish(session, K.pose, pose(0))
-    with pytest.raises(BusError, match="closed"):
+    with pytest.raises(ZenohError, match="closed"):
         request(session, K.cmd, b"", 0.2)
 
 
 def test_config_from_a_table():
-    cfg = BusConfig.from_table({"mode": "router", "listen": ["tcp/0.0.0.0:7447"],
-                                "connect": [], "scouting_multicast": True}, robot="rex")
-    assert cfg == BusConfig(robot="rex", mode="router", listen=("tcp/0.0.0.0:7447",),
-                            scouting_multicast=True)
-    assert BusConfig.from_table({}, robot="rex") == BusConfig(robot="rex")
+    cfg = ZenohConfig.from_table({"mode": "router", "listen": ["tcp/0.0.0.0:7447"],
+                                  "connect": [], "scouting_multicast": True}, robot="rex")
+    assert cfg == ZenohConfig(robot="rex", mode="router", listen=("tcp/0.0.0.0:7447",),
+                              scouting_multicast=True)
+    assert ZenohConfig.from_table({}, robot="rex") == ZenohConfig(robot="rex")
 
 
 @pytest.mark.parametrize("table, key", [
@@ -357,5 +357,16 @@ def test_config_from_a_table():
 ])
 def test_config_table_errors_name_key_and_file(table, key):
     with pytest.raises(ConfigError) as info:
-        BusConfig.from_table(table, robot="rex", source="daemon.toml")
+        ZenohConfig.from_table(table, robot="rex", source="daemon.toml")
     assert info.value.key == key and str(info.value).startswith("daemon.toml: ")
+
+
+def test_the_old_names_still_import_with_a_deprecation_warning():
+    import drivers.zenoh_bus as zb
+
+    for old, new in [("BusConfig", ZenohConfig), ("BusError", ZenohError),
+                     ("BusTimeoutError", ZenohTimeoutError), ("RemoteError", ZenohRemoteError)]:
+        with pytest.warns(DeprecationWarning, match=new.__name__):
+            assert getattr(zb, old) is new
+    with pytest.raises(AttributeError):
+        zb.NoSuchName  # noqa: B018

@@ -14,7 +14,7 @@ import can
 import numpy as np
 import pytest
 
-from drivers.canbus import BusConfig, BusLog, RemoteServer, open_bus, vcan_available
+from drivers.canbus import BusLog, CanBusConfig, RemoteServer, open_bus, vcan_available
 from drivers.cia402_master import ACTIVE, STOPPED, Cia402Master, MasterConfig
 from drivers.errors import BusConfigError, BusOpenError
 from drivers.scan import scan
@@ -30,7 +30,7 @@ class BusContract:
     """What every backend must do; subclasses give the ``config`` fixture."""
 
     @pytest.fixture
-    def config(self) -> BusConfig:  # pragma: no cover - overridden
+    def config(self) -> CanBusConfig:  # pragma: no cover - overridden
         raise NotImplementedError
 
     def test_frames_cross_between_connections_unchanged(self, config):
@@ -101,42 +101,48 @@ class BusContract:
 
 class TestVirtual(BusContract):
     @pytest.fixture
-    def config(self) -> BusConfig:
-        return BusConfig("virtual", f"contract{next(_names)}")
+    def config(self) -> CanBusConfig:
+        return CanBusConfig("virtual", f"contract{next(_names)}")
 
 
 class TestLockstep(BusContract):
     @pytest.fixture
-    def config(self) -> BusConfig:
-        return BusConfig("lockstep", f"contract{next(_names)}")
+    def config(self) -> CanBusConfig:
+        return CanBusConfig("lockstep", f"contract{next(_names)}")
 
 
 class TestRemote(BusContract):
     @pytest.fixture
     def config(self):
         server = RemoteServer("127.0.0.1", 0).start()
-        yield BusConfig("remote", server.url)
+        yield CanBusConfig("remote", server.url)
         server.close()
 
 
 class TestVcan(BusContract):
     @pytest.fixture
-    def config(self) -> BusConfig:
+    def config(self) -> CanBusConfig:
         ok, why = vcan_available("vcan0")
         if not ok:
             pytest.skip(f"socketcan vcan0 unavailable: {why}")
-        return BusConfig("socketcan", "vcan0")
+        return CanBusConfig("socketcan", "vcan0")
 
 
 def test_bus_config_errors_name_the_value():
     with pytest.raises(BusConfigError, match="bitrate = 123"):
-        BusConfig("virtual", "x", 123)
+        CanBusConfig("virtual", "x", 123)
     with pytest.raises(BusConfigError, match="interface = 'nosuch'"):
-        open_bus(BusConfig("nosuch", "x"))
+        open_bus(CanBusConfig("nosuch", "x"))
     with pytest.raises(BusOpenError, match=r"ws://127\.0\.0\.1:1/"):
-        open_bus(BusConfig("remote", "ws://127.0.0.1:1/"))
+        open_bus(CanBusConfig("remote", "ws://127.0.0.1:1/"))
 
 
 def test_radians_and_counts_agree_with_the_encoder(robot):
     # a quarter turn is 1024 counts at 4096 counts/rev: what the master puts on the bus
     assert robot.rad_to_counts(np.full(12, math.pi / 2)).tolist() == [1024] * 12
+
+
+def test_bus_config_is_a_deprecated_name_of_can_bus_config():
+    with pytest.warns(DeprecationWarning, match="CanBusConfig"):
+        from drivers.canbus import BusConfig
+    assert BusConfig is CanBusConfig

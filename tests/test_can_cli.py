@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from drivers.canbus import BusConfig, RemoteServer, open_bus
+from drivers.canbus import CanBusConfig, RemoteServer, open_bus
 from sim.drives import SimDriveSet
 from snakectl.cli import main
 from snakectl.config import REPO_ROOT
@@ -44,8 +44,8 @@ def test_errors_name_the_bad_value(capsys):
 
 def test_scan_prints_every_joint_and_flags_missing_ones(robot, capsys):
     server = RemoteServer().start()
-    drives = SimDriveSet(open_bus(BusConfig("remote", server.url)), robot, EDS,
-                         node_ids=range(1, 12)).start().run()
+    drives = SimDriveSet(open_bus(CanBusConfig("remote", server.url)), robot, EDS,
+                          node_ids=range(1, 12)).start().run()
     try:
         rc = main(["can", "scan", "-i", "remote", "-c", server.url, "--json"])
         out = json.loads(capsys.readouterr().out)

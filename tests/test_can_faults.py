@@ -16,7 +16,7 @@ import can
 import numpy as np
 import pytest
 
-from drivers.canbus import BusConfig, open_bus
+from drivers.canbus import CanBusConfig, open_bus
 from drivers.cia402_master import ACTIVE, FAULT, Cia402Master, MasterConfig
 from drivers.errors import BootUpError, TargetError
 from sim.drives import SimDriveSet
@@ -56,7 +56,7 @@ class Rig:
                                    sleep=self.sleep)
 
     def bus(self) -> can.BusABC:
-        return open_bus(BusConfig("virtual", self.channel))
+        return open_bus(CanBusConfig("virtual", self.channel))
 
     def sleep(self, dt: float) -> None:
         """Advance simulated time; let the frames of this step cross the bus."""
@@ -345,8 +345,8 @@ class RawMaster:
 @pytest.fixture
 def raw(robot):
     channel = f"raw{next(_channels)}"
-    m = RawMaster(open_bus(BusConfig("virtual", channel)))
-    drives = SimDriveSet(open_bus(BusConfig("virtual", channel)), robot, EDS, node_ids=[4])
+    m = RawMaster(open_bus(CanBusConfig("virtual", channel)))
+    drives = SimDriveSet(open_bus(CanBusConfig("virtual", channel)), robot, EDS, node_ids=[4])
     drives.start().run()
     boot = m.expect(0x704)
     assert bytes(boot.data) == b"\x00"  # boot-up frame

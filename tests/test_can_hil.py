@@ -24,7 +24,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from drivers.canbus import BusConfig, open_bus
+from drivers.canbus import CanBusConfig, open_bus
 from drivers.cia402_master import ACTIVE, FAULT, Cia402Master, MasterConfig
 from drivers.scan import scan
 from snakectl.config import REPO_ROOT
@@ -52,8 +52,8 @@ class Procs:
         assert "12 drives" in ready and "ready" in ready, ready
 
     @property
-    def config(self) -> BusConfig:
-        return BusConfig("remote", self.url)
+    def config(self) -> CanBusConfig:
+        return CanBusConfig("remote", self.url)
 
     def command(self, line: str) -> str:
         self.drives.stdin.write(line + "\n")  # type: ignore[union-attr]

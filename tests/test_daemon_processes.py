@@ -22,7 +22,7 @@ import pytest
 
 from drivers import messages as m
 from drivers.recorder import read_log
-from drivers.zenoh_bus import BusConfig, declare_publisher, is_alive, keys, open_session
+from drivers.zenoh_bus import ZenohConfig, declare_publisher, is_alive, keys, open_session
 from tests.test_daemon import plan_json
 
 RUN_S = 25.0
@@ -81,7 +81,7 @@ listen = ["{endpoint}"]
                                   env=env)
         procs.append(daemon)
 
-        session = open_session(BusConfig(robot=robot.name, connect=(endpoint,), listen=()))
+        session = open_session(ZenohConfig(robot=robot.name, connect=(endpoint,), listen=()))
         stop = threading.Event()
 
         def poses() -> None:

@@ -11,7 +11,7 @@ import threading
 import can
 import pytest
 
-from drivers.canbus import BusConfig, open_bus
+from drivers.canbus import CanBusConfig, open_bus
 from drivers.errors import BusConfigError
 from drivers.lockstep_bus import LockstepBus
 
@@ -30,7 +30,7 @@ def buses(channel):
     notifiers: list[can.Notifier] = []
 
     def bus(**kw) -> can.BusABC:
-        b = open_bus(BusConfig("lockstep", channel), **kw)
+        b = open_bus(CanBusConfig("lockstep", channel), **kw)
         opened.append(b)
         return b
 
@@ -56,13 +56,13 @@ def ids(msgs: list[can.Message]) -> list[int]:
 
 
 def test_the_interface_is_chosen_by_name():
-    b = open_bus(BusConfig("lockstep", "by-name"))
+    b = open_bus(CanBusConfig("lockstep", "by-name"))
     try:
         assert isinstance(b, LockstepBus)
     finally:
         b.shutdown()
     with pytest.raises(BusConfigError, match="lockstep"):  # the known names include it
-        open_bus(BusConfig("lockstepp", "x"))
+        open_bus(CanBusConfig("lockstepp", "x"))
 
 
 def test_a_frame_has_reached_every_other_connection_when_send_returns(buses):

@@ -59,12 +59,12 @@ def check_timeout(args: argparse.Namespace) -> float:
 def open_client(args: argparse.Namespace, name: str):
     """A client session to ``--connect``, or ``None`` after printing why it cannot connect
     (the caller exits with :data:`EXIT_TIMEOUT`)."""
-    from drivers.zenoh_bus import BusConfig, BusError, open_session
+    from drivers.zenoh_bus import ZenohConfig, ZenohError, open_session
 
-    cfg = BusConfig.client(name, args.connect)
+    cfg = ZenohConfig.client(name, args.connect)
     try:
         return open_session(cfg)
-    except BusError as exc:
+    except ZenohError as exc:
         fail(args, f"{exc} — is the daemon running and listening at {args.connect}?")
         return None
 
@@ -78,7 +78,7 @@ def ask(args: argparse.Namespace, name: str, key: str, payload: bytes, reply_typ
     """One request to the daemon: ``(reply, EXIT_OK)``, or ``(None, exit code)`` after
     saying why (nobody listening, no answer in time, a failed or malformed reply)."""
     from drivers.messages import MessageError, decode
-    from drivers.zenoh_bus import BusTimeoutError, RemoteError, request
+    from drivers.zenoh_bus import ZenohRemoteError, ZenohTimeoutError, request
 
     timeout_s = check_timeout(args)
     session = open_client(args, name)
@@ -86,10 +86,10 @@ def ask(args: argparse.Namespace, name: str, key: str, payload: bytes, reply_typ
         return None, EXIT_TIMEOUT
     try:
         data = request(session, key, payload, timeout_s)
-    except BusTimeoutError as exc:
+    except ZenohTimeoutError as exc:
         fail(args, str(exc))
         return None, EXIT_TIMEOUT
-    except RemoteError as exc:
+    except ZenohRemoteError as exc:
         fail(args, str(exc))
         return None, EXIT_REJECTED
     finally:

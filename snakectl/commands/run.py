@@ -36,11 +36,10 @@ def run(args: argparse.Namespace) -> int:
     import signal
     import time
 
-    from drivers.canbus import BusConfig as CanConfig
-    from drivers.canbus import open_bus
+    from drivers.canbus import CanBusConfig, open_bus
     from drivers.cia402_master import Cia402Master, MasterConfig
     from drivers.recorder import Recorder, RecorderThread
-    from drivers.zenoh_bus import BusConfig, open_session
+    from drivers.zenoh_bus import ZenohConfig, open_session
     from firmware_host.config import daemon_config
     from firmware_host.controller import Controller, ControllerConfig
     from firmware_host.daemon import Daemon
@@ -68,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
 
     say(f"robot {robot.name}, {rate:g} Hz; building joint tables")
     tables = {g: table_for(g, robot) for g in ("tip", "rectilinear")}
-    can_cfg = CanConfig(cfg.can_interface, cfg.can_channel, cfg.can_bitrate)
+    can_cfg = CanBusConfig(cfg.can_interface, cfg.can_channel, cfg.can_bitrate)
     say(f"CAN {can_cfg.interface} {can_cfg.channel}: bringing up {robot.joint_count} drives")
     master = Cia402Master(open_bus(can_cfg), robot, cfg.eds,
                           MasterConfig(rate_hz=rate, heartbeat_timeout_s=cfg.heartbeat_timeout_s,
@@ -82,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     loop = WallLoop(rate)
     try:
         master.bring_up()
-        session = open_session(BusConfig.from_table(cfg.bus, robot=robot.name,
+        session = open_session(ZenohConfig.from_table(cfg.bus, robot=robot.name,
                                                     source=str(path)))
         record = Path(args.record) if args.record else cfg.record
         if record is not None:
@@ -102,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
             rt = apply_realtime(cpu=cfg.cpu)
             for note in rt.notes:
                 say(note)
-        say(f"running: zenoh {BusConfig.from_table(cfg.bus, robot=robot.name).describe()}"
+        say(f"running: zenoh {ZenohConfig.from_table(cfg.bus, robot=robot.name).describe()}"
             + (f", log {record}" if record else ""))
         duration = args.duration if args.duration is not None else cfg.duration_s
         loop.run(daemon.step, duration_s=duration)

@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
 
     from drivers import messages as m
     from drivers.canbus import bus_config_from_args, open_bus
-    from drivers.zenoh_bus import BusConfig, declare_publisher, keys, open_session
+    from drivers.zenoh_bus import ZenohConfig, declare_publisher, keys, open_session
     from sim.drives import SimDriveSet
     from sim.dynamics import Model
     from sim.robot import PoseStreamConfig, SimRobot
@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = bus_config_from_args(args)
     drives = SimDriveSet(open_bus(cfg), robot, REPO_ROOT / "config" / "snake_servo.eds",
                          seed=args.seed)
-    session = open_session(BusConfig(robot=name, connect=(args.connect,), listen=()))
+    session = open_session(ZenohConfig(robot=name, connect=(args.connect,), listen=()))
     pub = declare_publisher(session, keys(name).pose, m.Pose)
     physics = RobotPhysics(robot, Model(), (start[0], start[1], math.radians(start[2])),
                            drives.positions_rad())

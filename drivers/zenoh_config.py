@@ -1,0 +1,227 @@
+"""Joining the robot's Zenoh bus: session configuration, key expressions, opening a session,
+and the bus's errors. Messaging on an open session is :mod:`drivers.zenoh_bus`, which
+re-exports everything here.
+
+One namespace per robot, ``snake/<robot>/...`` (:func:`keys`). Localhost by default: peer
+mode, multicast scouting off, explicit ``tcp/127.0.0.1`` endpoints (:class:`ZenohConfig`).
+A session opens only when asked (:func:`open_session`).
+
+Errors (all :class:`~gaits.errors.SnakectlError`): :class:`ZenohError` for a session that
+cannot open or is closed, :class:`ZenohTimeoutError` when no reply came in time,
+:class:`ZenohRemoteError` when the remote handler failed; a bad :class:`ZenohConfig` raises
+:class:`~gaits.errors.ConfigError`.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import zenoh
+
+from gaits.errors import ConfigError, SnakectlError
+
+__all__ = [
+    "DEFAULT_ENDPOINT",
+    "Keys",
+    "ZenohConfig",
+    "ZenohError",
+    "ZenohRemoteError",
+    "ZenohTimeoutError",
+    "check_robot_name",
+    "keys",
+    "open_session",
+]
+
+#: where the daemon listens by default, and where the command-line clients connect
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+_ROBOT_NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
+
+
+class ZenohError(SnakectlError):
+    """The bus cannot do what was asked: a session that cannot open, a closed session."""
+
+
+class ZenohTimeoutError(ZenohError, TimeoutError):
+    """No reply to a request within its timeout; the message names the key and endpoints."""
+
+    def __init__(self, key: str, timeout_s: float, where: str) -> None:
+        self.key = key
+        self.timeout_s = timeout_s
+        super().__init__(f"no reply on {key} within {timeout_s:g} s ({where})")
+
+
+class ZenohRemoteError(ZenohError):
+    """The queryable answered with an error (its handler raised); the text is the remote's."""
+
+    def __init__(self, key: str, text: str) -> None:
+        self.key = key
+        self.text = text
+        super().__init__(f"{key}: the remote handler failed: {text}")
+
+
+# ---------------------------------------------------------------------------------------------
+# configuration and keys
+
+
+@dataclass(frozen=True)
+class ZenohConfig:
+    """How to join the bus. Frozen; built once at the configuration edge.
+
+    ``mode`` is zenoh's: ``peer`` (the default; the daemon and the pose source), ``client``
+    (short-lived tools: they fail at once when nothing listens at ``connect``) or
+    ``router``. ``listen`` and ``connect`` are zenoh endpoints (``tcp/127.0.0.1:7447``).
+    Multicast scouting is off unless asked for, so nothing leaves the machine by itself.
+
+    Raises:
+        ConfigError: a robot name that is not a plain key-expression chunk, an unknown
+            mode, or an endpoint that is not ``proto/address``.
+    """
+
+    robot: str
+    mode: Literal["peer", "client", "router"] = "peer"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = (DEFAULT_ENDPOINT,)
+    scouting_multicast: bool = False
+
+    def __post_init__(self) -> None:
+        check_robot_name(self.robot)
+        if self.mode not in ("peer", "client", "router"):
+            raise ConfigError("bus.mode", self.mode, "must be peer, client or router")
+        for name in ("connect", "listen"):
+            value = getattr(self, name)
+            if isinstance(value, str):
+                raise ConfigError(f"bus.{name}", value, "must be a list of endpoints")
+            object.__setattr__(self, name, tuple(value))
+            for ep in value:
+                if not isinstance(ep, str) or not _ENDPOINT.match(ep):
+                    raise ConfigError(f"bus.{name}", ep,
+                                      "must be an endpoint such as tcp/127.0.0.1:7447")
+        if self.mode == "client" and not self.connect:
+            raise ConfigError("bus.connect", list(self.connect),
+                              "a client needs at least one endpoint to connect to")
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], *, robot: str,
+                   source: str | None = None) -> ZenohConfig:
+        """From a configuration table such as the ``[bus]`` table of a TOML file (already
+        read by the configuration edge): keys ``mode``, ``connect``, ``listen``,
+        ``scouting_multicast``; missing keys take the defaults.
+
+        Raises:
+            ConfigError: an unknown key, a value of the wrong type, or a rule of the class.
+        """
+        known = {"mode": str, "connect": list, "listen": list, "scouting_multicast": bool}
+        for key, value in table.items():
+            if key not in known:
+                raise ConfigError(f"bus.{key}", value, "unknown key (known: "
+                                  + ", ".join(known) + ")", source)
+            if not isinstance(value, known[key]):
+                raise ConfigError(f"bus.{key}", value, f"must be a {known[key].__name__}",
+                                  source)
+        try:
+            return cls(robot=robot, **{k: (tuple(v) if isinstance(v, list) else v)
+                                       for k, v in table.items()})
+        except ConfigError as exc:
+            if source is None:
+                raise
+            raise ConfigError(exc.key, exc.value, exc.rule, source) from None
+
+    @classmethod
+    def client(cls, robot: str, connect: str = DEFAULT_ENDPOINT) -> ZenohConfig:
+        """A short-lived client (the command-line tools) connecting to one endpoint."""
+        return cls(robot=robot, mode="client", connect=(connect,), listen=())
+
+    def to_zenoh(self) -> zenoh.Config:
+        """The zenoh configuration (JSON5 inserts on zenoh's defaults)."""
+        cfg = zenoh.Config()
+        cfg.insert_json5("mode", json.dumps(self.mode))
+        cfg.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        cfg.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        cfg.insert_json5("scouting/multicast/enabled", json.dumps(self.scouting_multicast))
+        return cfg
+
+    def describe(self) -> str:
+        """Where this session talks, for error messages."""
+        parts = []
+        if self.connect:
+            parts.append("connect " + ", ".join(self.connect))
+        if self.listen:
+            parts.append("listen " + ", ".join(self.listen))
+        return f"{self.mode} mode, " + ("; ".join(parts) or "no endpoints")
+
+
+def check_robot_name(name: str) -> str:
+    """``name`` if it can be one chunk of a key expression (letters, digits, ``_.-``).
+
+    Raises:
+        ConfigError: naming the value and the rule.
+    """
+    if not isinstance(name, str) or not _ROBOT_NAME.match(name):
+        raise ConfigError("robot name", name,
+                          "must be 1-64 letters, digits, '_', '.' or '-' (one key chunk)")
+    return name
+
+
+@dataclass(frozen=True)
+class Keys:
+    """The key expressions of one robot."""
+
+    pose: str
+    plan: str
+    cmd: str
+    status: str
+    joints: str
+    alive: str
+
+
+def keys(robot: str) -> Keys:
+    """The keys of ``snake/<robot>/...``.
+
+    Raises:
+        ConfigError: ``robot`` is not a valid key chunk.
+    """
+    base = f"snake/{check_robot_name(robot)}"
+    return Keys(pose=f"{base}/pose", plan=f"{base}/plan", cmd=f"{base}/cmd",
+                status=f"{base}/status", joints=f"{base}/joints", alive=f"{base}/alive")
+
+
+# where each open session talks, by zenoh id, for the timeout message of request()
+_WHERE: dict[str, str] = {}
+
+
+def open_session(cfg: ZenohConfig) -> zenoh.Session:
+    """Open a zenoh session. The caller owns it: close it with ``session.close()`` after
+    closing what was declared on it (or let the close undeclare them).
+
+    Raises:
+        ZenohError: zenoh refused (a listen port in use, an endpoint it cannot parse, a client
+            with nothing listening at its endpoint); the message says which.
+    """
+    try:
+        session = zenoh.open(cfg.to_zenoh())
+    except zenoh.ZError as exc:
+        raise ZenohError(f"cannot open a zenoh session ({cfg.describe()}): "
+                         f"{short_error(str(exc))}") from None
+    _WHERE[str(session.zid())] = cfg.describe()
+    return session
+
+
+def short_error(text: str) -> str:
+    """Zenoh's error text without its source locations."""
+    return re.sub(r"\s*at /\S+\.rs:\d+\.?", "", text).strip()
+
+
+def describe_session(session: zenoh.Session) -> str:
+    """Where ``session`` talks and how many peers or routers it reaches (for messages)."""
+    where = _WHERE.get(str(session.zid()), "session endpoints unknown")
+    try:
+        info = session.info
+        links = len(info.peers_zid()) + len(info.routers_zid())
+    except zenoh.ZError:  # pragma: no cover - a closed session
+        return where
+    return f"{where}; connected to {links} peer(s)/router(s)"
