@@ -14,6 +14,8 @@ working.
 
 from __future__ import annotations
 
+import reprlib
+
 
 class SnakectlError(Exception):
     """Base of every error the project raises on purpose."""
@@ -66,3 +68,70 @@ def check_range(name: str, value: float, low: float, high: float, unit: str) -> 
     if not (low <= v <= high):  # also false for NaN
         raise GaitParameterError(name, v, low, high, unit)
     return v
+
+
+class Problem:
+    """One thing wrong with an input: ``field`` (a dotted path such as
+    ``waypoints[3].t_s``), ``value`` (the offending value as a JSON value: a number, a
+    string, a bool, ``None`` when missing; long or non-JSON values as a short text) and
+    ``problem`` (the rule it broke). Structured until the edge: the tool that prints it
+    renders it (:meth:`__str__`), nobody splits the text again."""
+
+    __slots__ = ("field", "problem", "value")
+
+    def __init__(self, field: str, value: object, problem: str) -> None:
+        self.field = str(field)
+        self.value = json_value(value)
+        self.problem = str(problem)
+
+    def __eq__(self, other: object) -> bool:
+        return (isinstance(other, Problem) and (self.field, self.value, self.problem)
+                == (other.field, other.value, other.problem))
+
+    def __hash__(self) -> int:
+        return hash((self.field, repr(self.value), self.problem))
+
+    def __repr__(self) -> str:
+        return f"Problem(field={self.field!r}, value={self.value!r}, problem={self.problem!r})"
+
+    def __str__(self) -> str:
+        return f"{self.field} = {self.value!r}: {self.problem}"
+
+    def to_mapping(self) -> dict[str, object]:
+        return {"field": self.field, "value": self.value, "problem": self.problem}
+
+
+#: longest text kept as a problem's value (the rest is cut and marked with "…")
+PREVIEW_CHARS = 80
+
+
+def json_value(value: object, limit: int = PREVIEW_CHARS) -> object:
+    """``value`` as a short JSON value for a :class:`Problem`: finite floats, bools, None
+    and integers that fit in 64 bits as they are; strings cut to ``limit`` characters;
+    anything else (a list, an object, NaN, a huge integer, bytes) as a short text."""
+    if value is None or isinstance(value, bool):
+        return value
+    if isinstance(value, float):
+        return value if value == value and abs(value) != float("inf") else repr(value)
+    if isinstance(value, int):
+        if -(2**63) <= value < 2**63:
+            return value
+        digits = len(str(abs(value))) if value.bit_length() < 40_000 else None
+        return f"an integer of {digits} digits" if digits else "an integer of > 12000 digits"
+    if isinstance(value, bytes | bytearray | memoryview):
+        value = bytes(value[: limit * 4]).decode("utf-8", "replace")
+    text = value if isinstance(value, str) else _short_repr(value, limit)
+    return text if len(text) <= limit else text[:limit] + "…"
+
+
+_REPR = reprlib.Repr()  # keyword arguments need Python 3.12
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxother = 2, 3, 3, 40, 40
+
+
+def _short_repr(value: object, limit: int) -> str:
+    """A bounded repr (reprlib: never walks a huge value whole)."""
+    if isinstance(value, list | tuple) and len(value) > 3:
+        return f"a list of {len(value)} items"
+    if isinstance(value, dict) and len(value) > 3:
+        return f"an object of {len(value)} keys"
+    return _REPR.repr(value)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from gaits.errors import ConfigError, SnakectlError
+from gaits.errors import ConfigError, Problem, SnakectlError
 
 
 class OccupancyMapError(ConfigError):
@@ -34,10 +34,14 @@ class GoalUnreachable(PlanningError):
 
 
 class PlanValidationError(SnakectlError, ValueError):
-    """A plan broke the schema; :attr:`reasons` holds one line per problem (field: value: rule)."""
+    """A plan broke a rule; :attr:`problems` holds every problem as a
+    :class:`~gaits.errors.Problem` (field, value, rule), :attr:`reasons` the same as text
+    lines for printing."""
 
-    def __init__(self, reasons: Sequence[str]) -> None:
-        self.reasons = tuple(reasons)
-        head = f"plan rejected ({len(self.reasons)} problem{'s' if len(self.reasons) != 1 else ''})"
+    def __init__(self, problems: Sequence[Problem]) -> None:
+        self.problems = tuple(problems)
+        self.reasons = tuple(str(p) for p in self.problems)
+        n = len(self.problems)
+        head = f"plan rejected ({n} problem{'s' if n != 1 else ''})"
         super().__init__(head + ": " + "; ".join(self.reasons[:20])
                          + ("; …" if len(self.reasons) > 20 else ""))

@@ -12,26 +12,48 @@ the command that brings the robot from waypoint i−1 to waypoint i by ``t_s``; 
 start pose (its command is never run). θ is unwrapped (it may pass ±180°).
 
 :func:`decode_plan` checks everything and, on any problem, raises
-:class:`~planner.errors.PlanValidationError` listing every problem as ``field: value: rule``.
-Nothing half-valid is returned.
+:class:`~planner.errors.PlanValidationError` listing every problem as a
+:class:`~gaits.errors.Problem` (field, value, rule). Nothing half-valid is returned. The text
+is read by :func:`gaits.strict_json.parse`: its size is checked before anything is parsed
+(``max_bytes``), then its nesting depth, duplicate keys are refused; ``max_waypoints`` caps
+the waypoints. With :class:`PlanLimits` (built from the control-to-action maps) a plan whose
+consecutive waypoints ask for more speed or turn rate than the gaits give (with a margin)
+is refused, naming the waypoint.
+
+Defaults: the longest plan of the three scenarios (rooms, ~2,000 s) has a few hundred
+waypoints and ~60 kB of JSON; the caps (:data:`DEFAULT_MAX_BYTES` 2 MB,
+:data:`DEFAULT_MAX_WAYPOINTS` 20,000) leave a margin of ~30× for longer missions and stay
+small enough to decode in tens of milliseconds.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 from itertools import pairwise
 from typing import Any, Literal
 
-from gaits.maps import PARAMETERS
+import numpy as np
+
+from gaits.errors import Problem
+from gaits.maps import PARAMETERS, GaitMaps
+from gaits.strict_json import parse
 from planner.errors import PlanValidationError
 
 PLAN_VERSION = "snakectl.plan/1"
+#: the hard ceiling of the schema (a configuration may set a lower cap, never a higher one)
 MAX_WAYPOINTS = 100_000
 MAX_TEXT_BYTES = 16_000_000
+#: the caps a daemon applies unless configured otherwise (see the module doc)
+DEFAULT_MAX_BYTES = 2_000_000
+DEFAULT_MAX_WAYPOINTS = 20_000
+#: arrays and objects nest 3 deep in a plan; anything deeper is not a plan
+MAX_DEPTH = 8
+#: problems listed at most (a plan with every waypoint wrong says so in one more line)
+MAX_PROBLEMS = 200
 MAX_COORD_MM = 1.0e7
 MAX_THETA_DEG = 1.0e6
 MAX_TIME_S = 1.0e7
@@ -55,6 +77,41 @@ class Waypoint:
     param: float
 
 
+class WaypointTable(Sequence[Waypoint]):
+    """The waypoints of a plan as one float array (t_s, x_mm, y_mm, theta_deg, param,
+    gait code: 0 RL, 1 TiP), read back one :class:`Waypoint` at a time. A long plan
+    crosses a process boundary as one buffer, and nothing builds 20,000 objects at once
+    where a control loop shares the interpreter (the tracker only indexes)."""
+
+    __slots__ = ("_a",)
+    _GAITS: tuple[GaitName, GaitName] = ("RL", "TiP")
+
+    def __init__(self, array: np.ndarray) -> None:
+        a = np.asarray(array, dtype=float)
+        if a.ndim != 2 or a.shape[1] != 6:
+            raise ValueError(f"waypoint array of shape {a.shape}: must be (N, 6)")
+        self._a = a
+
+    @classmethod
+    def of(cls, waypoints: Sequence[Waypoint]) -> WaypointTable:
+        return cls(np.array([(w.t_s, w.x_mm, w.y_mm, w.theta_deg, w.param,
+                              float(w.gait == "TiP")) for w in waypoints], dtype=float
+                            ).reshape(-1, 6))
+
+    @property
+    def array(self) -> np.ndarray:
+        return self._a
+
+    def __len__(self) -> int:
+        return int(self._a.shape[0])
+
+    def __getitem__(self, i):  # type: ignore[override]  # int → Waypoint, slice → list
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        t, x, y, th, p, g = self._a[i].tolist()
+        return Waypoint(t, x, y, th, self._GAITS[int(g)], p)
+
+
 @dataclass(frozen=True)
 class Plan:
     """A checked multi-gait plan. Build one with :func:`decode_plan` or the planner."""
@@ -62,7 +119,7 @@ class Plan:
     robot: str
     created: str
     map: str
-    waypoints: tuple[Waypoint, ...]
+    waypoints: Sequence[Waypoint]  # a tuple, or a WaypointTable (the daemon's plans)
     version: str = PLAN_VERSION
 
     @property
@@ -98,24 +155,56 @@ def _is_num(v: object) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _check_str(data: Mapping[str, Any], key: str, limit: int, out: list[str]) -> None:
+@dataclass(frozen=True)
+class PlanLimits:
+    """What the gaits can do, with a margin: a plan asking more between two waypoints is
+    refused. ``speed_mm_s`` and ``turn_deg_s`` are the fastest the maps give (any gait,
+    any parameter), times ``1 + margin``; ``slack_mm`` and ``slack_deg`` are allowed on
+    every step on top (rounding, pose noise in a replanned start).
+
+    Built from the maps the daemon tracks with (:meth:`from_maps`): the planner plans
+    with the same maps, so its plans pass, and a plan asking 50 km in a second does not.
+    """
+
+    speed_mm_s: float
+    turn_deg_s: float
+    margin: float = 0.5
+    slack_mm: float = 50.0
+    slack_deg: float = 5.0
+
+    @classmethod
+    def from_maps(cls, maps: GaitMaps, margin: float = 0.5) -> PlanLimits:
+        v, w = 0.0, 0.0
+        for m in (maps.tip, maps.rectilinear):
+            p = np.linspace(m.param_min, m.param_max, 201)
+            x, y, om = m.evaluate(p)
+            v = max(v, float(np.max(np.hypot(x, y))))
+            w = max(w, float(np.max(np.abs(om))))
+        return cls(v * (1.0 + margin), w * (1.0 + margin), margin)
+
+
+def _add(out: list[Problem], field: str, value: object, problem: str) -> None:
+    if len(out) < MAX_PROBLEMS:
+        out.append(Problem(field, value, problem))
+    elif len(out) == MAX_PROBLEMS:
+        out.append(Problem("plan", None, f"more than {MAX_PROBLEMS} problems; the rest "
+                                         "are not listed"))
+
+
+def _check_str(data: Mapping[str, Any], key: str, limit: int, out: list[Problem]) -> None:
     v = data.get(key)
     if not isinstance(v, str) or not v:
-        out.append(f"{key}: {v!r}: must be a non-empty string")
+        _add(out, key, v, "must be a non-empty string")
     elif len(v) > limit:
-        out.append(f"{key}: {len(v)} characters: must be at most {limit}")
+        _add(out, key, v, f"{len(v)} characters: must be at most {limit}")
 
 
-def validate_plan_mapping(data: Any) -> list[str]:
-    """Every problem of a parsed plan, one line each; empty when the plan is valid."""
-    out: list[str] = []
-    if not isinstance(data, Mapping):
-        return [f"plan: {type(data).__name__}: must be a JSON object"]
+def _check_header(data: Mapping[str, Any], out: list[Problem]) -> None:
     for key in data:
         if key not in _TOP_KEYS:
-            out.append(f"{key!s}: unknown field: allowed are {', '.join(_TOP_KEYS)}")
+            _add(out, str(key), data[key], f"unknown field: allowed are {', '.join(_TOP_KEYS)}")
     if data.get("version") != PLAN_VERSION:
-        out.append(f"version: {data.get('version')!r}: must be {PLAN_VERSION!r}")
+        _add(out, "version", data.get("version"), f"must be {PLAN_VERSION!r}")
     _check_str(data, "robot", 64, out)
     _check_str(data, "map", 256, out)
     _check_str(data, "created", 64, out)
@@ -124,72 +213,116 @@ def validate_plan_mapping(data: Any) -> list[str]:
         try:
             datetime.fromisoformat(created)
         except ValueError:
-            out.append(f"created: {created!r}: must be an ISO 8601 date and time")
+            _add(out, "created", created, "must be an ISO 8601 date and time")
+
+
+def _check_waypoint(i: int, w: Any, prev_t: float | None, out: list[Problem]) -> float | None:
+    """Problems of waypoint ``i``; returns its time when it is a number (for the next)."""
+    f = f"waypoints[{i}]"
+    if not isinstance(w, Mapping):
+        _add(out, f, w, "must be an object")
+        return None
+    for key in w:
+        if key not in _WP_KEYS:
+            _add(out, f"{f}.{key!s}", w[key], f"unknown field: allowed are {', '.join(_WP_KEYS)}")
+    for key, lim in (("t_s", MAX_TIME_S), ("x_mm", MAX_COORD_MM), ("y_mm", MAX_COORD_MM),
+                     ("theta_deg", MAX_THETA_DEG)):
+        v = w.get(key)
+        if not _is_num(v):
+            _add(out, f"{f}.{key}", v, "must be a finite number")
+        elif abs(v) > lim or (key == "t_s" and v < 0):
+            _add(out, f"{f}.{key}", v, f"must lie in [{0 if key == 't_s' else -lim:g}, {lim:g}]")
+    gait, p = w.get("gait"), w.get("param")
+    if not isinstance(gait, str) or gait not in PARAM_LIMITS:
+        _add(out, f"{f}.gait", gait, "must be 'RL' or 'TiP'")
+        if not _is_num(p):
+            _add(out, f"{f}.param", p, "must be a finite number")
+    else:
+        lo, hi, unit = PARAM_LIMITS[gait]
+        if not _is_num(p):
+            _add(out, f"{f}.param", p, "must be a finite number")
+        elif not lo <= p <= hi:
+            _add(out, f"{f}.param", p, f"must lie in [{lo:g}, {hi:g}] {unit} for {gait}")
+    t = w.get("t_s")
+    if not _is_num(t):
+        return None
+    if prev_t is not None and not t > prev_t:
+        _add(out, f"{f}.t_s", t, f"must be greater than the previous waypoint's {prev_t!r} "
+                                 "(times increase)")
+    return float(t)
+
+
+def validate_plan_mapping(data: Any, max_waypoints: int = MAX_WAYPOINTS) -> list[Problem]:
+    """Every problem of a parsed plan (up to :data:`MAX_PROBLEMS`); empty when valid."""
+    out: list[Problem] = []
+    if not isinstance(data, Mapping):
+        return [Problem("plan", type(data).__name__, "must be a JSON object")]
+    _check_header(data, out)
     wps = data.get("waypoints")
     if not isinstance(wps, list):
-        out.append(f"waypoints: {type(wps).__name__}: must be a list")
+        _add(out, "waypoints", type(wps).__name__ if wps is not None else None,
+             "must be a list")
         return out
-    if not 1 <= len(wps) <= MAX_WAYPOINTS:
-        out.append(f"waypoints: {len(wps)} waypoints: must hold 1..{MAX_WAYPOINTS}")
-        if len(wps) > MAX_WAYPOINTS:
+    cap = min(max_waypoints, MAX_WAYPOINTS)
+    if not 1 <= len(wps) <= cap:
+        _add(out, "waypoints", f"{len(wps)} waypoints", f"must hold 1..{cap}")
+        if len(wps) > cap:
             return out
     prev_t: float | None = None
     for i, w in enumerate(wps):
-        f = f"waypoints[{i}]"
-        if not isinstance(w, Mapping):
-            out.append(f"{f}: {type(w).__name__}: must be an object")
-            prev_t = None
-            continue
-        for key in w:
-            if key not in _WP_KEYS:
-                out.append(f"{f}.{key!s}: unknown field: allowed are {', '.join(_WP_KEYS)}")
-        for key, lim in (("t_s", MAX_TIME_S), ("x_mm", MAX_COORD_MM), ("y_mm", MAX_COORD_MM),
-                         ("theta_deg", MAX_THETA_DEG)):
-            v = w.get(key)
-            if not _is_num(v):
-                out.append(f"{f}.{key}: {v!r}: must be a finite number")
-            elif abs(v) > lim or (key == "t_s" and v < 0):
-                lo = 0 if key == "t_s" else -lim
-                out.append(f"{f}.{key}: {v!r}: must lie in [{lo:g}, {lim:g}]")
-        t = w.get("t_s")
-        if _is_num(t):
-            if prev_t is not None and not t > prev_t:
-                out.append(f"{f}.t_s: {t!r}: must be greater than the previous waypoint's "
-                           f"{prev_t!r} (times increase)")
-            prev_t = float(t)
-        gait = w.get("gait")
-        p = w.get("param")
-        if gait not in PARAM_LIMITS:
-            out.append(f"{f}.gait: {gait!r}: must be 'RL' or 'TiP'")
-            if not _is_num(p):
-                out.append(f"{f}.param: {p!r}: must be a finite number")
-        else:
-            lo, hi, unit = PARAM_LIMITS[gait]
-            if not _is_num(p):
-                out.append(f"{f}.param: {p!r}: must be a finite number")
-            elif not lo <= p <= hi:
-                out.append(f"{f}.param: {p!r}: must lie in [{lo:g}, {hi:g}] {unit} for {gait}")
+        prev_t = _check_waypoint(i, w, prev_t, out)
     return out
 
 
-def decode_plan(data: Any) -> Plan:
+def check_feasible(plan: Plan, limits: PlanLimits) -> list[Problem]:
+    """Steps between consecutive waypoints that ask more than the gaits can do."""
+    out: list[Problem] = []
+    w = plan.waypoints
+    for i in range(1, len(w)):
+        a, b = w[i - 1], w[i]
+        dt = b.t_s - a.t_s
+        d = math.hypot(b.x_mm - a.x_mm, b.y_mm - a.y_mm)
+        turn = abs(b.theta_deg - a.theta_deg)
+        if d > limits.speed_mm_s * dt + limits.slack_mm:
+            _add(out, f"waypoints[{i}]", f"{d:.1f} mm in {dt:g} s",
+                 f"asks {d / dt:.4g} mm/s from waypoint {i - 1}: the gaits make at most "
+                 f"{limits.speed_mm_s:.3g} mm/s (with margin) + {limits.slack_mm:g} mm a step")
+        if turn > limits.turn_deg_s * dt + limits.slack_deg:
+            _add(out, f"waypoints[{i}]", f"{turn:.1f} deg in {dt:g} s",
+                 f"asks {turn / dt:.4g} deg/s from waypoint {i - 1}: the gaits turn at most "
+                 f"{limits.turn_deg_s:.3g} deg/s (with margin) + {limits.slack_deg:g} deg a "
+                 "step")
+    return out
+
+
+def decode_plan(data: Any, *, max_bytes: int = MAX_TEXT_BYTES,
+                max_waypoints: int = MAX_WAYPOINTS, limits: PlanLimits | None = None,
+                robot: str | None = None) -> Plan:
     """Check and build a plan from JSON text (str/bytes) or a parsed mapping.
 
+    ``robot``: the plan must name this robot. ``limits``: refuse steps the gaits cannot
+    make (:func:`check_feasible`).
+
     Raises:
-        PlanValidationError: listing every problem found.
+        PlanValidationError: listing every problem found (never another exception for
+            bad input).
     """
-    if isinstance(data, str | bytes | bytearray):
-        if len(data) > MAX_TEXT_BYTES:
-            raise PlanValidationError([f"plan: {len(data)} bytes: must be at most "
-                                       f"{MAX_TEXT_BYTES}"])
-        try:
-            data = json.loads(data, parse_constant=lambda c: float(c))
-        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
-            raise PlanValidationError([f"plan: not valid JSON ({exc})"]) from None
-    reasons = validate_plan_mapping(data)
-    if reasons:
-        raise PlanValidationError(reasons)
+    if isinstance(data, str | bytes | bytearray | memoryview):
+        data, problems = parse(data, max_bytes=min(max_bytes, MAX_TEXT_BYTES),
+                               max_depth=MAX_DEPTH)
+        if problems:
+            raise PlanValidationError([Problem("plan", p.value, p.problem) for p in problems])
+    problems = validate_plan_mapping(data, max_waypoints)
+    if robot is not None and not problems and data["robot"] != robot:
+        problems.append(Problem("robot", data["robot"], f"this robot is {robot!r}"))
+    if problems:
+        raise PlanValidationError(problems)
     wps = tuple(Waypoint(float(w["t_s"]), float(w["x_mm"]), float(w["y_mm"]),
                          float(w["theta_deg"]), w["gait"], float(w["param"]))
                 for w in data["waypoints"])
-    return Plan(data["robot"], data["created"], data["map"], wps, data["version"])
+    plan = Plan(data["robot"], data["created"], data["map"], wps, data["version"])
+    if limits is not None:
+        problems = check_feasible(plan, limits)
+        if problems:
+            raise PlanValidationError(problems)
+    return plan

@@ -40,12 +40,12 @@ def test_encode_refuses_nan():
         encode_plan(p)
 
 
-# one corruption = (how to break the plan, a fragment its reason must carry)
+# one corruption = (how to break the plan, the field its problem must name)
 CORRUPTIONS = [
     (lambda d, i: d.__setitem__("version", "snakectl.plan/0"), lambda i: "version"),
     (lambda d, i: d.__setitem__("robot", ""), lambda i: "robot"),
     (lambda d, i: d.__setitem__("created", "yesterday"), lambda i: "created"),
-    (lambda d, i: d.__setitem__("extra", 1), lambda i: "extra: unknown field"),
+    (lambda d, i: d.__setitem__("extra", 1), lambda i: "extra"),
     (lambda d, i: d["waypoints"][i].__setitem__("x_mm", float("nan")),
      lambda i: f"waypoints[{i}].x_mm"),
     (lambda d, i: d["waypoints"][i].__setitem__("y_mm", "12"), lambda i: f"waypoints[{i}].y_mm"),
@@ -82,9 +82,9 @@ def test_every_problem_is_reported(n, offset, picks):
         expected.append(frag(i))
     with pytest.raises(PlanValidationError) as info:
         decode_plan(d)
-    reasons = "\n".join(info.value.reasons)
-    for frag in expected:
-        assert frag in reasons, (frag, reasons)
+    fields = {p.field for p in info.value.problems}  # structured: field, value, problem
+    for field in expected:
+        assert field in fields, (field, info.value.reasons)
     assert isinstance(info.value, SnakectlError)
 
 
