@@ -1,13 +1,17 @@
-"""I/O adapters.
+"""I/O adapters: the CAN servo bus, the Zenoh bus, the log and the clocks.
 
-Built: the CAN servo bus — :mod:`drivers.canbus` (python-can bus factory, candump logging,
-python-can-remote server), :mod:`drivers.lockstep_bus` (the synchronous in-process CAN
-interface ``lockstep``), :mod:`drivers.cia402` (CiA 402 statusword/controlword),
-:mod:`drivers.cia402_master` (the CANopen master, cyclic ``read(t)``/``write(t, …)``),
-:mod:`drivers.cia402_config` (what bring-up writes into each drive),
-:mod:`drivers.scan` (bus survey) and :mod:`drivers.errors` (the CAN branch of the
-exception tree).
-
-Not built yet: Zenoh sessions and key expressions, the MCAP recorder, the clocks (wall and
-simulated).
+- the CAN servo bus — :mod:`drivers.canbus` (python-can bus factory, candump logging,
+  python-can-remote server), :mod:`drivers.lockstep_bus` (the synchronous in-process CAN
+  interface ``lockstep``), :mod:`drivers.cia402` (CiA 402 statusword/controlword),
+  :mod:`drivers.cia402_master` (the CANopen master, cyclic ``read(t)``/``write(t, …)``),
+  :mod:`drivers.cia402_config` (what bring-up writes into each drive), :mod:`drivers.scan`
+  (bus survey) and :mod:`drivers.errors` (the CAN branch of the exception tree);
+- the Zenoh bus — :mod:`drivers.zenoh_config` (session configuration, key expressions
+  ``snake/<robot>/...``, opening a session, the bus's errors), :mod:`drivers.zenoh_bus`
+  (typed publish/subscribe, queryables, requests, liveliness) and :mod:`drivers.messages`
+  (the wire types, validated both ways);
+- the log — :mod:`drivers.recorder` (the daemon's MCAP log, readable by Foxglove) and
+  :mod:`drivers.foxglove` (the Foxglove message types it uses);
+- :mod:`drivers.clock` — clocks the daemon, the master and the simulated drives share
+  (simulated time that moves only when told).
 """

@@ -1,6 +1,15 @@
-"""Onboard controller daemon — not built yet.
+"""Onboard controller daemon. Uses ``gaits``, ``planner`` and ``drivers``, never ``sim``.
 
-Will hold: the real-time read → update → write loop, its lifecycle and safety checks, Ruckig
-smoothing of the 12 joint targets, the Zenoh plan and command queryables, and the MCAP log.
-Uses ``gaits``, ``planner`` and ``drivers``, never ``sim``.
+- :mod:`firmware_host.controller` — the control cycle ``read(t) → update(t) → write(t)``
+  (tracker, gait engine, smoothing) and the commands that steer it;
+- :mod:`firmware_host.hardware` — the joints behind one small interface (the CAN master,
+  whichever drives answer on the bus);
+- :mod:`firmware_host.smoother` — Ruckig jerk-limited smoothing of the 12 joint targets;
+- :mod:`firmware_host.lifecycle` — the daemon's states and what each allows;
+- :mod:`firmware_host.loop` — running the cycle on the wall clock or a stepped simulated one;
+- :mod:`firmware_host.daemon` — the controller on the Zenoh bus (pose subscriber, plan and
+  command queryables, status and joints publishers), everything logged to MCAP;
+- :mod:`firmware_host.handoff` — hand-offs from the daemon's other threads to its cycle;
+- :mod:`firmware_host.plan_intake` — uploaded plans decoded and checked away from the loop;
+- :mod:`firmware_host.config` — the daemon's configuration, into a frozen object.
 """

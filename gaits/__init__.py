@@ -10,6 +10,8 @@
 - :mod:`gaits.table` — precomputed joint tables for the control loop.
 - :mod:`gaits.engine` — gait commands → continuous joint targets, switching at cycle ends.
 - :mod:`gaits.registry` — the gaits by name.
+- :mod:`gaits.maps` — control-to-action maps: fit, evaluation and the saturated inverse.
+- :mod:`gaits.strict_json` — bounded, never-raising JSON reading for the codecs.
 - :mod:`gaits.errors` — the project's exception tree.
 
 Nothing here reads a clock, a socket or a file.

@@ -9,7 +9,9 @@
 - :mod:`planner.pipeline` — the passes end to end, every plan checked before it is returned.
 - :mod:`planner.plan` — the plan type and its validating JSON codec (``snakectl.plan/1``).
 - :mod:`planner.tracker` — the tracking controller, a pure function of plan, index, pose, time.
-- :mod:`planner.kinematic` — the maps as a kinematic motion model (closed-loop tests).
+- :mod:`planner.kinematic` — the maps as a kinematic motion model.
+- :mod:`planner.closed_loop` — the tracker in closed loop with that model, through the real
+  gait engine and its command latency.
 
 Pure: uses ``gaits`` for the control-to-action maps; reads no clock, socket or file (a clock
 may be injected to time the passes). Errors are :mod:`planner.errors`, under ``SnakectlError``.

@@ -1,7 +1,5 @@
 """Simulated robot backend. Uses ``gaits`` and ``drivers``.
 
-Built:
-
 - the shape-centric dynamics (:mod:`sim.body`, :mod:`sim.friction`, :mod:`sim.dynamics`)
   with two body sources, the continuous gait curve and the articulated chain driven by
   joint angles over time (:mod:`sim.sources`), gait runs and sweeps (:mod:`sim.runs`,
@@ -9,8 +7,13 @@ Built:
 - the simulated CiA 402 servo drives on the CAN bus — :mod:`sim.cia402` (one drive's
   state machine and servo model, a pure step), :mod:`sim.drive_node` (its object
   dictionary and SDO checks) and :mod:`sim.drives` (the drives on a bus, speaking CANopen,
-  with fault injection; the positions they reach are exposed for the dynamics).
+  with fault injection; the positions they reach are exposed for the dynamics);
+- the simulated robot — :mod:`sim.robot` (the drives, the articulated body they move,
+  stepped online by :mod:`sim.robot_physics`, and the motion-capture-like pose stream;
+  in lockstep with a simulated clock or on the wall clock);
+- :mod:`sim.scenario` — what a scenario run produces and the runner's own clearance check
+  (the runner itself, which assembles the daemon, is :mod:`snakectl.scenario`);
+- :mod:`sim.errors` — the simulator's branch of the exception tree.
 
-Library modules read no files and no clocks. Not built yet: the simulated pose source and
-the scenario runner.
+Library modules read no files and no clocks.
 """

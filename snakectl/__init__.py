@@ -1,9 +1,14 @@
 """snakectl — the command line and configuration edge of the snake robot project.
 
-This package is the front door only: it parses arguments, loads configuration files
-(command line, then environment, then the default file — in that order) and hands typed,
-frozen objects to the library packages (``gaits``, ``planner``, ``drivers``, ``sim``,
-``firmware_host``), which never open a file themselves.
+This package is the front door: it parses arguments, loads configuration files (command
+line, then environment, then the default file — in that order: :mod:`snakectl.config`,
+:mod:`snakectl.mapfiles`) and hands typed, frozen objects to the library packages
+(``gaits``, ``planner``, ``drivers``, ``sim``, ``firmware_host``), which never open a file
+themselves. :mod:`snakectl.cli` has one sub-command per job (``snakectl/commands/``);
+:mod:`snakectl.scenario` and :mod:`snakectl.scenario_processes` run a scenario — plan,
+upload over Zenoh, the daemon tracking against the simulated robot — in one process on a
+simulated clock or in several on the wall clock; ``snakectl/plots/`` and
+:mod:`snakectl.plan_plot` draw the pictures.
 """
 
 __version__ = "0.1.0"
