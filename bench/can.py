@@ -26,8 +26,8 @@ import subprocess
 import sys
 import time
 
-# This file is named can.py, as the issue asks: keep its folder off the import path so
-# "import can" finds python-can, not this script.
+# This file is named can.py, like the other benches after what they measure: keep its folder
+# off the import path so "import can" finds python-can, not this script.
 _here = os.path.dirname(os.path.abspath(__file__))
 sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
 

@@ -26,8 +26,8 @@ import sys
 import threading
 import time
 
-# bench/ holds can.py (named as its issue asks): keep this folder off the import path so
-# "import can" finds python-can
+# bench/ holds can.py (the CAN bench, named like python-can's package): keep this folder off
+# the import path so "import can" finds python-can
 _here = os.path.dirname(os.path.abspath(__file__))
 sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
 

@@ -2,7 +2,8 @@
 lockstep on the simulated clock at the robot's rate (100 Hz). Prints one JSON object: per
 scenario the simulated time, the wall time, their ratio, the process's CPU time, the cost
 of a control cycle (wall and CPU, ms), the final error, whether the goal was reached,
-collisions and why the run ended. Goal of the issue: ratio ≥ 10.
+collisions and why the run ended. The aim is a ratio of 10 or more: a whole scenario in
+minutes.
 
     python bench/scenario.py [--scenario NAME ...] [--time-limit S] [--out DIR]
                              [--can-interface lockstep|virtual] [--pose-session shared|own]

@@ -46,7 +46,8 @@ class PlannerConfig:
       robot's −0.25 Hz (5 s at the paper's −0.4 Hz).
     - ``speed_slack_fraction`` ε = 10 % of Φ^RL_x: enough for the resampled path's length to be
       matched exactly, small enough that the Rectilinear speed stays what the gait gives.
-    - ``goal_tolerance_mm`` 100 mm: the issue's acceptance radius.
+    - ``goal_tolerance_mm`` 100 mm: how near the goal the plan's last waypoint must end (the
+      seed path aims at half of it).
     """
 
     refine: RefineConfig = field(default_factory=RefineConfig)
@@ -127,7 +128,7 @@ def collisions(waypoints: tuple[Waypoint, ...] | list[Waypoint], checker: BodyCh
         else:
             along = np.array(_arc_poses(a, w, checker.step_mm,
                                         0.5 * checker.footprint.length_mm))
-            # the straight body (the issue's footprint) and, while it crawls with κ ≠ 0,
+            # the straight body (the L × W footprint) and, while it crawls with κ ≠ 0,
             # the body bent along the gait's reference arc
             if not (checker.poses_free(along)
                     and (w.gait != "RL" or w.param == 0.0
