@@ -113,8 +113,30 @@ def plan_seed(checker: BodyChecker, start: tuple[float, float, float],
         GoalInCollision: the goal point is in an obstacle, or the body fits there at no heading.
         GoalUnreachable: no path joins them.
     """
-    grid = checker.grid
+    _check_start_and_goal_point(checker, start, goal)
+    body, turn = lattice_masks(checker)
+    cells = _goal_cells(checker, body, goal, goal_radius_mm)
+    graph, start_node = _lattice_graph(checker, body, turn, costs, start)
+    dist, pred = dijkstra(graph, directed=True, indices=start_node, return_predecessors=True)
     h, w = checker.ok.shape
+    goal_nodes = np.array([k * h * w + iy * w + ix for k in range(HEADINGS) for iy, ix in cells])
+    best = goal_nodes[np.argmin(dist[goal_nodes])]
+    if not np.isfinite(dist[best]):
+        raise GoalUnreachable(f"goal ({goal[0]:g} mm, {goal[1]:g} mm) cannot be reached from "
+                              f"({start[0]:g} mm, {start[1]:g} mm): no collision-free path for "
+                              f"the {checker.footprint.length_mm:g} mm body")
+    chain = []
+    node = int(best)
+    while node != start_node:
+        chain.append(node)
+        node = int(pred[node])
+    chain.reverse()
+    return _seed_path(checker, start, chain)
+
+
+def _check_start_and_goal_point(checker: BodyChecker, start: tuple[float, float, float],
+                                goal: tuple[float, float]) -> None:
+    """Raise StartInCollision or GoalInCollision for what needs no lattice to see."""
     xs, ys, ths = start
     if not checker.body_free(xs, ys, ths):
         raise StartInCollision(f"start pose ({xs:g} mm, {ys:g} mm, {ths:g} deg): the body "
@@ -122,10 +144,21 @@ def plan_seed(checker: BodyChecker, start: tuple[float, float, float],
                                f"{checker.footprint.width_mm:g} mm) overlaps an obstacle or "
                                "leaves the map")
     gx, gy = goal
-    if grid.is_blocked_point(gx, gy):
+    if checker.grid.is_blocked_point(gx, gy):
         raise GoalInCollision(f"goal ({gx:g} mm, {gy:g} mm) lies inside an obstacle or off the "
                               "map")
-    body, turn = lattice_masks(checker)
+
+
+def _goal_cells(checker: BodyChecker, body: np.ndarray, goal: tuple[float, float],
+                goal_radius_mm: float) -> list[tuple[int, int]]:
+    """The cells (iy, ix) within ``goal_radius_mm`` of the goal (its own cell at least).
+
+    Raises:
+        GoalInCollision: the body fits at none of them, at any heading.
+    """
+    grid = checker.grid
+    h, w = checker.ok.shape
+    gx, gy = goal
     giy, gix = grid.cell_of(gx, gy)
     r = max(0, math.floor(goal_radius_mm / grid.resolution_mm))
     cells = [(iy, ix) for iy in range(giy - r, giy + r + 1) for ix in range(gix - r, gix + r + 1)
@@ -136,6 +169,19 @@ def plan_seed(checker: BodyChecker, start: tuple[float, float, float],
         raise GoalInCollision(f"goal ({gx:g} mm, {gy:g} mm): the body fits there at no heading "
                               f"(clearance {checker.distance_mm[giy, gix]:.0f} mm, needs "
                               f"{checker.clearance_needed_mm:.0f} mm along its whole length)")
+    return cells
+
+
+def _lattice_graph(checker: BodyChecker, body: np.ndarray, turn: np.ndarray,
+                   costs: SeedCosts, start: tuple[float, float, float]
+                   ) -> tuple[csr_matrix, int]:
+    """The lattice as a directed graph with edge costs in seconds, and its start node.
+
+    Node ``k·h·w + iy·w + ix`` is the body at cell (iy, ix) facing 45°·k; one more node, the
+    start, joins the start pose to the lattice headings it can turn to there.
+    """
+    grid = checker.grid
+    h, w = checker.ok.shape
     n = HEADINGS * h * w
     idx = np.arange(h * w).reshape(h, w)
     rows, cols, cost = [], [], []
@@ -162,7 +208,8 @@ def plan_seed(checker: BodyChecker, start: tuple[float, float, float],
             rows.append(a * h * w + s)
             cols.append(b * h * w + s)
             cost.append(np.full(s.size, turn_cost))
-    # virtual start node n: turn from the start heading to each lattice heading, where clear
+    # the start node n: turn from the start heading to each lattice heading, where clear
+    xs, ys, ths = start
     siy, six = grid.cell_of(xs, ys)
     for k in range(HEADINGS):
         if body[k, siy, six] and checker.turn_free(xs, ys, ths, 45.0 * k):
@@ -172,21 +219,15 @@ def plan_seed(checker: BodyChecker, start: tuple[float, float, float],
             cost.append(np.array([dth / costs.turn_rate_deg_s
                                   + (costs.turn_penalty_s if dth > 1.0 else 0.0) + 1e-6]))
     r, c, v = np.concatenate(rows), np.concatenate(cols), np.concatenate(cost)
-    graph = csr_matrix((v, (r, c)), shape=(n + 1, n + 1))
-    dist, pred = dijkstra(graph, directed=True, indices=n, return_predecessors=True)
-    goal_nodes = np.array([k * h * w + iy * w + ix for k in range(HEADINGS) for iy, ix in cells])
-    best = goal_nodes[np.argmin(dist[goal_nodes])]
-    if not np.isfinite(dist[best]):
-        raise GoalUnreachable(f"goal ({gx:g} mm, {gy:g} mm) cannot be reached from "
-                              f"({xs:g} mm, {ys:g} mm): no collision-free path for the "
-                              f"{checker.footprint.length_mm:g} mm body")
-    chain = []
-    node = int(best)
-    while node != n:
-        chain.append(node)
-        node = int(pred[node])
-    chain.reverse()
-    poses = [(xs, ys, ths)]
+    return csr_matrix((v, (r, c)), shape=(n + 1, n + 1)), n
+
+
+def _seed_path(checker: BodyChecker, start: tuple[float, float, float], chain: list[int]
+               ) -> SeedPath:
+    """The poses of a chain of lattice nodes after the start pose, θ kept continuous."""
+    grid = checker.grid
+    h, w = checker.ok.shape
+    poses = [tuple(start)]
     for node in chain:
         k, rem = divmod(node, h * w)
         iy, ix = divmod(rem, w)
