@@ -33,7 +33,14 @@ from planner.mpc import (
     seed_reference,
 )
 from planner.plan import Plan, Waypoint
-from planner.refine import RefineConfig, from_polyline, refine, tip_block, tip_rl_tip
+from planner.refine import (
+    RefineConfig,
+    Refined,
+    from_polyline,
+    refine,
+    tip_block,
+    tip_rl_tip,
+)
 from planner.seed import SeedCosts, SeedPath, plan_seed, shortcut
 from planner.world import OccupancyGrid
 
@@ -243,12 +250,7 @@ def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
     ta = tick()
     if margin_mm == 0 and config.tracking_margin_mm > 0:
         times["retry_s"] = ta - t0  # the attempt with the tracking margin that found nothing
-    maps.tip.check_omega_monotone()
-    maps.rectilinear.check_omega_monotone()
-    v_rl = float(maps.rectilinear.evaluate(0.0)[0])
-    if not v_rl > 0:
-        raise PlanningError(f"Rectilinear map: x speed at kappa = 0 is {v_rl:g} mm/s; the "
-                            "planner needs a forward speed > 0")
+    v_rl = _rectilinear_speed(maps)
     w_lo, w_hi = maps.tip.omega_range()
     checker = BodyChecker(grid, Footprint.from_robot(robot), extra_clearance_mm=margin_mm)
     seed = plan_seed(checker, start, goal,
@@ -256,42 +258,71 @@ def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
                      goal_radius_mm=0.5 * config.goal_tolerance_mm)
     t1 = tick()
     times["seed_s"] = t1 - ta
-    eps = config.speed_slack_fraction * v_rl
     vertices = shortcut(_seed_vertices(seed, grid.resolution_mm), start[2], checker)
+    traj = _unicycle(grid, robot, maps, config, checker, start, vertices, v_rl)
+    t2 = tick()
+    times["mpc_s"] = t2 - t1
+    refined = refine(traj, maps, config.refine)  # the paper's pass 3, as it stands
+    found = collisions(refined.waypoints, checker)
+    problems = [m for _, m in found]
+    refined, repaired, found = _repair(traj, vertices, maps, config, checker, refined, found)
+    method, wps, remaining = _choose(refined, repaired, found, start, goal, vertices, maps,
+                                     config, checker)
+    problems += remaining
+    t3 = tick()
+    times["refine_s"] = t3 - t2
+    times["total_s"] = t3 - t0
+    plan = Plan(robot.name, created, grid.name, tuple(wps))
+    return PlanResult(plan, seed, traj, refined.waypoints, refined.sharp_runs, method,
+                      tuple(problems), times, margin_mm)
+
+
+def _rectilinear_speed(maps: GaitMaps) -> float:
+    """Φ^RL_x(0), the crawl speed the passes plan with, once both maps are known usable.
+
+    Raises:
+        ControlToActionMapError: a map whose ω cannot be inverted.
+        PlanningError: the Rectilinear map does not crawl forward at κ = 0.
+    """
+    maps.tip.check_omega_monotone()
+    maps.rectilinear.check_omega_monotone()
+    v_rl = float(maps.rectilinear.evaluate(0.0)[0])
+    if not v_rl > 0:
+        raise PlanningError(f"Rectilinear map: x speed at kappa = 0 is {v_rl:g} mm/s; the "
+                            "planner needs a forward speed > 0")
+    return v_rl
+
+
+def _unicycle(grid: OccupancyGrid, robot: Robot, maps: GaitMaps, config: PlannerConfig,
+              checker: BodyChecker, start: tuple[float, float, float], vertices: np.ndarray,
+              v_rl: float) -> UnicycleTrajectory:
+    """Pass 2: the unicycle MPC along the seed polyline, its speed within ε of Φ^RL_x(0), its
+    turn rate within Turn-in-Place's, kept off the obstacles near the reference by a soft
+    term."""
+    eps = config.speed_slack_fraction * v_rl
     ref = seed_reference(vertices, start, v_rl * config.interval_s)
+    w_lo, w_hi = maps.tip.omega_range()
     w_soft = config.refine.rl_fraction * maps.rectilinear.omega_range()[1]
     mpc = UnicycleMPC(config.interval_s, v_rl - eps, v_rl + eps, w_lo, w_hi, config.mpc_weights,
                       omega_soft_deg_s=0.95 * w_soft)
     field = ObstaclePoints.near_reference(
         grid.blocked, grid.resolution_mm, grid.origin_mm, ref,
         checker.clearance_needed_mm + config.mpc_clearance_mm, 0.5 * robot.body_length_mm)
-    traj = mpc.compute_trajectory(start, ref, clearance=field)
-    t2 = tick()
-    times["mpc_s"] = t2 - t1
+    return mpc.compute_trajectory(start, ref, clearance=field)
+
+
+def _repair(traj: UnicycleTrajectory, vertices: np.ndarray, maps: GaitMaps,
+            config: PlannerConfig, checker: BodyChecker, refined: Refined,
+            found: list[tuple[int, str]]) -> tuple[Refined, bool, list[tuple[int, str]]]:
+    """Pass 3 again, up to ``config.max_repairs`` times, with the unicycle points whose
+    waypoints collide handled by checked blocks. Returns the last refined plan, whether any
+    point was forced into a block, and that plan's collisions."""
     build = _block_builder(traj, vertices, maps, config.refine, checker)
     forced: set[int] = set()
-    refined = refine(traj, maps, config.refine)  # the paper's pass 3, as it stands
-    found = collisions(refined.waypoints, checker)
-    problems = [m for _, m in found]
     for _ in range(config.max_repairs):
         if not found:
             break
-        # repair: the points whose waypoints collide are handled by checked blocks
-        anchors = refined.anchors
-        new = set(forced)
-        for i, _ in found:
-            if anchors[i] is not None:
-                new.add(anchors[i])
-                continue
-            # inside a block: widen its run by the unicycle points on either side
-            before = next((anchors[m] for m in range(i - 1, -1, -1) if anchors[m] is not None),
-                          None)
-            after = next((anchors[m] for m in range(i + 1, len(anchors))
-                          if anchors[m] is not None), None)
-            if before is not None and before > 0:
-                new.add(before)
-            if after is not None:
-                new.add(after + 1)
+        new = forced | _points_to_block(found, refined.anchors)
         if new == forced and forced:
             break
         forced = new
@@ -301,28 +332,56 @@ def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
             found = [(0, str(exc))]
             break
         found = collisions(refined.waypoints, checker)
+    return refined, bool(forced), found
+
+
+def _points_to_block(found: list[tuple[int, str]], anchors: tuple[int | None, ...]
+                     ) -> set[int]:
+    """The unicycle points to force into Turn-in-Place blocks for these colliding waypoints:
+    the point a waypoint sits on, or, inside a block, the points on either side of its run
+    (which widens it)."""
+    points: set[int] = set()
+    for i, _ in found:
+        if anchors[i] is not None:
+            points.add(anchors[i])
+            continue
+        before = next((anchors[m] for m in range(i - 1, -1, -1) if anchors[m] is not None),
+                      None)
+        after = next((anchors[m] for m in range(i + 1, len(anchors))
+                      if anchors[m] is not None), None)
+        if before is not None and before > 0:
+            points.add(before)
+        if after is not None:
+            points.add(after + 1)
+    return points
+
+
+def _choose(refined: Refined, repaired: bool, found: list[tuple[int, str]],
+            start: tuple[float, float, float], goal: tuple[float, float],
+            vertices: np.ndarray, maps: GaitMaps, config: PlannerConfig, checker: BodyChecker
+            ) -> tuple[str, tuple[Waypoint, ...], list[str]]:
+    """The refined plan, or the plan built from the seed polyline when that one is clear and
+    faster, or the only one that is clear. Returns (method, waypoints, what is wrong with the
+    refined plan).
+
+    Raises:
+        PlanningError: neither plan is clear and ends at the goal.
+    """
     end = refined.waypoints[-1]
     miss = math.hypot(end.x_mm - goal[0], end.y_mm - goal[1])
     remaining = [m for _, m in found]
     if miss > config.goal_tolerance_mm:
         remaining.append(f"last waypoint is {miss:.0f} mm from the goal (tolerance "
                          f"{config.goal_tolerance_mm:g} mm)")
-    method, wps = ("refined" if not forced else "refined+repair"), refined.waypoints
+    method, wps = ("refined+repair" if repaired else "refined"), refined.waypoints
     direct = from_polyline(start, vertices, maps, config.refine)
     direct_problems = check_waypoints(direct, checker)
     miss_direct = math.hypot(direct[-1].x_mm - goal[0], direct[-1].y_mm - goal[1])
     if miss_direct > config.goal_tolerance_mm:
         direct_problems.append(f"seed-based plan ends {miss_direct:.0f} mm from the goal")
-    if remaining:
-        problems += remaining
     if not direct_problems and (remaining or direct[-1].t_s < wps[-1].t_s):
         method, wps = "seed", direct  # checked, and faster (or the only one that is clear)
     elif remaining:
         raise PlanningError("no collision-free plan: the refined plan failed (" + remaining[0]
                             + ") and so did the seed-based one (" + direct_problems[0] + ")")
-    t3 = tick()
-    times["refine_s"] = t3 - t2
-    times["total_s"] = t3 - t0
-    plan = Plan(robot.name, created, grid.name, tuple(wps))
-    return PlanResult(plan, seed, traj, refined.waypoints, refined.sharp_runs, method,
-                      tuple(problems), times, margin_mm)
+    return method, wps, remaining
