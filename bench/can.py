@@ -34,7 +34,7 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
 import numpy as np  # noqa: E402
 
 from drivers.canbus import CanBusConfig, open_bus  # noqa: E402
-from drivers.cia402_master import Cia402Master, MasterConfig  # noqa: E402
+from drivers.cia402_master import Cia402Master, MasterConfig, MasterState  # noqa: E402
 from sim.drives import SimDriveSet  # noqa: E402
 from snakectl.config import REPO_ROOT, load_robot  # noqa: E402
 
@@ -68,8 +68,9 @@ def budget(nodes: int, cfg: MasterConfig, bitrate: float) -> dict[str, object]:
 def run_master(master: Cia402Master, rate: float, seconds: float) -> dict[str, float]:
     master.bring_up()
     st = master.enable_and_wait(3.0)
-    if st.master_state != "active":
-        raise SystemExit(f"bench: master did not become active: {st.fault}")
+    if st.master_state is not MasterState.DRIVES_ENABLED:
+        raise SystemExit(f"bench: the drives were not enabled: {st.master_state.value}, "
+                         f"{st.fault}")
     robot = master.robot
     start = st.positions_rad.copy()
     master.latencies_s.clear()

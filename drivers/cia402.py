@@ -25,7 +25,7 @@ from __future__ import annotations
 from enum import Enum
 
 
-class State(Enum):
+class DriveState(Enum):
     """The eight states of the CiA 402 power drive state machine."""
 
     NOT_READY_TO_SWITCH_ON = "not ready to switch on"
@@ -40,15 +40,15 @@ class State(Enum):
 
 
 #: (mask, value, state), tried in order
-_DECODE: tuple[tuple[int, int, State], ...] = (
-    (0x4F, 0x00, State.NOT_READY_TO_SWITCH_ON),
-    (0x4F, 0x40, State.SWITCH_ON_DISABLED),
-    (0x6F, 0x21, State.READY_TO_SWITCH_ON),
-    (0x6F, 0x23, State.SWITCHED_ON),
-    (0x6F, 0x27, State.OPERATION_ENABLED),
-    (0x6F, 0x07, State.QUICK_STOP_ACTIVE),
-    (0x4F, 0x0F, State.FAULT_REACTION_ACTIVE),
-    (0x4F, 0x08, State.FAULT),
+_DECODE: tuple[tuple[int, int, DriveState], ...] = (
+    (0x4F, 0x00, DriveState.NOT_READY_TO_SWITCH_ON),
+    (0x4F, 0x40, DriveState.SWITCH_ON_DISABLED),
+    (0x6F, 0x21, DriveState.READY_TO_SWITCH_ON),
+    (0x6F, 0x23, DriveState.SWITCHED_ON),
+    (0x6F, 0x27, DriveState.OPERATION_ENABLED),
+    (0x6F, 0x07, DriveState.QUICK_STOP_ACTIVE),
+    (0x4F, 0x0F, DriveState.FAULT_REACTION_ACTIVE),
+    (0x4F, 0x08, DriveState.FAULT),
 )
 
 # Statusword bits beyond the state
@@ -71,37 +71,37 @@ CW_FAULT_RESET = 0x0080
 MODE_CSP = 8
 
 
-def decode_state(statusword: int) -> State:
+def decode_state(statusword: int) -> DriveState:
     """The CiA 402 state a statusword reports (UNKNOWN for a pattern the standard lacks)."""
     for mask, value, state in _DECODE:
         if statusword & mask == value:
             return state
-    return State.UNKNOWN
+    return DriveState.UNKNOWN
 
 
-def controlword_toward_enabled(state: State, previous_cw: int) -> int:
+def controlword_toward_enabled(state: DriveState, previous_cw: int) -> int:
     """The controlword that moves a drive in ``state`` one step toward operation enabled.
 
     A fault is reset by a rising edge of bit 7: if the previous controlword already had
     bit 7 set, send 0 first so the next cycle makes the edge.
     """
-    if state is State.FAULT:
+    if state is DriveState.FAULT:
         return CW_DISABLE_VOLTAGE if previous_cw & CW_FAULT_RESET else CW_FAULT_RESET
-    if state in (State.SWITCH_ON_DISABLED, State.NOT_READY_TO_SWITCH_ON):
+    if state in (DriveState.SWITCH_ON_DISABLED, DriveState.NOT_READY_TO_SWITCH_ON):
         return CW_SHUTDOWN
-    if state is State.READY_TO_SWITCH_ON:
+    if state is DriveState.READY_TO_SWITCH_ON:
         return CW_SWITCH_ON
-    if state in (State.SWITCHED_ON, State.OPERATION_ENABLED):
+    if state in (DriveState.SWITCHED_ON, DriveState.OPERATION_ENABLED):
         return CW_ENABLE_OPERATION
-    if state is State.QUICK_STOP_ACTIVE:
+    if state is DriveState.QUICK_STOP_ACTIVE:
         return CW_DISABLE_VOLTAGE  # leave quick stop through switch on disabled
     return CW_DISABLE_VOLTAGE  # fault reaction active, unknown: wait
 
 
-def controlword_toward_disabled(state: State) -> int:
+def controlword_toward_disabled(state: DriveState) -> int:
     """Orderly shutdown: operation enabled → switched on → ready → switch on disabled."""
-    if state is State.OPERATION_ENABLED:
+    if state is DriveState.OPERATION_ENABLED:
         return CW_DISABLE_OPERATION
-    if state is State.SWITCHED_ON:
+    if state is DriveState.SWITCHED_ON:
         return CW_SHUTDOWN
     return CW_DISABLE_VOLTAGE

@@ -15,11 +15,13 @@ Cycle (the daemon calls these every control period, ``t`` on the master's clock)
 - :meth:`write(t, targets_rad) <Cia402Master.write>`: one RPDO1 per node (controlword and
   target), the master's heartbeat when due, then SYNC.
 
-The master's own state follows ros2_control's lifecycle: ``inactive`` after bring-up
-(states readable, targets refused: drives held disabled), ``enabling`` (controlwords walk
-each drive to operation enabled, targets = actual positions), ``active`` (targets pass),
-``fault`` (a node lost or faulted: the others are quick-stopped, targets refused, the
-reason names the node) until :meth:`fault_reset`, ``stopped`` after :meth:`shutdown`.
+The master's own state (:class:`MasterState`): ``drives_disabled`` after bring-up (states
+readable, targets refused: drives held disabled), ``enabling`` (controlwords walk each
+drive to operation enabled, targets = actual positions), ``drives_enabled`` (targets
+pass), ``disabling`` (back down to switch on disabled), ``halted`` (a node lost or faulted:
+the others are quick-stopped, targets refused, the reason names the node) until
+:meth:`fault_reset`, ``shut_down`` after :meth:`shutdown`. These are the master's words,
+not the daemon lifecycle's (``inactive``, ``active``, ``fault``...), which sits above it.
 
 Radians ↔ counts only through the robot description. Targets are clamped to the joint
 limits before they are sent; each clamp is counted per joint. Received frames of the wrong
@@ -27,11 +29,18 @@ length or with ids no configured node uses are dropped and counted (:meth:`repor
 EMCY is decoded into :attr:`events`, and any but "PDO length error" (0x8210) faults the
 master while it is enabling or active.
 
-Configuration values: :mod:`drivers.cia402_config`.
+Configuration values: :mod:`drivers.cia402_config`; the SDO configuration of one drive:
+:mod:`drivers.cia402_sdo`; the master's state, per-node records, :class:`BusState` and
+:class:`BusEvent`: :mod:`drivers.cia402_master_state` (all re-exported here).
 
 Errors: :class:`~drivers.errors.BootUpError`, :class:`~drivers.errors.NodeConfigError`,
 :class:`~drivers.errors.TargetError`; :class:`~drivers.errors.BusConfigError` from
 :class:`MasterConfig`.
+
+Deprecated: the string constants ``INACTIVE``, ``ENABLING``, ``ACTIVE``, ``FAULT``,
+``STOPPING``, ``STOPPED`` still import, with a :class:`DeprecationWarning`, until the next
+release; they are now the :class:`MasterState` members ``DRIVES_DISABLED``, ``ENABLING``,
+``DRIVES_ENABLED``, ``HALTED``, ``DISABLING``, ``SHUT_DOWN``.
 """
 
 from __future__ import annotations
@@ -43,7 +52,6 @@ import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import can
 import canopen
@@ -51,92 +59,43 @@ import numpy as np
 from canopen.emcy import EmcyError
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
+from drivers._deprecated import deprecated_names
 from drivers.cia402 import (
     CW_DISABLE_VOLTAGE,
     CW_ENABLE_OPERATION,
     CW_QUICK_STOP,
-    MODE_CSP,
-    State,
+    DriveState,
     controlword_toward_disabled,
     controlword_toward_enabled,
     decode_state,
 )
-from drivers.cia402_config import MasterConfig, drive_configuration, interpolation_period
-from drivers.errors import BootUpError, NodeConfigError, TargetError
+from drivers.cia402_config import MasterConfig, interpolation_period
+from drivers.cia402_master_state import (
+    EMCY_TEXT,
+    BusEvent,
+    BusState,
+    MasterState,
+    NodeRecord,
+    describe_emcy,
+)
+from drivers.cia402_sdo import configure_drive
+from drivers.errors import BootUpError, TargetError
 from gaits.robot import Robot
 
 _PDO = struct.Struct("<Hi")
 _EMCY = struct.Struct("<HB5s")
 
-#: EMCY codes of CiA 301 / CiA 402 the drives send, with their meaning
-EMCY_TEXT: dict[int, str] = {
-    0x0000: "error reset / no error",
-    0x1000: "generic error",
-    0x5530: "device hardware: data storage",
-    0x8110: "CAN overrun",
-    0x8130: "life guard error or heartbeat error",
-    0x8210: "PDO not processed due to length error",
-    0x8611: "following error",
-}
+__all__ = ["EMCY_TEXT", "BusEvent", "BusState", "Cia402Master", "MasterConfig", "MasterState",
+           "NodeRecord", "describe_emcy", "interpolation_period"]
 
-INACTIVE, ENABLING, ACTIVE, FAULT = "inactive", "enabling", "active", "fault"
-STOPPING, STOPPED = "stopping", "stopped"
-__all__ = ["ACTIVE", "ENABLING", "FAULT", "INACTIVE", "STOPPED", "STOPPING", "BusEvent",
-           "BusState", "Cia402Master", "MasterConfig", "describe_emcy", "interpolation_period"]
+#: the states in which the drives are powered or being powered: a node lost, rebooted or
+#: faulted then halts the master
+_DRIVING = (MasterState.ENABLING, MasterState.DRIVES_ENABLED)
 
-
-def describe_emcy(code: int) -> str:
-    """Plain-language meaning of an EMCY code (exact CiA code, else its class)."""
-    if code in EMCY_TEXT:
-        return EMCY_TEXT[code]
-    return EmcyError(code, 0, b"", 0.0).get_desc().lower() or "unknown"
-
-
-@dataclass(frozen=True, slots=True)
-class BusEvent:
-    """Something that happened on the bus: a lost node, an EMCY, a boot-up, a bad frame."""
-
-    t: float
-    node_id: int | None
-    kind: str  # "lost", "emcy", "bootup", "fault", "recovered", "tx_error"
-    message: str
-
-
-@dataclass(frozen=True, slots=True)
-class BusState:
-    """What :meth:`Cia402Master.read` returns: the joints and the drives at time ``t``."""
-
-    t: float
-    master_state: str
-    positions_rad: np.ndarray  # joint order
-    statuswords: tuple[int, ...]
-    drive_states: tuple[State, ...]
-    fresh: np.ndarray  # True where the node's TPDO answered the last SYNC
-    lost: tuple[int, ...]  # node ids declared lost
-    fault: str | None  # why the master is in fault, naming the node
-    # TPDOs received from each node since the master started: a TPDO names no SYNC, but on
-    # a lossless bus the m-th answer of a node is to the m-th SYNC it saw operational
-    tpdo_counts: np.ndarray
-
-
-class _Node:
-    __slots__ = ("cw", "emcy", "id", "index", "joint", "last_hb", "lost", "nmt", "position",
-                 "remote", "statusword", "tpdo_count", "tpdo_seen_sync")
-
-    def __init__(self, index: int, node_id: int, joint: str) -> None:
-        self.index = index
-        self.id = node_id
-        self.joint = joint
-        self.remote: canopen.RemoteNode | None = None
-        self.statusword = 0
-        self.position = 0
-        self.cw = 0
-        self.last_hb: float | None = None
-        self.nmt: int | None = None
-        self.lost = False
-        self.tpdo_count = 0
-        self.tpdo_seen_sync = -1
-        self.emcy: list[EmcyError] = []
+__getattr__ = deprecated_names(__name__, {
+    "INACTIVE": "MasterState.DRIVES_DISABLED", "ENABLING": "MasterState.ENABLING",
+    "ACTIVE": "MasterState.DRIVES_ENABLED", "FAULT": "MasterState.HALTED",
+    "STOPPING": "MasterState.DISABLING", "STOPPED": "MasterState.SHUT_DOWN"})
 
 
 class Cia402Master:
@@ -162,9 +121,12 @@ class Cia402Master:
         self._clock = clock
         self._sleep = sleep
         self._lock = threading.Lock()
-        self.nodes = [_Node(j.index - 1, j.node_id, j.name) for j in robot.joints]
+        eds = os.fspath(eds_path)
+        self.nodes = [NodeRecord(j.index - 1, j.node_id, j.name,
+                                 canopen.RemoteNode(j.node_id, canopen.import_od(eds, j.node_id)))
+                      for j in robot.joints]
         self._by_id = {n.id: n for n in self.nodes}
-        self.state = INACTIVE
+        self.state = MasterState.DRIVES_DISABLED
         self.fault: str | None = None
         self.events: deque[BusEvent] = deque(maxlen=1000)
         self.counts: Counter[str] = Counter()
@@ -187,9 +149,7 @@ class Cia402Master:
         self.network = canopen.Network(bus)
         self.network.NOTIFIER_CYCLE = 0.1  # recv timeout of the notifier: quick disconnect
         self.network.listeners.append(_Audit(self))
-        eds = os.fspath(eds_path)
         for n in self.nodes:
-            n.remote = canopen.RemoteNode(n.id, canopen.import_od(eds, n.id))
             n.remote.sdo.RESPONSE_TIMEOUT = self.config.sdo_timeout_s
             self.network.add_node(n.remote)
             # this master decodes heartbeats and EMCYs itself, after checking their length
@@ -224,7 +184,8 @@ class Cia402Master:
                                   cfg.boot_timeout_s)
             self._sleep(0.005)
         for n in self.nodes:
-            self._configure(n)
+            configure_drive(n.remote.sdo, n.id, int(self._lo[n.index]), int(self._hi[n.index]),
+                            self.robot.counts_per_rev, cfg)
         self.network.nmt.send_command(0x01)  # start remote nodes, all
         t = self._clock()
         with self._lock:
@@ -232,56 +193,23 @@ class Cia402Master:
                 n.last_hb = t  # monitoring starts now: first heartbeat due within the timeout
                 n.nmt = None  # operational from the next heartbeat on
                 n.lost = False
-            self.state = INACTIVE
+            self.state = MasterState.DRIVES_DISABLED
             self.fault = None
-
-    def _configure(self, n: _Node) -> None:
-        cfg = self.config
-        sdo = n.remote.sdo  # type: ignore[union-attr]
-        device_type = self._sdo_read(n, 0x1000, 0, "device type")
-        if device_type & 0xFFFF != 402:
-            raise NodeConfigError(n.id, "device type 0x1000",
-                                  f"0x{device_type:08X} is not a CiA 402 drive")
-        modes = self._sdo_read(n, 0x6502, 0, "supported drive modes")
-        if not modes & (1 << (MODE_CSP - 1)):
-            raise NodeConfigError(n.id, "supported drive modes 0x6502",
-                                  f"0x{modes:08X} lacks cyclic synchronous position (bit 7)")
-        writes = drive_configuration(n.id, int(self._lo[n.index]), int(self._hi[n.index]),
-                                     self.robot.counts_per_rev, cfg)
-        for idx, sub, v, what in writes:
-            var = sdo[idx] if sub == 0 else sdo[idx][sub]
-            try:
-                var.raw = v
-            except SdoAbortedError as exc:
-                raise NodeConfigError(n.id, f"0x{idx:04X}:{sub} {what} = {v}",
-                                      f"refused, SDO abort 0x{exc.code:08X}") from None
-            except SdoCommunicationError as exc:
-                raise NodeConfigError(n.id, f"0x{idx:04X}:{sub} {what}", str(exc)) from None
-
-    def _sdo_read(self, n: _Node, index: int, sub: int, what: str) -> int:
-        sdo = n.remote.sdo  # type: ignore[union-attr]
-        try:
-            return int((sdo[index] if sub == 0 else sdo[index][sub]).raw)
-        except SdoAbortedError as exc:
-            raise NodeConfigError(n.id, f"0x{index:04X}:{sub} {what}",
-                                  f"SDO abort 0x{exc.code:08X}") from None
-        except SdoCommunicationError as exc:
-            raise NodeConfigError(n.id, f"0x{index:04X}:{sub} {what}", str(exc)) from None
 
     # ================================================================== lifecycle
     def enable(self) -> None:
         """Walk every drive to operation enabled over the next cycles (refused in fault)."""
         with self._lock:
-            if self.state in (INACTIVE, ACTIVE):
-                self.state = ENABLING if self.state == INACTIVE else ACTIVE
+            if self.state is MasterState.DRIVES_DISABLED:
+                self.state = MasterState.ENABLING
 
     def disable(self) -> None:
         """Walk every drive down to switch on disabled over the next cycles; the master
         is inactive again once they are there (faulted drives stay faulted until the next
         :meth:`enable`, which resets them)."""
         with self._lock:
-            if self.state in (ENABLING, ACTIVE):
-                self.state = STOPPING
+            if self.state in _DRIVING:
+                self.state = MasterState.DISABLING
 
     def quick_stop(self, reason: str = "quick stop requested") -> None:
         """Quick-stop every drive now; the master enters fault with ``reason``."""
@@ -296,8 +224,8 @@ class Cia402Master:
         """
         t = self._clock()
         with self._lock:
-            if self.state != FAULT:
-                return self.state in (ACTIVE, ENABLING)
+            if self.state is not MasterState.HALTED:
+                return self.state in _DRIVING
             silent = [n for n in self.nodes
                       if n.last_hb is None or t - n.last_hb > self.config.heartbeat_timeout_s
                       or n.nmt not in (None, 0x05)]  # None: no heartbeat yet since start
@@ -306,7 +234,7 @@ class Cia402Master:
             for n in self.nodes:
                 n.lost = False
             self.fault = None
-            self.state = ENABLING
+            self.state = MasterState.ENABLING
             self.events.append(BusEvent(t, None, "recovered", "fault reset: re-enabling"))
             return True
 
@@ -332,25 +260,26 @@ class Cia402Master:
     def enable_and_wait(self, timeout_s: float = 2.0) -> BusState:
         """:meth:`enable`, then cycle until active (or fault, or timeout)."""
         self.enable()
-        return self.run_until(lambda s: s.master_state in (ACTIVE, FAULT), timeout_s)
+        done = (MasterState.DRIVES_ENABLED, MasterState.HALTED)
+        return self.run_until(lambda s: s.master_state in done, timeout_s)
 
     def shutdown(self, timeout_s: float = 1.0) -> None:
         """Orderly stop: drives to switch on disabled, heartbeat consumers off, NMT pre-op."""
         with self._lock:
-            if self.state != STOPPED:
-                self.state = STOPPING
-        self.run_until(lambda s: all(x in (State.SWITCH_ON_DISABLED, State.FAULT)
+            if self.state is not MasterState.SHUT_DOWN:
+                self.state = MasterState.DISABLING
+        self.run_until(lambda s: all(x in (DriveState.SWITCH_ON_DISABLED, DriveState.FAULT)
                                      or n.lost for x, n in zip(s.drive_states, self.nodes,
                                                                strict=True)), timeout_s)
         self.network.nmt.send_command(0x80)  # enter pre-operational: PDOs off
         for n in self.nodes:
             if not n.lost:
                 try:
-                    n.remote.sdo[0x1016][1].raw = 0  # type: ignore[union-attr]
+                    n.remote.sdo[0x1016][1].raw = 0
                 except (SdoAbortedError, SdoCommunicationError):
                     pass  # the node keeps its consumer; it will quick-stop, which is safe
         with self._lock:
-            self.state = STOPPED
+            self.state = MasterState.SHUT_DOWN
 
     def close(self) -> None:
         """Disconnect from the bus (no frames are sent: use :meth:`shutdown` first)."""
@@ -368,7 +297,7 @@ class Cia402Master:
         cfg = self.config
         with self._lock:
             for n in self.nodes:
-                if (not n.lost and n.last_hb is not None and self.state != STOPPED
+                if (not n.lost and n.last_hb is not None and self.state is not MasterState.SHUT_DOWN
                         and t - n.last_hb > cfg.heartbeat_timeout_s):
                     n.lost = True
                     msg = (f"node {n.id} ({n.joint}) lost: no heartbeat for "
@@ -386,26 +315,25 @@ class Cia402Master:
                     self.events.append(BusEvent(t, n.id, "emcy", text))
                     # 0x8210: the drive dropped a malformed RPDO someone sent and kept its
                     # last target; reported and counted, not a reason to stop the robot
-                    if e.code & 0xFF00 and self.state in (ACTIVE, ENABLING) \
-                            and e.code != 0x8210:
+                    if e.code & 0xFF00 and self.state in _DRIVING and e.code != 0x8210:
                         self._enter_fault(t, n.id, text)
                 n.emcy.clear()
             sws = tuple(n.statusword for n in self.nodes)
             counts = np.array([n.position for n in self.nodes])
             fresh = np.array([n.tpdo_seen_sync == self.sync_count for n in self.nodes])
             # a lost node's last statusword is stale: its state is unknown
-            states = tuple(State.UNKNOWN if n.lost else decode_state(n.statusword)
+            states = tuple(DriveState.UNKNOWN if n.lost else decode_state(n.statusword)
                            for n in self.nodes)
-            if self.state == ENABLING and all(s is State.OPERATION_ENABLED for s in states) \
-                    and fresh.all():
-                self.state = ACTIVE
+            if self.state is MasterState.ENABLING and fresh.all() \
+                    and all(s is DriveState.OPERATION_ENABLED for s in states):
+                self.state = MasterState.DRIVES_ENABLED
                 self._targets = counts.astype(np.int64)
-            elif self.state == STOPPING and fresh.all() and all(
-                    s in (State.SWITCH_ON_DISABLED, State.FAULT) for s in states):
-                self.state = INACTIVE
-            elif self.state == ACTIVE:
+            elif self.state is MasterState.DISABLING and fresh.all() and all(
+                    s in (DriveState.SWITCH_ON_DISABLED, DriveState.FAULT) for s in states):
+                self.state = MasterState.DRIVES_DISABLED
+            elif self.state is MasterState.DRIVES_ENABLED:
                 bad = [n for n, s, f in zip(self.nodes, states, fresh, strict=True)
-                       if f and s is not State.OPERATION_ENABLED]
+                       if f and s is not DriveState.OPERATION_ENABLED]
                 if bad:
                     n = bad[0]
                     self._enter_fault(t, n.id, f"node {n.id} ({n.joint}) left operation "
@@ -435,7 +363,7 @@ class Cia402Master:
                                   "must be finite")
         with self._lock:
             state = self.state
-            if state == ACTIVE and targets_rad is not None:
+            if state is MasterState.DRIVES_ENABLED and targets_rad is not None:
                 over = np.abs(q) > self._limits_rad
                 if over.any():
                     self.clamped += over
@@ -443,17 +371,17 @@ class Cia402Master:
                 self._targets = self.robot.rad_to_counts(q)
             frames = []
             for n in self.nodes:
-                if state == ACTIVE:
+                if state is MasterState.DRIVES_ENABLED:
                     cw, target = CW_ENABLE_OPERATION, int(self._targets[n.index])
                 else:
                     s = decode_state(n.statusword)
                     target = n.position
-                    if state == ENABLING:
+                    if state is MasterState.ENABLING:
                         cw = controlword_toward_enabled(s, n.cw)
-                    elif state == FAULT:
-                        cw = CW_QUICK_STOP if s in (State.OPERATION_ENABLED,
-                                                    State.QUICK_STOP_ACTIVE) else CW_DISABLE_VOLTAGE
-                    elif state == STOPPING:
+                    elif state is MasterState.HALTED:
+                        moving = s in (DriveState.OPERATION_ENABLED, DriveState.QUICK_STOP_ACTIVE)
+                        cw = CW_QUICK_STOP if moving else CW_DISABLE_VOLTAGE
+                    elif state is MasterState.DISABLING:
                         cw = controlword_toward_disabled(s)
                     else:
                         cw = CW_DISABLE_VOLTAGE
@@ -486,9 +414,9 @@ class Cia402Master:
                                                 f"({self.counts['tx_errors']} so far): {exc}"))
 
     def _enter_fault(self, t: float, node_id: int | None, reason: str) -> None:
-        if self.state == FAULT:
+        if self.state is MasterState.HALTED:
             return
-        self.state = FAULT
+        self.state = MasterState.HALTED
         self.fault = reason
         self.events.append(BusEvent(t, node_id, "fault", reason))
 
@@ -517,11 +445,11 @@ class Cia402Master:
         n = self._by_id[can_id - 0x700]
         state = data[0] & 0x7F
         with self._lock:
-            if state == 0 and self.state in (ACTIVE, ENABLING):
-                msg = f"node {n.id} ({n.joint}) rebooted (boot-up while {self.state})"
+            if state == 0 and self.state in _DRIVING:
+                msg = f"node {n.id} ({n.joint}) rebooted (boot-up while {self.state.value})"
                 self.events.append(BusEvent(now, n.id, "bootup", msg))
                 self._enter_fault(now, n.id, msg)
-            elif n.nmt == 0x05 and state != 0x05 and self.state in (ACTIVE, ENABLING):
+            elif n.nmt == 0x05 and state != 0x05 and self.state in _DRIVING:
                 self._enter_fault(now, n.id, f"node {n.id} ({n.joint}) left NMT operational "
                                   f"(heartbeat state 0x{state:02X})")
             n.nmt = state
@@ -546,7 +474,7 @@ class Cia402Master:
         """Counters: SYNCs sent, TPDOs per node, bad frames and unknown ids, clamps."""
         with self._lock:
             return {
-                "state": self.state,
+                "state": self.state.value,
                 "fault": self.fault,
                 "sync": self.sync_count,
                 "tpdo": {n.id: n.tpdo_count for n in self.nodes},

@@ -21,7 +21,7 @@ with SimDriveSet(open_bus(bus), robot, eds).start().run() as drives, \
         Cia402Master(open_bus(bus), robot, eds) as master:
     master.bring_up()  # NMT reset, boot-ups, SDO configuration, NMT start
     state = master.enable_and_wait()
-    print("after enable:", state.master_state,
+    print("after enable:", state.master_state.value,
           " ".join(f"{sw:04X}" for sw in state.statuswords))
 
     # the control loop: read(t), compute, write(t, targets) — time is an argument
@@ -38,4 +38,4 @@ with SimDriveSet(open_bus(bus), robot, eds).start().run() as drives, \
     print("master reads:   ", np.round(state.positions_rad, 3))
     print("drives reached: ", np.round(drives.positions_rad(), 3))
     master.shutdown()
-    print("after shutdown:", master.state)
+    print("after shutdown:", master.state.value)

@@ -4,7 +4,7 @@ periods and quick-stops the others (statusword x00x 0111)."""
 import time
 
 from drivers.canbus import CanBusConfig, open_bus
-from drivers.cia402_master import Cia402Master
+from drivers.cia402_master import Cia402Master, MasterState
 from sim.drives import SimDriveSet
 from snakectl.config import REPO_ROOT, load_robot
 
@@ -19,7 +19,7 @@ with SimDriveSet(open_bus(bus), robot, eds).start().run() as drives, \
     master.run_until(lambda s: False, 0.2)
     drives.kill(5)
     killed = time.monotonic()
-    state = master.run_until(lambda s: s.master_state == "fault", 2.0)
+    state = master.run_until(lambda s: s.master_state is MasterState.HALTED, 2.0)
     print(f"fault after {time.monotonic() - killed:.3f} s "
           f"(heartbeat period {master.config.heartbeat_period_s} s): {state.fault}")
     state = master.run_until(lambda s: False, 0.2)

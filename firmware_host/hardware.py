@@ -9,9 +9,14 @@ use any object with the same methods.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
+
+from drivers.cia402_master_state import MasterState
+
+if TYPE_CHECKING:
+    from drivers.cia402_master import Cia402Master
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,30 +53,31 @@ class Hardware(Protocol):
 class CanHardware:
     """:class:`Hardware` over the CiA 402 master (:class:`drivers.cia402_master.Cia402Master`)."""
 
-    def __init__(self, master: object) -> None:
+    def __init__(self, master: Cia402Master) -> None:
         self.master = master
 
     def read(self, t_s: float) -> HardwareState:
-        s = self.master.read(t_s)  # type: ignore[attr-defined]
-        return HardwareState(t_s, s.positions_rad, s.master_state == "active", s.fault, s.lost)
+        s = self.master.read(t_s)
+        return HardwareState(t_s, s.positions_rad, s.master_state is MasterState.DRIVES_ENABLED,
+                             s.fault, s.lost)
 
     def write(self, t_s: float, targets_rad: np.ndarray | None) -> None:
-        self.master.write(t_s, targets_rad)  # type: ignore[attr-defined]
+        self.master.write(t_s, targets_rad)
 
     def enable(self, t_s: float) -> None:
-        self.master.enable()  # type: ignore[attr-defined]
+        self.master.enable()
 
     def disable(self, t_s: float) -> None:
-        self.master.disable()  # type: ignore[attr-defined]
+        self.master.disable()
 
     def quick_stop(self, t_s: float, reason: str) -> None:
-        self.master.quick_stop(reason)  # type: ignore[attr-defined]
+        self.master.quick_stop(reason)
 
     def reset(self, t_s: float) -> str | None:
         m = self.master
-        if not m.fault_reset():  # type: ignore[attr-defined]
-            lost = [n.id for n in m.nodes if n.lost]  # type: ignore[attr-defined]
+        if not m.fault_reset():
+            lost = [n.id for n in m.nodes if n.lost]
             return ("drives not all answering" + (f" (lost: {lost})" if lost else "")
                     + "; bring the bus up again")
-        m.disable()  # type: ignore[attr-defined]
+        m.disable()
         return None

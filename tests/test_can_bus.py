@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from drivers.canbus import BusLog, CanBusConfig, RemoteServer, open_bus, vcan_available
-from drivers.cia402_master import ACTIVE, STOPPED, Cia402Master, MasterConfig
+from drivers.cia402_master import Cia402Master, MasterConfig, MasterState
 from drivers.errors import BusConfigError, BusOpenError
 from drivers.scan import scan
 from sim.drives import SimDriveSet
@@ -53,7 +53,7 @@ class BusContract:
         try:
             master.bring_up()
             st = master.enable_and_wait(timeout_s=3.0)
-            assert st.master_state == ACTIVE, st.fault
+            assert st.master_state is MasterState.DRIVES_ENABLED, st.fault
             assert all(sw & 0x6F == 0x27 for sw in st.statuswords)  # x01x 0111
             q = np.where(robot.is_yaw, 0.15, -0.1)
             st = master.run_until(lambda s: bool(np.allclose(s.positions_rad, q, atol=3e-3)),
@@ -61,7 +61,7 @@ class BusContract:
             np.testing.assert_allclose(st.positions_rad, q, atol=3e-3)
             np.testing.assert_allclose(drives.positions_rad(), q, atol=3e-3)
             master.shutdown()
-            assert master.state == STOPPED
+            assert master.state is MasterState.SHUT_DOWN
             assert all(s.value == 0x0040 for s in drives.states().values())  # switch on disabled
         finally:
             master.close()
@@ -146,3 +146,12 @@ def test_bus_config_is_a_deprecated_name_of_can_bus_config():
     with pytest.warns(DeprecationWarning, match="CanBusConfig"):
         from drivers.canbus import BusConfig
     assert BusConfig is CanBusConfig
+
+
+def test_the_old_master_state_strings_are_deprecated_names_of_master_states():
+    import drivers.cia402_master as cm
+
+    with pytest.warns(DeprecationWarning, match="MasterState.DRIVES_ENABLED"):
+        assert cm.ACTIVE is MasterState.DRIVES_ENABLED
+    with pytest.warns(DeprecationWarning, match="MasterState.HALTED"):
+        assert cm.FAULT is MasterState.HALTED

@@ -14,7 +14,7 @@ from drivers.cia402 import (
     CW_QUICK_STOP,
     CW_SHUTDOWN,
     CW_SWITCH_ON,
-    State,
+    DriveState,
     controlword_toward_enabled,
     decode_state,
 )
@@ -168,10 +168,10 @@ def test_quick_stop_decelerates_to_standstill_at_the_quick_stop_rate():
 
 
 @pytest.mark.parametrize(("sw", "state"), [
-    (0x0000, State.NOT_READY_TO_SWITCH_ON), (0x0250, State.SWITCH_ON_DISABLED),
-    (0x0231, State.READY_TO_SWITCH_ON), (0x8233, State.SWITCHED_ON),
-    (0x1637, State.OPERATION_ENABLED), (0x0217, State.QUICK_STOP_ACTIVE),
-    (0x021F, State.FAULT_REACTION_ACTIVE), (0x2208, State.FAULT),
+    (0x0000, DriveState.NOT_READY_TO_SWITCH_ON), (0x0250, DriveState.SWITCH_ON_DISABLED),
+    (0x0231, DriveState.READY_TO_SWITCH_ON), (0x8233, DriveState.SWITCHED_ON),
+    (0x1637, DriveState.OPERATION_ENABLED), (0x0217, DriveState.QUICK_STOP_ACTIVE),
+    (0x021F, DriveState.FAULT_REACTION_ACTIVE), (0x2208, DriveState.FAULT),
 ])
 def test_master_decodes_the_standard_patterns(sw, state):
     assert decode_state(sw) is state
@@ -181,9 +181,9 @@ def test_master_controlwords_are_the_standard_commands():
     assert CW_SHUTDOWN & 0x87 == 0b110 and CW_SWITCH_ON & 0x8F == 0b0111
     assert CW_ENABLE_OPERATION & 0x8F == 0b1111 and CW_DISABLE_VOLTAGE & 0x02 == 0
     assert CW_QUICK_STOP & 0x86 == 0b010 and CW_FAULT_RESET & 0x80
-    assert controlword_toward_enabled(State.SWITCH_ON_DISABLED, 0) == CW_SHUTDOWN
-    assert controlword_toward_enabled(State.FAULT, 0) & 0x80
-    assert not controlword_toward_enabled(State.FAULT, 0x80) & 0x80  # make the next edge
+    assert controlword_toward_enabled(DriveState.SWITCH_ON_DISABLED, 0) == CW_SHUTDOWN
+    assert controlword_toward_enabled(DriveState.FAULT, 0) & 0x80
+    assert not controlword_toward_enabled(DriveState.FAULT, 0x80) & 0x80  # make the next edge
 
 
 def test_interpolation_period_and_config_checks():

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from drivers.canbus import CanBusConfig, open_bus
-from drivers.cia402_master import ACTIVE, FAULT, Cia402Master, MasterConfig
+from drivers.cia402_master import Cia402Master, MasterConfig, MasterState
 from drivers.errors import BootUpError, TargetError
 from sim.drives import SimDriveSet
 from snakectl.config import REPO_ROOT
@@ -26,6 +26,8 @@ EDS = REPO_ROOT / "config" / "snake_servo.eds"
 QUICK_STOP_ACTIVE = (0x6F, 0x07)  # x00x 0111
 OPERATION_ENABLED = (0x6F, 0x27)  # x01x 0111
 SWITCH_ON_DISABLED = (0x4F, 0x40)  # x1xx 0000
+#: the master states enable() ends in
+SETTLED = (MasterState.DRIVES_ENABLED, MasterState.HALTED)
 _channels = itertools.count()
 
 
@@ -81,7 +83,7 @@ class Rig:
     def up(self):
         self.master.bring_up()
         st = self.master.enable_and_wait(timeout_s=1.0)
-        assert st.master_state == ACTIVE, st.fault
+        assert st.master_state is MasterState.DRIVES_ENABLED, st.fault
         return st
 
     def close(self) -> None:
@@ -143,9 +145,9 @@ def test_a_stopped_node_is_named_within_three_heartbeat_periods_others_quick_sto
     t_kill = rig.clock.t
     for _ in range(100):
         st = rig.cycle()
-        if st.master_state == FAULT:
+        if st.master_state is MasterState.HALTED:
             break
-    assert st.master_state == FAULT
+    assert st.master_state is MasterState.HALTED
     assert st.lost == (5,)
     assert "node 5 (j05)" in st.fault and "heartbeat" in st.fault
     assert st.t - t_kill <= 3 * period
@@ -184,9 +186,9 @@ def test_following_error_emcy_is_decoded_and_fault_reset_recovers(rig):
     q[2] = 1.2  # a step the servo cannot follow within the window and time-out
     for _ in range(30):
         st = rig.cycle(q)
-        if st.master_state == FAULT:
+        if st.master_state is MasterState.HALTED:
             break
-    assert st.master_state == FAULT
+    assert st.master_state is MasterState.HALTED
     emcy = [e for e in rig.master.events if e.kind == "emcy" and e.node_id == 3]
     assert emcy and "0x8611" in emcy[0].message and "following error" in emcy[0].message
     assert "node 3 (j03)" in st.fault
@@ -196,12 +198,12 @@ def test_following_error_emcy_is_decoded_and_fault_reset_recovers(rig):
     assert is_state(st.statuswords[2], fault)
     assert all(is_state(sw, QUICK_STOP_ACTIVE) for k, sw in enumerate(st.statuswords) if k != 2)
     assert rig.master.fault_reset()
-    st = rig.master.run_until(lambda s: s.master_state in (ACTIVE, FAULT), 1.0)
-    assert st.master_state == ACTIVE
+    st = rig.master.run_until(lambda s: s.master_state in SETTLED, 1.0)
+    assert st.master_state is MasterState.DRIVES_ENABLED
     assert all(is_state(sw, OPERATION_ENABLED) for sw in st.statuswords)
     for _ in range(40):
         st = rig.cycle(np.full(12, 0.2))  # within the servo's reach: no new fault
-    assert st.master_state == ACTIVE
+    assert st.master_state is MasterState.DRIVES_ENABLED
     np.testing.assert_allclose(st.positions_rad, 0.2, atol=2 * math.tau / 4096)
 
 
@@ -219,7 +221,7 @@ def test_bad_frames_reaching_the_master_are_counted_and_change_nothing(rig):
         rep = rig.master.report()
         assert rep["bad_frames"] == {"0x087": 1, "0x185": 1, "0x706": 1}
         assert rep["unknown_ids"] == {"0x123": 1, "0x7E5": 1}
-        assert st.master_state == ACTIVE
+        assert st.master_state is MasterState.DRIVES_ENABLED
         np.testing.assert_allclose(st.positions_rad, 0.1, atol=2 * math.tau / 4096)
         assert rig.drives.unknown_ids[0x123] == 1
     finally:
@@ -242,7 +244,7 @@ def test_master_refuses_non_finite_targets_and_clamps_past_limits(rig, robot):
         over += q[7] > limit
         st = rig.cycle(q)
         assert rig.drives.positions_rad()[7] <= limit + 1e-9
-    assert st.master_state == ACTIVE
+    assert st.master_state is MasterState.DRIVES_ENABLED
     assert rig.master.report()["clamped_targets"]["j08"] == over > 0
     assert st.positions_rad[7] == pytest.approx(limit, abs=2 * math.tau / 4096)
 
@@ -253,7 +255,7 @@ def test_dropped_heartbeats_alone_get_a_node_declared_lost(rig):
     t_drop = rig.clock.t
     for _ in range(60):
         st = rig.cycle()
-        if st.master_state == FAULT:
+        if st.master_state is MasterState.HALTED:
             break
     assert st.lost == (2,) and "node 2 (j02)" in st.fault
     assert st.t - t_drop <= 3 * rig.master.config.heartbeat_period_s
@@ -272,7 +274,7 @@ def test_delayed_tpdos_report_older_positions_and_are_not_a_fault(rig):
     assert actual[2] == pytest.approx(actual[0], abs=2 * math.tau / 4096)  # it moved on time
     # a TPDO carries no SYNC number: the master sees node 3 three cycles in the past
     assert 2 * step <= reported_lag <= 4 * step + 2 * math.tau / 4096
-    assert st.master_state == ACTIVE  # late is not lost: heartbeats still come
+    assert st.master_state is MasterState.DRIVES_ENABLED  # late is not lost: heartbeats still come
     rig.drives.delay(3, 0.0)
 
 
@@ -281,13 +283,13 @@ def test_an_injected_drive_fault_is_reported_with_its_emcy(rig):
     rig.drives.raise_fault(9, 0x5530)
     for _ in range(10):
         st = rig.cycle()
-    assert st.master_state == FAULT and "node 9 (j09)" in st.fault
+    assert st.master_state is MasterState.HALTED and "node 9 (j09)" in st.fault
     emcy = [e for e in rig.master.events if e.kind == "emcy" and e.node_id == 9]
     assert emcy and "0x5530" in emcy[0].message
     assert st.drive_states[8].value == "fault"
     assert rig.master.fault_reset()
-    st = rig.master.run_until(lambda s: s.master_state in (ACTIVE, FAULT), 1.0)
-    assert st.master_state == ACTIVE
+    st = rig.master.run_until(lambda s: s.master_state in SETTLED, 1.0)
+    assert st.master_state is MasterState.DRIVES_ENABLED
 
 
 def test_a_bus_that_refuses_to_send_is_counted_and_the_master_goes_on(rig, monkeypatch):
@@ -303,7 +305,7 @@ def test_a_bus_that_refuses_to_send_is_counted_and_the_master_goes_on(rig, monke
     assert rig.master.report()["tx_errors"] == 50
     assert any(e.kind == "tx_error" for e in rig.master.events)
     # no SYNC, no heartbeat reach the drives: they quick-stop, the master sees them lost
-    assert st.master_state == FAULT
+    assert st.master_state is MasterState.HALTED
     assert all(s.name == "QUICK_STOP_ACTIVE" for s in rig.drives.states().values())
 
 

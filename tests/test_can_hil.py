@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from drivers.canbus import CanBusConfig, open_bus
-from drivers.cia402_master import ACTIVE, FAULT, Cia402Master, MasterConfig
+from drivers.cia402_master import Cia402Master, MasterConfig, MasterState
 from drivers.scan import scan
 from snakectl.config import REPO_ROOT
 
@@ -97,7 +97,7 @@ def test_twelve_nodes_follow_cyclic_targets_for_ten_seconds(procs, robot, rate_h
     try:
         master.bring_up()
         st = master.enable_and_wait(timeout_s=3.0)
-        assert st.master_state == ACTIVE, st.fault
+        assert st.master_state is MasterState.DRIVES_ENABLED, st.fault
         period = 1.0 / rate_hz
         n_cycles = int(10.0 * rate_hz)
         scale = robot.counts_per_rev / (2 * math.pi)
@@ -113,7 +113,7 @@ def test_twelve_nodes_follow_cyclic_targets_for_ten_seconds(procs, robot, rate_h
         for k in range(n_cycles):
             t = time.monotonic()
             st = master.read(t)
-            assert st.master_state == ACTIVE, st.fault
+            assert st.master_state is MasterState.DRIVES_ENABLED, st.fault
             # which SYNC each position answers: TPDOs arrive in order, one per SYNC
             answered = st.tpdo_counts - tpdo0 - 1  # index into `sent`
             for i in np.flatnonzero((answered >= 0) & (answered < len(sent))):
@@ -144,11 +144,11 @@ def test_a_node_that_stops_is_named_and_the_others_quick_stop(procs, robot):
     master = Cia402Master(open_bus(procs.config), robot, EDS, MasterConfig(**TIMEOUTS))
     try:
         master.bring_up()
-        assert master.enable_and_wait(timeout_s=3.0).master_state == ACTIVE
+        assert master.enable_and_wait(timeout_s=3.0).master_state is MasterState.DRIVES_ENABLED
         master.run_until(lambda s: False, 0.3)
         assert procs.command("kill 7") == "sim-drives: kill 7"
-        st = master.run_until(lambda s: s.master_state == FAULT, 2.0)
-        assert st.master_state == FAULT and st.lost == (7,)
+        st = master.run_until(lambda s: s.master_state is MasterState.HALTED, 2.0)
+        assert st.master_state is MasterState.HALTED and st.lost == (7,)
         assert "node 7 (j07)" in st.fault
         st = master.run_until(lambda s: False, 0.3)
         for node, sw in zip(master.nodes, st.statuswords, strict=True):
@@ -162,7 +162,7 @@ def test_a_node_that_stops_is_named_and_the_others_quick_stop(procs, robot):
 def test_a_master_that_stops_makes_the_drives_quick_stop(procs, robot):
     master = Cia402Master(open_bus(procs.config), robot, EDS, MasterConfig(**TIMEOUTS))
     master.bring_up()
-    assert master.enable_and_wait(timeout_s=3.0).master_state == ACTIVE
+    assert master.enable_and_wait(timeout_s=3.0).master_state is MasterState.DRIVES_ENABLED
     master.run_until(lambda s: False, 0.3)
     master.close()  # the master process is gone: no heartbeat, no SYNC, no shutdown
     time.sleep(3 * TIMEOUTS["drive_consumer_timeout_s"])  # the drives' consumer timeout
