@@ -89,41 +89,51 @@ def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
     d = data.get("daemon", {})
     c = data.get("can", {})
 
-    def num(table: Mapping[str, Any], name: str, key: str, default: float | None, low: float,
-            high: float) -> float | None:
-        v = table.get(key, default)
+    def num_or_none(table: Mapping[str, Any], name: str, key: str, low: float,
+                    high: float) -> float | None:
+        """The value of ``key`` in [low, high], or None when the key is absent."""
+        v = table.get(key)
         if v is None:
             return None
         if not (math.isfinite(v) and low <= v <= high):
             raise ConfigError(f"{name}.{key}", v, f"must lie in [{low:g}, {high:g}]", source)
         return float(v)
 
-    def path(value: str | None, default: Path | None) -> Path | None:
+    def num(table: Mapping[str, Any], name: str, key: str, default: float, low: float,
+            high: float) -> float:
+        """The value of ``key`` in [low, high], ``default`` when the key is absent."""
+        v = num_or_none(table, name, key, low, high)
+        return default if v is None else v
+
+    def path_or_none(value: str | None) -> Path | None:
         if value is None:
-            return default
+            return None
         p = Path(value)
         return p if p.is_absolute() else base_dir / p
+
+    def path(value: str | None, default: Path) -> Path:
+        return path_or_none(value) or default
 
     cpu = d.get("cpu")
     if cpu is not None and cpu < 0:
         raise ConfigError("daemon.cpu", cpu, "must be a CPU number >= 0", source)
     return DaemonConfig(
-        rate_hz=num(d, "daemon", "rate_hz", None, 10.0, 1000.0),
-        pose_timeout_s=num(d, "daemon", "pose_timeout_s", 0.5, 0.01, 60.0),  # type: ignore[arg-type]
-        blend_s=num(d, "daemon", "blend_s", 0.5, 0.0, 10.0),  # type: ignore[arg-type]
-        maps=path(d.get("maps"), None),
-        record=path(d.get("record"), None),
+        rate_hz=num_or_none(d, "daemon", "rate_hz", 10.0, 1000.0),
+        pose_timeout_s=num(d, "daemon", "pose_timeout_s", 0.5, 0.01, 60.0),
+        blend_s=num(d, "daemon", "blend_s", 0.5, 0.0, 10.0),
+        maps=path_or_none(d.get("maps")),
+        record=path_or_none(d.get("record")),
         auto_start=bool(d.get("auto_start", False)),
         realtime=bool(d.get("realtime", True)),
         cpu=cpu,
-        duration_s=num(d, "daemon", "duration_s", None, 0.0, 1e9),
+        duration_s=num_or_none(d, "daemon", "duration_s", 0.0, 1e9),
         can_interface=c.get("interface", "socketcan"),
         can_channel=c.get("channel", "can0"),
         can_bitrate=int(c.get("bitrate", 1_000_000)),
-        eds=path(c.get("eds"), repo_root / "config" / "snake_servo.eds"),  # type: ignore[arg-type]
-        boot_timeout_s=num(c, "can", "boot_timeout_s", 5.0, 0.1, 120.0),  # type: ignore[arg-type]
-        heartbeat_timeout_s=num(c, "can", "heartbeat_timeout_s", 0.25, 0.05, 10.0),  # type: ignore[arg-type]
-        drive_consumer_timeout_s=num(c, "can", "drive_consumer_timeout_s", 0.2, 0.06, 10.0),  # type: ignore[arg-type]
-        heartbeat_period_s=num(c, "can", "heartbeat_period_s", 0.1, 0.01, 10.0),  # type: ignore[arg-type]
+        eds=path(c.get("eds"), repo_root / "config" / "snake_servo.eds"),
+        boot_timeout_s=num(c, "can", "boot_timeout_s", 5.0, 0.1, 120.0),
+        heartbeat_timeout_s=num(c, "can", "heartbeat_timeout_s", 0.25, 0.05, 10.0),
+        drive_consumer_timeout_s=num(c, "can", "drive_consumer_timeout_s", 0.2, 0.06, 10.0),
+        heartbeat_period_s=num(c, "can", "heartbeat_period_s", 0.1, 0.01, 10.0),
         bus=dict(data.get("bus", {})),
     )
