@@ -22,7 +22,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -45,13 +45,25 @@ def run_realtime(robot: Any, grid: Any, plan: Any, payload: bytes, goal: tuple[f
     wall0 = time.perf_counter()
     s = settings
     tmp = Path(tempfile.mkdtemp(prefix="snakectl-scenario-"))
-    can_port, zport = _port(), _port()
-    endpoint = f"tcp/127.0.0.1:{zport}"
-    name = robot.name
-    traj_file = tmp / "robot.jsonl"
+    can_port = _port()
+    endpoint = f"tcp/127.0.0.1:{_port()}"
     cfg = tmp / "daemon.toml"
+    cfg.write_text(_daemon_toml(s, can_port, endpoint), encoding="utf-8")
+    robot_args = ["--robot", args.robot] if args is not None and args.robot else []
+    procs: list[subprocess.Popen[str]] = []
+    logs: list[TextIO] = []
+    try:
+        daemon = _start(procs, logs, tmp, robot_args, can_port, endpoint, plan.waypoints[0], s)
+        end, detail, statuses = _watch(robot.name, endpoint, plan, payload, daemon, tmp, s)
+    finally:
+        _stop(procs, logs)
+    return _result(robot, grid, plan, goal, s, tmp, statuses, end, detail, wall0)
+
+
+def _daemon_toml(s: Any, can_port: int, endpoint: str) -> str:
+    """The daemon's configuration: the robot's, but for the CAN interface and the bus."""
     record = f'record = "{s.record}"' if s.record is not None else ""
-    cfg.write_text(f"""
+    return f"""
 [daemon]
 rate_hz = {s.rate_hz}
 pose_timeout_s = {s.pose_timeout_s}
@@ -67,87 +79,109 @@ heartbeat_timeout_s = 0.3
 
 [bus]
 listen = ["{endpoint}"]
-""", encoding="utf-8")
+"""
+
+
+def _start(procs: list[subprocess.Popen[str]], logs: list[TextIO], tmp: Path,
+           robot_args: list[str], can_port: int, endpoint: str, w0: Any,
+           s: Any) -> subprocess.Popen[str]:
+    """Start the CAN server, the simulated robot and the daemon (in that order, each added
+    to ``procs`` as it starts, so that :func:`_stop` ends those that did); the daemon."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    robot_args = ["--robot", args.robot] if args is not None and args.robot else []
-    procs: list[subprocess.Popen[str]] = []
-    logs = []
-    w0 = plan.waypoints[0]
+    server = subprocess.Popen([*SNAKECTL, "can", "serve", "--port", str(can_port)],
+                              stdout=subprocess.PIPE, text=True, env=env)
+    procs.append(server)
+    assert server.stdout is not None
+    server.stdout.readline()  # it prints a line once it listens
+    rlog = open(tmp / "robot.log", "w", encoding="utf-8")
+    logs.append(rlog)
+    procs.append(subprocess.Popen(
+        [*SNAKECTL, *robot_args, "sim", "robot", "-i", "remote", "-c",
+         f"ws://127.0.0.1:{can_port}/", f"--start={w0.x_mm},{w0.y_mm},{w0.theta_deg}",
+         "--connect", endpoint, "--trajectory", str(tmp / "robot.jsonl"), "--seed", str(s.seed),
+         "--pose-rate", str(s.pose.rate_hz), "--pose-latency", str(s.pose.latency_s),
+         "--pose-noise", str(s.pose.noise_mm)],
+        stdout=rlog, stderr=subprocess.STDOUT, text=True, env=env))
+    dlog = open(tmp / "daemon.log", "w", encoding="utf-8")
+    logs.append(dlog)
+    daemon = subprocess.Popen([*SNAKECTL, *robot_args, "run", "--config",
+                               str(tmp / "daemon.toml")],
+                              stdout=dlog, stderr=subprocess.STDOUT, text=True, env=env)
+    procs.append(daemon)
+    return daemon
+
+
+def _watch(name: str, endpoint: str, plan: Any, payload: bytes,
+           daemon: subprocess.Popen[str], tmp: Path, s: Any
+           ) -> tuple[str, str, list[m.Status]]:
+    """As the operator: wait for the daemon, upload the plan, start, and watch the status
+    until the plan is done, a fault, or the time limit; (end, detail, every status)."""
+    operator = open_session(ZenohConfig(robot=name, connect=(endpoint,), listen=()))
     try:
-        server = subprocess.Popen([*SNAKECTL, "can", "serve", "--port", str(can_port)],
-                                  stdout=subprocess.PIPE, text=True, env=env)
-        procs.append(server)
-        server.stdout.readline()  # type: ignore[union-attr]
-        rlog = open(tmp / "robot.log", "w", encoding="utf-8")
-        logs.append(rlog)
-        sim = subprocess.Popen(
-            [*SNAKECTL, *robot_args, "sim", "robot", "-i", "remote", "-c",
-             f"ws://127.0.0.1:{can_port}/", f"--start={w0.x_mm},{w0.y_mm},{w0.theta_deg}",
-             "--connect", endpoint, "--trajectory", str(traj_file), "--seed", str(s.seed),
-             "--pose-rate", str(s.pose.rate_hz), "--pose-latency", str(s.pose.latency_s),
-             "--pose-noise", str(s.pose.noise_mm)],
-            stdout=rlog, stderr=subprocess.STDOUT, text=True, env=env)
-        procs.append(sim)
-        dlog = open(tmp / "daemon.log", "w", encoding="utf-8")
-        logs.append(dlog)
-        daemon = subprocess.Popen([*SNAKECTL, *robot_args, "run", "--config", str(cfg)],
-                                  stdout=dlog, stderr=subprocess.STDOUT, text=True, env=env)
-        procs.append(daemon)
-        operator = open_session(ZenohConfig(robot=name, connect=(endpoint,), listen=()))
-        try:
-            statuses: list[m.Status] = []
-            lock = threading.Lock()
+        statuses: list[m.Status] = []
+        lock = threading.Lock()
 
-            def on_status(st: m.Status) -> None:
-                with lock:
-                    statuses.append(st)
+        def on_status(st: m.Status) -> None:
+            with lock:
+                statuses.append(st)
 
-            sub = subscribe(operator, keys(name).status, m.Status, on_status)
-            deadline = time.monotonic() + 120.0
-            while not is_alive(operator, name, 1.0):
-                if time.monotonic() > deadline or daemon.poll() is not None:
-                    raise RuntimeError("the daemon did not come up; its log: "
-                                       + (tmp / "daemon.log").read_text()[-2000:])
-                time.sleep(0.2)
-            reply = m.decode(request(operator, keys(name).plan, payload, 10.0), m.PlanReply)
-            if not reply.accepted:
-                raise RuntimeError(f"the daemon rejected the plan: {reply.reasons}")
-            start_t = time.monotonic()
-            cmd = m.decode(request(operator, keys(name).cmd,
-                                   m.encode(m.Command(cmd="start")), 10.0), m.CommandReply)
-            if not cmd.ok:
-                raise RuntimeError(f"the daemon refused start: {cmd.error}")
-            last = len(plan.waypoints) - 1
-            end = "time_limit"
-            detail = ""
-            while time.monotonic() - start_t < s.time_limit_s:
-                time.sleep(0.2)
-                with lock:
-                    st = statuses[-1] if statuses else None
-                if st is None:
-                    continue
-                if st.state == "fault":
-                    end, detail = "fault", "; ".join(st.faults)
-                    break
-                if st.plan_id == reply.plan_id and st.waypoint == last and st.gait is None:
-                    end = "goal"
-                    break
-            sub.close()
-        finally:
-            operator.close()
+        sub = subscribe(operator, keys(name).status, m.Status, on_status)
+        deadline = time.monotonic() + 120.0
+        while not is_alive(operator, name, 1.0):
+            if time.monotonic() > deadline or daemon.poll() is not None:
+                raise RuntimeError("the daemon did not come up; its log: "
+                                   + (tmp / "daemon.log").read_text()[-2000:])
+            time.sleep(0.2)
+        reply = m.decode(request(operator, keys(name).plan, payload, 10.0), m.PlanReply)
+        if not reply.accepted:
+            raise RuntimeError(f"the daemon rejected the plan: {reply.reasons}")
+        start_t = time.monotonic()
+        cmd = m.decode(request(operator, keys(name).cmd,
+                               m.encode(m.Command(cmd="start")), 10.0), m.CommandReply)
+        if not cmd.ok:
+            raise RuntimeError(f"the daemon refused start: {cmd.error}")
+        last = len(plan.waypoints) - 1
+        end = "time_limit"
+        detail = ""
+        while time.monotonic() - start_t < s.time_limit_s:
+            time.sleep(0.2)
+            with lock:
+                st = statuses[-1] if statuses else None
+            if st is None:
+                continue
+            if st.state == "fault":
+                end, detail = "fault", "; ".join(st.faults)
+                break
+            if st.plan_id == reply.plan_id and st.waypoint == last and st.gait is None:
+                end = "goal"
+                break
+        sub.close()
+        with lock:
+            return end, detail, list(statuses)
     finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                p.terminate()
-        for p in reversed(procs):
-            try:
-                p.wait(15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        for f in logs:
-            f.close()
+        operator.close()
+
+
+def _stop(procs: list[subprocess.Popen[str]], logs: list[TextIO]) -> None:
+    """SIGTERM to every process, last started first; SIGKILL after 15 s; close the logs."""
+    for p in reversed(procs):
+        if p.poll() is None:
+            p.terminate()
+    for p in reversed(procs):
+        try:
+            p.wait(15)
+        except subprocess.TimeoutExpired:
+            p.kill()
+    for f in logs:
+        f.close()
+
+
+def _result(robot: Any, grid: Any, plan: Any, goal: tuple[float, float], s: Any, tmp: Path,
+            statuses: list[m.Status], end: str, detail: str, wall0: float) -> ScenarioResult:
+    """The result, from the trajectory file the simulated robot wrote (``wall0``: the
+    :func:`time.perf_counter` at the start of the run)."""
     samples = [Sample(d["t_s"], tuple(d["pose"]), np.array(d["links_xy_mm"]))
-               for d in map(json.loads, traj_file.read_text().splitlines())]
+               for d in map(json.loads, (tmp / "robot.jsonl").read_text().splitlines())]
     if not samples:
         raise RuntimeError("the simulated robot wrote no trajectory; its log: "
                            + (tmp / "robot.log").read_text()[-2000:])
