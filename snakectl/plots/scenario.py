@@ -14,6 +14,12 @@ import numpy as np
 
 def draw_scenario(grid: Any, plan: Any, result: Any, start: tuple, goal: tuple, path: str,
                   title: str = "", body_every_s: float = 60.0) -> None:
+    """Draw the scenario's figure (map with the planned and driven paths, and the time
+    series beside it) into ``path``.
+
+    Long (about 80 lines) on purpose: one figure drawn panel by panel, top to bottom, in
+    matplotlib's own straight-line style; split it when a panel is needed elsewhere.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
