@@ -69,6 +69,7 @@ from drivers.cia402 import (
     controlword_toward_enabled,
     decode_state,
 )
+from drivers.cia402_bringup import BringUpMixin
 from drivers.cia402_config import MasterConfig, interpolation_period
 from drivers.cia402_master_state import (
     EMCY_TEXT,
@@ -78,8 +79,7 @@ from drivers.cia402_master_state import (
     NodeRecord,
     describe_emcy,
 )
-from drivers.cia402_sdo import configure_drive
-from drivers.errors import BootUpError, TargetError
+from drivers.errors import TargetError
 from gaits.robot import Robot
 
 _PDO = struct.Struct("<Hi")
@@ -98,7 +98,7 @@ __getattr__ = deprecated_names(__name__, {
     "STOPPING": "MasterState.DISABLING", "STOPPED": "MasterState.SHUT_DOWN"})
 
 
-class Cia402Master:
+class Cia402Master(BringUpMixin):
     """The CANopen master of the robot's drives (see the module docstring).
 
     Args:
@@ -138,6 +138,7 @@ class Cia402Master:
         self._cycle_seen = 0
         self.latencies_s: deque[float] = deque(maxlen=100_000)  # SYNC → last TPDO
         self._next_master_hb = -math.inf
+        self.last_send_ok = True  # the last cycle reached the bus
         self._targets = np.zeros(robot.joint_count, dtype=np.int64)
         self._lo = np.minimum(robot.rad_to_counts(-robot.position_limits_rad),
                               robot.rad_to_counts(robot.position_limits_rad))
@@ -160,41 +161,11 @@ class Cia402Master:
             self.network.subscribe(0x180 + n.id, self._on_tpdo)
         self.network.connect()
 
-    # ================================================================== bring-up
-    def bring_up(self) -> None:
-        """Reset communication, wait for every boot-up, configure every drive, start them.
-
-        Raises:
-            BootUpError: naming the nodes that did not boot within ``boot_timeout_s``.
-            NodeConfigError: naming the node and the object an SDO access failed on.
-        """
-        cfg = self.config
+    def answered(self, sync: int) -> tuple[int, ...]:
+        """Node ids whose TPDO answering SYNC number ``sync`` has arrived (a lockstep
+        harness waits for the nodes it expects; :attr:`sync_count` is the last sent)."""
         with self._lock:
-            for n in self.nodes:
-                n.nmt = None
-        self.network.nmt.send_command(0x82)  # reset communication, all nodes
-        deadline = self._clock() + cfg.boot_timeout_s
-        while True:
-            with self._lock:
-                missing = [n for n in self.nodes if n.nmt is None]
-            if not missing:
-                break
-            if self._clock() > deadline:
-                raise BootUpError([n.id for n in missing], [n.joint for n in missing],
-                                  cfg.boot_timeout_s)
-            self._sleep(0.005)
-        for n in self.nodes:
-            configure_drive(n.remote.sdo, n.id, int(self._lo[n.index]), int(self._hi[n.index]),
-                            self.robot.counts_per_rev, cfg)
-        self.network.nmt.send_command(0x01)  # start remote nodes, all
-        t = self._clock()
-        with self._lock:
-            for n in self.nodes:
-                n.last_hb = t  # monitoring starts now: first heartbeat due within the timeout
-                n.nmt = None  # operational from the next heartbeat on
-                n.lost = False
-            self.state = MasterState.DRIVES_DISABLED
-            self.fault = None
+            return tuple(n.id for n in self.nodes if n.tpdo_seen_sync == sync)
 
     # ================================================================== lifecycle
     def enable(self) -> None:
@@ -391,6 +362,8 @@ class Cia402Master:
             self._cycle_seen = 0
         bus = self.network.bus
         try:
+            if bus is None:  # being reopened (recovery): the cycle is not sent
+                raise can.CanOperationError("the CAN bus is closed (being reopened)")
             with self.network.send_lock:
                 for can_id, data in zip(self._rpdo_ids, frames, strict=True):
                     bus.send(can.Message(arbitration_id=can_id, data=data,
@@ -402,7 +375,9 @@ class Cia402Master:
                                          data=b"\x05", is_extended_id=False))
                 self._sync_t = self._clock()
                 bus.send(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False))
+            self.last_send_ok = True
         except (can.CanError, OSError) as exc:
+            self.last_send_ok = False
             # A cycle that could not be sent (full transmit queue, bus gone) is counted and
             # reported, not raised: the daemon goes on, and the heartbeats on both sides
             # turn a bus that stays down into a named fault and a quick stop.

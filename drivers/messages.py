@@ -29,7 +29,8 @@ from typing import Annotated, Any, Literal, TypeVar
 
 import msgspec
 
-from gaits.errors import SnakectlError
+from gaits import strict_json
+from gaits.errors import SnakectlError, json_value
 
 __all__ = [
     "COMMANDS",
@@ -38,6 +39,7 @@ __all__ = [
     "MESSAGE_TYPES",
     "Command",
     "CommandReply",
+    "DriveStatus",
     "JointState",
     "LoopStats",
     "Message",
@@ -45,10 +47,13 @@ __all__ = [
     "PlanReply",
     "Pose",
     "Problem",
+    "RejectedPayload",
     "Status",
     "decode",
+    "decode_untrusted",
     "encode",
     "json_schema",
+    "problems_of",
 ]
 
 #: number of joints in a :class:`JointState`
@@ -137,20 +142,39 @@ class LoopStats(Message, kw_only=True):
     cycles: Count
 
 
+class DriveStatus(Message, kw_only=True):
+    """One drive as the bus reports it: its node id and CiA 402 state (``operation
+    enabled``, ``switch on disabled``, ``fault``, …; ``unknown`` when it is lost)."""
+
+    node: Count
+    state: Name
+    lost: bool = False
+
+
 class Status(Message, kw_only=True):
     """The daemon's state; published on ``status``.
 
-    ``state`` is the lifecycle state name (the daemon defines them), ``gait``/``param`` the
-    running gait command (``None`` when none), ``plan_id``/``waypoint`` the plan progress.
+    ``state`` is the lifecycle state name (the daemon defines them), ``mode`` what the
+    cycle does with the joints (``plan``, ``direct``, ``paused``, ``no_pose``,
+    ``operator_lost``, ``idle``, ``done``, ``holding``), ``paused`` whether a pause holds
+    them, ``gait``/``param`` the running gait command (``None`` when none),
+    ``plan_id``/``waypoint`` the plan progress, ``faults`` those since the last reset,
+    ``drives`` each node's CiA 402 state as read off the bus (so nobody has to trust the
+    summary), ``rejected_plans`` and ``pose_jumps`` counts since the start.
     """
 
     t_s: Time_s
     state: Name
+    mode: Name | None = None
+    paused: bool = False
     gait: Literal["tip", "rectilinear"] | None = None
     param: Param | None = None
     plan_id: Name | None = None
     waypoint: Count | None = None
     faults: Annotated[tuple[Text, ...], msgspec.Meta(max_length=256)] = ()
+    drives: Annotated[tuple[DriveStatus, ...], msgspec.Meta(max_length=64)] = ()
+    rejected_plans: Count = 0
+    pose_jumps: Count = 0
     loop: LoopStats
 
 
@@ -180,11 +204,13 @@ class Command(Message, kw_only=True):
 
 
 class CommandReply(Message, kw_only=True):
-    """The reply to a :class:`Command`: ``ok``, the state after it, and why not if refused."""
+    """The reply to a :class:`Command`: ``ok``, the state after it, and why not if refused
+    (``error`` as text; ``reasons`` field by field when the command itself was malformed)."""
 
     ok: bool
     state: Name
     error: Text | None = None
+    reasons: Annotated[tuple[Problem, ...], msgspec.Meta(max_length=256)] = ()
 
 
 class PlanReply(Message, kw_only=True):
@@ -196,9 +222,22 @@ class PlanReply(Message, kw_only=True):
     reasons: Annotated[tuple[Problem, ...], msgspec.Meta(max_length=10000)] = ()
 
 
+class RejectedPayload(Message, kw_only=True):
+    """What the log keeps of a payload that was refused (``/plan/rejected``,
+    ``/cmd/rejected``): its size, SHA-256 (empty when it was refused unread, over the
+    size cap), its first bytes as text, and every problem. Never the payload itself: a
+    flood of garbage must not grow the log by its own size."""
+
+    size_bytes: Count
+    sha256: Annotated[str, msgspec.Meta(max_length=64)] = ""
+    prefix: Annotated[str, msgspec.Meta(max_length=1024)] = ""
+    reasons: Annotated[tuple[Problem, ...], msgspec.Meta(max_length=10000)] = ()
+
+
 #: every wire type by its name (used for MCAP schemas)
 MESSAGE_TYPES: dict[str, type[Message]] = {
-    t.__name__: t for t in (Pose, JointState, Status, Command, CommandReply, PlanReply)
+    t.__name__: t for t in (Pose, JointState, Status, Command, CommandReply, PlanReply,
+                            RejectedPayload)
 }
 
 M = TypeVar("M", bound=Message)
@@ -250,6 +289,47 @@ def decode(data: bytes | bytearray | memoryview | str, type_: type[M]) -> M:
     if problems:
         raise MessageError(type_.__name__, problems)
     return msg
+
+
+#: a command is a few dozen bytes; anything over this is refused unread
+MAX_COMMAND_BYTES = 4096
+#: a command nests one level; a status two
+MAX_DEPTH = 8
+
+
+def decode_untrusted(data: bytes | bytearray | memoryview | str, type_: type[M], *,
+                     max_bytes: int = MAX_COMMAND_BYTES, max_depth: int = MAX_DEPTH) -> M:
+    """:func:`decode` for what arrives from outside: the size is checked before anything
+    is parsed, then the nesting depth; duplicate keys are refused (``{"cmd": "stop",
+    "cmd": "start"}`` does not run the last one); any failure of the parser is a problem.
+
+    Raises:
+        MessageError: and nothing else, whatever the bytes.
+    """
+    raw, problems = strict_json.parse(data, max_bytes=max_bytes, max_depth=max_depth)
+    if problems:
+        raise MessageError(type_.__name__, [Problem(field=p.field, value=p.value,
+                                                    problem=p.problem) for p in problems])
+    try:
+        msg = msgspec.convert(raw, type_)
+    except msgspec.ValidationError:
+        raise MessageError(type_.__name__, _all_problems(raw, type_)) from None
+    except Exception as exc:  # a value msgspec cannot take at all
+        raise MessageError(type_.__name__, [Problem(field="$", value=None,
+                                                    problem=f"{type(exc).__name__}: {exc}")]
+                           ) from None
+    problems = msg._rules()
+    if problems:
+        raise MessageError(type_.__name__, problems)
+    return msg
+
+
+def problems_of(problems: Any) -> tuple[Problem, ...]:
+    """:class:`gaits.errors.Problem` s (or anything with field, value, problem) as wire
+    problems, field by field: never flattened to text and split again."""
+    return tuple(Problem(field=str(p.field)[:256], value=json_value(p.value),
+                         problem=str(p.problem)[:4096])
+                 for p in list(problems)[:10000])
 
 
 def json_schema(type_: type[Message]) -> dict[str, Any]:
@@ -308,6 +388,8 @@ def _all_problems(raw: Any, type_: type[msgspec.Struct], prefix: str = "") -> li
             bad = _at(value, sub)
             if isinstance(bad, float) and not math.isfinite(bad):
                 text = "not finite"
+            elif isinstance(bad, int) and not isinstance(bad, bool) and abs(bad) >= 2**63:
+                text = "an integer too large for this field"
             out.append(Problem(field=path + sub, value=_preview(bad), problem=text))
     return out
 
@@ -328,10 +410,6 @@ def _at(value: Any, sub: str) -> Any:
 
 
 def _preview(value: Any, limit: int = 80) -> Any:
-    """The value itself when short, else a truncated repr (an error message stays short)."""
-    if isinstance(value, bytes | bytearray | memoryview):
-        value = bytes(value).decode("utf-8", "replace")
-    if isinstance(value, int | float | bool) or value is None:
-        return value
-    text = value if isinstance(value, str) else repr(value)
-    return text if len(text) <= limit else text[:limit] + "…"
+    """The value itself when it is a short JSON value, else a short text
+    (:func:`gaits.errors.json_value`: NaN, huge integers, long strings, lists)."""
+    return json_value(value, limit)

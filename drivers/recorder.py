@@ -8,8 +8,10 @@ through its 14 chain points and the plan path as a line strip. Foxglove position
 metres (the wire types stay in mm).
 
 Topics (:data:`TOPICS`): ``/pose``, ``/joints``, ``/status``, ``/cmd``, ``/cmd/reply``,
-``/plan`` (the uploaded plan JSON as received), ``/plan/reply``, ``/foxglove/pose``,
-``/foxglove/body``, ``/foxglove/plan``.
+``/plan`` (an accepted plan's JSON as received), ``/plan/reply``, ``/plan/rejected`` and
+``/cmd/rejected`` (what was refused: size, SHA-256, a 256-byte prefix and every reason —
+never the payload, so a flood of garbage does not grow the log by its own size),
+``/foxglove/pose``, ``/foxglove/body``, ``/foxglove/plan``.
 
 Time: every write takes the log time in nanoseconds; nothing here reads a clock.
 
@@ -82,6 +84,9 @@ TOPICS: dict[str, tuple[str, dict[str, Any], type[m.Message] | None]] = {
     "/cmd/reply": ("snakectl.CommandReply", m.json_schema(m.CommandReply), m.CommandReply),
     "/plan": ("snakectl.Plan", _PLAN_SCHEMA, None),
     "/plan/reply": ("snakectl.PlanReply", m.json_schema(m.PlanReply), m.PlanReply),
+    # refused payloads: size, hash, a bounded prefix and the reasons, never the payload
+    "/plan/rejected": ("snakectl.RejectedPayload", m.json_schema(m.RejectedPayload), None),
+    "/cmd/rejected": ("snakectl.RejectedPayload", m.json_schema(m.RejectedPayload), None),
     "/foxglove/pose": ("foxglove.PoseInFrame", fox.SCHEMAS["foxglove.PoseInFrame"], None),
     "/foxglove/body": ("foxglove.SceneUpdate", fox.SCHEMAS["foxglove.SceneUpdate"], None),
     "/foxglove/plan": ("foxglove.SceneUpdate", fox.SCHEMAS["foxglove.SceneUpdate"], None),
@@ -199,7 +204,8 @@ class Recorder:
 
     def plan(self, log_time_ns: int, payload: bytes) -> None:
         """Append an uploaded plan as received (its bytes, valid or not, are kept in a JSON
-        string when they are not a JSON object, so the channel stays JSON)."""
+        string when they are not a JSON object, so the channel stays JSON). The daemon
+        logs only accepted plans here, with :meth:`write_raw` (they are checked JSON)."""
         try:
             ok = isinstance(json.loads(payload), dict)
         except (ValueError, UnicodeDecodeError):

@@ -58,9 +58,11 @@ from gaits.errors import ConfigError, SnakectlError
 
 __all__ = [
     "DEFAULT_ENDPOINT",
+    "DeferredService",
     "Keys",
     "MessagePublisher",
     "MessageSubscriber",
+    "PendingQuery",
     "Service",
     "ZenohConfig",
     "ZenohError",
@@ -75,6 +77,7 @@ __all__ = [
     "publish",
     "request",
     "serve",
+    "serve_deferred",
     "subscribe",
 ]
 
@@ -335,3 +338,92 @@ def is_alive(session: zenoh.Session, robot: str, timeout_s: float = 1.0) -> bool
     """Whether a live token of ``robot``'s daemon is on the bus."""
     replies = session.liveliness().get(keys(robot).alive, timeout=timeout_s)
     return any(r.ok is not None for r in replies)
+
+
+class PendingQuery:
+    """One query of a :class:`DeferredService`, answered once by whoever holds it (any
+    thread): :meth:`reply` sends the reply bytes and releases the query. A query that is
+    dropped unanswered tells the requester there is no answer (it times out)."""
+
+    __slots__ = ("_answered", "_key_expr", "_query", "key", "size_bytes")
+
+    def __init__(self, query: zenoh.Query, key: str, key_expr: zenoh.KeyExpr) -> None:
+        self._query = query
+        self._key_expr = key_expr
+        self.key = key
+        self._answered = False
+        payload = query.payload
+        self.size_bytes = len(payload) if payload is not None else 0
+
+    def payload(self) -> bytes:
+        """The payload's bytes (a copy: check :attr:`size_bytes` first)."""
+        p = self._query.payload
+        return p.to_bytes() if p is not None else b""
+
+    def reply(self, data: bytes) -> bool:
+        """Send ``data`` as the JSON reply; False if it could not be sent (the session
+        closed, the requester left) or was already answered."""
+        if self._answered:
+            return False
+        self._answered = True
+        try:
+            self._query.reply(self._key_expr, bytes(data), encoding=JSON)
+            return True
+        except zenoh.ZError as exc:
+            log.warning("reply on %s not sent: %s", self.key, short_error(str(exc)))
+            return False
+        finally:
+            try:
+                self._query.drop()
+            except zenoh.ZError:  # pragma: no cover - already released
+                pass
+
+
+class DeferredService:
+    """A queryable whose handler need not answer at once: ``handler(PendingQuery)`` runs
+    on the queryable's zenoh thread, reads the size before it reads the payload, and
+    either replies there or hands the :class:`PendingQuery` on (to a worker, to the
+    daemon's reply thread) to be answered later. A handler that raises is counted in
+    :attr:`failed` and the query is answered with the error text."""
+
+    def __init__(self, session: zenoh.Session, key: str,
+                 handler: Callable[[PendingQuery], None]) -> None:
+        self.key = key
+        self.handled = 0
+        self.failed = 0
+        self._handler = handler
+        self._key_expr = zenoh.KeyExpr(key)
+        self._closed = False
+        self._queryable = session.declare_queryable(key, self._on_query)
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        if self._closed:  # queued before the undeclare: no answer (the requester times out)
+            query.drop()
+            return
+        pending = PendingQuery(query, self.key, self._key_expr)
+        try:
+            self._handler(pending)
+            self.handled += 1
+        except Exception as exc:
+            self.failed += 1
+            log.exception("handler of the queryable on %s failed", self.key)
+            if not pending._answered:
+                pending._answered = True
+                try:
+                    query.reply_err(f"{type(exc).__name__}: {exc}".encode("utf-8", "replace"),
+                                    encoding=zenoh.Encoding.TEXT_PLAIN)
+                except zenoh.ZError:
+                    pass
+                query.drop()
+
+    def close(self) -> None:
+        """Undeclare; queries already handed on may still be answered."""
+        self._closed = True
+        self._queryable.undeclare()
+
+
+def serve_deferred(session: zenoh.Session, key: str,
+                   handler: Callable[[PendingQuery], None]) -> DeferredService:
+    """Declare a queryable answered through :class:`PendingQuery` (see
+    :class:`DeferredService`)."""
+    return DeferredService(session, key, handler)

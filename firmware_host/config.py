@@ -8,7 +8,10 @@ Tables and keys (defaults in brackets)::
 
     [daemon]  rate_hz [robot's control rate], pose_timeout_s [0.5], blend_s [0.5],
               maps [paper_gazebo], record [none], auto_start [false],
-              realtime [true], cpu [none], duration_s [none: until SIGTERM]
+              realtime [true], cpu [none], duration_s [none: until SIGTERM],
+              operator_timeout_s [0.5], enable_timeout_s [3],
+              max_plan_bytes [2000000], max_plan_waypoints [20000],
+              plan_check ["process"; "thread" checks plans on a thread of the daemon]
     [can]     interface [socketcan], channel [can0], bitrate [1000000],
               eds [config/snake_servo.eds], boot_timeout_s [5], heartbeat_timeout_s [0.25],
               drive_consumer_timeout_s [0.2], heartbeat_period_s [0.1]
@@ -25,11 +28,14 @@ from pathlib import Path
 from typing import Any
 
 from gaits.errors import ConfigError
+from planner.plan import DEFAULT_MAX_BYTES, DEFAULT_MAX_WAYPOINTS, MAX_TEXT_BYTES, MAX_WAYPOINTS
 
 _TABLES = {
     "daemon": {"rate_hz": (int, float), "pose_timeout_s": (int, float), "blend_s": (int, float),
                "maps": (str,), "record": (str,), "auto_start": (bool,), "realtime": (bool,),
-               "cpu": (int,), "duration_s": (int, float)},
+               "cpu": (int,), "duration_s": (int, float),
+               "operator_timeout_s": (int, float), "enable_timeout_s": (int, float),
+               "max_plan_bytes": (int,), "max_plan_waypoints": (int,), "plan_check": (str,)},
     "can": {"interface": (str,), "channel": (str,), "bitrate": (int,), "eds": (str,),
             "boot_timeout_s": (int, float), "heartbeat_timeout_s": (int, float),
             "drive_consumer_timeout_s": (int, float), "heartbeat_period_s": (int, float)},
@@ -59,6 +65,11 @@ class DaemonConfig:
     drive_consumer_timeout_s: float
     heartbeat_period_s: float
     bus: Mapping[str, Any]
+    operator_timeout_s: float = 0.5
+    enable_timeout_s: float = 3.0
+    max_plan_bytes: int = DEFAULT_MAX_BYTES
+    max_plan_waypoints: int = DEFAULT_MAX_WAYPOINTS
+    plan_check: str = "process"
 
 
 def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
@@ -136,4 +147,19 @@ def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
         drive_consumer_timeout_s=num(c, "can", "drive_consumer_timeout_s", 0.2, 0.06, 10.0),
         heartbeat_period_s=num(c, "can", "heartbeat_period_s", 0.1, 0.01, 10.0),
         bus=dict(data.get("bus", {})),
+        operator_timeout_s=num(d, "daemon", "operator_timeout_s", 0.5, 0.05, 60.0),
+        enable_timeout_s=num(d, "daemon", "enable_timeout_s", 3.0, 0.1, 60.0),
+        max_plan_bytes=int(num(d, "daemon", "max_plan_bytes", DEFAULT_MAX_BYTES, 1000,
+                               MAX_TEXT_BYTES)),
+        max_plan_waypoints=int(num(d, "daemon", "max_plan_waypoints", DEFAULT_MAX_WAYPOINTS,
+                                   2, MAX_WAYPOINTS)),
+        plan_check=_choice(d, "plan_check", ("process", "thread"), "process", source),
     )
+
+
+def _choice(table: Mapping[str, Any], key: str, allowed: tuple[str, ...], default: str,
+            source: str | None) -> str:
+    v = table.get(key, default)
+    if v not in allowed:
+        raise ConfigError(f"daemon.{key}", v, f"must be one of {', '.join(allowed)}", source)
+    return str(v)

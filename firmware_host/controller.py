@@ -1,49 +1,78 @@
-"""The control cycle: read(t) → update(t) → write(t), and the commands that steer it.
+"""The control cycle: drain → read(t) → update(t) → write(t), and the requests that steer it.
 
 One :class:`Controller` owns the lifecycle, the plan store, the tracker state, the gait
 engine and the smoother. It reads no clock and opens nothing: the loop hands it the time,
-the daemon hands it the hardware, the tables and the maps. Commands, plan uploads and poses
-arrive from other threads (Zenoh callbacks); they take the controller's lock, as does
-the cycle, so each is applied whole between two cycles.
+the assembly hands it the hardware, the tables and the maps. It has no lock. Commands,
+plan stores and poses arrive from other threads (Zenoh callbacks) through hand-offs
+(:mod:`firmware_host.handoff`) that the cycle drains at its top, so each is applied whole
+between two cycles, on the cycle's own thread, and no callback can hold the cycle up.
 
 Per cycle:
 
-1. *read*: the drives (positions, enabled, fault) and the latest pose.
-2. *update*: a hardware fault moves to ``fault`` (the master has quick-stopped the other
-   drives); in ``active``, the tracker turns (plan, waypoint, pose, plan time) into a gait
+1. *read*: the drives (positions, enabled, fault, each node's CiA 402 state).
+2. *drain*: the newest pose (judged by when it arrived, and held if it jumps further than
+   the robot can move), then every waiting request in order.
+3. *update*: a hardware fault moves to ``fault``; in ``enabling`` the lifecycle becomes
+   ``active`` only when every drive reports operation enabled (then ``start`` is
+   answered); in ``active``, the tracker turns (plan, waypoint, pose, plan time) into a gait
    and parameter, the gait engine into 12 targets with their rates, the smoother into a
-   jerk-limited command within the joint limits. The gait's own clock runs only while the
-   gait runs: pause, a missing pose or the end of a plan hold the joints where they are
-   (the smoother brings them to rest) and freeze the gait and the plan where they were.
-3. *write*: the command in ``active`` once the drives are enabled; otherwise the last
+   jerk-limited command within the joint limits. The gait's own clock runs only while a
+   gait runs: pause, a missing pose, a silent operator or the end of a plan hold the
+   joints (the smoother brings them to rest) and freeze the gait and the plan.
+4. *write*: the command in ``active`` once the drives are enabled; otherwise the last
    targets are held and the bus keeps cycling (SYNC, heartbeat).
 
-A plan accepted while another runs replaces it at the next gait-cycle boundary.
+Safety rules (DESIGN.md): every transition that stops motion — e-stop, fault, reset,
+deactivate, stop — halts the gait engine at once and drops the plan, the waiting plan and
+the direct gait; after it the joints hold where they are until a new gait or plan is
+given. A gait commanded directly runs only while the operator is heard from (each ``gait``
+command renews it) within ``operator_timeout_s``. Nothing is answered before it is true.
 """
 
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
-from firmware_host.hardware import Hardware, HardwareState
-from firmware_host.lifecycle import Lifecycle, State, TransitionError
-from firmware_host.smoother import JointSmoother, SmootherOutput
+from firmware_host.handoff import LatestBox, Mailbox, Request
+from firmware_host.hardware import Hardware, HardwareState, Recovery
+from firmware_host.lifecycle import Lifecycle, TransitionError
+from firmware_host.lifecycle import LifecycleState as State
+from firmware_host.smoother import JointSmoother
 from gaits.engine import GaitCommand, GaitEngine
 from gaits.errors import SnakectlError, check_range
 from gaits.maps import GaitMaps
 from gaits.registry import get_gait
 from gaits.robot import Robot
 from gaits.table import JointTable
-from planner.errors import PlanValidationError
-from planner.plan import Plan, decode_plan
+from planner.plan import Plan
 from planner.tracker import TrackerGains, track
 
 Pose = tuple[float, float, float]  # x_mm, y_mm, theta_deg
+
+#: the commands :meth:`Controller.apply` knows (the ``cmd`` of the wire's Command)
+COMMANDS = ("start", "pause", "resume", "stop", "estop", "reset", "deactivate", "gait")
+
+
+class CycleMode(StrEnum):
+    """What the cycle did with the joints (the ``mode`` of a :class:`CycleRecord`)."""
+
+    IDLE = "idle"  # active, nothing to run: holding
+    PLAN = "plan"  # tracking a plan
+    DIRECT = "direct"  # a gait commanded directly, the operator heard from
+    PAUSED = "paused"
+    NO_POSE = "no_pose"  # a plan waits for a fresh pose
+    OPERATOR_LOST = "operator_lost"  # a direct gait whose operator fell silent: held
+    DONE = "done"  # the plan reached its last waypoint
+    HOLDING = "holding"  # not active (or drives not enabled): the bus holds the joints
+
+
+#: modes in which the gait's clock runs
+RUNNING_MODES = frozenset({CycleMode.PLAN, CycleMode.DIRECT})
 
 
 @dataclass(frozen=True)
@@ -52,18 +81,35 @@ class ControllerConfig:
 
     - ``pose_timeout_s`` = 0.5 s: a motion-capture stream at 50–100 Hz that misses half a
       second is gone; Turn-in-Place moves about 3°/s, so the robot drifts ~1.5° before it
-      holds.
+      holds. Judged by arrival on the daemon's clock, never by the sender's stamp.
     - ``blend_s`` = 0.5 s: a tenth of a Turn-in-Place cycle to move into a new gait.
+    - ``operator_timeout_s`` = 0.5 s: a direct gait is teleoperation; a console that
+      repeats its command every 0.1–0.2 s keeps it alive, one that dies stops the robot
+      within half a second (as a joystick deadman).
+    - ``enable_timeout_s`` = 3 s: drives walk to operation enabled in a few cycles; one that
+      has not in 3 s is not going to, and ``start`` is answered with the nodes that did not.
+    - ``pose_max_speed_mm_s`` = 300, ``pose_max_rate_deg_s`` = 90 (plus ``pose_slack_mm``
+      50 mm and ``pose_slack_deg`` 15° for noise): ten times what the gaits make; a pose
+      further from the last one is a tracking error (a swapped marker, another robot), and
+      is reported and held, not tracked.
     """
 
     rate_hz: float = 100.0
     pose_timeout_s: float = 0.5
     blend_s: float = 0.5
+    operator_timeout_s: float = 0.5
+    enable_timeout_s: float = 3.0
+    pose_max_speed_mm_s: float = 300.0
+    pose_max_rate_deg_s: float = 90.0
+    pose_slack_mm: float = 50.0
+    pose_slack_deg: float = 15.0
     gains: TrackerGains = field(default_factory=TrackerGains)
 
     def __post_init__(self) -> None:
         check_range("rate_hz", self.rate_hz, 1.0, 1000.0, "Hz")
         check_range("pose_timeout_s", self.pose_timeout_s, 0.01, 60.0, "s")
+        check_range("operator_timeout_s", self.operator_timeout_s, 0.05, 60.0, "s")
+        check_range("enable_timeout_s", self.enable_timeout_s, 0.1, 60.0, "s")
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,8 +117,8 @@ class CycleRecord:
     """What one cycle saw and did — for the log, the status and the tests."""
 
     t_s: float
-    state: str
-    mode: str  # idle | plan | direct | paused | no_pose | done | holding
+    state: State
+    mode: CycleMode
     gait: str | None
     param: float
     phase: float
@@ -83,6 +129,33 @@ class CycleRecord:
     plan_id: int | None
     waypoint: int
     fault: str | None
+    drive_states: tuple[str, ...] = ()  # each node's CiA 402 state, node order
+
+
+@dataclass(frozen=True)
+class Command:
+    """A request for the cycle: one of :data:`COMMANDS` (``gait`` with gait and param)."""
+
+    cmd: str
+    gait: str | None = None
+    param: float | None = None
+
+
+@dataclass(frozen=True)
+class StorePlan:
+    """A checked plan for the cycle to store (it answers with the plan id)."""
+
+    plan: Plan
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """The cycle's answer: ``ok``, the state after it, why not, and for a stored plan its id."""
+
+    ok: bool
+    state: str
+    error: str | None = None
+    plan_id: int | None = None
 
 
 @dataclass
@@ -95,11 +168,16 @@ class _PlanRun:
 
 
 class Controller:
-    """The daemon's cycle and its command interface (see the module doc)."""
+    """The daemon's cycle and its request interface (see the module doc).
+
+    ``on_event(t, text)`` is told of every transition and refusal (the daemon logs it).
+    ``capacity``: requests that may wait for the next cycle; more are refused ("busy").
+    """
 
     def __init__(self, robot: Robot, hardware: Hardware, tables: dict[str, JointTable],
                  maps: GaitMaps, config: ControllerConfig | None = None,
-                 on_event: Callable[[float, str], None] | None = None) -> None:
+                 on_event: Callable[[float, str], None] | None = None,
+                 capacity: int = 32) -> None:
         self.robot = robot
         self.hardware = hardware
         self.maps = maps
@@ -108,7 +186,8 @@ class Controller:
         self.lifecycle = Lifecycle()
         self.engine = GaitEngine(robot, tables, blend_s=self.config.blend_s)
         self.smoother = JointSmoother(robot, self.period_s)
-        self._lock = threading.RLock()
+        self.requests: Mailbox[Request[Command | StorePlan, Outcome]] = Mailbox(capacity)
+        self.poses: LatestBox[tuple[Pose, float]] = LatestBox()
         self._on_event = on_event or (lambda t, msg: None)
         self._pose: Pose | None = None
         self._pose_t = -math.inf
@@ -116,166 +195,283 @@ class Controller:
         self._pending_plan: tuple[Plan, int] | None = None
         self._next_plan_id = 1
         self._direct: GaitCommand | None = None
+        self._operator_until = -math.inf
         self._paused = False
         self._gait_t = 0.0
         self._last_t: float | None = None
         self._was_enabled = False
         self._last_phase = 0.0
-        self._last_cmd: SmootherOutput | None = None
-        self.faults: list[str] = []
+        self._starts: list[Request[Command | StorePlan, Outcome]] = []
+        self._enable_deadline = math.inf
+        self._reset: tuple[Request[Command | StorePlan, Outcome], Recovery] | None = None
+        self._hw: HardwareState | None = None
+        self.faults: list[str] = []  # since the last reset (the status shows these)
+        self.fault_history: list[str] = []  # every fault of the run
         self.rejected_plans = 0
+        self.pose_jumps = 0
+        self.last_pose_jump: str | None = None
 
-    # ================================================================ commands
+    # ================================================================ requests
+    def submit(self, request: Request[Command | StorePlan, Outcome]) -> bool:
+        """Hand a request to the next cycle (any thread). False: too many are waiting."""
+        return self.requests.put(request)
+
+    def offer_pose(self, pose: Pose, t_s: float) -> None:
+        """A pose measurement (mm, mm, deg) that arrived at ``t_s`` on the daemon's clock
+        (any thread; the next cycle takes the newest)."""
+        self.poses.put((pose, t_s))
+
     def configure(self, t_s: float) -> None:
-        with self._lock:
-            self.lifecycle.apply("configure", t_s)
-
-    def upload(self, payload: bytes | str, t_s: float) -> tuple[int, Plan]:
-        """Validate and store a plan; returns its id and the plan.
-
-        Raises:
-            PlanValidationError: every problem, nothing stored, current motion undisturbed.
-            TransitionError: the state does not take plans.
-        """
-        plan = decode_plan(payload)  # outside the lock: validation may take a while
-        with self._lock:
-            self.lifecycle.require("upload")
-            if plan.robot != self.robot.name:
-                raise PlanValidationError([f"robot: {plan.robot!r}: this robot is "
-                                           f"{self.robot.name!r}"])
-            pid = self._next_plan_id
-            self._next_plan_id += 1
-            self._pending_plan = (plan, pid)
-            self._on_event(t_s, f"plan {pid} accepted: {len(plan.waypoints)} waypoints, "
-                           f"{plan.duration_s:.1f} s")
-            return pid, plan
-
-    def command(self, cmd: str, t_s: float, gait: str | None = None,
-                param: float | None = None) -> str:
-        """Apply start | pause | resume | stop | estop | reset | gait; returns the new state.
-
-        Raises:
-            TransitionError, GaitParameterError, UnknownGaitError: refused, nothing changed.
-        """
-        with self._lock:
-            lc = self.lifecycle
-            if cmd == "estop":
-                self.hardware.quick_stop(t_s, "e-stop commanded")
-                lc.apply("estop", t_s, "e-stop commanded")
-                self._stop_motion()
-            elif cmd == "start":
-                if lc.state is State.INACTIVE:
-                    lc.apply("activate", t_s)
-                    self.hardware.enable(t_s)
-                    self._was_enabled = False
-                elif lc.state is not State.ACTIVE:
-                    raise TransitionError(f"'start' is not allowed in state {lc.state.value!r}")
-                self._paused = False
-            elif cmd in ("pause", "resume"):
-                lc.require(cmd)
-                self._paused = cmd == "pause"
-            elif cmd == "stop":
-                lc.require("stop")
-                self._plan = None
-                self._pending_plan = None
-                self._direct = None
-                self.engine.command(None, self._gait_t)
-            elif cmd == "reset":
-                lc.require("reset")
-                why = self.hardware.reset(t_s)
-                if why is not None:
-                    raise TransitionError(f"'reset' refused: {why}")
-                lc.apply("reset", t_s)
-                self._stop_motion()
-            elif cmd == "deactivate":
-                lc.apply("deactivate", t_s)
-                self.hardware.disable(t_s)
-                self._stop_motion()
-            elif cmd == "gait":
-                lc.require("gait")
-                if gait is None or param is None:
-                    raise SnakectlError("a gait command needs a gait and a parameter")
-                spec = get_gait(gait)
-                spec.make_params(float(param), self.robot, True)  # raises on a bad parameter
-                self._plan = None
-                self._pending_plan = None
-                self._direct = GaitCommand(spec.name, float(param))
-            else:
-                raise SnakectlError(f"unknown command {cmd!r}; known: start, pause, resume, "
-                                    "stop, estop, reset, deactivate, gait")
-            self._on_event(t_s, f"command {cmd} → {lc.state.value}")
-            return lc.state.value
-
-    def on_pose(self, pose: Pose, t_s: float) -> None:
-        """A pose measurement (mm, mm, deg) received at ``t_s`` on the daemon's clock."""
-        if not all(math.isfinite(v) for v in pose):
-            return  # a bad pose is no pose; the timeout takes care of the rest
-        with self._lock:
-            self._pose = (float(pose[0]), float(pose[1]), float(pose[2]))
-            self._pose_t = t_s
+        self.lifecycle.apply("configure", t_s)
 
     def shutdown(self, t_s: float) -> None:
-        with self._lock:
-            if self.lifecycle.state is not State.FINALIZED:
-                self.lifecycle.apply("shutdown", t_s)
+        if self.lifecycle.state is not State.FINALIZED:
+            self._halt(t_s)
+            self.lifecycle.apply("shutdown", t_s)
+            for req in self._starts:
+                req.answer(Outcome(False, State.FINALIZED.value, "the daemon shut down"))
+            self._starts = []
+
+    def apply(self, cmd: Command, t_s: float) -> Outcome | None:
+        """Apply one command now (on the cycle's thread, or with no loop running): its
+        outcome, or None when it is answered later (``start``: once the drives are
+        enabled; ``reset``: once the drives are brought back).
+
+        Never raises for a bad command: the outcome says why it was refused.
+        """
+        try:
+            return self._apply(cmd, t_s)
+        except SnakectlError as exc:
+            self._on_event(t_s, f"command {cmd.cmd} refused: {exc}")
+            return Outcome(False, self.lifecycle.state.value, str(exc))
+
+    def _apply(self, cmd: Command, t_s: float) -> Outcome | None:
+        lc = self.lifecycle
+        c = cmd.cmd
+        if c == "estop":
+            self.hardware.quick_stop(t_s, "e-stop commanded")
+            lc.apply("estop", t_s, "e-stop commanded")
+            self._halt(t_s)
+            self._fail_starts(t_s, "e-stop commanded")
+        elif c == "start":
+            if lc.state is State.INACTIVE:
+                lc.apply("activate", t_s)
+                self.hardware.enable(t_s)
+                self._was_enabled = False
+                self._enable_deadline = t_s + self.config.enable_timeout_s
+                return None
+            if lc.state is State.ENABLING:
+                return None
+            if lc.state is not State.ACTIVE:
+                raise TransitionError(f"'start' is not allowed in state {lc.state.value!r}")
+            self._paused = False
+        elif c in ("pause", "resume"):
+            lc.require(c)
+            self._paused = c == "pause"
+        elif c == "stop":
+            lc.require("stop")
+            self._halt(t_s)
+        elif c == "reset":
+            lc.require("reset")
+            if self._reset is not None:
+                raise TransitionError("'reset' is already under way")
+            return None  # the request is held by _begin_reset
+        elif c == "deactivate":
+            lc.apply("deactivate", t_s)
+            self.hardware.disable(t_s)
+            self._halt(t_s)
+            self._fail_starts(t_s, "deactivated")
+        elif c == "gait":
+            lc.require("gait")
+            if cmd.gait is None or cmd.param is None:
+                raise SnakectlError("a gait command needs a gait and a parameter")
+            spec = get_gait(cmd.gait)
+            spec.make_params(float(cmd.param), self.robot, True)  # raises on a bad parameter
+            self._plan = None
+            self._pending_plan = None
+            self._direct = GaitCommand(spec.name, float(cmd.param))
+            self._operator_until = t_s + self.config.operator_timeout_s
+        else:
+            raise SnakectlError(f"unknown command {c!r}; known: {', '.join(COMMANDS)}")
+        self._on_event(t_s, f"command {c} → {lc.state.value}")
+        return Outcome(True, lc.state.value)
+
+    def _store(self, plan: Plan, t_s: float) -> Outcome:
+        lc = self.lifecycle
+        if not lc.can("upload"):
+            return Outcome(False, lc.state.value,
+                           f"plans are not taken in state {lc.state.value!r}")
+        pid = self._next_plan_id
+        self._next_plan_id += 1
+        self._pending_plan = (plan, pid)
+        self._on_event(t_s, f"plan {pid} accepted: {len(plan.waypoints)} waypoints, "
+                       f"{plan.duration_s:.1f} s")
+        return Outcome(True, lc.state.value, plan_id=pid)
 
     # ================================================================ the cycle
     def cycle(self, t_s: float) -> CycleRecord:
-        """read → update → write at ``t_s``."""
-        with self._lock:
-            hw = self.hardware.read(t_s)
+        """read → drain → update → write at ``t_s``."""
+        hw = self.hardware.read(t_s)
+        self._hw = hw
+        try:
+            self._take_pose(t_s)
+            self._take_requests(t_s, hw)
             record = self._update(t_s, hw)
-            state = self.lifecycle.state
-            if state is State.ACTIVE and hw.enabled:
-                self.hardware.write(t_s, record.targets_rad)
-            else:
-                self.hardware.write(t_s, None)
-            self._last_t = t_s
-            return record
+        except Exception as exc:  # a bug must stop the robot, not the loop or the bus
+            why = f"the control cycle failed: {type(exc).__name__}: {exc}"
+            if self.lifecycle.state not in (State.FAULT, State.ESTOP, State.FINALIZED):
+                self._fault(t_s, why)
+            actual = np.asarray(hw.positions_rad, dtype=float)
+            record = self._record(t_s, CycleMode.HOLDING, actual, actual, actual, "hold", hw)
+        if self.lifecycle.state is State.ACTIVE and hw.enabled:
+            self.hardware.write(t_s, record.targets_rad)
+        else:
+            self.hardware.write(t_s, None)
+        self._last_t = t_s
+        return record
+
+    def _take_pose(self, t_s: float) -> None:
+        item = self.poses.take()
+        if item is None:
+            return
+        pose, arrived = item
+        if not all(math.isfinite(v) for v in pose):
+            return  # a bad pose is no pose; the timeout takes care of the rest
+        last = self._pose
+        if last is not None:
+            c = self.config
+            dt = max(arrived - self._pose_t, 0.0)
+            dist = math.hypot(pose[0] - last[0], pose[1] - last[1])
+            turn = abs((pose[2] - last[2] + 180.0) % 360.0 - 180.0)
+            if (dist > c.pose_max_speed_mm_s * dt + c.pose_slack_mm
+                    or turn > c.pose_max_rate_deg_s * dt + c.pose_slack_deg):
+                self.pose_jumps += 1
+                self.last_pose_jump = (f"pose jumped {dist:.0f} mm, {turn:.1f} deg in "
+                                       f"{dt:.3f} s (at most {c.pose_max_speed_mm_s:g} mm/s, "
+                                       f"{c.pose_max_rate_deg_s:g} deg/s): held, not tracked")
+                if self.pose_jumps == 1 or self.pose_jumps % 100 == 0:
+                    self._on_event(t_s, self.last_pose_jump)
+                return  # held: the last pose ages out and a plan waits (no_pose)
+        self._pose = (float(pose[0]), float(pose[1]), float(pose[2]))
+        self._pose_t = arrived
+
+    def _take_requests(self, t_s: float, hw: HardwareState) -> None:
+        for req in self.requests.drain():
+            if not req.claim():
+                continue  # withdrawn: its sender was told it was not done
+            body = req.body
+            if isinstance(body, StorePlan):
+                req.answer(self._store(body.plan, t_s))
+                continue
+            out = self.apply(body, t_s)
+            if out is not None:
+                req.answer(out)
+            elif body.cmd == "start":
+                self._starts.append(req)
+            elif body.cmd == "reset":
+                self._begin_reset(req, t_s)
+        self._poll_reset(t_s)
+
+    def _begin_reset(self, req: Request[Command | StorePlan, Outcome], t_s: float) -> None:
+        recovery = self.hardware.begin_recovery(t_s)
+        self._reset = (req, recovery)
+        self._on_event(t_s, f"reset: {recovery.describe()}")
+
+    def _poll_reset(self, t_s: float) -> None:
+        if self._reset is None:
+            return
+        req, recovery = self._reset
+        if not recovery.done:
+            return
+        self._reset = None
+        lc = self.lifecycle
+        why = recovery.error or self.hardware.reset(t_s)
+        if why is None and lc.can("reset"):
+            lc.apply("reset", t_s)
+            self._halt(t_s)
+            self.faults = []
+            self._on_event(t_s, f"command reset → {lc.state.value}")
+            req.answer(Outcome(True, lc.state.value))
+        else:
+            why = why or f"'reset' is not allowed in state {lc.state.value!r}"
+            self._on_event(t_s, f"command reset refused: {why}")
+            req.answer(Outcome(False, lc.state.value, f"'reset' refused: {why}"))
 
     def _update(self, t_s: float, hw: HardwareState) -> CycleRecord:
         lc = self.lifecycle
         dt = self.period_s if self._last_t is None else max(t_s - self._last_t, 0.0)
         if hw.fault and lc.state not in (State.FAULT, State.ESTOP, State.FINALIZED):
-            lc.apply("fault", t_s, hw.fault)
-            self.faults.append(hw.fault)
-            self.hardware.quick_stop(t_s, hw.fault)
-            self._stop_motion()
-            self._on_event(t_s, f"fault: {hw.fault}")
+            self._fault(t_s, hw.fault)
+        if lc.state is State.ENABLING:
+            self._check_enabling(t_s, hw)
         actual = np.asarray(hw.positions_rad, dtype=float)
         if lc.state is not State.ACTIVE or not hw.enabled:
             self._was_enabled = False
-            return self._record(t_s, "holding", actual, actual, actual, "hold", hw)
+            return self._record(t_s, CycleMode.HOLDING, actual, actual, actual, "hold", hw)
         if not self._was_enabled:  # drives just enabled: start from where they are
             self.smoother.reset(actual)
+            self.engine.halt(actual, self._gait_t)
             self._was_enabled = True
 
         mode = self._choose(t_s)
-        running = mode in ("plan", "direct", "idle", "done")
-        if running:
+        if mode in RUNNING_MODES:
             self._gait_t += dt
         out = self.engine.update(self._gait_t)
         if out.phase < self._last_phase or out.gait is None:
             self._at_boundary()
         self._last_phase = out.phase
-        if running:
+        if mode in RUNNING_MODES or mode is CycleMode.DONE:
             cmd = self.smoother.step(out.q_rad, out.qd_rad_s, out.qdd_rad_s2)
-        else:  # hold where the joints are commanded now: the smoother brings them to rest
+        else:  # hold: the smoother brings the joints to rest where they are commanded now
             cmd = self.smoother.step(self.smoother.state[0])
         return self._record(t_s, mode, cmd.q_rad, out.q_rad, actual, cmd.mode, hw,
                             out.gait, out.param, out.phase)
 
-    def _choose(self, t_s: float) -> str:
+    def _check_enabling(self, t_s: float, hw: HardwareState) -> None:
+        lc = self.lifecycle
+        if hw.enabled:
+            lc.apply("enabled", t_s)
+            self._on_event(t_s, "every drive in operation enabled → active")
+            for req in self._starts:
+                req.answer(Outcome(True, lc.state.value))
+            self._starts = []
+            return
+        self.hardware.enable(t_s)  # taken once the drives are disabled (after a reset)
+        if t_s >= self._enable_deadline:
+            states = ", ".join(f"node {n}: {s}" for n, s in
+                               zip(hw.node_ids, hw.drive_states, strict=False)
+                               if s != "operation enabled")
+            self._fault(t_s, f"drives not in operation enabled within "
+                             f"{self.config.enable_timeout_s:g} s ({states or 'no answer'})")
+
+    def _fault(self, t_s: float, why: str) -> None:
+        self.lifecycle.apply("fault", t_s, why)
+        self.faults.append(why)
+        self.fault_history.append(why)
+        del self.faults[:-256], self.fault_history[:-1000]
+        self.hardware.quick_stop(t_s, why)
+        self._halt(t_s)
+        self._fail_starts(t_s, why)
+        self._on_event(t_s, f"fault: {why}")
+
+    def _fail_starts(self, t_s: float, why: str) -> None:
+        for req in self._starts:
+            req.answer(Outcome(False, self.lifecycle.state.value,
+                               f"'start' failed: {why}"))
+        self._starts = []
+        self._enable_deadline = math.inf
+
+    def _choose(self, t_s: float) -> CycleMode:
         """Decide what runs this cycle and hand the gait engine its command."""
         if self._paused:
-            return "paused"
+            return CycleMode.PAUSED
         run = self._plan
         if run is None and self._pending_plan is not None and self.engine.running is None:
             self._at_boundary()
             run = self._plan
         if run is not None and not run.done:
-            if t_s - self._pose_t > self.config.pose_timeout_s or self._pose is None:
-                return "no_pose"
+            if self._pose is None or t_s - self._pose_t > self.config.pose_timeout_s:
+                return CycleMode.NO_POSE
             plan_t = self._gait_t - run.start_gait_s + run.plan.waypoints[0].t_s
             tc = track(run.plan, run.index, self._pose, plan_t, self.maps, self.config.gains)
             run.index = tc.index
@@ -283,13 +479,21 @@ class Controller:
                 run.done = True
                 self.engine.command(None, self._gait_t)
                 self._on_event(t_s, f"plan {run.plan_id} done at waypoint {tc.index}")
-                return "done"
+                return CycleMode.DONE
             self.engine.command(GaitCommand(tc.gait, _within(tc.gait, tc.param)), self._gait_t)
-            return "plan"
+            return CycleMode.PLAN
         if self._direct is not None:
+            if t_s > self._operator_until:
+                self._on_event(t_s, f"operator not heard for "
+                               f"{self.config.operator_timeout_s:g} s: direct gait "
+                               f"{self._direct.gait} stopped, joints held")
+                self._halt(t_s)
+                return CycleMode.OPERATOR_LOST
             self.engine.command(self._direct, self._gait_t)
-            return "direct"
-        return "done" if run is not None else "idle"
+            return CycleMode.DIRECT
+        if run is not None:
+            return CycleMode.DONE
+        return CycleMode.IDLE
 
     def _at_boundary(self) -> None:
         """A gait cycle ended (or no gait runs): a waiting plan takes over now."""
@@ -299,21 +503,30 @@ class Controller:
             self._plan = _PlanRun(plan, pid, self._gait_t)
             self._direct = None
 
-    def _stop_motion(self) -> None:
+    def _halt(self, t_s: float) -> None:
+        """Stop motion now: nothing queued or running survives (module doc)."""
         self._plan = None
         self._pending_plan = None
         self._direct = None
+        self._operator_until = -math.inf
         self._paused = False
-        self.engine.command(None, self._gait_t)
+        hold = self.smoother.state[0] if self._was_enabled else (
+            np.asarray(self._hw.positions_rad, dtype=float) if self._hw is not None else None)
+        if hold is not None:
+            self.engine.halt(hold, self._gait_t)
+        else:
+            self.engine.halt(np.zeros(self.robot.joint_count), self._gait_t)
 
-    def _record(self, t_s: float, mode: str, targets: np.ndarray, gait_targets: np.ndarray,
-                actual: np.ndarray, smoother: str, hw: HardwareState, gait: str | None = None,
-                param: float = 0.0, phase: float = 0.0) -> CycleRecord:
+    def _record(self, t_s: float, mode: CycleMode, targets: np.ndarray,
+                gait_targets: np.ndarray, actual: np.ndarray, smoother: str,
+                hw: HardwareState, gait: str | None = None, param: float = 0.0,
+                phase: float = 0.0) -> CycleRecord:
         run = self._plan
-        return CycleRecord(t_s, self.lifecycle.state.value, mode, gait, param, phase,
+        return CycleRecord(t_s, self.lifecycle.state, mode, gait, param, phase,
                            np.asarray(targets, dtype=float).copy(),
                            np.asarray(gait_targets, dtype=float).copy(), actual, smoother,
-                           run.plan_id if run else None, run.index if run else 0, hw.fault)
+                           run.plan_id if run else None, run.index if run else 0, hw.fault,
+                           hw.drive_states)
 
     # ================================================================ status
     @property
@@ -322,17 +535,26 @@ class Controller:
 
     @property
     def pose(self) -> Pose | None:
-        """The latest pose (mm, mm, deg), however old."""
+        """The latest accepted pose (mm, mm, deg), however old."""
         return self._pose
 
     @property
     def pose_received_s(self) -> float:
-        """When the latest pose arrived, on the daemon's clock (−inf before the first)."""
+        """When the latest accepted pose arrived, on the daemon's clock (−inf before one)."""
         return self._pose_t
 
     @property
     def plan_id(self) -> int | None:
         return self._plan.plan_id if self._plan else None
+
+    @property
+    def paused(self) -> bool:
+        return self._paused
+
+    @property
+    def hardware_state(self) -> HardwareState | None:
+        """What the hardware reported at the last cycle."""
+        return self._hw
 
 
 def _within(gait: str, param: float) -> float:

@@ -1,80 +1,171 @@
 """The daemon: the controller on the Zenoh bus, with everything it hears and says logged.
 
-:class:`Daemon` is glue and nothing else. It is handed a :class:`Controller`, an open zenoh
-session, a recorder (or None) and a clock (for stamping what arrives between cycles: the
-pose's age is measured on the daemon's clock, not the sender's). It declares, under
-``snake/<robot>/``:
+:class:`Daemon` is glue. It is handed a :class:`Controller`, an open zenoh session, a
+recorder (or None), a clock (for stamping what arrives between cycles: a pose's age is
+measured on the daemon's clock, by its arrival, not by the sender's stamp) and a
+:class:`~firmware_host.plan_intake.PlanIntake`. It declares, under ``snake/<robot>/``:
 
-- ``pose`` subscriber → :meth:`Controller.on_pose`; malformed samples counted, not raised;
-- ``plan`` queryable → validate → ``accepted`` (replaces the running plan at the next gait
-  cycle boundary) or ``rejected`` with every reason; the motion goes on either way;
-- ``cmd`` queryable → start, pause, resume, stop, estop, reset, deactivate, gait;
+- ``pose`` subscriber → the controller's pose box; malformed samples counted, not raised;
+- ``plan`` queryable → size checked before the payload is read → the intake decodes and
+  checks it away from the loop → ``rejected`` with every reason, or a store request to the
+  cycle → ``accepted`` with its id once the cycle has stored it;
+- ``cmd`` queryable → size checked, decoded strictly → a request to the cycle, answered
+  when the cycle has applied it (``start``: when every drive is enabled);
 - ``status`` (10 Hz) and ``joints`` (every cycle) publishers, and a liveliness token.
 
-:meth:`step` is one control cycle plus its publications and log records. Handlers run on
-zenoh's threads; the controller's lock makes each command whole between two cycles.
+No callback waits for the cycle or holds anything it needs: requests go through
+:mod:`firmware_host.handoff`, and their answers go back to Zenoh from the daemon's reply
+thread (:class:`_Replier`), so an e-stop never queues behind a ``start`` that waits for the
+drives. What the callbacks log goes through a bounded box the cycle drains, so the log has
+one writer. Rejected payloads are logged as size, hash, a 256-byte prefix and the reasons,
+never whole.
 """
 
 from __future__ import annotations
 
 import math
+import queue
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from drivers import messages as m
-from drivers.zenoh_bus import declare_alive, declare_publisher, keys, serve, subscribe
-from firmware_host.controller import Controller, CycleRecord
+from drivers.zenoh_bus import (
+    PendingQuery,
+    declare_alive,
+    declare_publisher,
+    keys,
+    serve_deferred,
+    subscribe,
+)
+from firmware_host.controller import Command, Controller, CycleRecord, Outcome, StorePlan
+from firmware_host.handoff import Mailbox, Request
+from firmware_host.plan_intake import IntakeResult, PlanIntake
 from gaits.chain import Base, forward_kinematics
-from gaits.errors import SnakectlError
-from planner.errors import PlanValidationError
+
+if TYPE_CHECKING:
+    import zenoh
+
+    from drivers.recorder import Recorder, RecorderThread
 
 
 @dataclass(frozen=True)
 class DaemonSettings:
-    """Publication rates. ``status_period_s`` 0.1 s: ten status updates a second are plenty
-    for a console and a supervisor; the body picture in the log at the same rate.
+    """Publication rates and reply bounds.
 
-    ``pose_direct``: hand each pose to the controller on the thread that delivers it
-    (:func:`drivers.zenoh_bus.subscribe`, ``direct``) instead of a zenoh thread of its own.
-    For a simulator that publishes poses on the daemon's own session in lockstep: the pose
-    is in before its put returns. Off on a robot (it would run on zenoh's network thread).
+    - ``status_period_s`` 0.1 s: ten status updates a second are plenty for a console and
+      a supervisor; the body picture in the log at the same rate.
+    - ``claim_timeout_s`` 1 s: a request the cycle has not taken by then is withdrawn and
+      answered "not taken" (the loop is stuck or stopped): it is never acted on later.
+    - ``answer_timeout_s`` 5 s: how long a taken request (``start``, ``reset``) may take
+      to be answered; longer than the controller's enabling timeout.
+    - ``pose_direct``: hand each pose to the controller on the thread that delivers it
+      (:func:`drivers.zenoh_bus.subscribe`, ``direct``) instead of a zenoh thread of its
+      own. For a simulator that publishes poses on the daemon's own session in lockstep:
+      the pose is in before its put returns. Off on a robot.
     """
 
     status_period_s: float = 0.1
     body_period_s: float = 0.1
+    claim_timeout_s: float = 1.0
+    answer_timeout_s: float = 5.0
     pose_direct: bool = False
+    log_capacity: int = 2000
+
+
+class _Replier:
+    """The daemon's reply thread: sends each request's answer to its query once the cycle
+    has answered it, and answers "not taken" for one the cycle did not claim in time."""
+
+    def __init__(self, claim_timeout_s: float, answer_timeout_s: float,
+                 clock: Callable[[], float]) -> None:
+        self._new: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
+        self._claim_s = claim_timeout_s
+        self._answer_s = answer_timeout_s
+        self._clock = clock
+        self._thread = threading.Thread(target=self._run, name="daemon-replies", daemon=True)
+        self._thread.start()
+
+    def track(self, req: Request[Any, Outcome], make_reply: Callable[[Outcome | None], bytes],
+              query: PendingQuery) -> None:
+        """Answer ``query`` with ``make_reply(outcome)`` when ``req`` is answered, or with
+        ``make_reply(None)`` when it was withdrawn or not answered in time."""
+        import time
+        self._new.put((req, make_reply, query, time.monotonic()))
+
+    def _run(self) -> None:
+        import time
+        pending: list[tuple[Any, ...]] = []
+        while True:
+            try:
+                item = self._new.get(timeout=0.005 if pending else 0.2)
+                if item is None:
+                    for req, make, q, _ in pending:
+                        q.reply(make(req.reply if req.claimed else None))
+                    return
+                pending.append(item)
+            except queue.Empty:
+                pass
+            now = time.monotonic()
+            keep = []
+            for entry in pending:
+                req, make, q, since = entry
+                if req.reply is not None:
+                    q.reply(make(req.reply))
+                elif not req.claimed and now - since > self._claim_s:
+                    if req.wait(0.0, 0.0) is None and not req.claimed:
+                        q.reply(make(None))  # withdrawn: never acted on
+                    else:
+                        keep.append(entry)
+                elif req.claimed and now - since > self._claim_s + self._answer_s:
+                    q.reply(make(None))
+                else:
+                    keep.append(entry)
+            pending = keep
+
+    def close(self) -> None:
+        self._new.put(None)
+        self._thread.join(2.0)
 
 
 class Daemon:
     """The controller on the bus (see the module doc)."""
 
-    def __init__(self, controller: Controller, session: object, recorder: object | None,
-                 clock: Callable[[], float], loop_stats: Callable[[], dict[str, float]],
+    def __init__(self, controller: Controller, session: zenoh.Session,
+                 recorder: Recorder | RecorderThread | None, clock: Callable[[], float],
+                 loop_stats: Callable[[], dict[str, float]], intake: PlanIntake,
                  settings: DaemonSettings | None = None) -> None:
         self.controller = controller
         self.session = session
         self.recorder = recorder
         self.clock = clock
         self.loop_stats = loop_stats
+        self.intake = intake
         self.settings = settings or DaemonSettings()
         self.robot = controller.robot
         self.keys = keys(self.robot.name)
         self._next_status = -math.inf
         self._next_body = -math.inf
-        self._pose_seq = 0
         self.last: CycleRecord | None = None
-        self._declared: list[object] = []
+        self._declared: list[Any] = []
+        self._logbox: Mailbox[tuple[str, int, Any]] = Mailbox(self.settings.log_capacity)
+        self._replier: _Replier | None = None
+        self.poses_received = 0
+        self.commands_malformed = 0
+        self.plans_rejected = 0
 
     # ------------------------------------------------------------------ set-up
     def open(self) -> Daemon:
-        s = self.session
-        k = self.keys
+        s, k = self.session, self.keys
+        self._replier = _Replier(self.settings.claim_timeout_s, self.settings.answer_timeout_s,
+                                 self.clock)
         self._pose_sub = subscribe(s, k.pose, m.Pose, self._on_pose,
                                    direct=self.settings.pose_direct)
-        self._plan_srv = serve(s, k.plan, self._on_plan)
-        self._cmd_srv = serve(s, k.cmd, self._on_cmd)
+        self._plan_srv = serve_deferred(s, k.plan, self._on_plan)
+        self._cmd_srv = serve_deferred(s, k.cmd, self._on_cmd)
         self._status_pub = declare_publisher(s, k.status, m.Status)
         self._joints_pub = declare_publisher(s, k.joints, m.JointState)
         self._alive = declare_alive(s, self.robot.name)
@@ -83,10 +174,11 @@ class Daemon:
         return self
 
     def close(self) -> None:
-        """Undeclare everything (the session and the recorder belong to the caller)."""
+        """Undeclare everything and stop the reply thread (the session, the intake and the
+        recorder belong to the caller). Every step runs even if one before it fails."""
         for d in self._declared:
             try:
-                d.close()  # type: ignore[attr-defined]
+                d.close()
             except Exception:
                 pass
         try:
@@ -94,15 +186,25 @@ class Daemon:
         except Exception:
             pass
         self._declared = []
+        if self._replier is not None:
+            self._replier.close()
+            self._replier = None
+        self._write_logs()
 
     @property
     def malformed_poses(self) -> int:
         return self._pose_sub.malformed
 
+    @property
+    def waiting_requests(self) -> int:
+        """Requests handed to the controller and not yet taken by a cycle."""
+        return len(self.controller.requests)
+
     # ------------------------------------------------------------------ the cycle
     def step(self, t_s: float) -> CycleRecord:
         rec = self.controller.cycle(t_s)
         self.last = rec
+        self._write_logs()
         joints = m.JointState(t_s=max(t_s, 0.0), target_rad=_joints(rec.targets_rad),
                               actual_rad=_joints(rec.actual_rad))
         self._joints_pub.put(joints)
@@ -118,74 +220,167 @@ class Daemon:
             pose = self.controller.pose or (0.0, 0.0, 0.0)
             chain = forward_kinematics(np.clip(rec.actual_rad, -np.pi, np.pi), self.robot,
                                        Base((pose[0], pose[1], 0.0), math.radians(pose[2])))
-            self.recorder.body(ns, chain.points_mm)  # type: ignore[attr-defined]
+            self.recorder.body(ns, chain.points_mm)
         if self.recorder is not None:
-            self.recorder.maybe_flush(ns)  # type: ignore[attr-defined]
+            self.recorder.maybe_flush(ns)
         return rec
 
     def status(self, t_s: float) -> m.Status:
         rec = self.last
+        c = self.controller
         st = self.loop_stats()
         loop = m.LoopStats(period_ms_mean=float(st.get("period_ms_mean", 0.0)),
                            period_ms_max=float(st.get("period_ms_max", 0.0)),
                            compute_ms_p99=float(st.get("compute_ms_p99", 0.0)),
                            overruns=int(st.get("overruns", 0)), cycles=int(st.get("cycles", 0)))
         gait = rec.gait if rec is not None else None
-        return m.Status(t_s=max(t_s, 0.0), state=self.controller.state.value, gait=gait,
-                        param=rec.param if gait else None,
+        hw = c.hardware_state
+        drives = ()
+        if hw is not None:
+            lost = set(hw.lost)
+            drives = tuple(m.DriveStatus(node=n, state=s[:64] or "unknown", lost=n in lost)
+                           for n, s in zip(hw.node_ids, hw.drive_states, strict=False))
+        return m.Status(t_s=max(t_s, 0.0), state=c.state.value,
+                        mode=rec.mode.value if rec is not None else None, paused=c.paused,
+                        gait=gait, param=rec.param if gait else None,
                         plan_id=None if rec is None or rec.plan_id is None else str(rec.plan_id),
                         waypoint=rec.waypoint if rec is not None and rec.plan_id else None,
-                        faults=tuple(f[:4096] for f in self.controller.faults[-256:]),
-                        loop=loop)
+                        faults=tuple(f[:4096] for f in c.faults[-256:]), drives=drives,
+                        rejected_plans=c.rejected_plans, pose_jumps=c.pose_jumps, loop=loop)
 
     # ------------------------------------------------------------------ handlers
     def _on_pose(self, pose: m.Pose) -> None:
         t = self.clock()
-        self.controller.on_pose((pose.x_mm, pose.y_mm, pose.theta_deg), t)
-        self._log(_ns(t), pose)
+        self.controller.offer_pose((pose.x_mm, pose.y_mm, pose.theta_deg), t)
+        self.poses_received += 1
+        self._queue_log("msg", _ns(t), pose)
 
-    def _on_plan(self, payload: bytes) -> bytes:
+    def _on_cmd(self, q: PendingQuery) -> None:
         t = self.clock()
-        if self.recorder is not None:
-            self.recorder.plan(_ns(t), payload)  # type: ignore[attr-defined]
+        ns = _ns(t)
+        state = self.controller.state.value
         try:
-            pid, plan = self.controller.upload(payload, t)
-            reply = m.PlanReply(accepted=True, plan_id=str(pid), waypoints=len(plan.waypoints))
-            if self.recorder is not None:
-                path = [(w.x_mm, w.y_mm, 0.0) for w in plan.waypoints]
-                self.recorder.plan_path(_ns(t), path, plan_id=str(pid))  # type: ignore[attr-defined]
-        except PlanValidationError as exc:
-            self.controller.rejected_plans += 1
-            reply = m.PlanReply(accepted=False, reasons=tuple(_problems(exc.reasons)))
-        except SnakectlError as exc:
-            self.controller.rejected_plans += 1
-            reply = m.PlanReply(accepted=False, reasons=(
-                m.Problem(field="plan", value=None, problem=str(exc)[:4096]),))
-        self._log(_ns(t), reply)
-        return m.encode(reply)
-
-    def _on_cmd(self, payload: bytes) -> bytes:
-        t = self.clock()
-        try:
-            cmd = m.decode(payload, m.Command)
+            if q.size_bytes > m.MAX_COMMAND_BYTES:  # refused unread
+                raise m.MessageError("Command", [m.Problem(
+                    field="$", value=f"{q.size_bytes} bytes",
+                    problem=f"must be at most {m.MAX_COMMAND_BYTES} bytes")])
+            data = q.payload()
+            cmd = m.decode_untrusted(data, m.Command)
         except m.MessageError as exc:
-            reply = m.CommandReply(ok=False, state=self.controller.state.value,
-                                   error=str(exc)[:4096])
-        else:
-            self._log(_ns(t), cmd)
-            try:
-                state = self.controller.command(cmd.cmd, t, cmd.gait, cmd.param)
-                reply = m.CommandReply(ok=True, state=state)
-            except SnakectlError as exc:
-                reply = m.CommandReply(ok=False, state=self.controller.state.value,
-                                       error=str(exc)[:4096])
-        self._log(_ns(t), reply)
-        return m.encode(reply)
+            self.commands_malformed += 1
+            reply = m.CommandReply(ok=False, state=state, error=str(exc)[:4096],
+                                   reasons=exc.problems[:256])
+            self._queue_log("rejected", ns, ("/cmd/rejected", q.size_bytes,
+                                             data if q.size_bytes <= m.MAX_COMMAND_BYTES
+                                             else b"", exc.problems))
+            self._queue_log("msg", ns, reply)
+            q.reply(m.encode(reply))
+            return
+        self._queue_log("msg", ns, cmd)
+        req: Request[Command | StorePlan, Outcome] = Request(
+            Command(cmd.cmd, cmd.gait, cmd.param), t)
+
+        def make(out: Outcome | None) -> bytes:
+            if out is None:
+                out = Outcome(False, self.controller.state.value,
+                              f"{cmd.cmd!r} not answered by the control loop within "
+                              f"{self.settings.claim_timeout_s:g} s; nothing was done"
+                              if not req.claimed else
+                              f"{cmd.cmd!r} taken but not answered within "
+                              f"{self.settings.answer_timeout_s:g} s; see the status")
+            reply = m.CommandReply(ok=out.ok, state=out.state,
+                                   error=None if out.error is None else out.error[:4096])
+            self._queue_log("msg", _ns(self.clock()), reply)
+            return m.encode(reply)
+
+        self._hand_over(req, make, q)
+
+    def _on_plan(self, q: PendingQuery) -> None:
+        t = self.clock()
+        early = self.intake.too_big(q.size_bytes)
+        if early is not None:  # refused unread: neither copied nor hashed
+            self._plan_done(q, early, t)
+            return
+        data = q.payload()
+        early = self.intake.submit(data, lambda r: self._plan_done(q, r, t, data))
+        if early is not None:
+            self._plan_done(q, early, t)
+
+    def _plan_done(self, q: PendingQuery, result: IntakeResult, t: float,
+                   payload: bytes = b"") -> None:
+        """An intake answer (intake thread, or the zenoh thread for an early one)."""
+        ns = _ns(t)
+        if not result.accepted:
+            self.controller.rejected_plans += 1
+            self._queue_log("rejected", ns, ("/plan/rejected", result.size_bytes,
+                                             result.prefix, result.problems, result.sha256))
+            reply = m.PlanReply(accepted=False, reasons=m.problems_of(result.problems))
+            self._queue_log("msg", ns, reply)
+            q.reply(m.encode(reply))
+            return
+        plan = result.plan
+        assert plan is not None
+        req: Request[Command | StorePlan, Outcome] = Request(StorePlan(plan), t)
+
+        def make(out: Outcome | None) -> bytes:
+            if out is not None and out.ok:
+                reply = m.PlanReply(accepted=True, plan_id=str(out.plan_id),
+                                    waypoints=len(plan.waypoints))
+                self._queue_log("plan", ns, (payload, plan, str(out.plan_id)))
+            else:
+                why = (out.error if out is not None else
+                       f"not stored: the control loop did not take it within "
+                       f"{self.settings.claim_timeout_s:g} s")
+                self.controller.rejected_plans += 1
+                reply = m.PlanReply(accepted=False, reasons=(
+                    m.Problem(field="plan", value=None, problem=str(why)[:4096]),))
+            self._queue_log("msg", ns, reply)
+            return m.encode(reply)
+
+        self._hand_over(req, make, q)
+
+    def _hand_over(self, req: Request[Command | StorePlan, Outcome],
+                   make: Callable[[Outcome | None], bytes], q: PendingQuery) -> None:
+        if not self.controller.submit(req):
+            q.reply(make(Outcome(False, self.controller.state.value,
+                                 f"busy: {self.controller.requests.capacity} requests wait "
+                                 "for the control loop; send it again")))
+            return
+        assert self._replier is not None
+        self._replier.track(req, make, q)
 
     # ------------------------------------------------------------------ log
+    def _queue_log(self, kind: str, ns: int, item: Any) -> None:
+        if self.recorder is not None:
+            self._logbox.put((kind, ns, item))  # full: dropped (counted in the box)
+
+    def _write_logs(self) -> None:
+        """What the callbacks logged, written by the cycle (one writer for the log)."""
+        rec = self.recorder
+        if rec is None:
+            return
+        for kind, ns, item in self._logbox.drain():
+            if kind == "msg":
+                rec.write(ns, item)
+            elif kind == "rejected":
+                topic, size, prefix, problems, *digest = item
+                rec.write_raw(topic, ns, m.encode(m.RejectedPayload(
+                    size_bytes=size, sha256=digest[0] if digest else "",
+                    prefix=bytes(prefix[:256]).decode("utf-8", "replace"),
+                    reasons=m.problems_of(problems))))
+            elif kind == "plan":
+                payload, plan, pid = item
+                rec.write_raw("/plan", ns, payload)  # checked JSON, as received
+                w = plan.waypoints
+                if len(w) >= 2:
+                    arr = getattr(w, "array", None)
+                    pts = (arr[:, 1:3] if arr is not None
+                           else [(p.x_mm, p.y_mm) for p in w])
+                    rec.plan_path(ns, np.column_stack([pts, np.zeros(len(w))]), plan_id=pid)
+
     def _log(self, ns: int, msg: m.Message) -> None:
         if self.recorder is not None:
-            self.recorder.write(ns, msg)  # type: ignore[attr-defined]
+            self.recorder.write(ns, msg)
 
 
 def _ns(t_s: float) -> int:
@@ -198,16 +393,3 @@ def _joints(q: np.ndarray) -> tuple[float, ...]:
     Python: for 12 values a tenth of the time, every cycle)."""
     pi = math.pi
     return tuple(0.0 if v != v else min(max(v, -pi), pi) for v in np.asarray(q).tolist())
-
-
-def _problems(reasons: list[str]) -> list[m.Problem]:
-    """The planner's ``field: value: rule`` reasons as wire problems."""
-    out = []
-    for r in reasons[:10000]:
-        parts = r.split(": ", 2)
-        if len(parts) == 3:
-            out.append(m.Problem(field=parts[0][:256], value=parts[1][:256],
-                                 problem=parts[2][:4096]))
-        else:
-            out.append(m.Problem(field="plan", value=None, problem=r[:4096]))
-    return out

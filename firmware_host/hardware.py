@@ -8,6 +8,8 @@ use any object with the same methods.
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
@@ -16,6 +18,8 @@ import numpy as np
 from drivers.cia402_master_state import MasterState
 
 if TYPE_CHECKING:
+    import can
+
     from drivers.cia402_master import Cia402Master
 
 
@@ -28,6 +32,31 @@ class HardwareState:
     enabled: bool  # every drive in operation enabled: targets are followed
     fault: str | None  # why the joints cannot be driven (naming the node), else None
     lost: tuple[int, ...] = ()  # node ids that stopped answering
+    node_ids: tuple[int, ...] = ()  # node order of drive_states
+    drive_states: tuple[str, ...] = ()  # each node's CiA 402 state as the bus reports it
+
+
+class Recovery(Protocol):
+    """A recovery under way (:meth:`Hardware.begin_recovery`): the loop polls ``done``."""
+
+    @property
+    def done(self) -> bool: ...
+
+    @property
+    def error(self) -> str | None:
+        """Why the hardware could not be brought back (naming the nodes), once done."""
+
+    def describe(self) -> str: ...
+
+
+class Ready:
+    """A recovery with nothing to do (a backend that never loses a node)."""
+
+    done = True
+    error = None
+
+    def describe(self) -> str:
+        return "nothing to bring back"
 
 
 class Hardware(Protocol):
@@ -46,20 +75,66 @@ class Hardware(Protocol):
     def quick_stop(self, t_s: float, reason: str) -> None:
         """Quick-stop every drive now."""
 
+    def begin_recovery(self, t_s: float) -> Recovery:
+        """Start bringing back what a fault took (a node that rebooted, a bus that was
+        lost) without blocking: the loop keeps cycling and polls the result."""
+
     def reset(self, t_s: float) -> str | None:
-        """Leave a fault or e-stop with the drives disabled; why not, if it cannot."""
+        """Leave a fault or e-stop with the drives disabled (after a finished recovery);
+        why not, if it cannot."""
+
+
+class _MasterRecovery:
+    """:meth:`Cia402Master.recover` on a thread of its own (it blocks on SDO answers)."""
+
+    def __init__(self, master: Cia402Master, reopen: Callable[[], can.BusABC] | None) -> None:
+        self._master = master
+        self._error: str | None = None
+        self._done = threading.Event()
+        back, silent = master.needs_restore(master.read_clock())
+        self._what = ("reopen the CAN bus and bring every drive up" if master.bus_failed()
+                      else f"bring up node(s) {[n.id for n in back]} again" if back
+                      else "nodes silent: " + str([n.id for n in silent]) if silent
+                      else "no node to bring up; reset the drives' faults")
+        threading.Thread(target=self._run, args=(reopen,), name="can-recovery",
+                         daemon=True).start()
+
+    def _run(self, reopen: Callable[[], can.BusABC] | None) -> None:
+        try:
+            self._error = self._master.recover(reopen)
+        finally:
+            self._done.set()
+
+    @property
+    def done(self) -> bool:
+        return self._done.is_set()
+
+    @property
+    def error(self) -> str | None:
+        return self._error
+
+    def describe(self) -> str:
+        return self._what
 
 
 class CanHardware:
-    """:class:`Hardware` over the CiA 402 master (:class:`drivers.cia402_master.Cia402Master`)."""
+    """:class:`Hardware` over the CiA 402 master (:class:`drivers.cia402_master.Cia402Master`).
 
-    def __init__(self, master: Cia402Master) -> None:
+    ``reopen`` opens the CAN bus again (the assembly's bus factory) for a recovery after
+    the bus was lost.
+    """
+
+    def __init__(self, master: Cia402Master,
+                 reopen: Callable[[], can.BusABC] | None = None) -> None:
         self.master = master
+        self.reopen = reopen
+        self._ids = tuple(n.id for n in master.nodes)
 
     def read(self, t_s: float) -> HardwareState:
         s = self.master.read(t_s)
         return HardwareState(t_s, s.positions_rad, s.master_state is MasterState.DRIVES_ENABLED,
-                             s.fault, s.lost)
+                             s.fault, s.lost, self._ids,
+                             tuple(d.value for d in s.drive_states))
 
     def write(self, t_s: float, targets_rad: np.ndarray | None) -> None:
         self.master.write(t_s, targets_rad)
@@ -73,8 +148,13 @@ class CanHardware:
     def quick_stop(self, t_s: float, reason: str) -> None:
         self.master.quick_stop(reason)
 
+    def begin_recovery(self, t_s: float) -> Recovery:
+        return _MasterRecovery(self.master, self.reopen)
+
     def reset(self, t_s: float) -> str | None:
         m = self.master
+        if m.state is MasterState.DRIVES_DISABLED:  # brought up again by the recovery
+            return None
         if not m.fault_reset():
             lost = [n.id for n in m.nodes if n.lost]
             return ("drives not all answering" + (f" (lost: {lost})" if lost else "")

@@ -8,7 +8,9 @@ next without a jump); from the boundary the new gait starts its own cycle, and f
 ``blend_s`` the targets move from the old gait's boundary configuration to the new gait by
 a C² smoothstep, so targets stay continuous across any switch. With no gait running the
 engine holds the straight body (all angles 0); ``command(None, t)`` stops at the next
-boundary and blends back to straight.
+boundary and blends back to straight. ``halt(q, t)`` is the stop that cannot wait (an
+e-stop, a fault, a stop command): everything queued and running is dropped at once and the
+engine holds ``q`` (where the joints are) until the next command, which blends in from there.
 
 One exception: a new parameter for the running gait when the gait's spec allows it
 (:attr:`~gaits.registry.GaitSpec.retune_blend_s`, Rectilinear's κ) does not wait. The
@@ -89,6 +91,7 @@ class GaitEngine:
         self._blend_len = self._blend_s
         self._retune: float | None = None  # a retune waiting for the running blend to end
         self._last_t = -math.inf
+        self._rest = np.zeros(robot.joint_count)  # what the engine holds with no gait
 
     @property
     def running(self) -> str | None:
@@ -107,6 +110,8 @@ class GaitEngine:
         self._last_t = t_s
         if cmd is None:
             self._pending, self._stop_pending, self._retune = None, True, None
+            if self._running is None:  # nothing runs: the stop changes nothing held
+                self._stop_pending = False
             return
         spec = get_gait(cmd.gait)
         spec.make_params(cmd.param, self._robot, True)  # raises on a bad parameter
@@ -126,6 +131,30 @@ class GaitEngine:
         self._pending, self._stop_pending = GaitCommand(spec.name, float(cmd.param)), False
         self._pending_t = t_s
         self._retune = None
+
+    def halt(self, q_rad: np.ndarray, t_s: float) -> None:
+        """Drop every running, queued and blending command now; hold ``q_rad`` from ``t_s``.
+
+        Raises:
+            TimeError: ``t_s`` is not finite or earlier than the last call.
+        """
+        self._check_time(t_s)
+        self._last_t = t_s
+        q = np.asarray(q_rad, dtype=float)
+        if q.shape != self._rest.shape or not np.isfinite(q).all():
+            q = self._rest  # a bad hold position is no reason to move: keep the last one
+        self._running, self._pending, self._stop_pending, self._retune = None, None, False, None
+        self._cycle = 0
+        self._rest = q.copy()
+        self._blend_from = q.copy()
+        self._blend_from_param = None
+        self._blend_start, self._blend_len = -math.inf, self._blend_s
+
+    @property
+    def idle(self) -> bool:
+        """Nothing runs, nothing is queued, no blend is under way."""
+        return (self._running is None and self._pending is None and self._retune is None
+                and self._last_t >= self._blend_start + self._blend_len)
 
     # ------------------------------------------------------------------ stepping
     def update(self, t_s: float) -> EngineOutput:
@@ -154,6 +183,7 @@ class GaitEngine:
                     return self.update(t_s)  # several cycles passed in one call
             elif self._stop_pending:
                 self._blend_from = self._output(boundary).q_rad
+                self._rest = np.zeros(self._robot.joint_count)  # a stop blends to straight
                 self._blend_from_param = None
                 self._blend_start, self._blend_len = boundary, self._blend_s
                 self._running, self._stop_pending, self._cycle = None, False, 0
@@ -202,7 +232,7 @@ class GaitEngine:
         run = self._running
         n = self._robot.joint_count
         if run is None:
-            q, qd, qdd = np.zeros(n), np.zeros(n), np.zeros(n)
+            q, qd, qdd = self._rest.copy(), np.zeros(n), np.zeros(n)
             gait, param, phase = None, 0.0, 0.0
         else:
             phase = ((t_s - run.start_s) / run.period_s) % 1.0

@@ -201,6 +201,16 @@ class SimDriveSet:
                 },
             }
 
+    def answering_nodes(self) -> list[int]:
+        """Node ids that answer every SYNC with a TPDO right away: operational, TPDO on,
+        and not silenced, delayed or dropping TPDOs by fault injection (a lockstep
+        harness waits for exactly these)."""
+        with self._lock:
+            return [n for n, d in self.drives.items()
+                    if not d.inj.dead and d.nmt == NMT_OPERATIONAL and d.tpdo_enabled
+                    and d.inj.delay_s == 0.0
+                    and not ("tpdo" in d.inj.drop and d.inj.drop_probability > 0)]
+
     # ------------------------------------------------------------------ fault injection
     def _drive(self, node_id: int) -> SimDrive:
         try:

@@ -25,12 +25,11 @@ import random
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from drivers import messages as m
 from gaits.errors import check_range
-from sim.drive_node import NMT_OPERATIONAL
 from sim.drives import SimDriveSet
 from sim.errors import SimulationError
 from sim.robot_physics import RobotPhysics
@@ -135,10 +134,12 @@ class SimRobot:
         self._stop = threading.Event()
 
     # ------------------------------------------------------------------ lockstep
-    def wait_answered(self, sync_count: int, tpdo_seen: Callable[[int], bool],
+    def wait_answered(self, sync_count: int, answered: Callable[[int], Iterable[int]],
                       timeout_s: float = 2.0) -> None:
         """Wait until the drives have handled SYNC number ``sync_count`` and every drive
-        that answers SYNCs has been heard (``tpdo_seen(node_id)``, the master's side).
+        that answers SYNCs (:meth:`SimDriveSet.answering_nodes`) has been heard:
+        ``answered(sync)`` gives the node ids the master has a TPDO from for that SYNC
+        (:meth:`Cia402Master.answered`).
 
         Raises:
             LockstepError: naming what did not arrive within ``timeout_s`` of wall time.
@@ -150,14 +151,10 @@ class SimRobot:
                 raise LockstepError(f"the simulated drives saw {d.sync_count} SYNCs, the "
                                     f"master sent {sync_count}: not within {timeout_s} s")
             time.sleep(0)
-        with d._lock:
-            answering = [n for n, dr in d.drives.items()
-                         if not dr.inj.dead and dr.nmt == NMT_OPERATIONAL and dr.tpdo_enabled
-                         and dr.inj.delay_s == 0.0
-                         and not ("tpdo" in dr.inj.drop and dr.inj.drop_probability > 0)]
-        waiting = answering
+        waiting = d.answering_nodes()
         while waiting:
-            waiting = [n for n in waiting if not tpdo_seen(n)]
+            got = set(answered(sync_count))
+            waiting = [n for n in waiting if n not in got]
             if not waiting:
                 break
             if time.monotonic() > deadline:
@@ -176,9 +173,10 @@ class SimRobot:
             self.physics.step(self._body_dt, self.drives.positions_rad())
             self._body_dt = 0.0
         self.t_s = t_s + dt_s
-        return self._publish_due()
+        return self.publish_due()
 
-    def _publish_due(self) -> list[m.Pose]:
+    def publish_due(self) -> list[m.Pose]:
+        """Publish the poses whose delivery time has come at :attr:`t_s`."""
         out = self.poses.sample(self.t_s, self.physics.pose_mm_deg)
         for msg in out:
             self.publish(msg)
@@ -199,7 +197,7 @@ class SimRobot:
                 time.sleep(left)
             self.physics.step(period_s, self.drives.positions_rad())
             self.t_s = k * period_s
-            self._publish_due()
+            self.publish_due()
             if on_step is not None:
                 on_step(self.t_s)
             k += 1

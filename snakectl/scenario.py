@@ -1,60 +1,71 @@
 """The scenario runner: plan, upload over Zenoh, the daemon tracks against the simulated robot.
 
 :func:`run_lockstep` is the whole robot in one process on a simulated clock (the default of
-``snakectl scenario``): the daemon (controller, CAN master, Zenoh) exactly as ``snakectl
-run`` builds it, the simulated robot (:class:`sim.robot.SimRobot`: drives on an in-process
+``snakectl scenario``): the daemon built by :class:`firmware_host.assembly.DaemonAssembly`
+(the one assembly ``snakectl run`` uses, with the same configuration defaults), the
+simulated robot built by :class:`sim.assembly.SimRobotAssembly` (drives on an in-process
 CAN bus, articulated body, pose stream) in lockstep with it, and an operator session that
-uploads the plan and sends ``start`` over Zenoh on loopback. The CAN bus is a setting
-(:attr:`RunSettings.can_interface`): ``lockstep`` (the default, :mod:`drivers.lockstep_bus`)
-hands every frame to the other side before its send returns, so the drives have answered
-a SYNC when the master's write returns; ``virtual`` (python-can's) goes through queues and
-notifier threads, and the runner waits for the answers. The frames and the protocol are
-the same on both, and so is the run. Each control cycle:
+uploads the plan and sends ``start`` over Zenoh on loopback. This module is the lockstep
+harness: it may import both sides and meets them only at public methods (which nodes
+answered SYNC n, which nodes are expected to answer, how many poses the daemon has).
+The CAN bus is a setting (:attr:`RunSettings.can_interface`): ``lockstep`` (the default,
+:mod:`drivers.lockstep_bus`) hands every frame to the other side before its send returns, so
+the drives have answered a SYNC when the master's write returns; ``virtual`` (python-can's)
+goes through queues and notifier threads, and the runner waits for the answers. The frames
+and the protocol are the same on both, and so is the run. Each control cycle:
 
-1. the clock is set to ``t``; the daemon steps (reads the TPDOs of the last SYNC, tracks,
-   writes RPDOs and SYNC);
+1. the clock is set to ``t``; the daemon steps (reads the TPDOs of the last SYNC, takes
+   what arrived, tracks, writes RPDOs and SYNC);
 2. the runner waits until every answering drive's TPDO for that SYNC has reached the
    master, runs the drives' timers, moves the body one period by the positions the drives
    reached, and publishes the poses due; it waits until the daemon has received them.
 
-Nothing waits on wall time, so a run is as fast as the machine and the same twice.
+Nothing waits on wall time, so a run is as fast as the machine and the same twice: the
+operator's requests run on threads of their own (a reply comes only from a cycle), and
+the runner steps the cycle that takes each one only once it is waiting for it.
 The run stops when the daemon reports the plan done, at the time limit, or a second after
 a fault. Faults (:class:`Fault`) are injected at simulated times and reported.
 """
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import os
 import socket
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from drivers import messages as m
 from drivers.canbus import CanBusConfig, open_bus
-from drivers.cia402_master import Cia402Master, MasterConfig
+from drivers.cia402_master import Cia402Master
 from drivers.clock import SimClock
 from drivers.recorder import Recorder
 from drivers.zenoh_bus import ZenohConfig, declare_publisher, keys, open_session, request
-from firmware_host.controller import Controller, ControllerConfig
+from firmware_host.assembly import DaemonAssembly, DaemonHandles
+from firmware_host.config import DaemonConfig, daemon_config
+from firmware_host.controller import Controller, CycleMode, CycleRecord
 from firmware_host.daemon import Daemon, DaemonSettings
-from firmware_host.hardware import CanHardware
+from firmware_host.lifecycle import LifecycleState as State
 from firmware_host.loop import SimulatedLoop
 from gaits.maps import GaitMaps
 from gaits.robot import Robot
 from gaits.table import JointTable
 from planner.plan import Plan
 from planner.world import OccupancyGrid
+from sim.assembly import SimRobotAssembly, SimRobotConfig
 from sim.drives import SimDriveSet
 from sim.dynamics import Model
 from sim.robot import LockstepError, PoseStreamConfig, SimRobot
-from sim.robot_physics import RobotPhysics
 from sim.scenario import Clearance, Sample, ScenarioResult, SeriesPoint
+from snakectl.config import REPO_ROOT
 
+M = TypeVar("M", bound=m.Message)
 _channels = itertools.count()
 
 #: a plan that fails validation, for the malformed-upload fault
@@ -147,12 +158,62 @@ def gait_switches(records: list[tuple[str | None, str]]) -> int:
     """Changes of the running gait while a plan runs (blends and holds do not count)."""
     n, last = 0, None
     for gait, mode in records:
-        if mode != "plan" or gait is None:
+        if mode != CycleMode.PLAN or gait is None:
             continue
         if last is not None and gait != last:
             n += 1
         last = gait
     return n
+
+
+def lockstep_config(s: RunSettings, eds: str | os.PathLike[str]) -> DaemonConfig:
+    """The daemon's configuration for a lockstep run: the defaults of ``snakectl run``
+    but for the rate, the pose timeout, the CAN interface (set up by the runner) and plan
+    checking on a thread (no process start per run; no deadline to miss)."""
+    return daemon_config({"daemon": {"rate_hz": s.rate_hz, "pose_timeout_s": s.pose_timeout_s,
+                                     "realtime": False, "plan_check": "thread"},
+                          "can": {"interface": s.can_interface, "eds": os.fspath(eds)}},
+                         Path.cwd(), REPO_ROOT)
+
+
+class _Call:
+    """A Zenoh request on a thread of its own: the daemon answers it from a cycle, which
+    the runner steps meanwhile."""
+
+    def __init__(self, session: Any, key: str, payload: bytes, timeout_s: float = 10.0) -> None:
+        self.reply: bytes | None = None
+        self.error: Exception | None = None
+        self._thread = threading.Thread(target=self._run, args=(session, key, payload,
+                                                                timeout_s), daemon=True)
+        self._thread.start()
+
+    def _run(self, session: Any, key: str, payload: bytes, timeout_s: float) -> None:
+        try:
+            self.reply = request(session, key, payload, timeout_s)
+        except Exception as exc:
+            self.error = exc
+
+    @property
+    def done(self) -> bool:
+        return not self._thread.is_alive()
+
+    def result(self, type_: type[M], timeout_s: float = 10.0) -> M:
+        self._thread.join(timeout_s)
+        if self.error is not None:
+            raise LockstepError(f"the request failed: {self.error}")
+        if self.reply is None:
+            raise LockstepError(f"no reply within {timeout_s} s")
+        return m.decode(self.reply, type_)
+
+
+def _await_request(daemon: Daemon, call: _Call, timeout_s: float) -> None:
+    """Wait (wall time) until the daemon holds ``call``'s request for the next cycle, or
+    the call was answered without one (a rejected plan)."""
+    deadline = time.monotonic() + timeout_s
+    while daemon.waiting_requests == 0 and not call.done:
+        if time.monotonic() > deadline:
+            raise LockstepError(f"the daemon did not take a request within {timeout_s} s")
+        time.sleep(1e-4)
 
 
 def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: bytes,
@@ -172,218 +233,244 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
     wall0 = time.perf_counter()
     s = settings
     clock = SimClock()
-    channel = f"scenario-{os.getpid()}-{next(_channels)}"
-    can_cfg = CanBusConfig(s.can_interface, channel)
-    drives = SimDriveSet(open_bus(can_cfg), robot, eds, clock=clock, seed=s.seed).start()
-    master = Cia402Master(open_bus(can_cfg), robot, eds,
-                          MasterConfig(rate_hz=s.rate_hz, heartbeat_timeout_s=0.3),
-                          clock=clock, sleep=clock.sleep)
+    can_cfg = CanBusConfig(s.can_interface, f"scenario-{os.getpid()}-{next(_channels)}")
     endpoint = free_endpoint()
     name = robot.name
     k = keys(name)
-    session = open_session(ZenohConfig(robot=name, listen=(endpoint,)))
-    robot_session = (open_session(ZenohConfig(robot=name, connect=(endpoint,), listen=()))
-                     if s.pose_session == "own" else None)
-    operator = open_session(ZenohConfig(robot=name, connect=(endpoint,), listen=()))
-    # The daemon's log, written on this thread: the daemon on a robot hands it to a thread
-    # of its own (RecorderThread) so that its loop never waits for the disk; in lockstep
-    # there is no deadline to miss, and the handoff of every message costs more than the
-    # write (~0.3 ms a cycle). Flushed every 0.5 s of log time like the daemon's, without
-    # fsync: a run that is killed keeps what was flushed (fsync guards against power loss,
-    # and at 10× real time would come 20 times a second).
-    recorder = (Recorder(s.record, metadata={"robot": name}, fsync=False)
-                if s.record is not None else None)
-    daemon = None
-    try:
-        master.bring_up()
-        w0 = plan.waypoints[0]
-        physics = RobotPhysics(robot, s.model, (w0.x_mm, w0.y_mm, math.radians(w0.theta_deg)),
-                               drives.positions_rad())
-        controller = Controller(robot, CanHardware(master), tables, maps,
-                                ControllerConfig(rate_hz=s.rate_hz,
-                                                 pose_timeout_s=s.pose_timeout_s))
-        loop = SimulatedLoop(s.rate_hz)
-        daemon = Daemon(controller, session, recorder, clock, loop.stats.summary,
-                        DaemonSettings(pose_direct=s.pose_session == "shared")).open()
-        controller.configure(clock())
+    loop = SimulatedLoop(s.rate_hz)
+    w0 = plan.waypoints[0]
+    with contextlib.ExitStack() as stack:
+        session = open_session(ZenohConfig(robot=name, listen=(endpoint,)))
+        stack.callback(session.close)
+        client = ZenohConfig(robot=name, connect=(endpoint,), listen=())
+        robot_session = open_session(client) if s.pose_session == "own" else None
+        if robot_session is not None:
+            stack.callback(robot_session.close)
+        operator = open_session(client)
+        stack.callback(operator.close)
+        # The daemon's log, written on the loop's thread: the daemon on a robot hands it to
+        # a thread of its own (RecorderThread) so that its loop never waits for the disk; in
+        # lockstep there is no deadline to miss, and the handoff of every message costs more
+        # than the write (~0.3 ms a cycle). Flushed every 0.5 s of log time like the
+        # daemon's, without fsync: a run that is killed keeps what was flushed.
+        recorder = (Recorder(s.record, metadata={"robot": name}, fsync=False)
+                    if s.record is not None else None)
+        if recorder is not None:
+            stack.callback(recorder.close)
         pose_pub = declare_publisher(robot_session or session, k.pose, m.Pose)
+        stack.callback(pose_pub.close)
+        sim = stack.enter_context(SimRobotAssembly(
+            robot, open_bus(can_cfg), eds, pose_pub.put,
+            SimRobotConfig(start=(w0.x_mm, w0.y_mm, w0.theta_deg), model=s.model,
+                           pose=s.pose, seed=s.seed, body_every=body_every(s)),
+            clock=clock))
+        asm = stack.enter_context(DaemonAssembly(
+            robot, lockstep_config(s, eds), tables, maps,
+            DaemonHandles(open_can=lambda: open_bus(can_cfg), session=session, clock=clock,
+                          sleep=clock.sleep, recorder=recorder, loop_stats=loop.stats.summary),
+            settings=DaemonSettings(pose_direct=s.pose_session == "shared")))
+        daemon = asm.daemon
+        assert daemon is not None and asm.master is not None
         if not pose_pub.wait_matched(5.0):
             raise LockstepError("the daemon's pose subscriber was not seen within 5 s")
-        sim = SimRobot(drives, physics, pose_pub.put, s.pose, body_every(s))
         for f in s.faults:
             if f.kind == "pose_drop":
-                sim.poses.drop(f.at_s, f.value)
+                sim.robot.poses.drop(f.at_s, f.value)
         # the first pose before anything moves, as a motion-capture system would give it
-        _publish_and_wait(sim, controller, clock, s.lockstep_timeout_s)
-        reply = m.decode(request(operator, k.plan, plan_payload, 10.0), m.PlanReply)
+        _publish_and_wait(sim.robot, daemon, s.lockstep_timeout_s)
+        lock = _Lockstep(sim.robot, daemon, asm.master, clock, loop, s)
+        upload = _Call(operator, k.plan, plan_payload)
+        _await_request(daemon, upload, s.lockstep_timeout_s)
+        lock.cycle()  # stores the plan
+        reply = upload.result(m.PlanReply)
         if not reply.accepted:
             raise LockstepError(f"the daemon rejected the plan: {reply.reasons}")
-        cmd = m.decode(request(operator, k.cmd, m.encode(m.Command(cmd="start")), 10.0),
-                       m.CommandReply)
-        if not cmd.ok:
-            raise LockstepError(f"the daemon refused start: {cmd.error}")
-        return _run(sim, daemon, master, drives, clock, loop, operator, grid, goal, plan, s,
-                    wall0, progress)
-    finally:
-        if daemon is not None:
-            daemon.close()
-        master.close()
-        drives.close()
-        for sess in (operator, robot_session, session):
-            if sess is not None:
-                sess.close()
-        if recorder is not None:
-            recorder.close()
+        start = _Call(operator, k.cmd, m.encode(m.Command(cmd="start")))
+        _await_request(daemon, start, s.lockstep_timeout_s)
+        result = _run(lock, operator, grid, goal, plan, s, wall0, progress)
+        ok = start.result(m.CommandReply)
+        if not ok.ok:
+            raise LockstepError(f"the daemon refused start: {ok.error}")
+        return result
 
 
-def _publish_and_wait(sim: SimRobot, controller: Controller, clock: SimClock,
-                      timeout_s: float) -> None:
-    before = sim.published
-    sim._publish_due()
-    if sim.published > before:
-        _wait_pose(controller, clock(), timeout_s)
+def _publish_and_wait(sim: SimRobot, daemon: Daemon, timeout_s: float) -> None:
+    before, got = sim.published, daemon.poses_received
+    sim.publish_due()
+    _wait_poses(daemon, got + sim.published - before, timeout_s)
 
 
-def _wait_pose(controller: Controller, t_s: float, timeout_s: float) -> None:
+def _wait_poses(daemon: Daemon, count: int, timeout_s: float) -> None:
     deadline = time.monotonic() + timeout_s
-    while controller.pose_received_s < t_s - 1e-9:
+    while daemon.poses_received < count:
         if time.monotonic() > deadline:
-            raise LockstepError(f"the pose published at t = {t_s:.3f} s did not reach the "
-                                f"daemon within {timeout_s} s")
+            raise LockstepError(f"the daemon had {daemon.poses_received} poses, not {count}, "
+                                f"after {timeout_s} s")
         time.sleep(2e-5)
 
 
-def _run(sim: SimRobot, daemon: Daemon, master: Cia402Master, drives: SimDriveSet,
-         clock: SimClock, loop: SimulatedLoop, operator: Any, grid: OccupancyGrid,
-         goal: tuple[float, float], plan: Plan, s: RunSettings, wall0: float,
+class _Lockstep:
+    """One control cycle of daemon and simulated robot in step (the module doc's 1–2)."""
+
+    def __init__(self, sim: SimRobot, daemon: Daemon, master: Cia402Master, clock: SimClock,
+                 loop: SimulatedLoop, s: RunSettings) -> None:
+        self.sim, self.daemon, self.master, self.clock, self.loop, self.s = (
+            sim, daemon, master, clock, loop, s)
+        self.rec: CycleRecord | None = None
+
+    def _cycle(self, t: float) -> None:
+        self.clock.set(t)
+        self.rec = self.daemon.step(t)
+
+    def _between(self, t: float, h: float) -> None:
+        timeout = self.s.lockstep_timeout_s
+        self.sim.wait_answered(self.master.sync_count, self.master.answered, timeout)
+        self.clock.set(t + h)
+        before, got = self.sim.published, self.daemon.poses_received
+        self.sim.step(t, h)
+        if self.sim.published > before:
+            _wait_poses(self.daemon, got + self.sim.published - before, timeout)
+
+    def cycle(self) -> CycleRecord:
+        self.loop.run(self._cycle, self.loop.period_s, self._between)
+        assert self.rec is not None
+        return self.rec
+
+
+def _run(lock: _Lockstep, operator: Any, grid: OccupancyGrid, goal: tuple[float, float],
+         plan: Plan, s: RunSettings, wall0: float,
          progress: Callable[[float, float, float], None] | None = None) -> ScenarioResult:
-    controller = daemon.controller
+    """Cycle until the plan is done, the time limit or a second after a fault; the
+    trajectory, the clearance and the fault reports on the way."""
+    sim, loop, controller = lock.sim, lock.loop, lock.daemon.controller
     k = keys(controller.robot.name)
     clear = Clearance(grid.blocked, grid.resolution_mm, grid.origin_mm,
                       0.5 * controller.robot.body_width_mm)
-    dt = loop.period_s
-    samples: list[Sample] = []
-    series: list[SeriesPoint] = []
-    gaits: list[tuple[str | None, str]] = []
-    modes: list[tuple[float, str, str]] = []
+    track = _Track(clear)
+    gaits: list[tuple[str | None, CycleMode]] = []
+    modes: list[tuple[float, CycleMode, State]] = []
     pending = sorted(s.faults, key=lambda f: f.at_s)
-    fault_reports: list[dict[str, Any]] = []
-    min_clear = math.inf
-    collisions = 0
-    next_sample = 0.0
-    next_series = 0.0
+    injected: list[tuple[dict[str, Any], _Call | None]] = []
     end = "time_limit"
     fault_at: float | None = None
-    nodes = {n.id: n for n in master.nodes}
-
-    def seen(node_id: int) -> bool:
-        return nodes[node_id].tpdo_seen_sync == master.sync_count
-
-    last: dict[str, Any] = {}
-
-    def cycle(t: float) -> None:
-        clock.set(t)
-        rec = daemon.step(t)
-        last["rec"] = rec
-
-    def between(t: float, h: float) -> None:
-        sim.wait_answered(master.sync_count, seen, s.lockstep_timeout_s)
-        clock.set(t + h)
-        before = sim.published
-        sim.step(t, h)
-        if sim.published > before:
-            _wait_pose(controller, t + h, s.lockstep_timeout_s)
-
     next_progress = 10.0
     while loop.t_s < s.time_limit_s - 1e-9:
         t = loop.t_s
         while pending and pending[0].at_s <= t + 1e-9:
-            f = pending.pop(0)
-            fault_reports.append(_inject(f, t, drives, operator, k))
-        loop.run(cycle, dt, between)
-        rec = last["rec"]
+            injected.append(_inject(pending.pop(0), t, sim.drives, operator, k))
+        rec = lock.cycle()
         gaits.append((rec.gait, rec.mode))
         modes.append((rec.t_s, rec.mode, rec.state))
         t_new = loop.t_s
-        if t_new >= next_sample - 1e-9:
-            next_sample += 1.0 / s.sample_hz
-            pts = sim.physics.links_xy_mm()
-            c = clear.of_chain(pts)
-            min_clear = min(min_clear, c)
-            collisions += int(c < 0.0)
-            samples.append(Sample(t_new, sim.physics.pose_mm_deg, pts))
+        track.sample(t_new, sim, rec, s)
         if progress is not None and t_new >= next_progress - 1e-9:
             next_progress += 10.0
             px, py, _ = sim.physics.pose_mm_deg
             progress(t_new, s.time_limit_s, math.hypot(px - goal[0], py - goal[1]))
-        if t_new >= next_series - 1e-9:
-            next_series += 1.0 / s.series_hz
-            series.append(SeriesPoint(t_new, sim.physics.pose_mm_deg[2],
-                                      math.degrees(float(sim.physics.xi[2])), rec.gait,
-                                      rec.param, rec.mode))
-        if rec.mode == "done":
+        if rec.mode is CycleMode.DONE:
             end = "goal"
             break
-        if rec.state == "fault" and fault_at is None:
+        if rec.state is State.FAULT and fault_at is None:
             fault_at = t_new
         if fault_at is not None and t_new - fault_at >= 1.0:
             end = "fault"
             break
-    pts = sim.physics.links_xy_mm()
-    if not samples or samples[-1].t_s < loop.t_s - 1e-9:
-        c = clear.of_chain(pts)
-        min_clear = min(min_clear, c)
-        collisions += int(c < 0.0)
-        samples.append(Sample(loop.t_s, sim.physics.pose_mm_deg, pts))
+    track.last(loop.t_s, sim)
     x, y, _ = sim.physics.pose_mm_deg
     err = math.hypot(x - goal[0], y - goal[1])
-    _report_faults(fault_reports, modes, controller)
+    reports = [_finish(rep, call) for rep, call in injected]
+    _report_faults(reports, modes, controller)
     return ScenarioResult(
-        reached=err <= s.goal_tolerance_mm, final_error_mm=err, collisions=collisions,
-        min_clearance_mm=min_clear, sim_time_s=loop.t_s,
+        reached=err <= s.goal_tolerance_mm, final_error_mm=err, collisions=track.collisions,
+        min_clearance_mm=track.min_clear, sim_time_s=loop.t_s,
         wall_time_s=time.perf_counter() - wall0, gait_switches=gait_switches(gaits),
-        trajectory=samples, series=series, faults=fault_reports if s.faults else None, end=end,
-        end_detail="; ".join(controller.faults) if end == "fault" else "",
+        trajectory=track.samples, series=track.series, faults=reports if s.faults else None,
+        end=end, end_detail="; ".join(controller.fault_history) if end == "fault" else "",
         plan_duration_s=plan.duration_s)
 
 
-def _inject(f: Fault, t: float, drives: SimDriveSet, operator: Any, k: Any) -> dict[str, Any]:
+class _Track:
+    """The trajectory samples (JSON), the series (pictures) and the clearance."""
+
+    def __init__(self, clear: Clearance) -> None:
+        self.clear = clear
+        self.samples: list[Sample] = []
+        self.series: list[SeriesPoint] = []
+        self.min_clear = math.inf
+        self.collisions = 0
+        self._next_sample = 0.0
+        self._next_series = 0.0
+
+    def _chain(self, t: float, sim: SimRobot) -> None:
+        pts = sim.physics.links_xy_mm()
+        c = self.clear.of_chain(pts)
+        self.min_clear = min(self.min_clear, c)
+        self.collisions += int(c < 0.0)
+        self.samples.append(Sample(t, sim.physics.pose_mm_deg, pts))
+
+    def sample(self, t: float, sim: SimRobot, rec: CycleRecord, s: RunSettings) -> None:
+        if t >= self._next_sample - 1e-9:
+            self._next_sample += 1.0 / s.sample_hz
+            self._chain(t, sim)
+        if t >= self._next_series - 1e-9:
+            self._next_series += 1.0 / s.series_hz
+            self.series.append(SeriesPoint(t, sim.physics.pose_mm_deg[2],
+                                           math.degrees(float(sim.physics.xi[2])), rec.gait,
+                                           rec.param, rec.mode.value))
+
+    def last(self, t: float, sim: SimRobot) -> None:
+        if not self.samples or self.samples[-1].t_s < t - 1e-9:
+            self._chain(t, sim)
+
+
+def _inject(f: Fault, t: float, drives: SimDriveSet, operator: Any, k: Any
+            ) -> tuple[dict[str, Any], _Call | None]:
     rep: dict[str, Any] = {"kind": f.kind, "at_s": round(t, 3)}
+    call = None
     if f.kind == "pose_drop":
         rep["duration_s"] = f.value  # the stream drops it (set up before the run)
     elif f.kind == "kill":
         drives.kill(int(f.value))
         rep["node"] = int(f.value)
-    elif f.kind == "bad_plan":
-        reply = m.decode(request(operator, k.plan, MALFORMED_PLAN, 10.0), m.PlanReply)
+    elif f.kind == "bad_plan":  # refused by the plan checks: no cycle is involved
+        call = _Call(operator, k.plan, MALFORMED_PLAN)
+    return rep, call
+
+
+def _finish(rep: dict[str, Any], call: _Call | None) -> dict[str, Any]:
+    if call is not None:
+        reply = call.result(m.PlanReply)
         rep["accepted"] = reply.accepted
-        rep["reasons"] = [f"{p.field}: {p.problem}" for p in reply.reasons]
+        rep["reasons"] = [{"field": p.field, "value": p.value, "problem": p.problem}
+                          for p in reply.reasons]
     return rep
 
 
-def _report_faults(reports: list[dict[str, Any]], modes: list[tuple[float, str, str]],
-                   controller: Controller) -> None:
+def _report_faults(reports: list[dict[str, Any]],
+                   modes: list[tuple[float, CycleMode, State]], controller: Controller) -> None:
     """What the daemon did after each fault, read from its cycle records."""
     for rep in reports:
         t0 = rep["at_s"]
         after = [(t, mode, state) for t, mode, state in modes if t >= t0]
         if rep["kind"] == "pose_drop":
-            held = [t for t, mode, _ in after if mode == "no_pose"]
+            held = [t for t, mode, _ in after if mode is CycleMode.NO_POSE]
             rep["held_from_s"] = round(held[0], 3) if held else None
             rep["held_until_s"] = round(held[-1], 3) if held else None
-            resumed = [t for t, mode, _ in after if held and t > held[-1] and mode == "plan"]
+            resumed = [t for t, mode, _ in after
+                       if held and t > held[-1] and mode is CycleMode.PLAN]
             rep["resumed_at_s"] = round(resumed[0], 3) if resumed else None
             rep["outcome"] = ("held, then resumed" if held and resumed else
                               "held, not resumed" if held else "not held")
         elif rep["kind"] == "kill":
-            faulted = [t for t, _, state in after if state == "fault"]
+            faulted = [t for t, _, state in after if state is State.FAULT]
             rep["fault_at_s"] = round(faulted[0], 3) if faulted else None
-            rep["faults"] = list(controller.faults)
-            named = any(f"node {rep['node']}" in x for x in controller.faults)
+            rep["faults"] = list(controller.fault_history)
+            named = any(f"node {rep['node']}" in x for x in controller.fault_history)
             rep["outcome"] = ("fault reported, naming the node" if faulted and named else
                               "fault reported" if faulted else "no fault")
         elif rep["kind"] == "bad_plan":
             window = [mode for t, mode, _ in after if t <= t0 + 1.0]
-            rep["motion_continued"] = bool(window) and all(mode == "plan" for mode in window)
+            rep["motion_continued"] = bool(window) and all(mode is CycleMode.PLAN
+                                                           for mode in window)
             rep["outcome"] = ("rejected, motion continued" if not rep["accepted"]
                               and rep["motion_continued"] else "not as specified")

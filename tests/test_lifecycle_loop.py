@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from firmware_host.lifecycle import Lifecycle, State, TransitionError
+from firmware_host.lifecycle import Lifecycle, TransitionError
+from firmware_host.lifecycle import LifecycleState as State
 from firmware_host.loop import LoopStats, SimulatedLoop, WallLoop
 
 
@@ -14,6 +15,11 @@ def test_documented_path_through_the_states():
     lc.apply("configure", 0.0)
     assert lc.state is State.INACTIVE and lc.can("upload") and not lc.can("motion")
     lc.apply("activate", 1.0)
+    # enabling: the drives are on their way; nothing moves until every one reports it
+    assert lc.state is State.ENABLING and not lc.can("motion") and not lc.can("gait")
+    with pytest.raises(TransitionError):
+        lc.require("gait")
+    lc.apply("enabled", 1.1)
     assert lc.can("motion") and lc.can("gait")
     lc.apply("fault", 2.0, "node 5 lost")
     assert lc.state is State.FAULT and lc.reason == "node 5 lost" and not lc.can("upload")
@@ -25,12 +31,13 @@ def test_documented_path_through_the_states():
     assert lc.state is State.INACTIVE
     lc.apply("shutdown", 4.0)
     assert lc.state is State.FINALIZED
-    assert [h[2] for h in lc.history] == ["configure", "activate", "fault", "estop", "reset",
-                                          "shutdown"]
+    assert [h[2] for h in lc.history] == ["configure", "activate", "enabled", "fault", "estop",
+                                          "reset", "shutdown"]
 
 
 @pytest.mark.parametrize("state, action", [
-    (State.UNCONFIGURED, "activate"), (State.INACTIVE, "gait"), (State.FAULT, "activate"),
+    (State.UNCONFIGURED, "activate"), (State.INACTIVE, "gait"), (State.INACTIVE, "enabled"),
+    (State.FAULT, "activate"),
     (State.ESTOP, "upload"), (State.FINALIZED, "configure"), (State.FINALIZED, "estop"),
 ])
 def test_refused_transitions_name_state_and_action(state, action):

@@ -65,7 +65,8 @@ def test_every_problem_is_listed_with_field_and_value():
     assert problems["t_s"].value == -1
     assert problems["x_mm"].value == "a"
     assert problems["y_mm"].problem == "missing"
-    assert problems["theta_deg"].value == math.inf and problems["theta_deg"].problem == \
+    # a JSON value: JSON has no infinity, so the value says it in text
+    assert problems["theta_deg"].value == "inf" and problems["theta_deg"].problem == \
         "not finite"
     assert "unknown field" in problems["extra"].problem
     text = str(info.value)

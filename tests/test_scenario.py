@@ -142,7 +142,14 @@ def test_faults_mid_run_end_as_the_daemon_specifies_and_are_reported(robot, tabl
     contents = read_log(log)
     counts = contents.counts()
     assert contents.complete
-    assert counts["/plan"] == 2 and counts["/plan/reply"] == 2
+    # the accepted plan whole; the malformed one as size, hash, prefix and its reasons
+    assert counts["/plan"] == 1 and counts["/plan/reply"] == 2
+    assert counts["/plan/rejected"] == 1
+    (rejected,) = contents.decoded("/plan/rejected")
+    from snakectl.scenario import MALFORMED_PLAN
+    assert rejected["size_bytes"] == len(MALFORMED_PLAN) and len(rejected["sha256"]) == 64
+    assert rejected["reasons"] and all({"field", "value", "problem"} <= set(r)
+                                       for r in rejected["reasons"])
     assert 0 < counts["/pose"] < 50 * 20
     t_last = contents.decoded("/joints")[-1]["t_s"]
     assert t_last == pytest.approx(res.sim_time_s, abs=0.02)

@@ -4,8 +4,10 @@ Order of start-up: robot description and configuration (refused whole if a key i
 control-to-action maps, joint tables (a few seconds), the CAN bus and the drives' bring-up
 (boot-up of all 12 nodes, or an error naming the missing ones), the Zenoh session, the log.
 The daemon then cycles at its rate in state *inactive* until ``snakectl cmd start``
-(or ``auto_start``). SIGTERM or SIGINT stop the loop; the drives are shut down in order,
-the bus is closed and the MCAP log is finalised. A one-line JSON summary ends the run.
+(or ``auto_start``). SIGTERM or SIGINT stop the loop; the assembly's teardown runs every
+step even when the bus is gone (lifecycle, undeclare, the drives' orderly shutdown, the
+bus, the plan checker), then the Zenoh session and the MCAP log (its summary written) are
+closed. A one-line JSON summary ends the run; the exit code is 0.
 """
 
 from __future__ import annotations
@@ -33,34 +35,31 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Load, assemble (:mod:`firmware_host.assembly`), cycle until SIGTERM, tear down.
+
+    The exit code is 0 whenever the daemon ran and stopped on a signal or its duration,
+    whatever state the bus was in: the teardown runs every step and the MCAP summary is
+    written; the summary line reports what failed on the way down.
+    """
+    import contextlib
     import signal
     import time
 
     from drivers.canbus import CanBusConfig, open_bus
-    from drivers.cia402_master import Cia402Master, MasterConfig
     from drivers.recorder import Recorder, RecorderThread
     from drivers.zenoh_bus import ZenohConfig, open_session
-    from firmware_host.config import daemon_config
-    from firmware_host.controller import Controller, ControllerConfig
-    from firmware_host.daemon import Daemon
-    from firmware_host.hardware import CanHardware
+    from firmware_host.assembly import DaemonAssembly, DaemonHandles
     from firmware_host.loop import WallLoop, apply_realtime
-    from gaits.errors import ConfigError
     from gaits.table import table_for
-    from snakectl.config import REPO_ROOT, load_robot
+    from snakectl.config import load_robot
     from snakectl.mapfiles import load_gait_maps
 
     path = Path(args.config)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError("--config", str(path), f"cannot be read ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("--config", str(path), f"not valid TOML ({exc})") from None
-    cfg = daemon_config(data, path.parent, REPO_ROOT, source=str(path))
+    cfg = load_daemon_config(path)
     robot = load_robot(args.robot)
     rate = cfg.rate_hz or robot.control_rate_hz
     maps = load_gait_maps(cfg.maps)
+    zcfg = ZenohConfig.from_table(cfg.bus, robot=robot.name, source=str(path))
 
     def say(msg: str) -> None:
         print(f"snakectl run: {msg}", file=sys.stderr, flush=True)
@@ -68,60 +67,88 @@ def run(args: argparse.Namespace) -> int:
     say(f"robot {robot.name}, {rate:g} Hz; building joint tables")
     tables = {g: table_for(g, robot) for g in ("tip", "rectilinear")}
     can_cfg = CanBusConfig(cfg.can_interface, cfg.can_channel, cfg.can_bitrate)
-    say(f"CAN {can_cfg.interface} {can_cfg.channel}: bringing up {robot.joint_count} drives")
-    master = Cia402Master(open_bus(can_cfg), robot, cfg.eds,
-                          MasterConfig(rate_hz=rate, heartbeat_timeout_s=cfg.heartbeat_timeout_s,
-                                       boot_timeout_s=cfg.boot_timeout_s,
-                                       drive_consumer_timeout_s=cfg.drive_consumer_timeout_s,
-                                       heartbeat_period_s=cfg.heartbeat_period_s))
-    session = None
-    recorder = None
-    daemon = None
-    end_state = "unconfigured"
+    record = Path(args.record) if args.record else cfg.record
     loop = WallLoop(rate)
-    try:
-        master.bring_up()
-        session = open_session(ZenohConfig.from_table(cfg.bus, robot=robot.name,
-                                                    source=str(path)))
-        record = Path(args.record) if args.record else cfg.record
+    stopping = {"signal": None}
+
+    def on_signal(signum: int, _frame: object) -> None:
+        stopping["signal"] = signal.Signals(signum).name
+        loop.stop.set()
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, on_signal)
+    asm: DaemonAssembly | None = None
+    close_errors: list[str] = []
+    with contextlib.ExitStack() as stack:
+        recorder = None
         if record is not None:
             record.parent.mkdir(parents=True, exist_ok=True)
             recorder = RecorderThread(Recorder(record, metadata={"robot": robot.name}))
-        controller = Controller(robot, CanHardware(master), tables, maps,
-                                ControllerConfig(rate_hz=rate, pose_timeout_s=cfg.pose_timeout_s,
-                                                 blend_s=cfg.blend_s),
-                                on_event=lambda t, msg: say(f"[{t:.2f}] {msg}"))
-        daemon = Daemon(controller, session, recorder, time.monotonic, loop.stats.summary).open()
-        controller.configure(time.monotonic())
+            stack.callback(_closing, recorder.close, "close the log", close_errors)
+        session = open_session(zcfg)
+        stack.callback(_closing, session.close, "close the zenoh session", close_errors)
+        say(f"CAN {can_cfg.interface} {can_cfg.channel}: bringing up {robot.joint_count} "
+            "drives")
+        handles = DaemonHandles(open_can=lambda: open_bus(can_cfg), session=session,
+                                clock=time.monotonic, sleep=time.sleep, recorder=recorder,
+                                loop_stats=loop.stats.summary)
+        asm = stack.enter_context(DaemonAssembly(
+            robot, cfg, tables, maps, handles,
+            on_event=lambda t, msg: say(f"[{t:.2f}] {msg}")))
+        controller = asm.controller
+        assert controller is not None and asm.daemon is not None
         if cfg.auto_start:
-            controller.command("start", time.monotonic())
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, lambda *_: loop.stop.set())
+            controller.submit(_start_request(time.monotonic()))
         if cfg.realtime:
-            rt = apply_realtime(cpu=cfg.cpu)
-            for note in rt.notes:
+            for note in apply_realtime(cpu=cfg.cpu).notes:
                 say(note)
-        say(f"running: zenoh {ZenohConfig.from_table(cfg.bus, robot=robot.name).describe()}"
-            + (f", log {record}" if record else ""))
+        say(f"running: zenoh {zcfg.describe()}" + (f", log {record}" if record else ""))
         duration = args.duration if args.duration is not None else cfg.duration_s
-        loop.run(daemon.step, duration_s=duration)
-    finally:
-        if daemon is not None:
-            end_state = daemon.controller.state.value
-            daemon.controller.shutdown(time.monotonic())
-            daemon.close()
-        try:
-            master.shutdown()
-        except Exception as exc:  # the bus may be gone; the log must still be closed
-            say(f"orderly shutdown of the drives failed: {exc}")
-        master.close()
-        if session is not None:
-            session.close()
-        if recorder is not None:
-            recorder.close()
+        if stopping["signal"] is None:
+            loop.run(asm.daemon.step, duration_s=duration)
+        end_state = controller.state.value
+    errors = (asm.teardown_errors if asm is not None else []) + close_errors
+    for e in errors:
+        say(e)
+    c = asm.controller if asm is not None else None
     summary = {"cycles": loop.stats.cycles, **loop.stats.summary(),
                "state": end_state,  # when the loop stopped, before the orderly shutdown
-               "faults": daemon.controller.faults if daemon else [],
-               "rejected_plans": daemon.controller.rejected_plans if daemon else 0}
-    print(json.dumps(summary))
+               "stopped_by": stopping["signal"] or "duration",
+               "faults": c.fault_history if c else [],
+               "rejected_plans": c.rejected_plans if c else 0,
+               "pose_jumps": c.pose_jumps if c else 0,
+               "teardown_errors": errors}
+    print(json.dumps(summary), flush=True)
     return 0
+
+
+def _closing(close: object, what: str, errors: list[str]) -> None:
+    try:
+        close()  # type: ignore[operator]
+    except Exception as exc:  # every step runs: the next one must not be skipped
+        errors.append(f"{what} failed: {type(exc).__name__}: {exc}")
+
+
+def _start_request(t: float) -> object:
+    from firmware_host.controller import Command
+    from firmware_host.handoff import Request
+    return Request(Command("start"), t)
+
+
+def load_daemon_config(path: Path) -> object:
+    """The daemon configuration file, checked (:func:`firmware_host.config.daemon_config`).
+
+    Raises:
+        ConfigError: unreadable, not TOML, or a key that breaks a rule.
+    """
+    from firmware_host.config import daemon_config
+    from gaits.errors import ConfigError
+    from snakectl.config import REPO_ROOT
+
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError("--config", str(path), f"cannot be read ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("--config", str(path), f"not valid TOML ({exc})") from None
+    return daemon_config(data, path.parent, REPO_ROOT, source=str(path))

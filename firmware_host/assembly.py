@@ -1,0 +1,153 @@
+"""The one place the daemon is built: from its configuration and the handles it is given.
+
+``snakectl run`` (wall clock, a robot or the simulated robot in other processes), the
+lockstep scenario runner (simulated clock, one process) and the tests all build the daemon
+here, so they run the same master settings, the same safety rules and the same teardown.
+What differs between them is only what they hand in (:class:`DaemonHandles`): how to open
+the CAN bus, the Zenoh session, the clock and its sleep, the recorder, the loop's
+statistics — as Drake's station, where the simulated/real flag is the only difference.
+
+:class:`DaemonAssembly` is a context manager: entering brings the drives up (boot-up of
+every node, SDO configuration), starts the plan intake, builds the controller and the
+daemon, declares the daemon on the bus and configures the lifecycle; leaving runs one
+ordered teardown — lifecycle shutdown, undeclare, the drives' orderly shutdown, the bus,
+the intake — in which every step runs even when one before it failed (a bus that is gone
+must not keep the log from being closed by the caller). The session and the recorder
+belong to the caller, who closes them after the assembly (``with`` nests that way).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from drivers.cia402_config import MasterConfig
+from drivers.cia402_master import Cia402Master
+from firmware_host.config import DaemonConfig
+from firmware_host.controller import Controller, ControllerConfig
+from firmware_host.daemon import Daemon, DaemonSettings
+from firmware_host.hardware import CanHardware
+from firmware_host.plan_intake import IntakeSettings, PlanIntake
+from gaits.maps import GaitMaps
+from gaits.robot import Robot
+from gaits.table import JointTable
+from planner.plan import PlanLimits
+
+if TYPE_CHECKING:
+    import can
+    import zenoh
+
+    from drivers.recorder import Recorder, RecorderThread
+
+
+@dataclass(frozen=True)
+class DaemonHandles:
+    """What the daemon is handed rather than opens (the caller owns all of it).
+
+    ``open_can`` opens the CAN bus (the master takes it; called again to reopen a bus that
+    was lost, on ``reset``). ``clock`` stamps what arrives and paces the master's blocking
+    steps with ``sleep``; the loop hands each cycle its time on the same clock.
+    """
+
+    open_can: Callable[[], can.BusABC]
+    session: zenoh.Session
+    clock: Callable[[], float] = time.monotonic
+    sleep: Callable[[float], None] = time.sleep
+    recorder: Recorder | RecorderThread | None = None
+    loop_stats: Callable[[], dict[str, Any]] = field(default=lambda: {})
+
+
+def master_config(cfg: DaemonConfig, rate_hz: float) -> MasterConfig:
+    """The CAN master's settings from the daemon's (``[can]`` table)."""
+    return MasterConfig(rate_hz=rate_hz, heartbeat_timeout_s=cfg.heartbeat_timeout_s,
+                        boot_timeout_s=cfg.boot_timeout_s,
+                        drive_consumer_timeout_s=cfg.drive_consumer_timeout_s,
+                        heartbeat_period_s=cfg.heartbeat_period_s)
+
+
+def controller_config(cfg: DaemonConfig, rate_hz: float) -> ControllerConfig:
+    """The cycle's settings from the daemon's (``[daemon]`` table)."""
+    return ControllerConfig(rate_hz=rate_hz, pose_timeout_s=cfg.pose_timeout_s,
+                            blend_s=cfg.blend_s, operator_timeout_s=cfg.operator_timeout_s,
+                            enable_timeout_s=cfg.enable_timeout_s)
+
+
+class DaemonAssembly:
+    """The daemon built from ``config`` and ``handles`` (see the module doc).
+
+    Attributes (after entering): ``master``, ``hardware``, ``controller``, ``daemon``,
+    ``intake``; ``teardown_errors`` after leaving (each step that failed, in words).
+    """
+
+    def __init__(self, robot: Robot, config: DaemonConfig, tables: dict[str, JointTable],
+                 maps: GaitMaps, handles: DaemonHandles, *,
+                 settings: DaemonSettings | None = None,
+                 on_event: Callable[[float, str], None] | None = None) -> None:
+        self.robot = robot
+        self.config = config
+        self.rate_hz = config.rate_hz or robot.control_rate_hz
+        self.tables = tables
+        self.maps = maps
+        self.handles = handles
+        self.settings = settings or DaemonSettings()
+        self.on_event = on_event
+        self.master: Cia402Master | None = None
+        self.intake: PlanIntake | None = None
+        self.controller: Controller | None = None
+        self.daemon: Daemon | None = None
+        self.teardown_errors: list[str] = []
+        self._closed = False
+
+    def __enter__(self) -> DaemonAssembly:
+        try:
+            self._build()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def _build(self) -> None:
+        h, cfg, robot = self.handles, self.config, self.robot
+        self.master = Cia402Master(h.open_can(), robot, cfg.eds,
+                                   master_config(cfg, self.rate_hz), clock=h.clock,
+                                   sleep=h.sleep)
+        self.master.bring_up()
+        self.intake = PlanIntake(IntakeSettings(
+            robot=robot.name, limits=PlanLimits.from_maps(self.maps),
+            max_bytes=cfg.max_plan_bytes, max_waypoints=cfg.max_plan_waypoints,
+            mode=cfg.plan_check))
+        self.hardware = CanHardware(self.master, reopen=h.open_can)
+        self.controller = Controller(robot, self.hardware, self.tables, self.maps,
+                                     controller_config(cfg, self.rate_hz),
+                                     on_event=self.on_event)
+        self.daemon = Daemon(self.controller, h.session, h.recorder, h.clock, h.loop_stats,
+                             self.intake, self.settings).open()
+        self.controller.configure(h.clock())
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """The ordered teardown (module doc); safe to call twice. The parts stay readable
+        afterwards (the final state, the faults, the counters)."""
+        if self._closed:
+            return
+        self._closed = True
+        steps: list[tuple[str, Callable[[], object]]] = []
+        c, d, master, intake = self.controller, self.daemon, self.master, self.intake
+        if c is not None:
+            steps.append(("lifecycle shutdown", lambda: c.shutdown(self.handles.clock())))
+        if d is not None:
+            steps.append(("undeclare the daemon", d.close))
+        if master is not None:
+            steps.append(("orderly shutdown of the drives", master.shutdown))
+            steps.append(("close the CAN bus", master.close))
+        if intake is not None:
+            steps.append(("stop the plan intake", intake.close))
+        for what, step in steps:
+            try:
+                step()
+            except Exception as exc:  # every step runs; the failure is reported
+                self.teardown_errors.append(f"{what} failed: {type(exc).__name__}: {exc}")
