@@ -205,6 +205,7 @@ class Controller:
         self._enable_deadline = math.inf
         self._reset: tuple[Request[Command | StorePlan, Outcome], Recovery] | None = None
         self._hw: HardwareState | None = None
+        self._hw_stale = False
         self.faults: list[str] = []  # since the last reset (the status shows these)
         self.fault_history: list[str] = []  # every fault of the run
         self.rejected_plans = 0
@@ -390,17 +391,20 @@ class Controller:
             lc.apply("reset", t_s)
             self._halt(t_s)
             self.faults = []
+            self._hw_stale = True  # this cycle's reading still shows the fault just reset
             self._on_event(t_s, f"command reset → {lc.state.value}")
             req.answer(Outcome(True, lc.state.value))
         else:
             why = why or f"'reset' is not allowed in state {lc.state.value!r}"
             self._on_event(t_s, f"command reset refused: {why}")
-            req.answer(Outcome(False, lc.state.value, f"'reset' refused: {why}"))
+            req.answer(Outcome(False, lc.state.value, why))
 
     def _update(self, t_s: float, hw: HardwareState) -> CycleRecord:
         lc = self.lifecycle
         dt = self.period_s if self._last_t is None else max(t_s - self._last_t, 0.0)
-        if hw.fault and lc.state not in (State.FAULT, State.ESTOP, State.FINALIZED):
+        stale, self._hw_stale = self._hw_stale, False
+        if hw.fault and not stale and lc.state not in (State.FAULT, State.ESTOP,
+                                                       State.FINALIZED):
             self._fault(t_s, hw.fault)
         if lc.state is State.ENABLING:
             self._check_enabling(t_s, hw)

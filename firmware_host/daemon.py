@@ -373,10 +373,13 @@ class Daemon:
                 rec.write_raw("/plan", ns, payload)  # checked JSON, as received
                 w = plan.waypoints
                 if len(w) >= 2:
+                    # the picture needs no more than ~1,000 points (a 20,000-waypoint plan
+                    # would cost the recorder's thread tens of ms of the interpreter)
+                    idx = np.unique(np.linspace(0, len(w) - 1, min(len(w), 1000)).astype(int))
                     arr = getattr(w, "array", None)
-                    pts = (arr[:, 1:3] if arr is not None
-                           else [(p.x_mm, p.y_mm) for p in w])
-                    rec.plan_path(ns, np.column_stack([pts, np.zeros(len(w))]), plan_id=pid)
+                    pts = (arr[idx, 1:3] if arr is not None
+                           else np.array([(w[i].x_mm, w[i].y_mm) for i in idx]))
+                    rec.plan_path(ns, np.column_stack([pts, np.zeros(len(idx))]), plan_id=pid)
 
     def _log(self, ns: int, msg: m.Message) -> None:
         if self.recorder is not None:

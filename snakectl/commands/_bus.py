@@ -74,18 +74,21 @@ def fail(args: argparse.Namespace, text: str) -> None:
 
 
 def ask(args: argparse.Namespace, name: str, key: str, payload: bytes, reply_type: type,
-        what: str) -> tuple[object | None, int]:
+        what: str, session: object | None = None) -> tuple[object | None, int]:
     """One request to the daemon: ``(reply, EXIT_OK)``, or ``(None, exit code)`` after
-    saying why (nobody listening, no answer in time, a failed or malformed reply)."""
+    saying why (nobody listening, no answer in time, a failed or malformed reply). With
+    ``session`` (the caller's, kept open) none is opened or closed here."""
     from drivers.messages import MessageError, decode
     from drivers.zenoh_bus import ZenohRemoteError, ZenohTimeoutError, request
 
     timeout_s = check_timeout(args)
-    session = open_client(args, name)
+    own = session is None
+    if own:
+        session = open_client(args, name)
     if session is None:
         return None, EXIT_TIMEOUT
     try:
-        data = request(session, key, payload, timeout_s)
+        data = request(session, key, payload, timeout_s)  # type: ignore[arg-type]
     except ZenohTimeoutError as exc:
         fail(args, str(exc))
         return None, EXIT_TIMEOUT
@@ -93,7 +96,8 @@ def ask(args: argparse.Namespace, name: str, key: str, payload: bytes, reply_typ
         fail(args, str(exc))
         return None, EXIT_REJECTED
     finally:
-        session.close()
+        if own:
+            session.close()  # type: ignore[union-attr]
     try:
         return decode(data, reply_type), EXIT_OK
     except MessageError as exc:

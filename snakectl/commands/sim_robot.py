@@ -48,16 +48,13 @@ def add_parser(gaits: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import math
     import threading
 
     from drivers import messages as m
     from drivers.canbus import bus_config_from_args, open_bus
     from drivers.zenoh_bus import ZenohConfig, declare_publisher, keys, open_session
-    from sim.drives import SimDriveSet
-    from sim.dynamics import Model
-    from sim.robot import PoseStreamConfig, SimRobot
-    from sim.robot_physics import RobotPhysics
+    from sim.assembly import SimRobotAssembly, SimRobotConfig
+    from sim.robot import PoseStreamConfig
     from sim.scenario import Sample
     from snakectl.config import REPO_ROOT, load_robot
     from snakectl.mapfiles import load_scenario
@@ -69,16 +66,15 @@ def run(args: argparse.Namespace) -> int:
     start = start or (0.0, 0.0, 0.0)
     name = args.robot_name or robot.name
     cfg = bus_config_from_args(args)
-    drives = SimDriveSet(open_bus(cfg), robot, REPO_ROOT / "config" / "snake_servo.eds",
-                         seed=args.seed)
     session = open_session(ZenohConfig(robot=name, connect=(args.connect,), listen=()))
     pub = declare_publisher(session, keys(name).pose, m.Pose)
-    physics = RobotPhysics(robot, Model(), (start[0], start[1], math.radians(start[2])),
-                           drives.positions_rad())
     stream = PoseStreamConfig(rate_hz=args.pose_rate, latency_s=args.pose_latency,
                               noise_mm=args.pose_noise, noise_deg=args.pose_noise / 5.0,
                               seed=args.seed)
-    sim = SimRobot(drives, physics, pub.put, stream)
+    asm = SimRobotAssembly(robot, open_bus(cfg), REPO_ROOT / "config" / "snake_servo.eds",
+                           pub.put, SimRobotConfig(start=tuple(start), pose=stream,
+                                                   seed=args.seed))
+    sim, physics, drives = asm.robot, asm.physics, asm.drives
     out = open(args.trajectory, "w", encoding="utf-8") if args.trajectory else None
     next_sample = [0.0]
 
@@ -91,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
 
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: sim.stop())
-    drives.start().run()
+    asm.__enter__()  # the drives on the bus, on their own thread
     print(f"sim robot: {len(drives.drives)} drives on {cfg.interface} {cfg.channel}, pose on "
           f"{keys(name).pose} via {args.connect}, ready", flush=True)
     worker = threading.Thread(target=sim.run_wall, args=(args.period, args.duration, on_step))
@@ -102,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         sim.stop()
         worker.join(2.0)
-        drives.close()
+        asm.close()
         pub.close()
         session.close()
         if out is not None:
