@@ -1,0 +1,287 @@
+"""The lockstep harness: the daemon and the simulated robot in one process on one simulated
+clock, stepped together, cycle by cycle.
+
+It lives at the edge (``snakectl/``) because it imports both sides: the daemon built by
+:class:`firmware_host.assembly.DaemonAssembly` (the one assembly ``snakectl run`` uses,
+with the same configuration defaults) and the simulated robot built by
+:class:`sim.assembly.SimRobotAssembly`. It meets them only at public methods: which nodes
+answered SYNC n (:meth:`Cia402Master.answered`), which nodes are expected to answer
+(:meth:`SimDriveSet.answering_nodes`), how many poses the daemon has received
+(:attr:`Daemon.poses_received`), whether a request waits for the next cycle
+(:attr:`Daemon.waiting_requests`). The scenario runner (:mod:`snakectl.scenario`) and the
+daemon's tests use it.
+
+Each :meth:`LockstepRig.cycle`:
+
+1. the clock is set to ``t``; the daemon steps (reads the TPDOs of the last SYNC, takes what
+   arrived, tracks, writes RPDOs and SYNC);
+2. the rig waits until every answering drive's TPDO for that SYNC has reached the master,
+   runs the drives' timers, moves the body one period by the positions the drives reached,
+   and publishes the poses due; it waits until the daemon has received them.
+
+An operator's request (:meth:`call`) runs on a thread of its own, because the daemon answers
+it from a cycle: :meth:`await_request` waits (wall time, bounded) until the daemon holds it,
+so the cycle that takes it is the next one whatever the machine's speed, and a run is the
+same twice. Nothing else waits on wall time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import os
+import socket
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, TypeVar
+
+from drivers import messages as m
+from drivers.canbus import CanBusConfig, open_bus
+from drivers.clock import SimClock
+from drivers.recorder import Recorder
+from drivers.zenoh_bus import ZenohConfig, declare_publisher, keys, open_session, request
+from firmware_host.assembly import DaemonAssembly, DaemonHandles
+from firmware_host.config import DaemonConfig, daemon_config
+from firmware_host.controller import Controller, CycleRecord
+from firmware_host.daemon import Daemon, DaemonSettings
+from firmware_host.loop import SimulatedLoop
+from gaits.maps import GaitMaps
+from gaits.robot import Robot
+from gaits.table import JointTable
+from sim.assembly import SimRobotAssembly, SimRobotConfig
+from sim.dynamics import Model
+from sim.robot import LockstepError, PoseStreamConfig, SimRobot
+from snakectl.config import REPO_ROOT
+
+M = TypeVar("M", bound=m.Message)
+_channels = itertools.count()
+
+
+def free_endpoint() -> str:
+    """A zenoh TCP endpoint on a free loopback port."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+@dataclass(frozen=True)
+class RigSettings:
+    """What differs between lockstep runs (everything else is the daemon's defaults).
+
+    ``daemon`` adds keys of the ``[daemon]`` table (e.g. ``operator_timeout_s``);
+    ``can_interface`` is ``lockstep`` (frames delivered before ``send`` returns) or
+    ``virtual`` (python-can's queues and threads); ``pose_session`` ``shared`` publishes
+    the poses on the daemon's own session (delivered before the put returns) or ``own``
+    on a session of its own over TCP loopback.
+    """
+
+    rate_hz: float = 100.0
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    model: Model = field(default_factory=Model)
+    pose: PoseStreamConfig = field(default_factory=PoseStreamConfig)
+    seed: int = 0
+    body_every: int = 1
+    can_interface: str = "lockstep"
+    pose_session: str = "shared"
+    record: Path | None = None
+    pose_timeout_s: float = 0.5
+    lockstep_timeout_s: float = 5.0
+    daemon: tuple[tuple[str, Any], ...] = ()
+
+
+def rig_config(s: RigSettings, eds: str | os.PathLike[str]) -> DaemonConfig:
+    """The daemon's configuration in the rig: the defaults of ``snakectl run`` but for the
+    rate, the pose timeout, the CAN interface and plan checking on a thread (no process
+    start per run; no deadline to miss)."""
+    table = {"rate_hz": s.rate_hz, "pose_timeout_s": s.pose_timeout_s, "realtime": False,
+             "plan_check": "thread", **dict(s.daemon)}
+    return daemon_config({"daemon": table,
+                          "can": {"interface": s.can_interface, "eds": os.fspath(eds)}},
+                         Path.cwd(), REPO_ROOT)
+
+
+class Call:
+    """A Zenoh request on a thread of its own (the daemon answers it from a cycle)."""
+
+    def __init__(self, session: Any, key: str, payload: bytes, timeout_s: float = 10.0) -> None:
+        self.reply: bytes | None = None
+        self.error: Exception | None = None
+        self._thread = threading.Thread(target=self._run, args=(session, key, payload,
+                                                                timeout_s), daemon=True)
+        self._thread.start()
+
+    def _run(self, session: Any, key: str, payload: bytes, timeout_s: float) -> None:
+        try:
+            self.reply = request(session, key, payload, timeout_s)
+        except Exception as exc:
+            self.error = exc
+
+    @property
+    def done(self) -> bool:
+        return not self._thread.is_alive()
+
+    def wait(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for the reply; whether it came."""
+        self._thread.join(timeout_s)
+        return self.done
+
+    def result(self, type_: type[M], timeout_s: float = 10.0) -> M:
+        self._thread.join(timeout_s)
+        if self.error is not None:
+            raise LockstepError(f"the request failed: {self.error}")
+        if self.reply is None:
+            raise LockstepError(f"no reply within {timeout_s} s")
+        return m.decode(self.reply, type_)
+
+
+class LockstepRig:
+    """Daemon and simulated robot in lockstep (see the module doc); a context manager.
+
+    Attributes after entering: ``daemon``, ``controller``, ``master``, ``sim`` (the
+    :class:`SimRobot`), ``drives``, ``clock``, ``loop``, ``operator`` (a client session),
+    ``keys``.
+    """
+
+    def __init__(self, robot: Robot, tables: dict[str, JointTable], maps: GaitMaps,
+                 eds: str | os.PathLike[str], settings: RigSettings | None = None) -> None:
+        self.robot = robot
+        self.settings = settings or RigSettings()
+        self.tables, self.maps, self.eds = tables, maps, eds
+        self.clock = SimClock()
+        self.loop = SimulatedLoop(self.settings.rate_hz)
+        self.keys = keys(robot.name)
+        self.rec: CycleRecord | None = None
+        self._stack = contextlib.ExitStack()
+
+    def __enter__(self) -> LockstepRig:
+        try:
+            self._build()
+        except BaseException:
+            self._stack.close()
+            raise
+        return self
+
+    def _build(self) -> None:
+        s, st, name = self.settings, self._stack, self.robot.name
+        can_cfg = CanBusConfig(s.can_interface, f"lockstep-{os.getpid()}-{next(_channels)}")
+        endpoint = free_endpoint()
+        session = open_session(ZenohConfig(robot=name, listen=(endpoint,)))
+        st.callback(session.close)
+        client = ZenohConfig(robot=name, connect=(endpoint,), listen=())
+        robot_session = open_session(client) if s.pose_session == "own" else None
+        if robot_session is not None:
+            st.callback(robot_session.close)
+        self.operator = open_session(client)
+        st.callback(self.operator.close)
+        # The daemon's log, written on the loop's thread: on a robot it goes to a thread of
+        # its own (RecorderThread) so that the loop never waits for the disk; here there is
+        # no deadline to miss, and the handoff of every message costs more than the write.
+        # Flushed every 0.5 s of log time, without fsync: a killed run keeps what was flushed.
+        recorder = (Recorder(s.record, metadata={"robot": name}, fsync=False)
+                    if s.record is not None else None)
+        if recorder is not None:
+            st.callback(recorder.close)
+        pose_pub = declare_publisher(robot_session or session, self.keys.pose, m.Pose)
+        st.callback(pose_pub.close)
+        sim = st.enter_context(SimRobotAssembly(
+            self.robot, open_bus(can_cfg), self.eds, pose_pub.put,
+            SimRobotConfig(start=s.start, model=s.model, pose=s.pose, seed=s.seed,
+                           body_every=s.body_every), clock=self.clock))
+        self.sim: SimRobot = sim.robot
+        self.drives = sim.drives
+        asm = st.enter_context(DaemonAssembly(
+            self.robot, rig_config(s, self.eds), self.tables, self.maps,
+            DaemonHandles(open_can=lambda: open_bus(can_cfg), session=session,
+                          clock=self.clock, sleep=self.clock.sleep, recorder=recorder,
+                          loop_stats=self.loop.stats.summary),
+            settings=DaemonSettings(pose_direct=s.pose_session == "shared")))
+        assert asm.daemon is not None and asm.master is not None and asm.controller
+        self.assembly = asm
+        self.daemon: Daemon = asm.daemon
+        self.controller: Controller = asm.controller
+        self.master = asm.master
+        if not pose_pub.wait_matched(5.0):
+            raise LockstepError("the daemon's pose subscriber was not seen within 5 s")
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._stack.close()
+
+    # ------------------------------------------------------------------ stepping
+    def publish_first_pose(self) -> None:
+        """The first pose before anything moves, as a motion-capture system gives it."""
+        before, got = self.sim.published, self.daemon.poses_received
+        self.sim.publish_due()
+        self._wait_poses(got + self.sim.published - before)
+
+    def _wait_poses(self, count: int) -> None:
+        timeout = self.settings.lockstep_timeout_s
+        deadline = time.monotonic() + timeout
+        while self.daemon.poses_received < count:
+            if time.monotonic() > deadline:
+                raise LockstepError(f"the daemon had {self.daemon.poses_received} poses, "
+                                    f"not {count}, after {timeout} s")
+            time.sleep(2e-5)
+
+    def _cycle(self, t: float) -> None:
+        self.clock.set(t)
+        self.rec = self.daemon.step(t)
+
+    def _between(self, t: float, h: float) -> None:
+        self.sim.wait_answered(self.master.sync_count, self.master.answered,
+                               self.settings.lockstep_timeout_s)
+        self.clock.set(t + h)
+        before, got = self.sim.published, self.daemon.poses_received
+        self.sim.step(t, h)
+        if self.sim.published > before:
+            self._wait_poses(got + self.sim.published - before)
+
+    def cycle(self) -> CycleRecord:
+        """One control cycle of daemon and robot (module doc)."""
+        self.loop.run(self._cycle, self.loop.period_s, self._between)
+        assert self.rec is not None
+        return self.rec
+
+    def run(self, seconds: float) -> list[CycleRecord]:
+        """Cycles for ``seconds`` of simulated time; their records."""
+        return [self.cycle() for _ in range(round(seconds * self.settings.rate_hz))]
+
+    # ------------------------------------------------------------------ requests
+    def call(self, key: str, payload: bytes, timeout_s: float = 10.0) -> Call:
+        return Call(self.operator, key, payload, timeout_s)
+
+    def await_request(self, call: Call) -> None:
+        """Wait (wall time) until the daemon holds ``call``'s request for the next cycle,
+        or the call was answered without one (a plan refused by its checks)."""
+        timeout = self.settings.lockstep_timeout_s
+        deadline = time.monotonic() + timeout
+        while self.daemon.waiting_requests == 0 and not call.done:
+            if time.monotonic() > deadline:
+                raise LockstepError(f"the daemon did not take a request within {timeout} s")
+            time.sleep(1e-4)
+
+    def ask(self, key: str, payload: bytes, type_: type[M], max_cycles: int = 1000) -> M:
+        """Send a request and step cycles until it is answered (at most ``max_cycles``)."""
+        call = self.call(key, payload)
+        self.await_request(call)
+        for _ in range(max_cycles):
+            if call.done:
+                break
+            self.cycle()
+            call.wait(0.002)  # the answer goes out on the daemon's reply thread
+        return call.result(type_)
+
+    def command(self, cmd: str, **kw: Any) -> m.CommandReply:
+        return self.ask(self.keys.cmd, m.encode(m.Command(cmd=cmd, **kw)), m.CommandReply)
+
+    def upload(self, payload: bytes) -> m.PlanReply:
+        return self.ask(self.keys.plan, payload, m.PlanReply)
+
+
+def with_daemon(settings: RigSettings, **daemon: Any) -> RigSettings:
+    """``settings`` with more ``[daemon]`` keys."""
+    return replace(settings, daemon=tuple({**dict(settings.daemon), **daemon}.items()))
