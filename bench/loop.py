@@ -10,10 +10,17 @@ a pose source. Figures:
   publications), median/p99/max, and of its parts measured in the same run: gait engine,
   Ruckig smoother, CAN read + write;
 - ``jitter_100hz``: |period − 10 ms| of the wall-clock loop over ``--jitter-s`` seconds
-  (default 60) while the drives run;
-- ``upload_round_trip``: request → reply of a plan of 100, 1,000 and 10,000 waypoints.
+  (default 60) while the drives run and the plans below are uploaded;
+- ``upload_round_trip``: request → reply of a plan of 100, 1,000 and 10,000 waypoints,
+  sent while the jitter run goes on (a plan is stored by a cycle): checked in the intake's
+  worker process (``plan_check = "process"``, the robot's default), then stored.
 
-Run: ``.venv/bin/python bench/loop.py [--jitter-s 60]``.
+The CAN runs build the daemon with :class:`~firmware_host.assembly.DaemonAssembly` (the
+robot's defaults but for the rate, the bus and ``realtime``). In every run the operator is
+played in the loop's thread, outside the timed step: ``start``, then the direct gait
+again every 0.2 s of loop time (the deadman: a direct gait not renewed within 0.5 s stops).
+
+Run: ``.venv/bin/python bench/loop.py [--jitter-s 60] [--compute-s 10]``.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ import socket
 import sys
 import threading
 import time
+from pathlib import Path
 
 # bench/ holds can.py (the CAN bench, named like python-can's package): keep this folder off
 # the import path so "import can" finds python-can
@@ -35,13 +43,18 @@ import numpy as np  # noqa: E402
 
 from drivers import messages as m  # noqa: E402
 from drivers.canbus import CanBusConfig, open_bus  # noqa: E402
-from drivers.cia402_master import Cia402Master, MasterConfig  # noqa: E402
 from drivers.zenoh_bus import ZenohConfig, declare_publisher, keys, open_session, request  # noqa: E402
-from firmware_host.controller import Controller, ControllerConfig  # noqa: E402
+from firmware_host.assembly import DaemonAssembly, DaemonHandles  # noqa: E402
+from firmware_host.config import daemon_config  # noqa: E402
+from firmware_host.controller import Command, Controller, ControllerConfig, CycleMode  # noqa: E402
 from firmware_host.daemon import Daemon  # noqa: E402
-from firmware_host.hardware import CanHardware, HardwareState  # noqa: E402
+from firmware_host.handoff import Request  # noqa: E402
+from firmware_host.hardware import HardwareState, Ready  # noqa: E402
+from firmware_host.lifecycle import LifecycleState  # noqa: E402
 from firmware_host.loop import WallLoop  # noqa: E402
+from firmware_host.plan_intake import IntakeSettings, PlanIntake  # noqa: E402
 from gaits.table import table_for  # noqa: E402
+from planner.plan import PlanLimits  # noqa: E402
 from sim.drives import SimDriveSet  # noqa: E402
 from snakectl.config import REPO_ROOT, load_robot  # noqa: E402
 from snakectl.mapfiles import load_gait_maps  # noqa: E402
@@ -79,9 +92,12 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def plan_of(n: int, robot_name: str) -> bytes:
-    wps = [{"t_s": 5.0 * i, "x_mm": 36.0 * 5 * i, "y_mm": 0.0, "theta_deg": 0.0, "gait": "RL",
-            "param": 0.0} for i in range(n)]
+def plan_of(n: int, robot_name: str, limits: PlanLimits) -> bytes:
+    """A straight plan of ``n`` waypoints 5 s apart at the fastest the gaits go (the limit
+    without its margin: feasible for the daemon's check, whichever maps are loaded)."""
+    step_mm = 5.0 * limits.speed_mm_s / (1.0 + limits.margin)  # 180 mm on the paper maps
+    wps = [{"t_s": 5.0 * i, "x_mm": round(step_mm * i, 3), "y_mm": 0.0, "theta_deg": 0.0,
+            "gait": "RL", "param": 0.0} for i in range(n)]
     return json.dumps({"version": "snakectl.plan/1", "robot": robot_name,
                        "created": "2026-12-14T00:00:00+00:00", "map": "bench",
                        "waypoints": wps}).encode()
@@ -93,9 +109,12 @@ class IdealJoints:
     def __init__(self, n: int) -> None:
         self.q = np.zeros(n)
         self.enabled = False
+        self.ids = tuple(range(1, n + 1))
 
     def read(self, t_s: float) -> HardwareState:
-        return HardwareState(t_s, self.q.copy(), self.enabled, None)
+        state = "operation enabled" if self.enabled else "switch on disabled"
+        return HardwareState(t_s, self.q.copy(), self.enabled, None, (), self.ids,
+                             (state,) * len(self.ids))
 
     def write(self, t_s: float, targets_rad) -> None:
         if targets_rad is not None:
@@ -110,26 +129,128 @@ class IdealJoints:
     def quick_stop(self, t_s: float, reason: str) -> None:
         self.enabled = False
 
+    def begin_recovery(self, t_s: float) -> Ready:
+        return Ready()
+
     def reset(self, t_s: float) -> None:
         return None
+
+
+class Operator:
+    """The operator, played in the loop's thread before each (timed) step: ``start``, then
+    once the drives are enabled the direct gait, renewed every ``every_s`` of loop time
+    (the deadman). Counts the cycles in which the gait ran and those it was lost."""
+
+    def __init__(self, controller: Controller, every_s: float = 0.2) -> None:
+        self.controller = controller
+        self.every_s = every_s
+        self.started = False
+        self.next_gait = -np.inf
+        self.direct_cycles = 0
+        self.lost_cycles = 0
+
+    def before(self, t: float) -> None:
+        c = self.controller
+        if not self.started:
+            self.started = c.submit(Request(Command("start"), t))
+        elif c.state is LifecycleState.ACTIVE and t >= self.next_gait:
+            if c.submit(Request(Command("gait", "rectilinear", 5e-4), t)):
+                self.next_gait = t + self.every_s
+
+    def after(self, mode: CycleMode) -> None:
+        self.direct_cycles += mode is CycleMode.DIRECT
+        self.lost_cycles += mode is CycleMode.OPERATOR_LOST
+
+    def check(self, name: str) -> None:
+        """The gait must have run, and never have been stopped by the deadman."""
+        if self.direct_cycles == 0 or self.lost_cycles:
+            raise SystemExit(f"{name}: the direct gait ran {self.direct_cycles} cycles and was "
+                             f"lost {self.lost_cycles} (state {self.controller.state.value})")
 
 
 def without_bus(robot, tables, maps, session, rate: float, cycles: int) -> dict[str, object]:
     """Daemon.step on ideal joints, stepped back to back (no CAN, no simulated drives)."""
     controller = Controller(robot, IdealJoints(robot.joint_count), tables, maps,
                             ControllerConfig(rate_hz=rate))
-    daemon = Daemon(controller, session, None, time.monotonic, dict).open()
+    intake = PlanIntake(IntakeSettings(robot=robot.name, limits=PlanLimits.from_maps(maps),
+                                       max_bytes=2_000_000, max_waypoints=20_000,
+                                       mode="thread"))  # no uploads here: no worker
+    daemon = Daemon(controller, session, None, time.monotonic, dict, intake).open()
     controller.configure(0.0)
-    controller.command("start", 0.0)
-    controller.command("gait", 0.0, "rectilinear", 5e-4)
-    controller.on_pose((0.0, 0.0, 0.0), 0.0)
+    controller.offer_pose((0.0, 0.0, 0.0), 0.0)
+    operator = Operator(controller)
     steps = []
     for i in range(cycles):
+        t = i / rate
+        operator.before(t)
         t0 = time.perf_counter()
-        daemon.step(i / rate)
+        rec = daemon.step(t)
         steps.append(time.perf_counter() - t0)
+        operator.after(rec.mode)
     daemon.close()
+    intake.close()
+    operator.check("without bus")
     return stats_ms(steps[int(rate):])
+
+
+class Uploads:
+    """Plan uploads on a thread of their own while the loop runs (a cycle stores the plan):
+    the round trip of each, checking in the intake's worker included."""
+
+    def __init__(self, client, key: str, robot_name: str, limits: PlanLimits,
+                 ready: threading.Event) -> None:
+        self.out: dict[str, object] = {}
+        self.error: BaseException | None = None
+        self._args = (client, key, robot_name, limits, ready)
+        self.thread = threading.Thread(target=self._run, name="uploads", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        client, key, robot_name, limits, ready = self._args
+        try:
+            if not ready.wait(30.0):
+                raise RuntimeError("the gait did not run within 30 s: no upload sent")
+            for size in (100, 1000, 10000):
+                payload = plan_of(size, robot_name, limits)
+                rts = []
+                for _ in range(5 if size < 10000 else 3):
+                    t0 = time.perf_counter()
+                    reply = m.decode(request(client, key, payload, 10.0), m.PlanReply)
+                    rts.append(time.perf_counter() - t0)
+                    assert reply.accepted, reply
+                    time.sleep(0.1)
+                self.out[f"upload_round_trip_{size}_waypoints"] = {
+                    "median_ms": round(float(np.median(rts)) * 1e3, 3),
+                    "bytes": len(payload)}
+        except BaseException as exc:  # reported by the main thread
+            self.error = exc
+
+    @property
+    def done(self) -> bool:
+        return not self.thread.is_alive()
+
+
+def run_loop(loop: WallLoop, daemon: Daemon, operator: Operator, seconds: float,
+             uploads: Uploads | None, gait_on: threading.Event):
+    """``loop`` on ``daemon.step`` for ``seconds`` (and until the uploads are done): the
+    time of each step, and the loop's statistics."""
+    steps: list[float] = []
+    t_first: list[float] = []
+
+    def step(t: float) -> None:
+        operator.before(t)
+        t0 = time.perf_counter()
+        rec = daemon.step(t)
+        steps.append(time.perf_counter() - t0)
+        operator.after(rec.mode)
+        if rec.mode is CycleMode.DIRECT:
+            gait_on.set()
+        if not t_first:
+            t_first.append(t)
+        if t - t_first[0] >= seconds and (uploads is None or uploads.done):
+            loop.stop.set()
+
+    return steps, loop.run(step)
 
 
 def main() -> None:
@@ -139,7 +260,8 @@ def main() -> None:
     args = ap.parse_args()
     robot = load_robot()
     tables = {g: table_for(g, robot) for g in ("tip", "rectilinear")}
-    maps = load_gait_maps()
+    maps = load_gait_maps()  # the daemon's default maps (paper_gazebo)
+    limits = PlanLimits.from_maps(maps)
     out: dict[str, object] = {}
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     session = open_session(ZenohConfig(robot=robot.name, listen=(endpoint,)))
@@ -161,55 +283,45 @@ def main() -> None:
     runs = [(100.0, args.compute_s, "compute_100hz"), (200.0, args.compute_s, "compute_200hz"),
             (100.0, args.jitter_s, "jitter_100hz")]
     for n_run, (rate, seconds, name) in enumerate(runs):
-        can_cfg = CanBusConfig("virtual", f"bench-loop-{n_run}")
-        drives = SimDriveSet(open_bus(can_cfg), robot, EDS).start().run()
-        master = Cia402Master(open_bus(can_cfg), robot, EDS,
-                              MasterConfig(rate_hz=rate, heartbeat_timeout_s=0.3))
-        master.bring_up()
-        controller = Controller(robot, CanHardware(master), tables, maps,
-                                ControllerConfig(rate_hz=rate))
+        channel = f"bench-loop-{n_run}"
+        can_cfg = CanBusConfig("virtual", channel)
+        config = daemon_config({"daemon": {"rate_hz": rate, "realtime": False,
+                                           "plan_check": "process"},
+                                "can": {"interface": "virtual", "channel": channel,
+                                        "eds": str(EDS)}}, Path.cwd(), REPO_ROOT)
         loop = WallLoop(rate)
-        daemon = Daemon(controller, session, None, time.monotonic, loop.stats.summary).open()
-        parts = {"gait_engine": Timed(controller.engine, "update"),
-                 "ruckig": Timed(controller.smoother, "step"),
-                 "can_read": Timed(master, "read"), "can_write": Timed(master, "write")}
-        steps: list[float] = []
-
-        def step(t: float, daemon=daemon, steps=steps) -> None:
-            t0 = time.perf_counter()
-            daemon.step(t)
-            steps.append(time.perf_counter() - t0)
-
-        controller.configure(time.monotonic())
-        controller.command("start", time.monotonic())
-        controller.command("gait", time.monotonic(), "rectilinear", 5e-4)
-        if name == "jitter_100hz":
-            for size in (100, 1000, 10000):  # uploads while the loop is not yet running
-                payload = plan_of(size, robot.name)
-                rts = []
-                for _ in range(5 if size < 10000 else 3):
-                    t0 = time.perf_counter()
-                    reply = m.decode(request(client, k.plan, payload, 10.0), m.PlanReply)
-                    rts.append(time.perf_counter() - t0)
-                    assert reply.accepted, reply
-                out[f"upload_round_trip_{size}_waypoints"] = {
-                    "median_ms": round(float(np.median(rts)) * 1e3, 3),
-                    "bytes": len(payload)}
-        stats = loop.run(step, duration_s=seconds)
-        summary = stats.summary()
-        if name.startswith("compute"):
-            out[name] = {"cycle": stats_ms(steps[int(rate):]),
-                         **{p: stats_ms(t.times[int(rate):]) for p, t in parts.items()},
-                         "overruns": summary["overruns"], "state": controller.state.value}
-        else:
-            out[name] = {k2: round(v, 4) if isinstance(v, float) else v
-                         for k2, v in summary.items() if k2.startswith(("jitter", "period",
-                                                                          "overruns", "cycles"))}
-            out[name]["state"] = controller.state.value
-        daemon.close()
-        master.shutdown()
-        master.close()
-        drives.close()
+        handles = DaemonHandles(open_can=lambda c=can_cfg: open_bus(c), session=session,
+                                clock=time.monotonic, sleep=time.sleep, recorder=None,
+                                loop_stats=loop.stats.summary)
+        with SimDriveSet(open_bus(can_cfg), robot, EDS).start().run(), \
+                DaemonAssembly(robot, config, tables, maps, handles) as asm:
+            controller, daemon, master = asm.controller, asm.daemon, asm.master
+            assert controller is not None and daemon is not None and master is not None
+            parts = {"gait_engine": Timed(controller.engine, "update"),
+                     "ruckig": Timed(controller.smoother, "step"),
+                     "can_read": Timed(master, "read"), "can_write": Timed(master, "write")}
+            operator = Operator(controller)
+            gait_on = threading.Event()  # the uploads start once the gait runs
+            uploads = (Uploads(client, k.plan, robot.name, limits, gait_on)
+                       if name == "jitter_100hz" else None)
+            steps, stats = run_loop(loop, daemon, operator, seconds, uploads, gait_on)
+            operator.check(name)
+            summary = stats.summary()
+            if uploads is not None:
+                if uploads.error is not None:
+                    raise SystemExit(f"uploads failed: {uploads.error!r}")
+                out.update(uploads.out)  # before the jitter figures, as always
+            if name.startswith("compute"):
+                out[name] = {"cycle": stats_ms(steps[int(rate):]),
+                             **{p: stats_ms(t.times[int(rate):]) for p, t in parts.items()},
+                             "overruns": summary["overruns"], "state": controller.state.value}
+            else:
+                out[name] = {k2: round(v, 4) if isinstance(v, float) else v
+                             for k2, v in summary.items()
+                             if k2.startswith(("jitter", "period", "overruns", "cycles"))}
+                out[name]["state"] = controller.state.value
+        if asm.teardown_errors:
+            raise SystemExit(f"{name}: teardown: {asm.teardown_errors}")
     stop.set()
     client.close()
     session.close()
