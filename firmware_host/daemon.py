@@ -76,6 +76,9 @@ class DaemonSettings:
     log_capacity: int = 2000
 
 
+_WAKE = ("wake",)  # a request was answered: look at the pending ones now
+
+
 class _Replier:
     """The daemon's reply thread: sends each request's answer to its query once the cycle
     has answered it, and answers "not taken" for one the cycle did not claim in time."""
@@ -94,6 +97,7 @@ class _Replier:
         """Answer ``query`` with ``make_reply(outcome)`` when ``req`` is answered, or with
         ``make_reply(None)`` when it was withdrawn or not answered in time."""
         import time
+        req.on_answer = lambda: self._new.put(_WAKE)  # the answer goes out at once
         self._new.put((req, make_reply, query, time.monotonic()))
 
     def _run(self) -> None:
@@ -106,7 +110,8 @@ class _Replier:
                     for req, make, q, _ in pending:
                         q.reply(make(req.reply if req.claimed else None))
                     return
-                pending.append(item)
+                if item is not _WAKE:
+                    pending.append(item)
             except queue.Empty:
                 pass
             now = time.monotonic()

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import threading
 from collections import deque
+from collections.abc import Callable
 from typing import Generic, TypeVar
 
 T = TypeVar("T")
@@ -88,7 +89,7 @@ class Request(Generic[T, R]):
     is answered when the drives are enabled): :meth:`answer` wakes the sender.
     """
 
-    __slots__ = ("_done", "_lock", "_state", "arrived_s", "body", "reply")
+    __slots__ = ("_done", "_lock", "_state", "arrived_s", "body", "on_answer", "reply")
 
     def __init__(self, body: T, arrived_s: float) -> None:
         self.body = body
@@ -97,6 +98,7 @@ class Request(Generic[T, R]):
         self._done = threading.Event()
         self._lock = threading.Lock()  # held for two assignments, by one side or the other
         self._state = "new"  # new → claimed → answered, or new → withdrawn
+        self.on_answer: Callable[[], None] | None = None  # told when it is answered
 
     def claim(self) -> bool:
         with self._lock:
@@ -112,6 +114,8 @@ class Request(Generic[T, R]):
             self.reply = reply
             self._state = "answered"
         self._done.set()
+        if self.on_answer is not None:
+            self.on_answer()
 
     def wait(self, claim_timeout_s: float, answer_timeout_s: float) -> R | None:
         """The reply; None if the cycle did not claim the request within

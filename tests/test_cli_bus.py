@@ -7,7 +7,9 @@ import json
 import subprocess
 import sys
 import threading
+import time
 
+import numpy as np
 import pytest
 from conftest import ROBOT, free_port
 
@@ -136,12 +138,32 @@ def test_nobody_listening_is_exit_4(tmp_path, capsys):
 @pytest.mark.parametrize("argv, code, text", [
     (["start"], 0, "start: ok, state active"),
     (["estop"], 0, "estop: ok, state estop"),
-    (["gait", "--gait", "tip", "--param", "80"], 0, "gait: ok, state active"),
+    (["gait", "--gait", "tip", "--param", "80", "--once"], 0, "gait: ok, state active"),
     (["resume"], 3, "resume: refused: nothing to resume (state inactive)"),
 ])
 def test_cmd_replies(capsys, daemon_with_services, endpoint, argv, code, text):
     assert main(["cmd", *argv, *bus_args(endpoint)]) == code
     assert capsys.readouterr().out.strip() == text
+
+
+def test_cmd_gait_keeps_the_gait_alive_then_stops(capsys, daemon, endpoint):
+    """The deadman: the gait is repeated every --keepalive until --duration, then stopped."""
+    seen: list[tuple[float, str]] = []
+
+    def on_cmd(payload: bytes) -> bytes:
+        cmd = decode(payload, Command)
+        seen.append((time.monotonic(), cmd.cmd))
+        return encode(CommandReply(ok=True, state="active"))
+
+    serve(daemon, K.cmd, on_cmd)
+    argv = ["cmd", "gait", "--gait", "tip", "--param", "80", "--keepalive", "0.05",
+            "--duration", "0.5", *bus_args(endpoint)]
+    assert main(argv) == 0
+    cmds = [c for _, c in seen]
+    assert cmds[-1] == "stop" and set(cmds[:-1]) == {"gait"} and len(cmds) >= 5
+    gaps = np.diff([t for t, c in seen if c == "gait"])
+    assert gaps.max() < 0.5  # always within the daemon's default operator timeout
+    assert "stop: ok" in capsys.readouterr().out
 
 
 def test_cmd_handler_failure_is_exit_3(capsys, daemon_with_services, endpoint):
@@ -152,7 +174,7 @@ def test_cmd_handler_failure_is_exit_3(capsys, daemon_with_services, endpoint):
 def test_cmd_json(capsys, daemon_with_services, endpoint):
     assert main(["cmd", "stop", *bus_args(endpoint), "--json"]) == 0
     assert json.loads(capsys.readouterr().out) == {"ok": True, "state": "inactive",
-                                                   "error": None}
+                                                   "error": None, "reasons": []}
 
 
 @pytest.mark.parametrize("argv", [["gait"], ["gait", "--gait", "tip"],
