@@ -91,7 +91,8 @@ class ControllerConfig:
     - ``pose_max_speed_mm_s`` = 300, ``pose_max_rate_deg_s`` = 90 (plus ``pose_slack_mm``
       50 mm and ``pose_slack_deg`` 15° for noise): ten times what the gaits make; a pose
       further from the last one is a tracking error (a swapped marker, another robot), and
-      is reported and held, not tracked.
+      is reported and held, not tracked. After a reset or a new plan the next pose is
+      taken as it comes (the robot may have been carried elsewhere meanwhile).
     """
 
     rate_hz: float = 100.0
@@ -206,6 +207,7 @@ class Controller:
         self._reset: tuple[Request[Command | StorePlan, Outcome], Recovery] | None = None
         self._hw: HardwareState | None = None
         self._hw_stale = False
+        self._pose_reference_reset = False  # accept the next pose without the jump check
         self.faults: list[str] = []  # since the last reset (the status shows these)
         self.fault_history: list[str] = []  # every fault of the run
         self.rejected_plans = 0
@@ -228,6 +230,7 @@ class Controller:
     def shutdown(self, t_s: float) -> None:
         if self.lifecycle.state is not State.FINALIZED:
             self._halt(t_s)
+            self._cancel_reset("the daemon shut down")
             self.lifecycle.apply("shutdown", t_s)
             for req in self._starts:
                 req.answer(Outcome(False, State.FINALIZED.value, "the daemon shut down"))
@@ -254,6 +257,7 @@ class Controller:
             lc.apply("estop", t_s, "e-stop commanded")
             self._halt(t_s)
             self._fail_starts(t_s, "e-stop commanded")
+            self._cancel_reset("an e-stop came while it was under way")
         elif c == "start":
             if lc.state is State.INACTIVE:
                 lc.apply("activate", t_s)
@@ -305,6 +309,7 @@ class Controller:
         pid = self._next_plan_id
         self._next_plan_id += 1
         self._pending_plan = (plan, pid)
+        self._pose_reference_reset = True  # a new plan may start where the robot now is
         self._on_event(t_s, f"plan {pid} accepted: {len(plan.waypoints)} waypoints, "
                        f"{plan.duration_s:.1f} s")
         return Outcome(True, lc.state.value, plan_id=pid)
@@ -339,7 +344,7 @@ class Controller:
         if not all(math.isfinite(v) for v in pose):
             return  # a bad pose is no pose; the timeout takes care of the rest
         last = self._pose
-        if last is not None:
+        if last is not None and not self._pose_reference_reset:
             c = self.config
             dt = max(arrived - self._pose_t, 0.0)
             dist = math.hypot(pose[0] - last[0], pose[1] - last[1])
@@ -355,6 +360,7 @@ class Controller:
                 return  # held: the last pose ages out and a plan waits (no_pose)
         self._pose = (float(pose[0]), float(pose[1]), float(pose[2]))
         self._pose_t = arrived
+        self._pose_reference_reset = False
 
     def _take_requests(self, t_s: float, hw: HardwareState) -> None:
         for req in self.requests.drain():
@@ -378,6 +384,13 @@ class Controller:
         self._reset = (req, recovery)
         self._on_event(t_s, f"reset: {recovery.describe()}")
 
+    def _cancel_reset(self, why: str) -> None:
+        """A reset under way is not applied when it finishes (an e-stop came meanwhile)."""
+        if self._reset is not None:
+            req, _ = self._reset
+            self._reset = None
+            req.answer(Outcome(False, self.lifecycle.state.value, f"'reset' cancelled: {why}"))
+
     def _poll_reset(self, t_s: float) -> None:
         if self._reset is None:
             return
@@ -391,6 +404,7 @@ class Controller:
             lc.apply("reset", t_s)
             self._halt(t_s)
             self.faults = []
+            self._pose_reference_reset = True  # the robot may have been moved meanwhile
             self._hw_stale = True  # this cycle's reading still shows the fault just reset
             self._on_event(t_s, f"command reset → {lc.state.value}")
             req.answer(Outcome(True, lc.state.value))

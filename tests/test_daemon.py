@@ -389,3 +389,21 @@ def test_settings_reach_the_daemon(robot, tables, maps):
     with LockstepRig(robot, tables, maps, EDS, s) as rig:
         assert rig.controller.config.operator_timeout_s == 0.2
         assert rig.master.config.heartbeat_timeout_s == 0.25  # snakectl run's default
+
+
+def test_an_estop_during_a_reset_wins(rig, robot):
+    assert rig.command("start").ok
+    assert rig.command("estop").ok
+    reset = rig.call(rig.keys.cmd, m.encode(m.Command(cmd="reset")))
+    rig.await_request(reset)
+    estop = rig.call(rig.keys.cmd, m.encode(m.Command(cmd="estop")))
+    deadline = 200
+    while rig.daemon.waiting_requests < 2 and deadline:  # both taken by the same cycle
+        estop.wait(0.005)
+        deadline -= 1
+    rig.run(0.1)
+    assert estop.result(m.CommandReply).ok
+    r = reset.result(m.CommandReply)
+    assert not r.ok and "cancelled" in r.error
+    assert rig.controller.state is State.ESTOP
+    assert not rig.command("start").ok
