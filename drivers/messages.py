@@ -30,7 +30,7 @@ from typing import Annotated, Any, Literal, TypeVar
 import msgspec
 
 from gaits import strict_json
-from gaits.errors import SnakectlError, json_value
+from gaits.errors import SnakectlError, clean_text, json_value
 
 __all__ = [
     "COMMANDS",
@@ -308,12 +308,12 @@ def decode_untrusted(data: bytes | bytearray | memoryview | str, type_: type[M],
     """
     raw, problems = strict_json.parse(data, max_bytes=max_bytes, max_depth=max_depth)
     if problems:
-        raise MessageError(type_.__name__, [Problem(field=p.field, value=p.value,
-                                                    problem=p.problem) for p in problems])
+        raise MessageError(type_.__name__, list(problems_of(problems)))
     try:
         msg = msgspec.convert(raw, type_)
     except msgspec.ValidationError:
-        raise MessageError(type_.__name__, _all_problems(raw, type_)) from None
+        raise MessageError(type_.__name__, list(problems_of(_all_problems(raw, type_)))
+                           ) from None
     except Exception as exc:  # a value msgspec cannot take at all
         raise MessageError(type_.__name__, [Problem(field="$", value=None,
                                                     problem=f"{type(exc).__name__}: {exc}")]
@@ -327,8 +327,8 @@ def decode_untrusted(data: bytes | bytearray | memoryview | str, type_: type[M],
 def problems_of(problems: Any) -> tuple[Problem, ...]:
     """:class:`gaits.errors.Problem` s (or anything with field, value, problem) as wire
     problems, field by field: never flattened to text and split again."""
-    return tuple(Problem(field=str(p.field)[:256], value=json_value(p.value),
-                         problem=str(p.problem)[:4096])
+    return tuple(Problem(field=clean_text(str(p.field)[:256]), value=json_value(p.value),
+                         problem=clean_text(str(p.problem)[:4096]))
                  for p in list(problems)[:10000])
 
 

@@ -80,9 +80,9 @@ class Problem:
     __slots__ = ("field", "problem", "value")
 
     def __init__(self, field: str, value: object, problem: str) -> None:
-        self.field = str(field)
+        self.field = clean_text(str(field))
         self.value = json_value(value)
-        self.problem = str(problem)
+        self.problem = clean_text(str(problem))
 
     def __eq__(self, other: object) -> bool:
         return (isinstance(other, Problem) and (self.field, self.value, self.problem)
@@ -116,12 +116,23 @@ def json_value(value: object, limit: int = PREVIEW_CHARS) -> object:
     if isinstance(value, int):
         if -(2**63) <= value < 2**63:
             return value
-        digits = len(str(abs(value))) if value.bit_length() < 40_000 else None
-        return f"an integer of {digits} digits" if digits else "an integer of > 12000 digits"
+        # str() of a long integer is refused past 4,300 digits: count them from the bits
+        digits = int(value.bit_length() * 0.30102999566398120) + 1
+        return f"an integer of about {digits} digits"
     if isinstance(value, bytes | bytearray | memoryview):
         value = bytes(value[: limit * 4]).decode("utf-8", "replace")
     text = value if isinstance(value, str) else _short_repr(value, limit)
-    return text if len(text) <= limit else text[:limit] + "…"
+    return clean_text(text if len(text) <= limit else text[:limit] + "…")
+
+
+def clean_text(text: str) -> str:
+    """``text`` as it can be sent: UTF-8 (a lone surrogate, which JSON's ``\\ud800`` can
+    make, is written as its escape)."""
+    try:
+        text.encode("utf-8")
+        return text
+    except UnicodeEncodeError:
+        return text.encode("utf-8", "backslashreplace").decode("utf-8")
 
 
 _REPR = reprlib.Repr()  # keyword arguments need Python 3.12
@@ -134,4 +145,7 @@ def _short_repr(value: object, limit: int) -> str:
         return f"a list of {len(value)} items"
     if isinstance(value, dict) and len(value) > 3:
         return f"an object of {len(value)} keys"
-    return _REPR.repr(value)
+    try:
+        return _REPR.repr(value)
+    except (ValueError, RecursionError):  # an integer too long for str() inside it
+        return f"a {type(value).__name__}"

@@ -27,8 +27,7 @@ from gaits.errors import Problem, json_value
 
 #: digits an integer may have (a 64-bit integer has at most 20)
 MAX_INT_DIGITS = 30
-_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
-_OPEN_CLOSE = re.compile(rb"[\[\]{}]")
+_SPECIAL = re.compile(rb'[\[\]{}"\\]')
 
 
 class _Refused(Exception):
@@ -57,14 +56,28 @@ _DECODER = json.JSONDecoder(object_pairs_hook=_pairs, parse_constant=float, pars
 
 
 def depth(data: bytes) -> int:
-    """The deepest nesting of arrays and objects in the JSON text ``data`` (strings are
-    skipped, so brackets inside them do not count). Linear in the length; never recurses."""
+    """The deepest nesting of arrays and objects in the JSON text ``data`` (brackets inside
+    strings do not count). One pass over the special characters only (brackets, quotes,
+    backslashes): linear in the length whatever the text, never recursive."""
     depth_now = deepest = 0
-    for m in _OPEN_CLOSE.finditer(_STRING.sub(b'""', data)):
-        if m.group() in (b"[", b"{"):
+    in_string = False
+    skip_to = -1  # the character after a backslash inside a string is escaped
+    for m in _SPECIAL.finditer(data):
+        i = m.start()
+        if i < skip_to:
+            continue
+        c = data[i]
+        if in_string:
+            if c == 0x5C:  # backslash
+                skip_to = i + 2
+            elif c == 0x22:  # closing quote
+                in_string = False
+        elif c == 0x22:
+            in_string = True
+        elif c in (0x5B, 0x7B):  # [ {
             depth_now += 1
             deepest = max(deepest, depth_now)
-        else:
+        elif c in (0x5D, 0x7D):  # ] }
             depth_now -= 1
     return deepest
 

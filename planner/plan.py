@@ -152,7 +152,10 @@ def encode_plan(plan: Plan, indent: int | None = None) -> str:
 
 
 def _is_num(v: object) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+    """A finite number (an integer of any size counts: the range checks refuse a huge one)."""
+    if isinstance(v, bool):
+        return False
+    return isinstance(v, int) or (isinstance(v, float) and math.isfinite(v))
 
 
 @dataclass(frozen=True)
@@ -249,7 +252,10 @@ def _check_waypoint(i: int, w: Any, prev_t: float | None, out: list[Problem]) ->
     if prev_t is not None and not t > prev_t:
         _add(out, f"{f}.t_s", t, f"must be greater than the previous waypoint's {prev_t!r} "
                                  "(times increase)")
-    return float(t)
+    try:
+        return float(t)
+    except OverflowError:  # an integer past the float range: nothing to compare with
+        return None
 
 
 def validate_plan_mapping(data: Any, max_waypoints: int = MAX_WAYPOINTS) -> list[Problem]:

@@ -264,7 +264,12 @@ def test_start_is_answered_only_when_every_drive_is_enabled(rig, robot):
         # with a start: the start of a reset under way is refused, with the reason)
     assert rig.command("estop").ok
     call_reset = rig.call(rig.keys.cmd, m.encode(m.Command(cmd="reset")))
+    rig.await_request(call_reset)
     call_start = rig.call(rig.keys.cmd, m.encode(m.Command(cmd="start")))
+    for _ in range(400):  # both wait for the same cycle
+        if rig.daemon.waiting_requests >= 2:
+            break
+        call_start.wait(0.005)
     for _ in range(100):
         rig.cycle()
         if call_reset.done and call_start.done:

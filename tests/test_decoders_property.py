@@ -11,9 +11,9 @@
 - :func:`gaits.strict_json.parse`: never raises; ``depth`` agrees with the nesting of the
   parsed value; the value agrees with :func:`json.loads` within the bounds.
 
-The bugs found are documented by the ``xfail(strict=True)`` tests at the end; the property
-tests above them keep clear of those inputs (noted where they do) so that they still guard
-everything else.
+The bugs these tests found (an integer past the float range or past Python's 4,300-digit
+str() limit in a mapping, a lone surrogate escape in a problem's value) are regression tests
+at the end.
 """
 
 from __future__ import annotations
@@ -341,13 +341,13 @@ def nest_one(k: int) -> list:
 def json_like(raw: bool, max_leaves: int = 12) -> st.SearchStrategy[object]:
     """Arbitrary JSON-like values: with ``raw`` also number literals (huge, non-finite)
     and deep nesting that only text can carry; without, ints stay within the float range
-    (the decoder crashes past it when given a mapping: see the xfail tests)."""
+    (the bug found past it with a mapping is a regression test at the end)."""
     ints = st.integers() | st.sampled_from([2**63 - 1, 2**63, -(2**63) - 1, 2**64, 10**29,
                                             10**30, -(10**30), 10**300])
     if raw:
         ints = ints | st.sampled_from([10**400, -(10**400), 10**31])
     # st.text() makes no lone surrogates, and no text strategy here can spell a \udXXX
-    # escape (no "d" in their alphabets): those are the xfail tests' bug
+    # escape (no "d" in their alphabets): the regression tests at the end cover those
     leaves = st.one_of(st.none(), st.booleans(), ints, st.floats(), st.text(max_size=20),
                        *([raw_numbers()] if raw else []))
     tree = st.recursive(leaves, lambda kids: st.lists(kids, max_size=4)
@@ -953,17 +953,13 @@ def test_parse_refuses_a_repeated_key_at_any_depth(value, data):
     assert got is None and [p.value for p in problems] == [key[:PREVIEW]]
 
 
-# ---------------------------------------------------------------- bugs found (xfail strict)
+# ---------------------------------------------------------------- bugs found, now regressions
 def _plan_with(**wp_fields: object) -> dict:
     return {"version": VERSION, "robot": "r", "created": "2026-01-01T00:00:00", "map": "m",
             "waypoints": [{"t_s": 0.0, "x_mm": 0.0, "y_mm": 0.0, "theta_deg": 0.0,
                            "gait": "RL", "param": 0.0, **wp_fields}]}
 
 
-@pytest.mark.xfail(strict=True, raises=OverflowError,
-                   reason="BUG: decode_plan(mapping) with an integer past the float range in a "
-                   "number field: planner.plan._is_num calls math.isfinite(v), which raises "
-                   "OverflowError ('int too large to convert to float') instead of a problem")
 @pytest.mark.parametrize("field,value", [("x_mm", 10**400), ("t_s", -(10**309)),
                                          ("param", 2**1024)],
                          ids=["x_mm=10**400", "t_s=-10**309", "param=2**1024"])
@@ -972,10 +968,6 @@ def test_bug_huge_int_in_mapping(field, value):
     assert p.field == f"waypoints[0].{field}"
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError,
-                   reason="BUG: gaits.errors.json_value(int of 4,301..~12,000 digits) calls "
-                   "str() on it, which Python refuses (int max_str_digits, 4300): "
-                   "decode_plan(mapping) raises ValueError instead of listing the problem")
 @pytest.mark.parametrize("top", [{"version": 10**5000}, {"robot": [10**5000]},
                                  {"gait": 10**5000}], ids=["version", "robot-list", "gait"])
 def test_bug_very_long_int_in_mapping(top):
@@ -987,11 +979,6 @@ def test_bug_very_long_int_in_mapping(top):
     plan_answer(d)
 
 
-@pytest.mark.xfail(strict=True, raises=UnicodeEncodeError,
-                   reason="BUG: a JSON string escape of a lone surrogate (\\ud800) parses to a "
-                   "str that is not UTF-8; decode_plan returns it as a problem's value, and the "
-                   "daemon's PlanReply with it cannot be encoded (msgspec: surrogates not "
-                   "allowed)")
 @pytest.mark.parametrize("text", [
     '{"version": "\\ud800"}',
     '{"version": "snakectl.plan/1", "robot": "\\udfff", "created": "2026-01-01T00:00:00", '
@@ -1003,9 +990,5 @@ def test_bug_lone_surrogate_in_plan_problem(text):
     m.encode(m.PlanReply(accepted=False, reasons=m.problems_of(probs)))
 
 
-@pytest.mark.xfail(strict=True, raises=UnicodeEncodeError,
-                   reason="BUG: a duplicate key spelt as a lone surrogate escape gives a "
-                   "MessageError whose problem value is not UTF-8; the daemon's CommandReply "
-                   "with it cannot be encoded (msgspec: surrogates not allowed)")
 def test_bug_lone_surrogate_duplicate_key_in_command():
     command_answer(b'{"\\ud800": 1, "\\ud800": 2}')
