@@ -72,13 +72,8 @@ class DaemonConfig:
     plan_check: str = "process"
 
 
-def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
-                  source: str | None = None) -> DaemonConfig:
-    """Check ``data`` (a parsed TOML file) and build the configuration.
-
-    Raises:
-        ConfigError: an unknown table or key, a value of the wrong type or out of range.
-    """
+def _check_types(data: Mapping[str, Any], source: str | None) -> None:
+    """Every table and key known, every value of its type (ranges are checked after)."""
     for table, value in data.items():
         if table not in _TABLES:
             raise ConfigError(table, "…", f"unknown table (known: {', '.join(_TABLES)})", source)
@@ -97,6 +92,16 @@ def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
                 raise ConfigError(f"{table}.{key}", v,
                                   f"must be {' or '.join(t.__name__ for t in known[key])}",
                                   source)
+
+
+def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
+                  source: str | None = None) -> DaemonConfig:
+    """Check ``data`` (a parsed TOML file) and build the configuration.
+
+    Raises:
+        ConfigError: an unknown table or key, a value of the wrong type or out of range.
+    """
+    _check_types(data, source)
     d = data.get("daemon", {})
     c = data.get("can", {})
 

@@ -110,16 +110,22 @@ def run(args: argparse.Namespace) -> int:
     errors = (asm.teardown_errors if asm is not None else []) + close_errors
     for e in errors:
         say(e)
-    c = asm.controller if asm is not None else None
-    summary = {"cycles": loop.stats.cycles, **loop.stats.summary(),
-               "state": end_state,  # when the loop stopped, before the orderly shutdown
-               "stopped_by": stopping["signal"] or "duration",
-               "faults": c.fault_history if c else [],
-               "rejected_plans": c.rejected_plans if c else 0,
-               "pose_jumps": c.pose_jumps if c else 0,
-               "teardown_errors": errors}
-    print(json.dumps(summary), flush=True)
+    print(json.dumps(_summary(loop.stats, end_state, stopping["signal"], asm, errors)),
+          flush=True)
     return 0
+
+
+def _summary(stats: object, end_state: str, signal_name: str | None, asm: object,
+             errors: list[str]) -> dict[str, object]:
+    """The one JSON line that ends a run: loop figures, the state when the loop stopped
+    (before the orderly shutdown), what stopped it, every fault, the counters."""
+    c = getattr(asm, "controller", None)
+    return {"cycles": stats.cycles, **stats.summary(),  # type: ignore[attr-defined]
+            "state": end_state, "stopped_by": signal_name or "duration",
+            "faults": c.fault_history if c else [],
+            "rejected_plans": c.rejected_plans if c else 0,
+            "pose_jumps": c.pose_jumps if c else 0,
+            "teardown_errors": errors}
 
 
 def _closing(close: object, what: str, errors: list[str]) -> None:

@@ -1,0 +1,121 @@
+"""What the control cycle takes and gives: its settings, its requests and their answers,
+and the record of each cycle (the types :class:`firmware_host.controller.Controller` and
+its callers share)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from firmware_host.lifecycle import LifecycleState as State
+from gaits.errors import check_range
+from planner.plan import Plan
+from planner.tracker import TrackerGains
+
+#: the commands :meth:`Controller.apply` knows (the ``cmd`` of the wire's Command)
+COMMANDS = ("start", "pause", "resume", "stop", "estop", "reset", "deactivate", "gait")
+
+
+class CycleMode(StrEnum):
+    """What the cycle did with the joints (the ``mode`` of a :class:`CycleRecord`)."""
+
+    IDLE = "idle"  # active, nothing to run: holding
+    PLAN = "plan"  # tracking a plan
+    DIRECT = "direct"  # a gait commanded directly, the operator heard from
+    PAUSED = "paused"
+    NO_POSE = "no_pose"  # a plan waits for a fresh pose
+    OPERATOR_LOST = "operator_lost"  # a direct gait whose operator fell silent: held
+    DONE = "done"  # the plan reached its last waypoint
+    HOLDING = "holding"  # not active (or drives not enabled): the bus holds the joints
+
+
+#: modes in which the gait's clock runs
+RUNNING_MODES = frozenset({CycleMode.PLAN, CycleMode.DIRECT})
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Settings of the cycle, with the reasons for the defaults.
+
+    - ``pose_timeout_s`` = 0.5 s: a motion-capture stream at 50–100 Hz that misses half a
+      second is gone; Turn-in-Place moves about 3°/s, so the robot drifts ~1.5° before it
+      holds. Judged by arrival on the daemon's clock, never by the sender's stamp.
+    - ``blend_s`` = 0.5 s: a tenth of a Turn-in-Place cycle to move into a new gait.
+    - ``operator_timeout_s`` = 0.5 s: a direct gait is teleoperation; a console that
+      repeats its command every 0.1–0.2 s keeps it alive, one that dies stops the robot
+      within half a second (as a joystick deadman).
+    - ``enable_timeout_s`` = 3 s: drives walk to operation enabled in a few cycles; one that
+      has not in 3 s is not going to, and ``start`` is answered with the nodes that did not.
+    - ``pose_max_speed_mm_s`` = 300, ``pose_max_rate_deg_s`` = 90 (plus ``pose_slack_mm``
+      50 mm and ``pose_slack_deg`` 15° for noise): ten times what the gaits make; a pose
+      further from the last one is a tracking error (a swapped marker, another robot), and
+      is reported and held, not tracked. After a reset or a new plan the next pose is
+      taken as it comes (the robot may have been carried elsewhere meanwhile).
+    """
+
+    rate_hz: float = 100.0
+    pose_timeout_s: float = 0.5
+    blend_s: float = 0.5
+    operator_timeout_s: float = 0.5
+    enable_timeout_s: float = 3.0
+    pose_max_speed_mm_s: float = 300.0
+    pose_max_rate_deg_s: float = 90.0
+    pose_slack_mm: float = 50.0
+    pose_slack_deg: float = 15.0
+    gains: TrackerGains = field(default_factory=TrackerGains)
+
+    def __post_init__(self) -> None:
+        check_range("rate_hz", self.rate_hz, 1.0, 1000.0, "Hz")
+        check_range("pose_timeout_s", self.pose_timeout_s, 0.01, 60.0, "s")
+        check_range("operator_timeout_s", self.operator_timeout_s, 0.05, 60.0, "s")
+        check_range("enable_timeout_s", self.enable_timeout_s, 0.1, 60.0, "s")
+
+
+@dataclass(frozen=True, slots=True)
+class CycleRecord:
+    """What one cycle saw and did — for the log, the status and the tests."""
+
+    t_s: float
+    state: State
+    mode: CycleMode
+    gait: str | None
+    param: float
+    phase: float
+    targets_rad: np.ndarray  # the command sent (or held)
+    gait_targets_rad: np.ndarray  # what the gait asked for, before smoothing
+    actual_rad: np.ndarray
+    smoother: str  # track | brake | hold
+    plan_id: int | None
+    waypoint: int
+    fault: str | None
+    drive_states: tuple[str, ...] = ()  # each node's CiA 402 state, node order
+
+
+@dataclass(frozen=True)
+class Command:
+    """A request for the cycle: one of :data:`COMMANDS` (``gait`` with gait and param)."""
+
+    cmd: str
+    gait: str | None = None
+    param: float | None = None
+
+
+@dataclass(frozen=True)
+class StorePlan:
+    """A checked plan for the cycle to store (it answers with the plan id)."""
+
+    plan: Plan
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """The cycle's answer: ``ok``, the state after it, why not, and for a stored plan its id."""
+
+    ok: bool
+    state: str
+    error: str | None = None
+    plan_id: int | None = None
+
+
