@@ -71,14 +71,14 @@ class SimDrive:
         self.counts: Counter[str] = Counter()
         self.node.add_read_callback(self._on_read)
         self.node.add_write_callback(self._on_write)
-        self._load_defaults(comm_only=False)
+        self.load_defaults(comm_only=False)
 
     # -------------------------------------------------------------- object dictionary
     def _set_heartbeat_ms(self, ms: int) -> None:
         self.heartbeat_s = ms / 1000.0
         self.next_heartbeat_t = 0.0
 
-    def _load_defaults(self, comm_only: bool) -> None:
+    def load_defaults(self, comm_only: bool) -> None:
         """Object values as after power-on (reset node) or reset communication."""
         store = self.node.data_store
         for index in list(store):

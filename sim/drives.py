@@ -365,7 +365,7 @@ class SimDriveSet:
                 elif cmd == 0x80:
                     d.nmt = NMT_PRE_OPERATIONAL
                 elif cmd in (0x81, 0x82):  # reset node, reset communication
-                    d._load_defaults(comm_only=cmd == 0x82)
+                    d.load_defaults(comm_only=cmd == 0x82)
                     if cmd == 0x81:
                         d.core.state = DriveState.NOT_READY
                     self._boot(d)

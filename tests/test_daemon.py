@@ -412,3 +412,57 @@ def test_an_estop_during_a_reset_wins(rig, robot):
     assert not r.ok and "cancelled" in r.error
     assert rig.controller.state is State.ESTOP
     assert not rig.command("start").ok
+
+
+def _garbage(rng: np.random.Generator, valid: bytes) -> bytes:
+    """A payload that is not a valid command or plan: random bytes, a valid payload cut,
+    flipped or with a key repeated, random JSON values, deep nesting."""
+    kind = int(rng.integers(0, 7))
+    if kind == 0:
+        return rng.bytes(int(rng.integers(0, 300)))
+    if kind == 1:
+        return valid[: int(rng.integers(0, len(valid) - 1))]
+    if kind == 2:
+        b = bytearray(valid)
+        for _ in range(int(rng.integers(1, 5))):
+            b[int(rng.integers(0, len(b)))] = int(rng.integers(0, 256))
+        return bytes(b) if b[:1] != b"{" else b"[" + bytes(b)  # never the valid object
+    if kind == 3:
+        return b'{"cmd": "no-such", ' + valid[1:]  # a repeated key or an unknown command
+    if kind == 4:
+        leaves = [None, True, 1e308, -(10**40), "x" * 50, [], {}, "\\ud800"]
+        return json.dumps({str(rng.integers(0, 9)): leaves[int(rng.integers(0, 8))]
+                           for _ in range(3)}).encode()
+    if kind == 5:
+        n = int(rng.integers(9, 3000))
+        return b"[" * n + b"]" * n
+    return json.dumps([valid.decode("latin-1")] * int(rng.integers(1, 4))).encode()
+
+
+def test_a_bounded_fuzz_of_cmd_and_plan_leaves_the_daemon_running_and_safe(rig, robot):
+    """400 malformed payloads on cmd and plan, between keep-alives of a direct gait: every
+    one refused with reasons, the gait never disturbed, every target within the limits."""
+    assert rig.command("start").ok
+    keep = m.Command(cmd="gait", gait="tip", param=60.0)
+    valid_cmd, valid_plan = m.encode(keep), plan_json(robot.name, robot="not-this-robot")
+    rng = np.random.default_rng(2026)
+    records = run(rig, 0.5, keep)
+    for i in range(400):
+        key, valid = ((rig.keys.cmd, valid_cmd) if i % 2 else (rig.keys.plan, valid_plan))
+        payload = _garbage(rng, valid)
+        call = rig.call(key, payload)
+        rig.await_request(call)
+        if i % 10 == 0:  # the operator is still heard from
+            records += run(rig, 0.02, keep, every_s=0.01)
+        while not call.wait(0.001):
+            records.append(rig.cycle())
+        if key == rig.keys.cmd:
+            reply = call.result(m.CommandReply)
+            assert not reply.ok and reply.error, payload
+        else:
+            reply = call.result(m.PlanReply)
+            assert not reply.accepted and reply.reasons, payload
+    records += run(rig, 0.3, keep)
+    assert rig.controller.state is State.ACTIVE and not rig.controller.fault_history
+    assert records[-1].mode is CycleMode.DIRECT
+    check_limits(robot, records)
