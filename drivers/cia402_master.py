@@ -273,6 +273,8 @@ class Cia402Master(BringUpMixin):
                     n.lost = True
                     msg = (f"node {n.id} ({n.joint}) lost: no heartbeat for "
                            f"{t - n.last_hb:.3f} s > timeout {cfg.heartbeat_timeout_s:g} s")
+                    if self.bus_failed():  # not one node: the bus itself
+                        msg = f"CAN bus lost (sending or receiving failed); {msg}"
                     self.events.append(BusEvent(t, n.id, "lost", msg))
                     self._enter_fault(t, n.id, msg)
 

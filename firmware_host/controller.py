@@ -201,8 +201,12 @@ class Controller:
             spec.make_params(float(cmd.param), self.robot, True)  # raises on a bad parameter
             self._plan = None
             self._pending_plan = None
-            self._direct = GaitCommand(spec.name, float(cmd.param))
+            new = GaitCommand(spec.name, float(cmd.param))
+            renewed = new == self._direct
+            self._direct = new
             self._operator_until = t_s + self.config.operator_timeout_s
+            if renewed:  # a keep-alive: said once, not ten times a second
+                return Outcome(True, lc.state.value)
         else:
             raise SnakectlError(f"unknown command {c!r}; known: {', '.join(COMMANDS)}")
         self._on_event(t_s, f"command {c} → {lc.state.value}")

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import gc
 import os
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -103,8 +104,17 @@ class RealtimeReport:
     notes: tuple[str, ...]
 
 
+#: how long a thread may keep the interpreter when another asks for it (Python's default is
+#: 5 ms). The loop gives the interpreter up at every CAN send and waits this long, at worst,
+#: to get it back from a Zenoh callback or the reply thread; at 5 ms a burst of uploads cost
+#: the loop whole periods (measured: bench/robustness.py), at 0.5 ms a tenth of that.
+SWITCH_INTERVAL_S = 0.0005
+
+
 def apply_realtime(priority: int = 50, cpu: int | None = None) -> RealtimeReport:
-    """Ask for SCHED_FIFO and a CPU; freeze the garbage collector. Never raises."""
+    """Ask for SCHED_FIFO and a CPU; freeze the garbage collector; shorten the
+    interpreter's switch interval (:data:`SWITCH_INTERVAL_S`). Never raises."""
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     notes = []
     fifo = False
     try:
