@@ -78,12 +78,26 @@ def run(args: argparse.Namespace) -> int:
 
 
 def format_status(s) -> str:
-    """One line: time, state, gait, plan progress, loop statistics, faults."""
+    """One line: time, state (and what the cycle does), gait, plan progress, the drives
+    (how many in operation enabled; the others named), loop statistics, faults."""
     gait = f"{s.gait} {s.param:g}" if s.gait is not None and s.param is not None else "-"
     plan = (f"{s.plan_id} wp {s.waypoint if s.waypoint is not None else '-'}"
             if s.plan_id else "-")
     lp = s.loop
     faults = "; ".join(s.faults) if s.faults else "none"
-    return (f"t {s.t_s:10.3f} s  {s.state:<10}  gait {gait:<16}  plan {plan:<14}  "
-            f"loop {lp.period_ms_mean:.2f}/{lp.period_ms_max:.2f} ms, compute p99 "
-            f"{lp.compute_ms_p99:.3f} ms, overruns {lp.overruns}/{lp.cycles}  faults: {faults}")
+    state = s.state + (f"/{s.mode}" if s.mode else "")
+    drives = "-"
+    if s.drives:
+        on = sum(d.state == "operation enabled" for d in s.drives)
+        others = [f"{d.node}:{'lost' if d.lost else d.state}"
+                  for d in sorted(s.drives, key=lambda d: not d.lost)  # the lost first
+                  if d.state != "operation enabled"]
+        kinds = {d.state for d in s.drives}
+        drives = (f"{on}/{len(s.drives)} enabled" if len(kinds) > 1 or on
+                  else f"all {s.drives[0].state}")
+        if others and len(kinds) > 1:
+            drives += " (" + ", ".join(others[:4]) + (", …" if len(others) > 4 else "") + ")"
+    return (f"t {s.t_s:10.3f} s  {state:<18}  gait {gait:<16}  plan {plan:<14}  "
+            f"drives {drives}  loop {lp.period_ms_mean:.2f}/{lp.period_ms_max:.2f} ms, "
+            f"compute p99 {lp.compute_ms_p99:.3f} ms, overruns {lp.overruns}/{lp.cycles}  "
+            f"faults: {faults}")
