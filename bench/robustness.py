@@ -33,6 +33,11 @@ Every child process is killed on every way out (try/finally, SIGTERM then SIGKIL
 timeout, and the kernel's parent-death signal should this script itself be killed).
 
 Usage: python bench/robustness.py [--seconds 30] [--phases baseline,flood,recovery] [--keep]
+
+Why one long file: a bench is run as a script (``make bench`` runs every ``bench/*.py``, so
+a helper module beside it would run as a bench too), and the flooder runs in a process of
+its own started from this file; its three phase functions read top to bottom as the steps
+of each phase, which splitting would scatter.
 """
 
 from __future__ import annotations
@@ -400,7 +405,9 @@ def flood_slot(i: int, valid: bytes, plans: list[tuple[str, bytes]],
 
 def flood_main(endpoint: str, seconds: float, rate_hz: float) -> int:
     """Send ``rate_hz`` queries a second for ``seconds`` (see the module doc), never
-    waiting for an answer before the next; print one JSON line of counts."""
+    waiting for an answer before the next; print one JSON line of counts. (Long: the
+    payload kinds, the sender and the counting of answers are one closure over the
+    session and the counters.)"""
     import zenoh
 
     from drivers import messages as m
@@ -830,7 +837,8 @@ def summary_figures(summary: dict[str, Any] | None) -> dict[str, Any]:
 
 
 def live_phase(name: str, seconds: float, tmp: Path, flood: bool) -> dict[str, Any]:
-    """baseline (flood False) or flood: fresh server, simulated robot, daemon."""
+    """baseline (flood False) or flood: fresh server, simulated robot, daemon. (Long: the
+    phase's steps in order, each a few lines.)"""
     d = tmp / name
     d.mkdir()
     _LOG_DIR.append(d)
@@ -941,6 +949,8 @@ def until_ok(client: Client, name: str, timeout_s: float) -> dict[str, Any]:
 
 
 def recovery_phase(tmp: Path) -> dict[str, Any]:
+    """Node lost and back, bus lost and back, SIGTERM without a bus. (Long: the phase's
+    steps in order, each a few lines.)"""
     d = tmp / "recovery"
     d.mkdir()
     _LOG_DIR.append(d)
