@@ -230,60 +230,6 @@ def subscribe(session: zenoh.Session, key: str, type_: type[M],
 # queryables and requests
 
 
-class Service:
-    """A queryable on one key: ``handler(payload) -> reply`` for every query.
-
-    The handler gets the query's payload bytes (``b""`` when it has none) and returns the
-    reply bytes, sent as JSON. If it raises, the query gets an error reply carrying the
-    exception's type and text (:class:`ZenohRemoteError` at the requester), the failure is
-    counted in :attr:`failed`, and the service keeps answering.
-    """
-
-    def __init__(self, session: zenoh.Session, key: str,
-                 handler: Callable[[bytes], bytes]) -> None:
-        self.key = key
-        self.handled = 0
-        self.failed = 0
-        self._handler = handler
-        self._key_expr = zenoh.KeyExpr(key)
-        self._closed = False
-        self._queryable = session.declare_queryable(key, self._on_query)
-
-    def _on_query(self, query: zenoh.Query) -> None:
-        with query:  # drops the query on exit, which tells the requester we are done
-            # queued before the undeclare: no answer (the requester retries or times out)
-            if self._closed:
-                return
-            payload = query.payload
-            data = payload.to_bytes() if payload is not None else b""
-            try:
-                reply = self._handler(data)
-                if not isinstance(reply, bytes | bytearray):
-                    raise TypeError(f"the handler returned {type(reply).__name__}, not bytes")
-            except Exception as exc:
-                self.failed += 1
-                if not isinstance(exc, SnakectlError):
-                    log.exception("handler of the queryable on %s failed", self.key)
-                text = f"{type(exc).__name__}: {exc}"
-                self._send(lambda: query.reply_err(text.encode("utf-8", "replace"),
-                                                   encoding=zenoh.Encoding.TEXT_PLAIN))
-                return
-            self.handled += 1
-            self._send(lambda: query.reply(self._key_expr, bytes(reply), encoding=JSON))
-
-    def _send(self, reply: Callable[[], None]) -> None:
-        try:
-            reply()
-        except zenoh.ZError as exc:  # the session closed under us, or the requester left
-            log.warning("reply on %s not sent: %s", self.key, short_error(str(exc)))
-
-    def close(self) -> None:
-        """Undeclare. Returns at once: a handler already running finishes and answers;
-        queries still queued get no answer from this service."""
-        self._closed = True
-        self._queryable.undeclare()
-
-
 def serve(session: zenoh.Session, key: str, handler: Callable[[bytes], bytes]) -> Service:
     """Declare a queryable on ``key`` answered by ``handler`` (see :class:`Service`). The
     handler runs on the queryable's zenoh thread, one query at a time."""
@@ -406,7 +352,8 @@ class DeferredService:
             self.handled += 1
         except Exception as exc:
             self.failed += 1
-            log.exception("handler of the queryable on %s failed", self.key)
+            if not isinstance(exc, SnakectlError):
+                log.exception("handler of the queryable on %s failed", self.key)
             if not pending._answered:
                 pending._answered = True
                 try:
@@ -420,6 +367,26 @@ class DeferredService:
         """Undeclare; queries already handed on may still be answered."""
         self._closed = True
         self._queryable.undeclare()
+
+
+class Service(DeferredService):
+    """A queryable on one key: ``handler(payload) -> reply`` for every query.
+
+    The handler gets the query's payload bytes (``b""`` when it has none) and returns the
+    reply bytes, sent as JSON. If it raises, the query gets an error reply carrying the
+    exception's type and text (:class:`ZenohRemoteError` at the requester), the failure is
+    counted in :attr:`failed`, and the service keeps answering.
+    """
+
+    def __init__(self, session: zenoh.Session, key: str,
+                 handler: Callable[[bytes], bytes]) -> None:
+        def answer(q: PendingQuery) -> None:
+            reply = handler(q.payload())
+            if not isinstance(reply, bytes | bytearray):
+                raise TypeError(f"the handler returned {type(reply).__name__}, not bytes")
+            q.reply(bytes(reply))
+
+        super().__init__(session, key, answer)
 
 
 def serve_deferred(session: zenoh.Session, key: str,
