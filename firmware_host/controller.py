@@ -281,7 +281,12 @@ class Controller:
             if isinstance(body, StorePlan):
                 req.answer(self._store(body.plan, t_s))
                 continue
-            out = self.apply(body, t_s)
+            try:
+                out = self.apply(body, t_s)
+            except Exception as exc:  # a bug: the sender hears it, the cycle faults
+                req.answer(Outcome(False, self.lifecycle.state.value,
+                                   f"{body.cmd!r} failed: {type(exc).__name__}: {exc}"))
+                raise
             if out is not None:
                 req.answer(out)
             elif body.cmd == "start":

@@ -23,6 +23,7 @@ never whole.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import queue
 import threading
@@ -275,9 +276,10 @@ class Daemon:
             self.commands_malformed += 1
             reply = m.CommandReply(ok=False, state=state, error=str(exc)[:4096],
                                    reasons=exc.problems[:256])
+            read = q.size_bytes <= m.MAX_COMMAND_BYTES  # else refused unread
             self._queue_log("rejected", ns, ("/cmd/rejected", q.size_bytes,
-                                             data if q.size_bytes <= m.MAX_COMMAND_BYTES
-                                             else b"", exc.problems))
+                                             data if read else b"", exc.problems,
+                                             hashlib.sha256(data).hexdigest() if read else ""))
             self._queue_log("msg", ns, reply)
             q.reply(m.encode(reply))
             return

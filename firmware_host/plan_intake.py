@@ -156,6 +156,7 @@ class PlanIntake:
             self._spawn()
         self.busy = 0
         self.checked = 0
+        self._closing = False
         self._thread = threading.Thread(target=self._run, name="plan-intake", daemon=True)
         self._thread.start()
 
@@ -209,7 +210,8 @@ class PlanIntake:
                 result = rejected(size, [Problem("plan", None, "could not be checked: the "
                                                  f"checking process failed ({exc!r})")],
                                   digest, prefix)
-                self._respawn()
+                if not self._closing:
+                    self._respawn()
             self.checked += 1
             try:
                 done(result)
@@ -241,6 +243,7 @@ class PlanIntake:
 
     def close(self) -> None:
         """Stop the intake's thread and the worker (at most a second or two)."""
+        self._closing = True
         try:
             self._jobs.put(None, timeout=1.0)
         except queue.Full:
