@@ -342,6 +342,8 @@ class DeferredService:
         self._closed = False
         self._queryable = session.declare_queryable(key, self._on_query)
 
+    _counts_itself = False  # Service counts a query before its reply goes out
+
     def _on_query(self, query: zenoh.Query) -> None:
         if self._closed:  # queued before the undeclare: no answer (the requester times out)
             query.drop()
@@ -349,7 +351,8 @@ class DeferredService:
         pending = PendingQuery(query, self.key, self._key_expr)
         try:
             self._handler(pending)
-            self.handled += 1
+            if not self._counts_itself:
+                self.handled += 1
         except Exception as exc:
             self.failed += 1
             if not isinstance(exc, SnakectlError):
@@ -384,9 +387,12 @@ class Service(DeferredService):
             reply = handler(q.payload())
             if not isinstance(reply, bytes | bytearray):
                 raise TypeError(f"the handler returned {type(reply).__name__}, not bytes")
+            self.handled += 1  # before the reply: a requester that has it sees the count
             q.reply(bytes(reply))
 
         super().__init__(session, key, answer)
+
+    _counts_itself = True
 
 
 def serve_deferred(session: zenoh.Session, key: str,
