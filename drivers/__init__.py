@@ -4,11 +4,16 @@
   python-can-remote server), :mod:`drivers.lockstep_bus` (the synchronous in-process CAN
   interface ``lockstep``), :mod:`drivers.cia402` (CiA 402 statusword/controlword),
   :mod:`drivers.cia402_master` (the CANopen master, cyclic ``read(t)``/``write(t, …)``),
-  :mod:`drivers.cia402_config` (what bring-up writes into each drive), :mod:`drivers.scan`
+  :mod:`drivers.cia402_master_state` (its states, per-cycle state and events),
+  :mod:`drivers.cia402_bringup` (bring-up and recovery: boot-up, SDO configuration, a node
+  or the whole bus brought back), :mod:`drivers.cia402_sdo` (one drive's SDO
+  configuration), :mod:`drivers.cia402_config` (what bring-up writes into each drive),
+  :mod:`drivers.scan`
   (bus survey) and :mod:`drivers.errors` (the CAN branch of the exception tree);
 - the Zenoh bus — :mod:`drivers.zenoh_config` (session configuration, key expressions
   ``snake/<robot>/...``, opening a session, the bus's errors), :mod:`drivers.zenoh_bus`
-  (typed publish/subscribe, queryables, requests, liveliness) and :mod:`drivers.messages`
+  (typed publish/subscribe, queryables answered at once or later, requests, liveliness) and
+  :mod:`drivers.messages`
   (the wire types, validated both ways);
 - the log — :mod:`drivers.recorder` (the daemon's MCAP log, readable by Foxglove) and
   :mod:`drivers.foxglove` (the Foxglove message types it uses);

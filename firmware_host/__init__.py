@@ -1,7 +1,10 @@
 """Onboard controller daemon. Uses ``gaits``, ``planner`` and ``drivers``, never ``sim``.
 
+- :mod:`firmware_host.assembly` — the one place the daemon is built, from its configuration
+  and the handles it is given, with one ordered teardown;
 - :mod:`firmware_host.controller` — the control cycle ``read(t) → update(t) → write(t)``
-  (tracker, gait engine, smoothing) and the commands that steer it;
+  (tracker, gait engine, smoothing), fed by hand-offs, and the safety rules;
+- :mod:`firmware_host.cycle` — the cycle's settings, requests, answers and records;
 - :mod:`firmware_host.hardware` — the joints behind one small interface (the CAN master,
   whichever drives answer on the bus);
 - :mod:`firmware_host.smoother` — Ruckig jerk-limited smoothing of the 12 joint targets;

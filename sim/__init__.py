@@ -11,8 +11,10 @@
 - the simulated robot — :mod:`sim.robot` (the drives, the articulated body they move,
   stepped online by :mod:`sim.robot_physics`, and the motion-capture-like pose stream;
   in lockstep with a simulated clock or on the wall clock);
+- :mod:`sim.assembly` — the one place the simulated robot is built (drives, body, poses);
 - :mod:`sim.scenario` — what a scenario run produces and the runner's own clearance check
-  (the runner itself, which assembles the daemon, is :mod:`snakectl.scenario`);
+  (the runner is :mod:`snakectl.scenario`, on the lockstep harness :mod:`snakectl.lockstep`,
+  which steps the daemon's assembly and this one together);
 - :mod:`sim.errors` — the simulator's branch of the exception tree.
 
 Library modules read no files and no clocks.

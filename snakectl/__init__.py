@@ -7,7 +7,9 @@ line, then environment, then the default file — in that order: :mod:`snakectl.
 themselves. :mod:`snakectl.cli` has one sub-command per job (``snakectl/commands/``);
 :mod:`snakectl.scenario` and :mod:`snakectl.scenario_processes` run a scenario — plan,
 upload over Zenoh, the daemon tracking against the simulated robot — in one process on a
-simulated clock or in several on the wall clock; ``snakectl/plots/`` and
+simulated clock (through the lockstep harness :mod:`snakectl.lockstep`, which steps the
+daemon's and the simulated robot's assemblies together) or in several on the wall clock;
+``snakectl/plots/`` and
 :mod:`snakectl.plan_plot` draw the pictures.
 """
 
