@@ -8,13 +8,11 @@
   :mod:`drivers.cia402_bringup` (bring-up and recovery: boot-up, SDO configuration, a node
   or the whole bus brought back), :mod:`drivers.cia402_sdo` (one drive's SDO
   configuration), :mod:`drivers.cia402_config` (what bring-up writes into each drive),
-  :mod:`drivers.scan`
-  (bus survey) and :mod:`drivers.errors` (the CAN branch of the exception tree);
+  :mod:`drivers.scan` (bus survey) and :mod:`drivers.errors` (the CAN branch of the exception tree);
 - the Zenoh bus — :mod:`drivers.zenoh_config` (session configuration, key expressions
   ``snake/<robot>/...``, opening a session, the bus's errors), :mod:`drivers.zenoh_bus`
   (typed publish/subscribe, queryables answered at once or later, requests, liveliness) and
-  :mod:`drivers.messages`
-  (the wire types, validated both ways);
+  :mod:`drivers.messages` (the wire types, validated both ways);
 - the log — :mod:`drivers.recorder` (the daemon's MCAP log, readable by Foxglove) and
   :mod:`drivers.foxglove` (the Foxglove message types it uses);
 - :mod:`drivers.clock` — clocks the daemon, the master and the simulated drives share
