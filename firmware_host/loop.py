@@ -135,6 +135,25 @@ def apply_realtime(priority: int = 50, cpu: int | None = None) -> RealtimeReport
     return RealtimeReport(fifo, pinned, True, tuple(notes))
 
 
+def raise_threads(name_prefix: str, priority: int) -> list[str]:
+    """Give the running threads whose name starts with ``name_prefix`` SCHED_FIFO at
+    ``priority``; the names of those it could. Never raises.
+
+    For the CAN receive thread (python-can's ``Notifier for bus …``), one step below the
+    loop: it stamps the drives' heartbeats, and on a loaded machine a receive thread at
+    plain priority stamps them late enough to declare a live drive lost.
+    """
+    done = []
+    for t in threading.enumerate():
+        if t.name.startswith(name_prefix) and t.native_id is not None:
+            try:
+                os.sched_setscheduler(t.native_id, os.SCHED_FIFO, os.sched_param(priority))
+                done.append(t.name)
+            except (AttributeError, PermissionError, OSError):
+                pass
+    return done
+
+
 class WallLoop:
     """Call ``cycle(t)`` at ``rate_hz`` on monotonic deadlines until ``stop`` is set."""
 

@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from drivers.recorder import Recorder, RecorderThread
     from drivers.zenoh_bus import ZenohConfig, open_session
     from firmware_host.assembly import DaemonAssembly, DaemonHandles
-    from firmware_host.loop import WallLoop, apply_realtime
+    from firmware_host.loop import WallLoop, apply_realtime, raise_threads
     from gaits.table import table_for
     from snakectl.config import load_robot
     from snakectl.mapfiles import load_gait_maps
@@ -100,8 +100,12 @@ def run(args: argparse.Namespace) -> int:
         if cfg.auto_start:
             controller.submit(_start_request(time.monotonic()))
         if cfg.realtime:
-            for note in apply_realtime(cpu=cfg.cpu).notes:
+            rt = apply_realtime(cpu=cfg.cpu)
+            for note in rt.notes:
                 say(note)
+            if rt.sched_fifo:  # the CAN receive thread right below the loop
+                raised = raise_threads("Notifier for bus", 49)
+                say(f"SCHED_FIFO 50 for the loop, 49 for {len(raised)} CAN receive thread(s)")
         say(f"running: zenoh {zcfg.describe()}" + (f", log {record}" if record else ""))
         duration = args.duration if args.duration is not None else cfg.duration_s
         if stopping["signal"] is None:
