@@ -156,6 +156,7 @@ def test_faults_mid_run_end_as_the_daemon_specifies_and_are_reported(robot, tabl
 
 
 @pytest.mark.slow
+@pytest.mark.e2e  # three processes on the wall clock for 35 s: with the whole scenarios
 def test_realtime_run_in_separate_processes(robot):
     """Daemon (``snakectl run``), simulated robot (``snakectl sim robot``) and the CAN bus
     server in their own processes on the wall clock; this process plans and uploads. 35 s
