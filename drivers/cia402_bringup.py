@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from drivers.cia402_master_state import MasterState, NodeRecord
 from drivers.cia402_sdo import configure_drive
-from drivers.errors import BootUpError, CanBusError, NodeConfigError
+from drivers.errors import BootUpError, NodeConfigError
 
 if TYPE_CHECKING:
     import can
@@ -145,7 +145,5 @@ class BringUpMixin:
             for n in back:
                 self.restore_node(n)
             return None
-        except (CanBusError, OSError) as exc:
-            return f"{type(exc).__name__}: {exc}"
-        except Exception as exc:  # python-can/canopen errors of a bus that is not there
+        except Exception as exc:  # ours, or python-can/canopen's of a bus that is not there
             return f"{type(exc).__name__}: {exc}"

@@ -444,12 +444,13 @@ class Controller:
         self._direct = None
         self._operator_until = -math.inf
         self._paused = False
-        hold = self.smoother.state[0] if self._was_enabled else (
-            np.asarray(self._hw.positions_rad, dtype=float) if self._hw is not None else None)
-        if hold is not None:
-            self.engine.halt(hold, self._gait_t)
-        else:
-            self.engine.halt(np.zeros(self.robot.joint_count), self._gait_t)
+        if self._was_enabled:  # where the joints are commanded now
+            hold = self.smoother.state[0]
+        elif self._hw is not None:  # where they are
+            hold = np.asarray(self._hw.positions_rad, dtype=float)
+        else:  # before the first cycle
+            hold = np.zeros(self.robot.joint_count)
+        self.engine.halt(hold, self._gait_t)
 
     def _record(self, t_s: float, mode: CycleMode, targets: np.ndarray,
                 gait_targets: np.ndarray, actual: np.ndarray, smoother: str,

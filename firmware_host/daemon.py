@@ -27,6 +27,7 @@ import hashlib
 import math
 import queue
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -84,12 +85,10 @@ class _Replier:
     """The daemon's reply thread: sends each request's answer to its query once the cycle
     has answered it, and answers "not taken" for one the cycle did not claim in time."""
 
-    def __init__(self, claim_timeout_s: float, answer_timeout_s: float,
-                 clock: Callable[[], float]) -> None:
+    def __init__(self, claim_timeout_s: float, answer_timeout_s: float) -> None:
         self._new: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
         self._claim_s = claim_timeout_s
         self._answer_s = answer_timeout_s
-        self._clock = clock
         self._thread = threading.Thread(target=self._run, name="daemon-replies", daemon=True)
         self._thread.start()
 
@@ -97,16 +96,14 @@ class _Replier:
               query: PendingQuery) -> None:
         """Answer ``query`` with ``make_reply(outcome)`` when ``req`` is answered, or with
         ``make_reply(None)`` when it was withdrawn or not answered in time."""
-        import time
         req.on_answer = lambda: self._new.put(_WAKE)  # the answer goes out at once
         self._new.put((req, make_reply, query, time.monotonic()))
 
     def _run(self) -> None:
-        import time
         pending: list[tuple[Any, ...]] = []
         while True:
-            try:
-                item = self._new.get(timeout=0.005 if pending else 0.2)
+            try:  # an answer wakes this thread; the timeout is only for the deadlines
+                item = self._new.get(timeout=0.05 if pending else 0.2)
                 if item is None:
                     for req, make, q, _ in pending:
                         q.reply(make(req.reply if req.claimed else None))
@@ -121,11 +118,8 @@ class _Replier:
                 req, make, q, since = entry
                 if req.reply is not None:
                     q.reply(make(req.reply))
-                elif not req.claimed and now - since > self._claim_s:
-                    if req.wait(0.0, 0.0) is None and not req.claimed:
-                        q.reply(make(None))  # withdrawn: never acted on
-                    else:
-                        keep.append(entry)
+                elif not req.claimed and now - since > self._claim_s and req.withdraw():
+                    q.reply(make(None))  # withdrawn: never acted on
                 elif req.claimed and now - since > self._claim_s + self._answer_s:
                     q.reply(make(None))
                 else:
@@ -166,8 +160,7 @@ class Daemon:
     # ------------------------------------------------------------------ set-up
     def open(self) -> Daemon:
         s, k = self.session, self.keys
-        self._replier = _Replier(self.settings.claim_timeout_s, self.settings.answer_timeout_s,
-                                 self.clock)
+        self._replier = _Replier(self.settings.claim_timeout_s, self.settings.answer_timeout_s)
         self._pose_sub = subscribe(s, k.pose, m.Pose, self._on_pose,
                                    direct=self.settings.pose_direct)
         self._plan_srv = serve_deferred(s, k.plan, self._on_plan)
@@ -370,9 +363,9 @@ class Daemon:
             if kind == "msg":
                 rec.write(ns, item)
             elif kind == "rejected":
-                topic, size, prefix, problems, *digest = item
+                topic, size, prefix, problems, digest = item
                 rec.write_raw(topic, ns, m.encode(m.RejectedPayload(
-                    size_bytes=size, sha256=digest[0] if digest else "",
+                    size_bytes=size, sha256=digest,
                     prefix=bytes(prefix[:256]).decode("utf-8", "replace"),
                     reasons=m.problems_of(problems))))
             elif kind == "plan":

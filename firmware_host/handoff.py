@@ -10,9 +10,10 @@ side can hold the other up.
 - :class:`LatestBox` — one slot, the newest value wins (poses: only the latest matters).
 - :class:`Mailbox` — a bounded queue that refuses when full (commands, decoded plans:
   nothing is dropped silently; the sender hears "busy").
-- :class:`Request` — a command waiting for the cycle's answer. The sender waits on it
-  (its own thread, never the cycle's); if it gives up first, it *withdraws* the request
-  and the cycle skips it, so nothing is done that the sender was told was not.
+- :class:`Request` — a command waiting for the cycle's answer, which the cycle gives on
+  its own thread and the sender is told of (``on_answer``); a sender that gives up first
+  *withdraws* the request and the cycle skips it, so nothing is done that the sender was
+  told was not.
 """
 
 from __future__ import annotations
@@ -85,17 +86,17 @@ class Request(Generic[T, R]):
     """A ``body`` for the cycle and, once it has been handled, its ``reply``.
 
     The cycle calls :meth:`claim` before acting: False means the sender has withdrawn it
-    (timed out) and it must be skipped. A claimed request may be answered later (a start
-    is answered when the drives are enabled): :meth:`answer` wakes the sender.
+    (:meth:`withdraw`, timed out) and it must be skipped. A claimed request may be answered
+    later (a start is answered when the drives are enabled): :meth:`answer` calls
+    ``on_answer``.
     """
 
-    __slots__ = ("_done", "_lock", "_state", "arrived_s", "body", "on_answer", "reply")
+    __slots__ = ("_lock", "_state", "arrived_s", "body", "on_answer", "reply")
 
     def __init__(self, body: T, arrived_s: float) -> None:
         self.body = body
         self.arrived_s = arrived_s
         self.reply: R | None = None
-        self._done = threading.Event()
         self._lock = threading.Lock()  # held for two assignments, by one side or the other
         self._state = "new"  # new → claimed → answered, or new → withdrawn
         self.on_answer: Callable[[], None] | None = None  # told when it is answered
@@ -113,21 +114,16 @@ class Request(Generic[T, R]):
                 return
             self.reply = reply
             self._state = "answered"
-        self._done.set()
         if self.on_answer is not None:
             self.on_answer()
 
-    def wait(self, claim_timeout_s: float, answer_timeout_s: float) -> R | None:
-        """The reply; None if the cycle did not claim the request within
-        ``claim_timeout_s`` (it is then withdrawn and never acted on) or did not answer a
-        claimed one within ``answer_timeout_s`` more (it was acted on: say so)."""
-        if self._done.wait(claim_timeout_s):
-            return self.reply
+    def withdraw(self) -> bool:
+        """Give up on a request the cycle has not claimed: True if it is withdrawn (it will
+        never be acted on), False if the cycle has it already (its answer will come)."""
         with self._lock:
             if self._state == "new":
                 self._state = "withdrawn"
-                return None
-        return self.reply if self._done.wait(answer_timeout_s) else None
+            return self._state == "withdrawn"
 
     @property
     def claimed(self) -> bool:
