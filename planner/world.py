@@ -2,11 +2,25 @@
 
 :func:`grid_from_map_server` takes the parsed map YAML (``image``, ``resolution`` m/px,
 ``origin`` [x m, y m, yaw rad], ``negate``, ``occupied_thresh``, ``free_thresh``, optional
-``mode``) and the decoded image as an array, and applies map_server's rules: occupancy
-p = (255 − v)/255 (or v/255 with ``negate``), occupied when p > occupied_thresh, free when
-p < free_thresh, unknown otherwise — and the planner treats unknown as occupied. Image row 0
-is the top of the map; the origin is the lower-left pixel's corner. The planner works in mm.
-Opening the files is the caller's business (``snakectl.mapfiles``).
+``mode``) and the decoded image as an array, and gives each pixel the value map_server gives
+it (nav_msgs/OccupancyGrid: 0 free, 100 occupied, 1…99 in between, -1 unknown).
+
+The rules are nav2_map_server's (``map_io.cpp`` as released for ROS 2 Humble, which keeps the
+ROS 1 map_server format and its documented value interpretation):
+
+- lightness = mean of the pixel's R, G, B on [0, 1] (a grey pixel is R = G = B; a palette
+  pixel is its palette colour, never its index; 16-bit samples keep their precision); in
+  ``trinary`` mode an image with alpha averages alpha in as a fourth channel;
+- p = 1 − lightness, or p = lightness with ``negate``;
+- ``trinary``: 100 if p > occupied_thresh, 0 if p < free_thresh, else -1;
+- ``scale``: -1 if the pixel is at all transparent, else 100 / 0 as in trinary, else
+  rint(100 (p − free_thresh) / (occupied_thresh − free_thresh));
+- ``raw``: round(255 · lightness) when in [0, 100], else -1 (``negate`` is not applied).
+
+The planner is binary: a cell is free when its value is 0 (``trinary``, ``scale``) or, in
+``raw`` mode, when it lies in [0, 100 · free_thresh]; occupied, in-between and unknown cells
+block. Image row 0 is the top of the map; the origin is the lower-left pixel's corner. The
+planner works in mm. Opening the files is the caller's business (``snakectl.mapfiles``).
 """
 
 from __future__ import annotations
@@ -31,6 +45,9 @@ class OccupancyGrid:
     resolution_mm: float
     origin_mm: tuple[float, float]
     name: str = "map"
+    #: map_server's value of each cell (int8: 0 free … 100 occupied, -1 unknown), same
+    #: orientation as ``blocked``; None for a grid not read from a map_server image
+    occupancy: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -107,31 +124,93 @@ def check_map_meta(meta: Any, source: str | None = None
     return res_m, list(origin), bool(negate), occ, free, mode
 
 
+#: image channels as map_server sees them: grey, grey + alpha, colour, colour + alpha
+_CHANNELS = {1: "L", 2: "LA", 3: "RGB", 4: "RGBA"}
+
+
+def _full_scale(img: np.ndarray, max_value: float | None, source: str | None) -> float:
+    if max_value is None:
+        if img.dtype == np.uint8:
+            return 255.0
+        if img.dtype == np.uint16:
+            return 65535.0
+        raise OccupancyMapError("image", f"dtype {img.dtype}", "needs max_value (the sample "
+                                "value of white) unless it is uint8 or uint16", source)
+    if not (math.isfinite(max_value) and max_value > 0):
+        raise OccupancyMapError("max_value", max_value, "must be a positive number", source)
+    return float(max_value)
+
+
+def map_server_values(image: np.ndarray, *, negate: bool, occupied_thresh: float,
+                      free_thresh: float, mode: str = "trinary",
+                      max_value: float | None = None, source: str | None = None
+                      ) -> np.ndarray:
+    """map_server's value of every pixel (int8, image orientation: row 0 at the top).
+
+    ``image`` is H×W (grey) or H×W×C with C = 1 (L), 2 (LA), 3 (RGB), 4 (RGBA), samples in
+    [0, ``max_value``] (default 255 for uint8, 65535 for uint16). A palette image must be
+    expanded to its colours first. The rules are in the module docstring.
+
+    Raises:
+        OccupancyMapError: the image has a shape or samples map_server cannot read.
+    """
+    img = np.asarray(image)
+    if img.ndim == 2:
+        img = img[..., None]
+    if img.dtype == bool:
+        img = img.astype(np.uint8) * 255
+    if (img.ndim != 3 or img.shape[2] not in _CHANNELS or img.shape[0] * img.shape[1] == 0
+            or img.shape[0] * img.shape[1] > MAX_CELLS):
+        raise OccupancyMapError("image", f"shape {np.asarray(image).shape}",
+                                "must be a non-empty H×W or H×W×C image (C = 1, 2, 3 or 4) of "
+                                f"at most {MAX_CELLS} pixels", source)
+    top = _full_scale(img, max_value, source)
+    v = img.astype(np.float64) / top
+    if not (np.isfinite(v).all() and v.min() >= 0.0 and v.max() <= 1.0):
+        raise OccupancyMapError("image", f"samples in [{img.min()}, {img.max()}]",
+                                f"must lie in [0, {top:g}]", source)
+    n = v.shape[2]
+    colour = v[..., :3] if n >= 3 else np.repeat(v[..., :1], 3, axis=2)
+    alpha = v[..., n - 1] if n in (2, 4) else None
+    if mode == "trinary" and alpha is not None:
+        lightness = (colour.sum(axis=2) + alpha) / 4.0  # alpha averaged in, as a channel
+    else:
+        lightness = colour.mean(axis=2)
+    if mode == "raw":
+        raw = np.floor(lightness * 255.0 + 0.5)  # std::round, lightness ≥ 0
+        return np.where(raw <= 100.0, raw, -1.0).astype(np.int8)
+    p = lightness if negate else 1.0 - lightness
+    out = np.full(p.shape, -1.0)
+    if mode == "scale":
+        between = np.rint((p - free_thresh) / max(occupied_thresh - free_thresh, 1e-300)
+                          * 100.0)
+        out = np.where((p >= free_thresh) & (p <= occupied_thresh), between, out)
+    out = np.where(p < free_thresh, 0.0, out)
+    out = np.where(p > occupied_thresh, 100.0, out)
+    if mode == "scale" and alpha is not None:
+        out = np.where(alpha < 1.0, -1.0, out)  # any transparency is unknown
+    return out.astype(np.int8)
+
+
 def grid_from_map_server(meta: Any, image: np.ndarray, name: str = "map",
-                         source: str | None = None) -> OccupancyGrid:
-    """Build the grid from a map_server YAML mapping and its decoded image (H×W or H×W×C).
+                         source: str | None = None, max_value: float | None = None
+                         ) -> OccupancyGrid:
+    """Build the grid from a map_server YAML mapping and its decoded image (see
+    :func:`map_server_values` for the image).
 
     Raises:
         OccupancyMapError: a required key is missing or out of range, or the image is unusable.
     """
-    # occupied and unknown both block, so only free_thresh matters here
-    res_m, origin, negate, _occ, free, mode = check_map_meta(meta, source)
-    img = np.asarray(image)
-    if img.ndim == 3:  # map_server averages the colour channels, ignores alpha
-        img = img[..., :3].mean(axis=2) if img.shape[2] >= 3 else img[..., 0]
-    if img.ndim != 2 or img.size == 0 or img.size > MAX_CELLS:
-        raise OccupancyMapError("image", f"shape {np.asarray(image).shape}",
-                                f"must be a non-empty 2-D image of at most {MAX_CELLS} pixels",
-                                source)
-    v = img.astype(float)
-    if mode == "raw":
-        blocked = ~((v >= 0) & (v <= free * 100.0))
-    else:
-        p = v / 255.0 if negate else (255.0 - v) / 255.0
-        blocked = ~(p < free)  # occupied (p > occ) and unknown both block
-    blocked = np.ascontiguousarray(blocked[::-1, :])  # image row 0 is the top of the map
+    res_m, origin, negate, occ, free, mode = check_map_meta(meta, source)
+    values = map_server_values(image, negate=negate, occupied_thresh=occ, free_thresh=free,
+                               mode=mode, max_value=max_value, source=source)
+    values = np.ascontiguousarray(values[::-1, :])  # image row 0 is the top of the map
+    if mode == "raw":  # map_server gives raw values as they are; free_thresh makes them binary
+        blocked = ~((values >= 0) & (values <= free * 100.0))
+    else:  # occupied, in-between and unknown all block
+        blocked = values != 0
     return OccupancyGrid(blocked, res_m * 1000.0,
-                         (float(origin[0]) * 1000.0, float(origin[1]) * 1000.0), name)
+                         (float(origin[0]) * 1000.0, float(origin[1]) * 1000.0), name, values)
 
 
 @dataclass(frozen=True)

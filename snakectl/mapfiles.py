@@ -3,6 +3,9 @@
 Files are read here, once, and handed to ``planner``/``gaits`` as parsed data.
 
 - Occupancy map: ROS map_server YAML; its ``image`` (PGM or PNG) is relative to the YAML.
+  The image is decoded as map_server's image library decodes it: a palette image becomes its
+  palette colours (and its transparency, alpha), a 16-bit image keeps 16-bit samples, a
+  bilevel image is black and white; the values follow :mod:`planner.world`.
 - Scenario: ``scenarios/NAME.scenario.yaml`` (or a path); its ``map`` is relative to it.
 - Control-to-action maps (``--maps``): a JSON file with both gaits
   (``snakectl.control_to_action_maps/1``), or a directory holding ``tip.json`` and
@@ -41,6 +44,35 @@ def _yaml(path: Path) -> Any:
         raise OccupancyMapError("file", str(path), f"is not valid YAML ({exc})") from None
 
 
+#: Pillow modes map_server's decoder sees as they are: grey, grey + alpha, colour, + alpha
+_DIRECT_MODES = ("L", "LA", "RGB", "RGBA")
+#: Pillow's 16-bit grey modes (PNG, and PGM with maxval > 255, which Pillow scales to 65535)
+_SIXTEEN_BIT_MODES = ("I", "I;16", "I;16B", "I;16L")
+
+
+def decode_map_image(im: Any, source: str | None = None) -> tuple[np.ndarray, float]:
+    """A Pillow image as (samples H×W or H×W×C, the sample value of white).
+
+    Palette images are expanded to their colours (RGBA when the palette has transparency),
+    never read as indices; a colour key (``transparency``) becomes alpha.
+
+    Raises:
+        OccupancyMapError: a 16-bit image holds samples above 65535.
+    """
+    if im.mode in _SIXTEEN_BIT_MODES:
+        img = np.asarray(im, dtype=np.int64)
+        if img.size and (img.min() < 0 or img.max() > 65535):
+            raise OccupancyMapError("image", f"{im.mode} samples in [{img.min()}, {img.max()}]",
+                                    "must be 16-bit (0..65535)", source)
+        return img.astype(np.uint16), 65535.0
+    if im.mode == "1":
+        return np.asarray(im.convert("L")), 255.0
+    has_alpha = "transparency" in im.info or im.mode in ("LA", "PA", "RGBA", "La", "RGBa")
+    if im.mode not in _DIRECT_MODES or "transparency" in im.info:
+        im = im.convert("RGBA" if has_alpha else "RGB")
+    return np.asarray(im), 255.0
+
+
 def load_occupancy_map(path: str | os.PathLike[str]) -> OccupancyGrid:
     """Read a map_server YAML and its image.
 
@@ -58,13 +90,13 @@ def load_occupancy_map(path: str | os.PathLike[str]) -> OccupancyGrid:
     img_path = p.parent / meta["image"]
     try:
         with Image.open(img_path) as im:
-            img = np.array(im.convert("L") if im.mode not in ("L", "P", "I", "1") else im)
+            img, white = decode_map_image(im, str(p))
+    except OccupancyMapError:
+        raise
     except (OSError, UnidentifiedImageError, ValueError, SyntaxError) as exc:  # Pillow's own
         raise OccupancyMapError("image", str(img_path), f"cannot be read as PGM/PNG ({exc})",
                                 str(p)) from None
-    if img.dtype == bool:
-        img = np.where(img, 255, 0).astype(np.uint8)
-    return grid_from_map_server(meta, img, name=p.stem, source=str(p))
+    return grid_from_map_server(meta, img, name=p.stem, source=str(p), max_value=white)
 
 
 def scenario_path(name_or_path: str) -> Path:
