@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 from drivers.cia402_config import MasterConfig
@@ -92,6 +92,8 @@ class DaemonAssembly:
         self.maps = maps
         self.handles = handles
         self.settings = settings or DaemonSettings()
+        if config.ros2 and self.settings.ros2_domain_id is None:  # [bus] ros2 = true
+            self.settings = replace(self.settings, ros2_domain_id=config.ros2_domain_id)
         self.on_event = on_event
         self.master: Cia402Master | None = None
         self.intake: PlanIntake | None = None

@@ -16,7 +16,9 @@ Tables and keys (defaults in brackets)::
               eds [config/snake_servo.eds], boot_timeout_s [5], heartbeat_timeout_s [0.25],
               drive_consumer_timeout_s [0.2], heartbeat_period_s [0.1]
     [bus]     mode [peer], listen [["tcp/127.0.0.1:7447"]], connect [[]],
-              scouting_multicast [false]
+              scouting_multicast [false],
+              ros2 [false: also publish pose and joint states for ROS 2 (rmw_zenoh)],
+              ros2_domain_id [0: the ROS_DOMAIN_ID they are published in]
 """
 
 from __future__ import annotations
@@ -70,6 +72,25 @@ class DaemonConfig:
     max_plan_bytes: int = DEFAULT_MAX_BYTES
     max_plan_waypoints: int = DEFAULT_MAX_WAYPOINTS
     plan_check: str = "process"
+    ros2: bool = False
+    ros2_domain_id: int = 0
+
+
+#: the ROS 2 keys of ``[bus]`` (the rest of the table is drivers.zenoh_bus.ZenohConfig's)
+_ROS2_KEYS = ("ros2", "ros2_domain_id")
+
+
+def _ros2(bus: Mapping[str, Any], source: str | None) -> tuple[bool, int]:
+    from drivers.ros2_zenoh import MAX_DOMAIN_ID
+
+    on, domain = bus.get("ros2", False), bus.get("ros2_domain_id", 0)
+    if not isinstance(on, bool):
+        raise ConfigError("bus.ros2", on, "must be true or false", source)
+    if isinstance(domain, bool) or not isinstance(domain, int) or not (
+            0 <= domain <= MAX_DOMAIN_ID):
+        raise ConfigError("bus.ros2_domain_id", domain,
+                          f"must be an integer in [0, {MAX_DOMAIN_ID}]", source)
+    return on, domain
 
 
 def _check_types(data: Mapping[str, Any], source: str | None) -> None:
@@ -130,6 +151,8 @@ def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
     def path(value: str | None, default: Path) -> Path:
         return path_or_none(value) or default
 
+    bus = data.get("bus", {})
+    ros2, ros2_domain_id = _ros2(bus, source)
     cpu = d.get("cpu")
     if cpu is not None and cpu < 0:
         raise ConfigError("daemon.cpu", cpu, "must be a CPU number >= 0", source)
@@ -151,7 +174,7 @@ def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
         heartbeat_timeout_s=num(c, "can", "heartbeat_timeout_s", 0.25, 0.05, 10.0),
         drive_consumer_timeout_s=num(c, "can", "drive_consumer_timeout_s", 0.2, 0.06, 10.0),
         heartbeat_period_s=num(c, "can", "heartbeat_period_s", 0.1, 0.01, 10.0),
-        bus=dict(data.get("bus", {})),
+        bus={k: v for k, v in bus.items() if k not in _ROS2_KEYS},
         operator_timeout_s=num(d, "daemon", "operator_timeout_s", 0.5, 0.05, 60.0),
         enable_timeout_s=num(d, "daemon", "enable_timeout_s", 3.0, 0.1, 60.0),
         max_plan_bytes=int(num(d, "daemon", "max_plan_bytes", DEFAULT_MAX_BYTES, 1000,
@@ -159,6 +182,8 @@ def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
         max_plan_waypoints=int(num(d, "daemon", "max_plan_waypoints", DEFAULT_MAX_WAYPOINTS,
                                    2, MAX_WAYPOINTS)),
         plan_check=_choice(d, "plan_check", ("process", "thread"), "process", source),
+        ros2=ros2,
+        ros2_domain_id=ros2_domain_id,
     )
 
 

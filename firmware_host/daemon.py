@@ -11,7 +11,9 @@ measured on the daemon's clock, by its arrival, not by the sender's stamp) and a
   cycle → ``accepted`` with its id once the cycle has stored it;
 - ``cmd`` queryable → size checked, decoded strictly → a request to the cycle, answered
   when the cycle has applied it (``start``: when every drive is enabled);
-- ``status`` (10 Hz) and ``joints`` (every cycle) publishers, and a liveliness token.
+- ``status`` (10 Hz) and ``joints`` (every cycle) publishers, and a liveliness token;
+- with ``ros2_domain_id`` set, the same joints and each pose also for ROS 2
+  (:class:`drivers.ros2_zenoh.Ros2Publishers`: CDR on rmw_zenoh's keys, never waiting).
 
 No callback waits for the cycle or holds anything it needs: requests go through
 :mod:`firmware_host.handoff`, and their answers go back to Zenoh from the daemon's reply
@@ -35,6 +37,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from drivers import messages as m
+from drivers.ros2_zenoh import Ros2Publishers
 from drivers.zenoh_bus import (
     PendingQuery,
     declare_alive,
@@ -76,6 +79,8 @@ class DaemonSettings:
     answer_timeout_s: float = 5.0
     pose_direct: bool = False
     log_capacity: int = 2000
+    #: publish the pose and the joint states for ROS 2 in this ROS_DOMAIN_ID; None: don't
+    ros2_domain_id: int | None = None
 
 
 _WAKE = ("wake",)  # a request was answered: look at the pending ones now
@@ -156,6 +161,7 @@ class Daemon:
         self.poses_received = 0
         self.commands_malformed = 0
         self.plans_rejected = 0
+        self.ros2: Ros2Publishers | None = None
 
     # ------------------------------------------------------------------ set-up
     def open(self) -> Daemon:
@@ -170,6 +176,9 @@ class Daemon:
         self._alive = declare_alive(s, self.robot.name)
         self._declared = [self._pose_sub, self._plan_srv, self._cmd_srv, self._status_pub,
                           self._joints_pub]
+        if self.settings.ros2_domain_id is not None:
+            self.ros2 = Ros2Publishers(s, self.robot, self.settings.ros2_domain_id)
+            self._declared.append(self.ros2)
         return self
 
     def close(self) -> None:
@@ -207,6 +216,8 @@ class Daemon:
         joints = m.JointState(t_s=max(t_s, 0.0), target_rad=_joints(rec.targets_rad),
                               actual_rad=_joints(rec.actual_rad))
         self._joints_pub.put(joints)
+        if self.ros2 is not None:
+            self.ros2.publish_joints(joints.actual_rad)
         ns = _ns(t_s)
         self._log(ns, joints)
         if t_s >= self._next_status:
@@ -252,6 +263,8 @@ class Daemon:
         t = self.clock()
         self.controller.offer_pose((pose.x_mm, pose.y_mm, pose.theta_deg), t)
         self.poses_received += 1
+        if self.ros2 is not None:
+            self.ros2.publish_pose(pose.x_mm, pose.y_mm, pose.theta_deg, pose.frame)
         self._queue_log("msg", _ns(t), pose)
 
     def _on_cmd(self, q: PendingQuery) -> None:

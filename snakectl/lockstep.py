@@ -70,7 +70,8 @@ def free_endpoint() -> str:
 class RigSettings:
     """What differs between lockstep runs (everything else is the daemon's defaults).
 
-    ``daemon`` adds keys of the ``[daemon]`` table (e.g. ``operator_timeout_s``);
+    ``daemon`` adds keys of the ``[daemon]`` table (e.g. ``operator_timeout_s``), ``bus``
+    the ROS 2 keys of ``[bus]`` (``ros2``, ``ros2_domain_id``: the rig opens its own sessions);
     ``can_interface`` is ``lockstep`` (frames delivered before ``send`` returns) or
     ``virtual`` (python-can's queues and threads); ``pose_session`` ``shared`` publishes
     the poses on the daemon's own session (delivered before the put returns) or ``own``
@@ -89,6 +90,7 @@ class RigSettings:
     pose_timeout_s: float = 0.5
     lockstep_timeout_s: float = 5.0
     daemon: tuple[tuple[str, Any], ...] = ()
+    bus: tuple[tuple[str, Any], ...] = ()
 
 
 def rig_config(s: RigSettings, eds: str | os.PathLike[str]) -> DaemonConfig:
@@ -98,7 +100,8 @@ def rig_config(s: RigSettings, eds: str | os.PathLike[str]) -> DaemonConfig:
     table = {"rate_hz": s.rate_hz, "pose_timeout_s": s.pose_timeout_s, "realtime": False,
              "plan_check": "thread", **dict(s.daemon)}
     return daemon_config({"daemon": table,
-                          "can": {"interface": s.can_interface, "eds": os.fspath(eds)}},
+                          "can": {"interface": s.can_interface, "eds": os.fspath(eds)},
+                          "bus": dict(s.bus)},
                          Path.cwd(), REPO_ROOT)
 
 
