@@ -210,8 +210,12 @@ def test_published_on_the_bus_with_tokens_and_attachments(daemon, peer, robot):
     finally:
         ros.close()
         sub.undeclare()
-    left = [r for r in peer.liveliness().get("@ros2_lv/3/**", timeout=1.0) if r.ok]
-    assert left == []  # closed: the graph forgets the node and its publishers
+    # closed: the graph forgets the node and its publishers (the undeclare reaches the
+    # peer over the network, so it is asked until then)
+    deadline = time.monotonic() + 5.0
+    while left := [r for r in peer.liveliness().get("@ros2_lv/3/**", timeout=1.0) if r.ok]:
+        assert time.monotonic() < deadline, [str(r.ok.key_expr) for r in left]
+        time.sleep(0.02)
 
 
 def test_a_failed_put_is_counted_not_raised(daemon, robot):
