@@ -48,7 +48,7 @@ def main() -> None:
     sub = peer.declare_subscriber("0/snake/**", lambda s: received.__setitem__(0, received[0] + 1))
     ros = Ros2Publishers(daemon, robot)
     deadline = time.monotonic() + 5.0
-    while not ros.joints._pub.matching_status.matching and time.monotonic() < deadline:
+    while not ros.joints.matched and time.monotonic() < deadline:
         time.sleep(0.005)
     q = np.linspace(-1.0, 1.0, robot.joint_count).tolist()
     names = [j.name for j in robot.joints]

@@ -123,6 +123,11 @@ class _Topic:
         except Exception:
             self.failed += 1
 
+    @property
+    def matched(self) -> bool:
+        """Whether a subscriber to this topic's key is known to the session right now."""
+        return bool(self._pub.matching_status.matching)
+
     def close(self) -> None:
         for undeclare in (self._pub.undeclare, self._token.undeclare):
             try:

@@ -165,7 +165,7 @@ def test_published_on_the_bus_with_tokens_and_attachments(daemon, peer, robot):
     ros = Ros2Publishers(daemon, robot, domain_id=3, wall_ns=lambda: next(wall))
     try:
         deadline = time.monotonic() + 5.0  # until the subscriber is known to the publisher
-        while not ros.pose._pub.matching_status.matching and time.monotonic() < deadline:
+        while not ros.pose.matched and time.monotonic() < deadline:
             time.sleep(0.005)
         ros.publish_pose(500.0, -100.0, 180.0, "world")
         ros.publish_joints([0.1 * k for k in range(12)])
@@ -269,8 +269,8 @@ def test_the_daemon_publishes_what_it_hears_and_measures(robot):
             ("json", bytes(s.payload.to_bytes()))))
         ros = rig.daemon.ros2
         deadline = time.monotonic() + 5.0
-        while not (ros.pose._pub.matching_status.matching
-                   and ros.joints._pub.matching_status.matching):
+        while not (ros.pose.matched
+                   and ros.joints.matched):
             assert time.monotonic() < deadline, "the operator's subscriber was not seen"
             time.sleep(0.005)
         rig.publish_first_pose()
