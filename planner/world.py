@@ -165,31 +165,37 @@ def map_server_values(image: np.ndarray, *, negate: bool, occupied_thresh: float
                                 "must be a non-empty H×W or H×W×C image (C = 1, 2, 3 or 4) of "
                                 f"at most {MAX_CELLS} pixels", source)
     top = _full_scale(img, max_value, source)
-    v = img.astype(np.float64) / top
-    if not (np.isfinite(v).all() and v.min() >= 0.0 and v.max() <= 1.0):
+    if img.dtype.kind not in "uif" or (img.dtype.kind == "f" and not np.isfinite(img).all()):
+        raise OccupancyMapError("image", f"dtype {img.dtype}", "must hold finite numbers",
+                                source)
+    if img.min() < 0 or img.max() > top:
         raise OccupancyMapError("image", f"samples in [{img.min()}, {img.max()}]",
                                 f"must lie in [0, {top:g}]", source)
-    n = v.shape[2]
-    colour = v[..., :3] if n >= 3 else np.repeat(v[..., :1], 3, axis=2)
-    alpha = v[..., n - 1] if n in (2, 4) else None
+    # sums of samples, exact for integers (at most 4 · 65535), divided once
+    acc = np.float64 if img.dtype.kind == "f" else np.int32
+    n = img.shape[2]
+    colour = (img[..., :3].sum(axis=2, dtype=acc) if n >= 3
+              else img[..., 0].astype(acc) * 3)
+    alpha = img[..., n - 1] if n in (2, 4) else None
     if mode == "trinary" and alpha is not None:
-        lightness = (colour.sum(axis=2) + alpha) / 4.0  # alpha averaged in, as a channel
+        lightness = (colour + alpha) / (4.0 * top)  # alpha averaged in, as a channel
     else:
-        lightness = colour.mean(axis=2)
+        lightness = colour / (3.0 * top)
+    del colour
     if mode == "raw":
         raw = np.floor(lightness * 255.0 + 0.5)  # std::round, lightness ≥ 0
         return np.where(raw <= 100.0, raw, -1.0).astype(np.int8)
-    p = lightness if negate else 1.0 - lightness
-    out = np.full(p.shape, -1.0)
+    p = lightness if negate else np.subtract(1.0, lightness, out=lightness)
+    out = np.full(p.shape, -1, np.int8)
     if mode == "scale":
-        between = np.rint((p - free_thresh) / max(occupied_thresh - free_thresh, 1e-300)
-                          * 100.0)
-        out = np.where((p >= free_thresh) & (p <= occupied_thresh), between, out)
-    out = np.where(p < free_thresh, 0.0, out)
-    out = np.where(p > occupied_thresh, 100.0, out)
+        between = (p >= free_thresh) & (p <= occupied_thresh)
+        span = max(occupied_thresh - free_thresh, 1e-300)
+        out[between] = np.rint((p[between] - free_thresh) / span * 100.0)
+    out[p < free_thresh] = 0
+    out[p > occupied_thresh] = 100
     if mode == "scale" and alpha is not None:
-        out = np.where(alpha < 1.0, -1.0, out)  # any transparency is unknown
-    return out.astype(np.int8)
+        out[alpha < top] = -1  # any transparency is unknown
+    return out
 
 
 def grid_from_map_server(meta: Any, image: np.ndarray, name: str = "map",
