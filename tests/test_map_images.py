@@ -11,10 +11,13 @@ test says otherwise: occupied 0.65, free 0.196.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from PIL import Image
 
 from planner.errors import OccupancyMapError
@@ -238,3 +241,43 @@ def test_bad_images_are_refused():
         _values_of(np.zeros((2, 2), np.float32))
     with pytest.raises(OccupancyMapError, match=r"must lie in \[0, 1000\]"):
         _values_of(np.array([[0, 1001]], np.uint16), max_value=1000)
+
+
+def _one_pixel(px: tuple[int, ...], top: int, negate: bool, occ: float, free: float,
+               mode: str) -> int:
+    """The documented rule for one pixel, in plain arithmetic, as map_io's per-pixel loop
+    states it (the reference the array code is held to)."""
+    colour = list(px[:3]) if len(px) >= 3 else [px[0]] * 3
+    alpha = px[-1] if len(px) in (2, 4) else None
+    channels = [*colour, alpha] if mode == "trinary" and alpha is not None else colour
+    shade = sum(channels) / (len(channels) * top)
+    if mode == "raw":
+        v = math.floor(shade * 255 + 0.5)
+        return v if v <= 100 else -1
+    p = shade if negate else 1.0 - shade
+    if mode == "scale" and alpha is not None and alpha < top:
+        return -1
+    if p > occ:
+        return 100
+    if p < free:
+        return 0
+    return -1 if mode == "trinary" else round((p - free) / (occ - free) * 100.0)
+
+
+@settings(max_examples=150, deadline=None)
+@given(channels=st.sampled_from([1, 2, 3, 4]), sixteen=st.booleans(),
+       negate=st.booleans(), mode=st.sampled_from(["trinary", "scale", "raw"]),
+       thresholds=st.tuples(st.floats(0.05, 0.95), st.floats(0.01, 0.5)),
+       seed=st.integers(0, 2**32 - 1))
+def test_every_pixel_follows_the_rule(channels, sixteen, negate, mode, thresholds, seed):
+    occ, gap = thresholds
+    free = max(occ - gap, 0.0)
+    top = 65535 if sixteen else 255
+    rng = np.random.default_rng(seed)
+    img = rng.integers(0, top + 1, (5, 7, channels)).astype(np.uint16 if sixteen else np.uint8)
+    img[0, 0] = top  # the extremes, every time
+    img[0, 1] = 0
+    got = _values_of(img, negate=negate, occupied_thresh=occ, free_thresh=free, mode=mode)
+    want = [[_one_pixel(tuple(int(c) for c in img[i, j]), top, negate, occ, free, mode)
+             for j in range(7)] for i in range(5)]
+    np.testing.assert_array_equal(got, want)
