@@ -106,7 +106,8 @@ def run(args: argparse.Namespace) -> int:
             if rt.sched_fifo:  # the CAN receive thread right below the loop
                 raised = raise_threads("Notifier for bus", 49)
                 say(f"SCHED_FIFO 50 for the loop, 49 for {len(raised)} CAN receive thread(s)")
-        say(f"running: zenoh {zcfg.describe()}" + (f", log {record}" if record else ""))
+        say(f"running: zenoh {zcfg.describe()}" + (f", log {record}" if record else "")
+            + (f", ROS 2 topics in domain {cfg.ros2_domain_id}" if cfg.ros2 else ""))
         duration = args.duration if args.duration is not None else cfg.duration_s
         if stopping["signal"] is None:
             loop.run(asm.daemon.step, duration_s=duration)
