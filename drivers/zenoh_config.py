@@ -18,6 +18,7 @@ import json
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import zenoh
@@ -31,6 +32,7 @@ __all__ = [
     "ZenohError",
     "ZenohRemoteError",
     "ZenohTimeoutError",
+    "check_endpoint",
     "check_robot_name",
     "keys",
     "open_session",
@@ -77,6 +79,12 @@ class ZenohConfig:
     ``router``. ``listen`` and ``connect`` are zenoh endpoints (``tcp/127.0.0.1:7447``).
     Multicast scouting is off unless asked for, so nothing leaves the machine by itself.
 
+    ``zenoh_config``: a zenoh configuration file (JSON5) that everything else starts from —
+    TLS and mutual TLS, user/password authentication, access control, any zenoh setting
+    (the secure profile's files are made by ``snakectl security init``). Built with
+    :meth:`from_file`, the mode, endpoints and scouting here are the file's (``connect``
+    may be given instead of the file's).
+
     Raises:
         ConfigError: a robot name that is not a plain key-expression chunk, an unknown
             mode, or an endpoint that is not ``proto/address``.
@@ -87,6 +95,7 @@ class ZenohConfig:
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = (DEFAULT_ENDPOINT,)
     scouting_multicast: bool = False
+    zenoh_config: Path | None = None
 
     def __post_init__(self) -> None:
         check_robot_name(self.robot)
@@ -98,9 +107,9 @@ class ZenohConfig:
                 raise ConfigError(f"bus.{name}", value, "must be a list of endpoints")
             object.__setattr__(self, name, tuple(value))
             for ep in value:
-                if not isinstance(ep, str) or not _ENDPOINT.match(ep):
-                    raise ConfigError(f"bus.{name}", ep,
-                                      "must be an endpoint such as tcp/127.0.0.1:7447")
+                check_endpoint(f"bus.{name}", ep)
+        if self.zenoh_config is not None:
+            object.__setattr__(self, "zenoh_config", Path(self.zenoh_config))
         if self.mode == "client" and not self.connect:
             raise ConfigError("bus.connect", list(self.connect),
                               "a client needs at least one endpoint to connect to")
@@ -115,7 +124,8 @@ class ZenohConfig:
         Raises:
             ConfigError: an unknown key, a value of the wrong type, or a rule of the class.
         """
-        known = {"mode": str, "connect": list, "listen": list, "scouting_multicast": bool}
+        known = {"mode": str, "connect": list, "listen": list, "scouting_multicast": bool,
+                 "zenoh_config": str}
         for key, value in table.items():
             if key not in known:
                 raise ConfigError(f"bus.{key}", value, "unknown key (known: "
@@ -123,6 +133,18 @@ class ZenohConfig:
             if not isinstance(value, known[key]):
                 raise ConfigError(f"bus.{key}", value, f"must be a {known[key].__name__}",
                                   source)
+        if "zenoh_config" in table:
+            others = sorted(set(table) - {"zenoh_config"})
+            if others:
+                raise ConfigError(f"bus.{others[0]}", table[others[0]],
+                                  "must not be given beside bus.zenoh_config: the mode, "
+                                  "endpoints and scouting are the zenoh file's", source)
+            try:
+                return cls.from_file(Path(table["zenoh_config"]), robot=robot)
+            except ConfigError as exc:
+                if source is None:
+                    raise
+                raise ConfigError(exc.key, exc.value, exc.rule, source) from None
         try:
             return cls(robot=robot, **{k: (tuple(v) if isinstance(v, list) else v)
                                        for k, v in table.items()})
@@ -132,13 +154,40 @@ class ZenohConfig:
             raise ConfigError(exc.key, exc.value, exc.rule, source) from None
 
     @classmethod
+    def from_file(cls, path: Path, *, robot: str,
+                  connect: str | None = None) -> ZenohConfig:
+        """From a zenoh configuration file (JSON5, zenoh's own schema): mode, endpoints and
+        multicast scouting are read from it; ``connect`` replaces the file's connect
+        endpoints. A file that gives no mode is a peer's.
+
+        Raises:
+            ConfigError: the file cannot be read, zenoh refuses it (its text says where), or
+                it asks for a mode, endpoint or robot name the rules of the class refuse.
+        """
+        raw = _load_file(path)
+        mode = json.loads(raw.get_json("mode")) or "peer"
+        endpoints = {}
+        for name in ("connect", "listen"):
+            value = json.loads(raw.get_json(f"{name}/endpoints"))
+            if isinstance(value, dict):  # zenoh's per-mode defaults: the file gave none
+                value = value.get(mode, [])
+            endpoints[name] = tuple(value)
+        if connect is not None:
+            endpoints["connect"] = (connect,)
+        multicast = bool(json.loads(raw.get_json("scouting/multicast/enabled")))
+        return cls(robot=robot, mode=mode, connect=endpoints["connect"],
+                   listen=endpoints["listen"], scouting_multicast=multicast,
+                   zenoh_config=Path(path))
+
+    @classmethod
     def client(cls, robot: str, connect: str = DEFAULT_ENDPOINT) -> ZenohConfig:
         """A short-lived client (the command-line tools) connecting to one endpoint."""
         return cls(robot=robot, mode="client", connect=(connect,), listen=())
 
     def to_zenoh(self) -> zenoh.Config:
-        """The zenoh configuration (JSON5 inserts on zenoh's defaults)."""
-        cfg = zenoh.Config()
+        """The zenoh configuration: the file's (:attr:`zenoh_config`) or zenoh's defaults,
+        with this object's mode, endpoints and scouting inserted (JSON5)."""
+        cfg = _load_file(self.zenoh_config) if self.zenoh_config else zenoh.Config()
         cfg.insert_json5("mode", json.dumps(self.mode))
         cfg.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         cfg.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
@@ -152,7 +201,34 @@ class ZenohConfig:
             parts.append("connect " + ", ".join(self.connect))
         if self.listen:
             parts.append("listen " + ", ".join(self.listen))
-        return f"{self.mode} mode, " + ("; ".join(parts) or "no endpoints")
+        text = f"{self.mode} mode, " + ("; ".join(parts) or "no endpoints")
+        return text + (f", zenoh config {self.zenoh_config}" if self.zenoh_config else "")
+
+
+def _load_file(path: Path) -> zenoh.Config:
+    """A zenoh configuration file, parsed and checked by zenoh itself.
+
+    Raises:
+        ConfigError: naming the file and what zenoh said.
+    """
+    if not Path(path).is_file():
+        raise ConfigError("zenoh_config", str(path), "no such file")
+    try:
+        return zenoh.Config.from_file(str(path))
+    except zenoh.ZError as exc:
+        raise ConfigError("zenoh_config", str(path),
+                          f"refused by zenoh: {short_error(str(exc))}") from None
+
+
+def check_endpoint(what: str, endpoint: object) -> str:
+    """``endpoint`` if it reads ``proto/address`` (``tcp/127.0.0.1:7447``).
+
+    Raises:
+        ConfigError: naming ``what`` and the value.
+    """
+    if not isinstance(endpoint, str) or not _ENDPOINT.match(endpoint):
+        raise ConfigError(what, endpoint, "must be an endpoint such as tcp/127.0.0.1:7447")
+    return endpoint
 
 
 def check_robot_name(name: str) -> str:

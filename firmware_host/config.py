@@ -16,7 +16,9 @@ Tables and keys (defaults in brackets)::
               eds [config/snake_servo.eds], boot_timeout_s [5], heartbeat_timeout_s [0.25],
               drive_consumer_timeout_s [0.2], heartbeat_period_s [0.1]
     [bus]     mode [peer], listen [["tcp/127.0.0.1:7447"]], connect [[]],
-              scouting_multicast [false]
+              scouting_multicast [false]; or zenoh_config [none]: a zenoh configuration
+              file (TLS, access control: the secure profile of ``snakectl security
+              init``) that gives all of these, relative to this file's folder
 """
 
 from __future__ import annotations
@@ -151,7 +153,7 @@ def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
         heartbeat_timeout_s=num(c, "can", "heartbeat_timeout_s", 0.25, 0.05, 10.0),
         drive_consumer_timeout_s=num(c, "can", "drive_consumer_timeout_s", 0.2, 0.06, 10.0),
         heartbeat_period_s=num(c, "can", "heartbeat_period_s", 0.1, 0.01, 10.0),
-        bus=dict(data.get("bus", {})),
+        bus=_bus_table(data.get("bus", {}), path_or_none),
         operator_timeout_s=num(d, "daemon", "operator_timeout_s", 0.5, 0.05, 60.0),
         enable_timeout_s=num(d, "daemon", "enable_timeout_s", 3.0, 0.1, 60.0),
         max_plan_bytes=int(num(d, "daemon", "max_plan_bytes", DEFAULT_MAX_BYTES, 1000,
@@ -160,6 +162,15 @@ def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
                                    2, MAX_WAYPOINTS)),
         plan_check=_choice(d, "plan_check", ("process", "thread"), "process", source),
     )
+
+
+def _bus_table(bus: Mapping[str, Any], resolve: Any) -> dict[str, Any]:
+    """The ``[bus]`` table with ``zenoh_config`` resolved against the file's folder (the
+    rest is checked by :meth:`drivers.zenoh_config.ZenohConfig.from_table`)."""
+    out = dict(bus)
+    if isinstance(out.get("zenoh_config"), str):
+        out["zenoh_config"] = str(resolve(out["zenoh_config"]))
+    return out
 
 
 def _choice(table: Mapping[str, Any], key: str, allowed: tuple[str, ...], default: str,

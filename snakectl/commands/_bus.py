@@ -23,7 +23,44 @@ ROBOT_NAME_HELP = (
     "name of the robot on the bus: the keys are snake/NAME/... (default: the name in the "
     "robot description). After the sub-command, --robot NAME means the same; before it, "
     "'snakectl --robot FILE' names the robot description file")
-CONNECT_HELP = "zenoh endpoint of the daemon (or a router) to connect to (default: {default})"
+CONNECT_HELP = ("zenoh endpoint of the daemon (or a router) to connect to (default: the "
+                "--zenoh-config file's, else {default})")
+ZENOH_CONFIG_ENV = "SNAKECTL_ZENOH_CONFIG"
+ZENOH_CONFIG_HELP = (
+    "zenoh configuration file (JSON5) to join the bus with: TLS and mutual TLS, user/password, "
+    "access control, endpoints (the secure profile: 'snakectl security init DIR' writes one "
+    f"per role, e.g. DIR/operator.json5). Default: ${ZENOH_CONFIG_ENV}, else an open tcp "
+    "client")
+
+
+def add_zenoh_config_option(p: argparse.ArgumentParser) -> None:
+    """``--zenoh-config FILE`` (default ``$SNAKECTL_ZENOH_CONFIG``)."""
+    p.add_argument("--zenoh-config", metavar="FILE", default=None, help=ZENOH_CONFIG_HELP)
+
+
+def client_config(args: argparse.Namespace, name: str, *, mode: str = "client"):
+    """The :class:`~drivers.zenoh_config.ZenohConfig` of a client tool: the
+    ``--zenoh-config`` file (or ``$SNAKECTL_ZENOH_CONFIG``) with ``--connect`` in place of
+    its endpoints when given; without a file, an open ``mode`` session connecting to
+    ``--connect`` (default :data:`DEFAULT_ENDPOINT`). Sets ``args.connect`` to the
+    endpoint(s) used, for messages.
+
+    Raises:
+        ConfigError: the file is missing or refused by zenoh.
+    """
+    import os
+    from pathlib import Path
+
+    from drivers.zenoh_bus import ZenohConfig
+
+    path = args.zenoh_config or os.environ.get(ZENOH_CONFIG_ENV) or None
+    if path:
+        cfg = ZenohConfig.from_file(Path(path), robot=name, connect=args.connect)
+    else:
+        cfg = ZenohConfig(robot=name, mode=mode,  # type: ignore[arg-type]
+                          connect=(args.connect or DEFAULT_ENDPOINT,), listen=())
+    args.connect = ", ".join(cfg.connect) or "(no connect endpoint)"
+    return cfg
 
 
 def add_bus_options(p: argparse.ArgumentParser, timeout_s: float, json_help: str) -> None:
@@ -31,8 +68,9 @@ def add_bus_options(p: argparse.ArgumentParser, timeout_s: float, json_help: str
     # global ``snakectl --robot FILE`` (before the sub-command) stays the description file
     p.add_argument("--robot-name", "--robot", dest="robot_name", metavar="NAME",
                    help=ROBOT_NAME_HELP)
-    p.add_argument("--connect", metavar="ENDPOINT", default=DEFAULT_ENDPOINT,
+    p.add_argument("--connect", metavar="ENDPOINT", default=None,
                    help=CONNECT_HELP.format(default=DEFAULT_ENDPOINT))
+    add_zenoh_config_option(p)
     p.add_argument("--timeout", metavar="S", type=float, default=timeout_s,
                    help=f"seconds to wait for an answer (default {timeout_s:g}); exit code 4 "
                    "when none comes")
@@ -59,13 +97,16 @@ def check_timeout(args: argparse.Namespace) -> float:
 def open_client(args: argparse.Namespace, name: str):
     """A client session to ``--connect``, or ``None`` after printing why it cannot connect
     (the caller exits with :data:`EXIT_TIMEOUT`)."""
-    from drivers.zenoh_bus import ZenohConfig, ZenohError, open_session
+    from drivers.zenoh_bus import ZenohError, open_session
 
-    cfg = ZenohConfig.client(name, args.connect)
+    cfg = client_config(args, name)
     try:
         return open_session(cfg)
     except ZenohError as exc:
-        fail(args, f"{exc} — is the daemon running and listening at {args.connect}?")
+        hint = (" (with TLS: is this role's certificate signed by the daemon's CA, and does "
+                "the daemon's certificate name the host connected to?)"
+                if any(e.startswith(("tls/", "quic/")) for e in cfg.connect) else "")
+        fail(args, f"{exc} — is the daemon running and listening at {args.connect}?{hint}")
         return None
 
 

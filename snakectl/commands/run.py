@@ -31,6 +31,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="stop after S seconds of running (default: the file's duration_s, "
                    "else until SIGTERM)")
     p.add_argument("--record", metavar="FILE.mcap", help="MCAP log (overrides daemon.record)")
+    p.add_argument("--zenoh-config", metavar="FILE",
+                   help="zenoh configuration file (JSON5: TLS, access control, endpoints) "
+                   "in place of the [bus] table (overrides bus.zenoh_config); the secure "
+                   "profile's is DIR/daemon.json5 of 'snakectl security init DIR'")
     p.set_defaults(run=run)
 
 
@@ -59,7 +63,10 @@ def run(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     rate = cfg.rate_hz or robot.control_rate_hz
     maps = load_gait_maps(cfg.maps)
-    zcfg = ZenohConfig.from_table(cfg.bus, robot=robot.name, source=str(path))
+    if args.zenoh_config:
+        zcfg = ZenohConfig.from_file(Path(args.zenoh_config), robot=robot.name)
+    else:
+        zcfg = ZenohConfig.from_table(cfg.bus, robot=robot.name, source=str(path))
 
     def say(msg: str) -> None:
         print(f"snakectl run: {msg}", file=sys.stderr, flush=True)

@@ -22,6 +22,7 @@ from typing import Any
 
 def add_parser(gaits: Any) -> None:
     from drivers.canbus import add_bus_arguments
+    from snakectl.commands._bus import add_zenoh_config_option
     from snakectl.commands.plan import _floats
 
     p = gaits.add_parser("robot", help="the simulated robot (drives, body, pose) on a bus",
@@ -30,8 +31,10 @@ def add_parser(gaits: Any) -> None:
     add_bus_arguments(p)
     p.add_argument("--scenario", metavar="NAME", help="start at this scenario's start pose")
     p.add_argument("--start", metavar="X,Y,THETA_DEG", type=lambda s: _floats(s, 3, "--start"))
-    p.add_argument("--connect", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
-                   help="the daemon's Zenoh endpoint (default tcp/127.0.0.1:7447)")
+    p.add_argument("--connect", default=None, metavar="ENDPOINT",
+                   help="the daemon's Zenoh endpoint (default: the --zenoh-config file's, "
+                   "else tcp/127.0.0.1:7447)")
+    add_zenoh_config_option(p)
     p.add_argument("--robot-name", metavar="NAME", help="robot name on the bus (default: the "
                    "robot description's)")
     p.add_argument("--pose-rate", type=float, default=50.0, metavar="HZ")
@@ -52,10 +55,11 @@ def run(args: argparse.Namespace) -> int:
 
     from drivers import messages as m
     from drivers.canbus import bus_config_from_args, open_bus
-    from drivers.zenoh_bus import ZenohConfig, declare_publisher, keys, open_session
+    from drivers.zenoh_bus import declare_publisher, keys, open_session
     from sim.assembly import SimRobotAssembly, SimRobotConfig
     from sim.robot import PoseStreamConfig
     from sim.scenario import Sample
+    from snakectl.commands._bus import client_config
     from snakectl.config import REPO_ROOT, load_robot
     from snakectl.mapfiles import load_scenario
 
@@ -66,7 +70,9 @@ def run(args: argparse.Namespace) -> int:
     start = start or (0.0, 0.0, 0.0)
     name = args.robot_name or robot.name
     cfg = bus_config_from_args(args)
-    session = open_session(ZenohConfig(robot=name, connect=(args.connect,), listen=()))
+    # a peer that only connects (the open default), or the pose role's file of the secure
+    # profile (snakectl security init DIR: DIR/pose.json5)
+    session = open_session(client_config(args, name, mode="peer"))
     pub = declare_publisher(session, keys(name).pose, m.Pose)
     stream = PoseStreamConfig(rate_hz=args.pose_rate, latency_s=args.pose_latency,
                               noise_mm=args.pose_noise, noise_deg=args.pose_noise / 5.0,

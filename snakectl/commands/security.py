@@ -1,0 +1,75 @@
+"""``snakectl security init DIR``: the secure Zenoh profile in one command.
+
+Writes a certificate authority, a certificate and key for each role (daemon, planner,
+operator, pose source, monitor) and each role's Zenoh configuration (mutual TLS, access
+control by certificate common name; :mod:`snakectl.security` says what each role may do).
+Then: the daemon runs with ``[bus] zenoh_config = "DIR/daemon.json5"`` (the robot's
+``config/daemon.toml`` points at ``/etc/snakectl/security/daemon.json5``), and every client
+tool with ``--zenoh-config DIR/<role>.json5`` (or ``SNAKECTL_ZENOH_CONFIG``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("security", help="the secure Zenoh profile: certificates and rules",
+                       description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    what = p.add_subparsers(dest="security_command", metavar="SUBCOMMAND", required=True)
+    i = what.add_parser(
+        "init", help="make a CA, the role certificates and their zenoh configurations",
+        description="Make DIR (0700) with ca/ca.pem and ca/ca.key, ROLE/cert.pem and "
+        "ROLE/key.pem (0600) and ROLE.json5 for the roles daemon, planner, operator, pose, "
+        "monitor. Move DIR/ca/ca.key off the robot once the certificates are made; copy to "
+        "each machine only its role's files and ca/ca.pem.")
+    i.add_argument("directory", metavar="DIR", help="where to write (made if missing)")
+    i.add_argument("--robot-name", "--robot", dest="robot_name", metavar="NAME",
+                   help="robot whose keys snake/NAME/... the rules name (default: the name in "
+                   "the robot description)")
+    i.add_argument("--endpoint", metavar="ENDPOINT", default=None,
+                   help="where the daemon listens (default tls/127.0.0.1:7447)")
+    i.add_argument("--connect", metavar="ENDPOINT",
+                   help="where the other roles connect (default: --endpoint); its host is "
+                   "named in the daemon's certificate")
+    i.add_argument("--host", metavar="NAME", action="append", default=[],
+                   help="another host name or IP address clients may reach the daemon at "
+                   "(repeatable; localhost and 127.0.0.1 are always named)")
+    i.add_argument("--days", type=int, default=825, metavar="N",
+                   help="validity of the role certificates (default 825 days; the CA: at "
+                   "least 10 years)")
+    i.add_argument("--force", action="store_true",
+                   help="replace a set-up already in DIR (every certificate is made anew)")
+    i.add_argument("--json", action="store_true", help="print what was written as JSON")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from snakectl.commands._bus import robot_name
+    from snakectl.security import DEFAULT_TLS_ENDPOINT, ROLES, common_name, init_security
+
+    name = robot_name(args)
+    setup = init_security(Path(args.directory), robot=name,
+                          endpoint=args.endpoint or DEFAULT_TLS_ENDPOINT, connect=args.connect,
+                          hosts=args.host, days=args.days, force=args.force)
+    if args.json:
+        print(json.dumps({"robot": name, **setup.to_mapping()}))
+        return 0
+    d = setup.directory
+    print(f"secure profile for robot {name} in {d}")
+    print(f"  CA      {setup.ca_cert}  (its key {setup.ca_key}: keep it off the robot)")
+    for role in ROLES:
+        print(f"  {role:<8} {setup.configs[role]}  (certificate CN {common_name(role)}: "
+              f"{ROLES[role]})")
+    print("next:")
+    print(f"  daemon:   [bus] zenoh_config = \"{setup.configs['daemon']}\" in its TOML, or "
+          f"snakectl run --config FILE --zenoh-config {setup.configs['daemon']}")
+    print(f"  operator: snakectl cmd start --zenoh-config {setup.configs['operator']}")
+    print(f"  planner:  snakectl upload PLAN.json --zenoh-config {setup.configs['planner']}")
+    print(f"  monitor:  snakectl status --follow --zenoh-config {setup.configs['monitor']}")
+    print(f"  pose:     snakectl sim robot ... --zenoh-config {setup.configs['pose']}")
+    return 0
