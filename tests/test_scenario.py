@@ -207,7 +207,9 @@ def test_the_simulated_robot_is_a_configuration_of_the_same_daemon():
         data = tomllib.loads(p.read_text())
         loaded[name] = (data, daemon_config(data, p.parent, REPO_ROOT, source=str(p)))
     real, sim = loaded["daemon.toml"][0], loaded["daemon_sim.toml"][0]
-    assert real["bus"] == sim["bus"]
+    # and the bus: the robot's is the secure profile, the simulation's open on loopback
+    # (tests/test_security.py)
+    assert set(real["bus"]) == {"zenoh_config"} and "zenoh_config" not in sim["bus"]
     assert {k for k in real["can"] if real["can"][k] != sim["can"].get(k)} <= {
         "interface", "channel", "heartbeat_timeout_s"}
     assert loaded["daemon_sim.toml"][1].can_interface == "remote"

@@ -60,7 +60,15 @@ def client_config(args: argparse.Namespace, name: str, *, mode: str = "client"):
         cfg = ZenohConfig(robot=name, mode=mode,  # type: ignore[arg-type]
                           connect=(args.connect or DEFAULT_ENDPOINT,), listen=())
     args.connect = ", ".join(cfg.connect) or "(no connect endpoint)"
+    args.zenoh_config_used = path or None
     return cfg
+
+
+def refused_hint(args: argparse.Namespace) -> str:
+    """What a missing answer may mean under access control (a refused message gets none)."""
+    path = getattr(args, "zenoh_config_used", None)
+    return (f" — with access control ({path}) a message this role may not send, or the "
+            "daemon may not answer it, gets no answer at all" if path else "")
 
 
 def add_bus_options(p: argparse.ArgumentParser, timeout_s: float, json_help: str) -> None:
@@ -131,7 +139,7 @@ def ask(args: argparse.Namespace, name: str, key: str, payload: bytes, reply_typ
     try:
         data = request(session, key, payload, timeout_s)  # type: ignore[arg-type]
     except ZenohTimeoutError as exc:
-        fail(args, str(exc))
+        fail(args, str(exc) + refused_hint(args))
         return None, EXIT_TIMEOUT
     except ZenohRemoteError as exc:
         fail(args, str(exc))

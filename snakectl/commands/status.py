@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
                 what = "no status" if shown == 0 else "no further status"
                 _bus.fail(args, f"{what} on {key} within {timeout_s:g} s (from {args.connect}"
                           + (f"; {sub.malformed} malformed message(s) ignored"
-                             if sub.malformed else "") + ")")
+                             if sub.malformed else "") + ")" + _bus.refused_hint(args))
                 return _bus.EXIT_TIMEOUT
             if args.json:
                 sys.stdout.write(msgspec.json.encode(msg).decode() + "\n")
