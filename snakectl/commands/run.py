@@ -54,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from drivers.zenoh_bus import ZenohConfig, open_session
     from firmware_host.assembly import DaemonAssembly, DaemonHandles
     from firmware_host.loop import WallLoop, apply_realtime, raise_threads
+    from firmware_host.sdnotify import SdNotify
     from gaits.table import table_for
     from snakectl.config import load_robot
     from snakectl.mapfiles import load_gait_maps
@@ -115,8 +116,21 @@ def run(args: argparse.Namespace) -> int:
                 say(f"SCHED_FIFO 50 for the loop, 49 for {len(raised)} CAN receive thread(s)")
         say(f"running: zenoh {zcfg.describe()}" + (f", log {record}" if record else ""))
         duration = args.duration if args.duration is not None else cfg.duration_s
+        # systemd (Type=notify, WatchdogSec=): ready now; the loop pings the watchdog, so a
+        # loop that stops cycling gets the service restarted (the drives quick-stop on the
+        # master's silent heartbeat first)
+        notifier = SdNotify.from_environ()
+        stack.callback(notifier.close)
+        notifier.notify(f"READY=1\nSTATUS=running at {rate:g} Hz, zenoh {zcfg.describe()}")
+        step = asm.daemon.step
+        if notifier.watchdog_s is not None:
+            def step(t: float, _step=asm.daemon.step, _ping=notifier.watchdog) -> object:
+                out = _step(t)
+                _ping(t)
+                return out
         if stopping["signal"] is None:
-            loop.run(asm.daemon.step, duration_s=duration)
+            loop.run(step, duration_s=duration)
+        notifier.notify("STOPPING=1")
         end_state = controller.state.value
     errors = (asm.teardown_errors if asm is not None else []) + close_errors
     for e in errors:
