@@ -234,12 +234,16 @@ def _write(path: Path, data: bytes, mode: int) -> None:
 
 def init_security(directory: Path, *, robot: str, endpoint: str = DEFAULT_TLS_ENDPOINT,
                   connect: str | None = None, hosts: Iterable[str] = (), days: int = 825,
-                  force: bool = False, templates: Path = TEMPLATES) -> SecuritySetup:
+                  force: bool = False, daemon_group: str | None = None,
+                  templates: Path = TEMPLATES) -> SecuritySetup:
     """Write the CA, a certificate and key per role, and each role's Zenoh configuration
     into ``directory`` (made 0700): ``ca/ca.pem``, ``ca/ca.key``, ``<role>/cert.pem``,
     ``<role>/key.pem``, ``<role>.json5``. The daemon listens at ``endpoint``; the other
     roles connect to ``connect`` (default: ``endpoint``), whose host the daemon's
     certificate names, as it names ``localhost``, ``127.0.0.1`` and ``hosts``.
+    ``daemon_group``: the group the daemon's service runs as (``snakectl``); the daemon's
+    key, its configuration and the CA certificate are made readable by it, and nothing else
+    (the CA's key and the other roles' keys stay the owner's).
 
     Raises:
         ConfigError: ``directory`` already holds a set-up and ``force`` is not given, cannot
@@ -247,6 +251,7 @@ def init_security(directory: Path, *, robot: str, endpoint: str = DEFAULT_TLS_EN
     """
     if not 1 <= days <= 36500:
         raise ConfigError("--days", days, "must lie in [1, 36500]")
+    gid = _group_id(daemon_group) if daemon_group is not None else None
     connect = connect or endpoint
     hosts = list(dict.fromkeys(["localhost", "127.0.0.1", *hosts,
                                 *_endpoint_host(endpoint), *_endpoint_host(connect)]))
@@ -280,7 +285,22 @@ def init_security(directory: Path, *, robot: str, endpoint: str = DEFAULT_TLS_EN
         _write(directory / f"{role}.json5", configs[role].encode("utf-8"), 0o644)
         certs[role], keys_[role], paths[role] = d / "cert.pem", d / "key.pem", \
             directory / f"{role}.json5"
+    if gid is not None:  # the daemon's service user reads its own files and the CA's cert
+        for path, mode in ((directory, 0o750), (ca_dir, 0o750), (directory / "daemon", 0o750),
+                           (keys_["daemon"], 0o640)):
+            os.chown(path, -1, gid)
+            os.chmod(path, mode)
     return SecuritySetup(directory, ca_dir / "ca.pem", ca_dir / "ca.key", certs, keys_, paths)
+
+
+def _group_id(name: str) -> int:
+    import grp
+
+    try:
+        return grp.getgrnam(name).gr_gid
+    except KeyError:
+        raise ConfigError("--daemon-group", name, "no such group (make the service's user "
+                          "first: useradd --system snakectl)") from None
 
 
 def _endpoint_host(endpoint: str) -> list[str]:

@@ -164,6 +164,25 @@ def test_init_refuses_to_overwrite_a_setup_and_names_bad_values(profile, tmp_pat
     assert not (tmp_path / "x").exists() and not (tmp_path / "z").exists()
 
 
+def test_the_daemon_group_reads_the_daemons_key_and_nothing_else(tmp_path, capsys):
+    import grp
+    import os
+
+    group = grp.getgrgid(os.getgid()).gr_name
+    d = tmp_path / "g"
+    assert main(["security", "init", str(d), "--robot-name", ROBOT, "--daemon-group", group,
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["roles"]["operator"]["common_name"] == "snakectl-operator"
+    mode = {p: (d / p).stat().st_mode & 0o777 for p in
+            ("", "ca", "ca/ca.key", "daemon", "daemon/key.pem", "operator", "operator/key.pem")}
+    assert mode == {"": 0o750, "ca": 0o750, "ca/ca.key": 0o600, "daemon": 0o750,
+                    "daemon/key.pem": 0o640, "operator": 0o700, "operator/key.pem": 0o600}
+    assert main(["security", "init", str(tmp_path / "h"), "--robot-name", ROBOT,
+                 "--daemon-group", "no-such-group-here"]) == 2
+    assert "no such group" in capsys.readouterr().err
+
+
 def test_every_role_file_is_a_complete_zenoh_configuration(profile):
     """No placeholder left; zenoh parses each file; every role joins on TLS only, with
     multicast scouting off, and access control denying what is not allowed."""

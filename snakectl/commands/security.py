@@ -40,6 +40,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.add_argument("--days", type=int, default=825, metavar="N",
                    help="validity of the role certificates (default 825 days; the CA: at "
                    "least 10 years)")
+    i.add_argument("--daemon-group", metavar="GROUP",
+                   help="the group of the daemon's service (snakectl): the daemon's key and "
+                   "configuration become readable by it, nothing else does")
     i.add_argument("--force", action="store_true",
                    help="replace a set-up already in DIR (every certificate is made anew)")
     i.add_argument("--json", action="store_true", help="print what was written as JSON")
@@ -55,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
     name = robot_name(args)
     setup = init_security(Path(args.directory), robot=name,
                           endpoint=args.endpoint or DEFAULT_TLS_ENDPOINT, connect=args.connect,
-                          hosts=args.host, days=args.days, force=args.force)
+                          hosts=args.host, days=args.days, force=args.force,
+                          daemon_group=args.daemon_group)
     if args.json:
         print(json.dumps({"robot": name, **setup.to_mapping()}))
         return 0
