@@ -200,7 +200,7 @@ def test_every_role_file_is_a_complete_zenoh_configuration(profile):
         assert acl["enabled"] and acl["default_permission"] == "deny"
         assert json.loads(raw.get_json("transport/link/tls/enable_mtls")) is True
         assert json.loads(raw.get_json("transport/link/protocols")) == ["tls"]
-        assert cfg.mode == ("peer" if role == "daemon" else "client")
+        assert cfg.mode == ("peer" if role in ("daemon", "pose") else "client")
 
 
 def test_a_bad_zenoh_file_is_a_config_error_naming_it(tmp_path):
