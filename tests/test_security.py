@@ -416,3 +416,32 @@ def _server_file(profile: security.SecuritySetup, who: str, open_rules: bool = F
     path = profile.directory / f"server-{who}.json5"
     path.write_text(text)
     return path
+
+
+def test_monitors_read_the_pose_through_the_daemon_and_see_it_alive(profile, daemon):
+    """The star: the pose source and a monitor meet only the daemon, which passes the pose
+    on to readers; its liveliness token is visible to every reader role."""
+    from drivers.zenoh_bus import declare_alive, is_alive
+
+    token = declare_alive(daemon.session, ROBOT)
+    sessions = [role_session(profile, r) for r in ("monitor", "pose", "operator", "planner")]
+    monitor, pose = sessions[0], sessions[1]
+    try:
+        got: list[m.Pose] = []
+        sub = subscribe(monitor, K.pose, m.Pose, got.append)
+        pub = declare_publisher(pose, K.pose, m.Pose)
+        deadline = time.monotonic() + 5.0
+        i = 0
+        while len(got) < 10 and time.monotonic() < deadline:
+            pub.put(m.Pose(t_s=0.0, x_mm=0.0, y_mm=0.0, theta_deg=0.0, seq=i))
+            i += 1
+            time.sleep(0.01)
+        assert len(got) >= 10
+        for s in (monitor, sessions[2], sessions[3]):
+            assert is_alive(s, ROBOT, 2.0)
+        sub.close()
+        pub.close()
+    finally:
+        token.undeclare()
+        for s in sessions:
+            s.close()
