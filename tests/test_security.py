@@ -445,3 +445,42 @@ def test_monitors_read_the_pose_through_the_daemon_and_see_it_alive(profile, dae
         token.undeclare()
         for s in sessions:
             s.close()
+
+
+def test_user_password_authentication_is_reachable_through_the_file(tmp_path, capsys):
+    """Not the shipped profile (that is mutual TLS), but what a --zenoh-config file opens:
+    zenoh's user/password authentication with rules by user name. A wrong password gets no
+    session; the right user is answered; a user the rules do not name is refused."""
+    port = free_port()
+    (tmp_path / "users.txt").write_text("operator:s3cret\nviewer:look\ndaemon:d\n")
+    rules = ('access_control: { enabled: true, default_permission: "deny", rules: ['
+             '{ id: "cmd", permission: "allow", flows: ["ingress", "egress"], '
+             'messages: ["query", "reply", "declare_queryable"], '
+             f'key_exprs: ["{K.cmd}"] }}], subjects: [{{ id: "op", usernames: ["operator"] }}], '
+             'policies: [{ rules: ["cmd"], subjects: ["op"] }] }')
+    daemon_file = tmp_path / "daemon.json5"
+    daemon_file.write_text(
+        f'{{ mode: "peer", listen: {{ endpoints: ["tcp/127.0.0.1:{port}"] }}, '
+        f'scouting: {{ multicast: {{ enabled: false }} }}, transport: {{ auth: {{ usrpwd: '
+        f'{{ user: "daemon", password: "d", dictionary_file: "{tmp_path}/users.txt" }} }} }}, '
+        f'{rules} }}')
+
+    def client(user: str, password: str) -> Path:
+        p = tmp_path / f"{user}-{password}.json5"
+        p.write_text(f'{{ mode: "client", connect: {{ endpoints: ["tcp/127.0.0.1:{port}"] }}, '
+                     f'transport: {{ auth: {{ usrpwd: {{ user: "{user}", '
+                     f'password: "{password}" }} }} }} }}')
+        return p
+
+    d = FakeDaemon(open_session(ZenohConfig.from_file(daemon_file, robot=ROBOT)))
+    try:
+        base = ["cmd", "estop", "--robot-name", ROBOT, "--timeout", "1", "--json",
+                "--zenoh-config"]
+        assert main([*base, str(client("operator", "s3cret"))]) == 0
+        assert json.loads(capsys.readouterr().out)["state"] == "daemon"
+        assert main([*base, str(client("operator", "wrong"))]) == 4
+        assert "cannot open a zenoh session" in capsys.readouterr().err
+        assert main([*base, str(client("viewer", "look"))]) == 4
+        assert len(d.cmds) == 1
+    finally:
+        d.close()
