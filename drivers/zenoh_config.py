@@ -212,7 +212,8 @@ def _load_file(path: Path) -> zenoh.Config:
         ConfigError: naming the file and what zenoh said.
     """
     if not Path(path).is_file():
-        raise ConfigError("zenoh_config", str(path), "no such file")
+        raise ConfigError("zenoh_config", str(path), "no such file (the secure profile's "
+                          "files are made by: snakectl security init DIR)")
     try:
         return zenoh.Config.from_file(str(path))
     except zenoh.ZError as exc:
