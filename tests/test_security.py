@@ -484,3 +484,18 @@ def test_user_password_authentication_is_reachable_through_the_file(tmp_path, ca
         assert len(d.cmds) == 1
     finally:
         d.close()
+
+
+def test_the_tools_check_that_the_daemons_certificate_names_the_host(profile, capsys):
+    """The daemon's certificate names localhost and 127.0.0.1: the same daemon reached at
+    127.0.0.2 (loopback too) is refused by the operator's TLS, as a daemon at a host its
+    certificate does not name would be."""
+    port = free_port()
+    d = FakeDaemon(role_session(profile, "daemon", listen=(f"tls/127.0.0.2:{port}",)))
+    try:
+        argv = tool(profile, "operator", "cmd", "estop", timeout="1")
+        assert main([*argv, "--connect", f"tls/127.0.0.2:{port}"]) == 4
+        assert "cannot open a zenoh session" in capsys.readouterr().err
+        assert d.cmds == []
+    finally:
+        d.close()
