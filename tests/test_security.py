@@ -499,3 +499,17 @@ def test_the_tools_check_that_the_daemons_certificate_names_the_host(profile, ca
         assert d.cmds == []
     finally:
         d.close()
+
+
+def test_snakectl_run_takes_the_zenoh_file_before_it_builds_anything(tmp_path, capsys):
+    """`snakectl run --zenoh-config FILE` replaces the [bus] table; a bad file is refused,
+    naming it, before the drives are brought up."""
+    from snakectl.config import REPO_ROOT
+
+    cfg = tmp_path / "d.toml"
+    cfg.write_text(f'[daemon]\nmaps = "{REPO_ROOT}/maps/articulated.json"\n'
+                   '[can]\ninterface = "virtual"\n')
+    assert main(["run", "--config", str(cfg), "--zenoh-config",
+                 str(tmp_path / "nope.json5")]) == 2
+    err = capsys.readouterr().err
+    assert "nope.json5" in err and "security init" in err
