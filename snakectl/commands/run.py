@@ -31,6 +31,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="stop after S seconds of running (default: the file's duration_s, "
                    "else until SIGTERM)")
     p.add_argument("--record", metavar="FILE.mcap", help="MCAP log (overrides daemon.record)")
+    p.add_argument("--zenoh-config", metavar="FILE",
+                   help="zenoh configuration file (JSON5: TLS, access control, endpoints) "
+                   "in place of the [bus] table (overrides bus.zenoh_config); the secure "
+                   "profile's is DIR/daemon.json5 of 'snakectl security init DIR'")
     p.set_defaults(run=run)
 
 
@@ -50,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from drivers.zenoh_bus import ZenohConfig, open_session
     from firmware_host.assembly import DaemonAssembly, DaemonHandles
     from firmware_host.loop import WallLoop, apply_realtime, raise_threads
+    from firmware_host.sdnotify import SdNotify
     from gaits.table import table_for
     from snakectl.config import load_robot
     from snakectl.mapfiles import load_gait_maps
@@ -59,7 +64,10 @@ def run(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     rate = cfg.rate_hz or robot.control_rate_hz
     maps = load_gait_maps(cfg.maps)
-    zcfg = ZenohConfig.from_table(cfg.bus, robot=robot.name, source=str(path))
+    if args.zenoh_config:
+        zcfg = ZenohConfig.from_file(Path(args.zenoh_config), robot=robot.name)
+    else:
+        zcfg = ZenohConfig.from_table(cfg.bus, robot=robot.name, source=str(path))
 
     def say(msg: str) -> None:
         print(f"snakectl run: {msg}", file=sys.stderr, flush=True)
@@ -109,8 +117,21 @@ def run(args: argparse.Namespace) -> int:
         say(f"running: zenoh {zcfg.describe()}" + (f", log {record}" if record else "")
             + (f", ROS 2 topics in domain {cfg.ros2_domain_id}" if cfg.ros2 else ""))
         duration = args.duration if args.duration is not None else cfg.duration_s
+        # systemd (Type=notify, WatchdogSec=): ready now; the loop pings the watchdog, so a
+        # loop that stops cycling gets the service restarted (the drives quick-stop on the
+        # master's silent heartbeat first)
+        notifier = SdNotify.from_environ()
+        stack.callback(notifier.close)
+        notifier.notify(f"READY=1\nSTATUS=running at {rate:g} Hz, zenoh {zcfg.describe()}")
+        step = asm.daemon.step
+        if notifier.watchdog_s is not None:
+            def step(t: float, _step=asm.daemon.step, _ping=notifier.watchdog) -> object:
+                out = _step(t)
+                _ping(t)
+                return out
         if stopping["signal"] is None:
-            loop.run(asm.daemon.step, duration_s=duration)
+            loop.run(step, duration_s=duration)
+        notifier.notify("STOPPING=1")
         end_state = controller.state.value
     errors = (asm.teardown_errors if asm is not None else []) + close_errors
     for e in errors:
