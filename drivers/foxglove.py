@@ -1,14 +1,21 @@
-"""Foxglove's message types used by the log, in their JSON encoding (positions in metres).
+"""Foxglove's message types used by the log and the live view, in their JSON encoding
+(positions in metres).
 
 ``foxglove.PoseInFrame`` for the robot's pose and ``foxglove.SceneUpdate`` with a
-``LINE_STRIP`` entity for the body (its 14 chain points) and for a plan path. :data:`SCHEMAS`
-holds their JSON Schemas (the fields of Foxglove's published types that these messages use;
-primitives not used here are typed as plain arrays and always written empty).
+``LINE_STRIP`` entity for the body (its 14 chain points) and for a plan path.
+
+:data:`SCHEMAS` holds their JSON Schemas exactly as Foxglove publishes them (the files in
+``drivers/foxglove_schemas/`` are those of Foxglove's ``@foxglove/schemas`` package, MIT
+licence, generated from the same definitions as the ``foxglove-sdk`` package's; their
+README says how to refresh them). They list every field as required, so every message
+here writes every field (primitives it does not use as empty arrays).
 """
 
 from __future__ import annotations
 
+import json
 import math
+from importlib import resources
 from typing import Any
 
 import numpy as np
@@ -20,61 +27,17 @@ __all__ = ["SCHEMAS", "pose_in_frame", "scene_update"]
 _NS = 1_000_000_000
 
 
+def _load(name: str) -> dict[str, Any]:
+    text = resources.files("drivers").joinpath("foxglove_schemas", f"{name}.json").read_text(
+        encoding="utf-8")
+    schema = json.loads(text)
+    assert schema["title"] == f"foxglove.{name}", schema["title"]
+    return schema
 
 
-def _obj(title: str, props: dict[str, Any], description: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {"title": title, "type": "object", "properties": props}
-    if description:
-        out["description"] = description
-    return out
-
-
-def _numbers(title: str, names: str) -> dict[str, Any]:
-    return _obj(title, {n: {"type": "number"} for n in names})
-
-
-_TIME = {"type": "object", "title": "time", "properties": {
-    "sec": {"type": "integer", "minimum": 0},
-    "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}}
-_DURATION = {"type": "object", "title": "duration", "properties": {
-    "sec": {"type": "integer"}, "nsec": {"type": "integer", "minimum": 0,
-                                         "maximum": 999_999_999}}}
-_POSE = _obj("foxglove.Pose", {"position": _numbers("foxglove.Vector3", "xyz"),
-                               "orientation": _numbers("foxglove.Quaternion", "xyzw")})
-_COLOR = _numbers("foxglove.Color", "rgba")
-_LINE = _obj("foxglove.LinePrimitive", {
-    "type": {"title": "foxglove.LineType",
-             "oneOf": [{"title": "LINE_STRIP", "const": 0}, {"title": "LINE_LOOP", "const": 1},
-                       {"title": "LINE_LIST", "const": 2}]},
-    "pose": _POSE,
-    "thickness": {"type": "number"},
-    "scale_invariant": {"type": "boolean"},
-    "points": {"type": "array", "items": _numbers("foxglove.Point3", "xyz")},
-    "color": _COLOR,
-    "colors": {"type": "array", "items": _COLOR},
-    "indices": {"type": "array", "items": {"type": "integer", "minimum": 0}},
-})
-_ENTITY = _obj("foxglove.SceneEntity", {
-    "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
-    "lifetime": _DURATION, "frame_locked": {"type": "boolean"},
-    "metadata": {"type": "array", "items": _obj("foxglove.KeyValuePair", {
-        "key": {"type": "string"}, "value": {"type": "string"}})},
-    "lines": {"type": "array", "items": _LINE},
-    # primitives this log does not use: always empty arrays here
-    **{k: {"type": "array"} for k in ("arrows", "cubes", "spheres", "cylinders", "triangles",
-                                      "texts", "models")},
-})
+#: schema name → Foxglove's JSON Schema
 SCHEMAS: dict[str, dict[str, Any]] = {
-    "foxglove.PoseInFrame": _obj("foxglove.PoseInFrame", {
-        "timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE},
-        "A timestamped pose for an object or reference frame in 3D space"),
-    "foxglove.SceneUpdate": _obj("foxglove.SceneUpdate", {
-        "deletions": {"type": "array", "items": _obj("foxglove.SceneEntityDeletion", {
-            "timestamp": _TIME, "type": {"type": "integer", "enum": [0, 1]},
-            "id": {"type": "string"}})},
-        "entities": {"type": "array", "items": _ENTITY}},
-        "An update to the entities displayed in a 3D scene"),
-}
+    f"foxglove.{n}": _load(n) for n in ("PoseInFrame", "SceneUpdate")}
 
 
 def _stamp(log_time_ns: int) -> dict[str, int]:

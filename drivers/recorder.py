@@ -13,7 +13,20 @@ Topics (:data:`TOPICS`): ``/pose``, ``/joints``, ``/status``, ``/cmd``, ``/cmd/r
 never the payload, so a flood of garbage does not grow the log by its own size),
 ``/foxglove/pose``, ``/foxglove/body``, ``/foxglove/plan``.
 
-Time: every write takes the log time in nanoseconds; nothing here reads a clock.
+Time: every write takes a time in nanoseconds on the caller's clock (the daemon's: monotonic
+on a robot, simulated in a lockstep run); the MCAP log time is that time plus
+``clock_offset_ns``, which whoever opens the log chooses so that log time is wall time, Unix
+epoch nanoseconds (:func:`wall_offset_ns`): Foxglove then shows the run at its date, and
+two logs of the same moment line up. Nothing here reads a clock. The messages keep their
+own times (``t_s`` on the daemon's clock, simulated time in a simulated run).
+
+Metadata: the ``snakectl`` record (``metadata``) and any further named records
+(``records``: the robot description, the daemon configuration, a scenario's map, start,
+goal and seed — :mod:`snakectl.logmeta` builds them).
+
+Live view: a ``live`` sink (:class:`drivers.foxglove_live.LiveView`) is handed every message
+the file gets, the same bytes at the same log time; ``path=None`` writes no file, only the
+live view.
 
 Durability: messages go into small chunks; at least every ``flush_period_s`` of *log time*
 the chunk in progress is closed, written and the file fsync'ed, so a process killed hard
@@ -39,7 +52,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Protocol
 
 import msgspec
 import numpy as np
@@ -55,11 +68,13 @@ from gaits.errors import ConfigError, SnakectlError
 __all__ = [
     "BODY_POINTS",
     "TOPICS",
+    "LiveSink",
     "LogContents",
     "Recorder",
     "RecorderError",
     "RecorderThread",
     "read_log",
+    "wall_offset_ns",
 ]
 
 #: points of the body line strip: tail end, 12 joints, head end
@@ -71,9 +86,46 @@ class RecorderError(SnakectlError):
     """The log cannot be written (or read): the message says which file and why."""
 
 
-_PLAN_SCHEMA = {"title": "snakectl.Plan", "type": "object",
+class LiveSink(Protocol):
+    """Where the recorder also sends every message (the live view): must never block."""
+
+    def publish(self, topic: str, log_time_ns: int, data: bytes) -> None: ...
+
+
+def wall_offset_ns(clock_now_s: float, wall_now_ns: int) -> int:
+    """The ``clock_offset_ns`` that maps a clock reading ``clock_now_s`` to the wall time
+    ``wall_now_ns`` (Unix epoch ns) read at the same moment: ``time.monotonic()`` and
+    ``time.time_ns()`` for a daemon on the wall clock; 0.0 and the start's wall time for a
+    simulated run (simulated time 0 is logged at the moment the run began)."""
+    return int(wall_now_ns) - round(float(clock_now_s) * 1e9)
+
+
+_PLAN_FIELDS = {"title": "snakectl.Plan", "type": "object",
                 "description": "A plan as uploaded on snake/<robot>/plan (the planner's JSON; "
-                "planner/plan.py defines its fields)."}
+                "planner/plan.py defines its fields and checks them).",
+                "required": ["version", "robot", "waypoints"],
+                "properties": {
+                    "version": {"type": "string"},
+                    "robot": {"type": "string", "minLength": 1, "maxLength": 64},
+                    "created": {"type": "string", "description": "ISO 8601"},
+                    "map": {"type": "string"},
+                    "waypoints": {"type": "array", "minItems": 1, "items": {
+                        "type": "object",
+                        "required": ["t_s", "x_mm", "y_mm", "theta_deg", "gait", "param"],
+                        "properties": {
+                            "t_s": {"type": "number", "minimum": 0},
+                            "x_mm": {"type": "number"}, "y_mm": {"type": "number"},
+                            "theta_deg": {"type": "number"},
+                            "gait": {"enum": ["TiP", "RL"]},
+                            "param": {"type": "number",
+                                      "description": "TiP: amplitude in mm; RL: curvature "
+                                      "in 1/mm"}}}}}}
+_PLAN_SCHEMA = {"title": "snakectl.Plan", "description": _PLAN_FIELDS["description"]
+                + " Bytes that are not a plan are kept as {\"invalid_payload\": text}.",
+                "anyOf": [_PLAN_FIELDS, {
+                    "type": "object", "required": ["invalid_payload"],
+                    "properties": {"invalid_payload": {"type": "string"}},
+                    "additionalProperties": False}]}
 
 #: topic → (schema name, JSON Schema, wire type or None)
 TOPICS: dict[str, tuple[str, dict[str, Any], type[m.Message] | None]] = {
@@ -100,57 +152,76 @@ _json = msgspec.json.Encoder()
 
 
 class Recorder:
-    """An MCAP log at ``path`` (created or truncated; the caller owns the path).
+    """An MCAP log at ``path`` (created or truncated; the caller owns the path), and/or a
+    live view.
 
     Args:
-        path: the file to write.
+        path: the file to write; None: no file (only ``live``).
         flush_period_s: log time between forced flush + fsync (at most what a hard kill
             loses); > 0.
         chunk_size: bytes after which a chunk is closed anyway.
         compression: ``"zstd"``, ``"lz4"`` or ``"none"`` (per chunk).
         fsync: fsync after each flush (turn off only for throw-away logs in tests).
         metadata: written once as an MCAP metadata record named ``snakectl``.
+        records: further metadata records, name → {key: text}.
+        clock_offset_ns: added to every time handed in to make the log time (module doc).
+        live: also handed every message (:class:`LiveSink`).
 
     Use as a context manager or call :meth:`close`. Not thread-safe: write from one thread
     (the daemon's logging thread), or guard it with a lock.
 
     Raises:
         RecorderError: the file cannot be created.
-        ConfigError: ``flush_period_s`` not > 0, or an unknown compression.
+        ConfigError: ``flush_period_s`` not > 0, an unknown compression, or a metadata
+            value that is not text.
     """
 
-    def __init__(self, path: str | os.PathLike[str], *, flush_period_s: float = 0.5,
+    def __init__(self, path: str | os.PathLike[str] | None, *, flush_period_s: float = 0.5,
                  chunk_size: int = 64 * 1024, compression: str = "zstd", fsync: bool = True,
-                 metadata: dict[str, str] | None = None) -> None:
+                 metadata: dict[str, str] | None = None,
+                 records: dict[str, dict[str, str]] | None = None, clock_offset_ns: int = 0,
+                 live: LiveSink | None = None) -> None:
         if not flush_period_s > 0:
             raise ConfigError("flush_period_s", flush_period_s, "must be > 0")
         kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                  "none": CompressionType.NONE}
         if compression not in kinds:
             raise ConfigError("compression", compression, f"must be one of {sorted(kinds)}")
-        self.path = Path(path)
-        try:
-            self._file: IO[bytes] = open(self.path, "wb")  # closed in close()
-        except OSError as exc:
-            raise RecorderError(f"cannot create the log {self.path}: {exc.strerror}") from None
+        named = {"snakectl": dict(metadata)} if metadata else {}
+        named.update({k: dict(v) for k, v in (records or {}).items()})
+        for name, rec in named.items():
+            for k, v in rec.items():
+                if not isinstance(k, str) or not isinstance(v, str):
+                    raise ConfigError(f"metadata {name}.{k}", v, "keys and values must be text")
+        self.path = Path(path) if path is not None else None
+        self.clock_offset_ns = int(clock_offset_ns)
+        self.live = live
         self._fsync = fsync
         self._flush_period_ns = int(flush_period_s * 1e9)
         self._last_flush_ns: int | None = None
+        self._counts = dict.fromkeys(TOPICS, 0)
+        self._closed = False
+        self._file: IO[bytes] | None = None
+        self._writer: Writer | None = None
+        self._channels: dict[str, int] = {}
+        if self.path is None:
+            return
+        try:
+            self._file = open(self.path, "wb")  # closed in close()
+        except OSError as exc:
+            raise RecorderError(f"cannot create the log {self.path}: {exc.strerror}") from None
         self._writer = Writer(self._file, chunk_size=chunk_size,
                               compression=kinds[compression])
         self._writer.start(profile="", library="snakectl")
-        if metadata:
-            self._writer.add_metadata("snakectl", dict(metadata))
+        for name, rec in named.items():
+            self._writer.add_metadata(name, rec)
         schema_ids: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
         for topic, (name, schema, _) in TOPICS.items():
             if name not in schema_ids:
                 schema_ids[name] = self._writer.register_schema(
                     name=name, encoding="jsonschema", data=json.dumps(schema).encode())
             self._channels[topic] = self._writer.register_channel(
                 topic=topic, message_encoding="json", schema_id=schema_ids[name])
-        self._counts = dict.fromkeys(TOPICS, 0)
-        self._closed = False
 
     # -- generic ---------------------------------------------------------------------------
 
@@ -163,32 +234,50 @@ class Recorder:
     def closed(self) -> bool:
         return self._closed
 
+    def _where(self) -> str:
+        return str(self.path) if self.path is not None else "the live view"
+
     def write_raw(self, topic: str, log_time_ns: int, data: bytes) -> None:
-        """Append already-encoded JSON ``data`` on ``topic``.
+        """Append already-encoded JSON ``data`` on ``topic`` at ``log_time_ns`` on the
+        caller's clock.
 
         Raises:
             RecorderError: unknown topic, closed recorder, or the write failed.
         """
-        if self._closed:
-            raise RecorderError(f"{self.path}: write on {topic} after close")
-        channel = self._channels.get(topic)
-        if channel is None:
-            raise RecorderError(f"{self.path}: unknown topic {topic!r} (known: "
-                                f"{', '.join(TOPICS)})")
-        t = int(log_time_ns)
+        self._emit(topic, self._log_ns(topic, log_time_ns), data)
+
+    def _log_ns(self, topic: str, t_ns: int) -> int:
+        t = int(t_ns) + self.clock_offset_ns
         if t < 0:
-            raise RecorderError(f"{self.path}: log_time_ns = {t} on {topic}: must be >= 0")
-        try:
-            self._writer.add_message(channel_id=channel, log_time=t, publish_time=t,
-                                     data=bytes(data), sequence=self._counts[topic])
-        except OSError as exc:
-            raise RecorderError(f"cannot write the log {self.path}: {exc.strerror}") from None
+            raise RecorderError(f"{self._where()}: log_time_ns = {int(t_ns)} on {topic}, "
+                                f"+ clock_offset_ns {self.clock_offset_ns} = {t}: the log "
+                                "time must be >= 0")
+        return t
+
+    def _emit(self, topic: str, t: int, data: bytes) -> None:
+        """One message at log time ``t`` (epoch ns) to the file and the live view."""
+        if self._closed:
+            raise RecorderError(f"{self._where()}: write on {topic} after close")
+        if topic not in self._counts:
+            raise RecorderError(f"{self._where()}: unknown topic {topic!r} (known: "
+                                f"{', '.join(TOPICS)})")
+        data = bytes(data)
+        if self._writer is not None:
+            try:
+                self._writer.add_message(channel_id=self._channels[topic], log_time=t,
+                                         publish_time=t, data=data,
+                                         sequence=self._counts[topic])
+            except OSError as exc:
+                raise RecorderError(f"cannot write the log {self.path}: {exc.strerror}"
+                                    ) from None
+        if self.live is not None:
+            self.live.publish(topic, t, data)
         self._counts[topic] += 1
-        self.maybe_flush(t)
+        self._maybe_flush_at(t)
 
     def write(self, log_time_ns: int, msg: m.Message) -> None:
         """Append a wire message on its topic (``Pose`` → ``/pose``, …). A :class:`~drivers.
-        messages.Pose` also goes to ``/foxglove/pose``.
+        messages.Pose` also goes to ``/foxglove/pose`` (stamped with the log time).
 
         Raises:
             MessageError: ``msg`` breaks a rule of its type.
@@ -197,17 +286,19 @@ class Recorder:
         topic = _TOPIC_OF_TYPE.get(type(msg))
         if topic is None:
             raise RecorderError(f"no topic for {type(msg).__name__}")
-        self.write_raw(topic, log_time_ns, m.encode(msg))
+        t = self._log_ns(topic, log_time_ns)
+        self._emit(topic, t, m.encode(msg))
         if isinstance(msg, m.Pose):
-            self.write_raw("/foxglove/pose", log_time_ns, _json.encode(fox.pose_in_frame(
-                log_time_ns, msg)))
+            self._emit("/foxglove/pose", t, _json.encode(fox.pose_in_frame(t, msg)))
 
     def plan(self, log_time_ns: int, payload: bytes) -> None:
-        """Append an uploaded plan as received (its bytes, valid or not, are kept in a JSON
-        string when they are not a JSON object, so the channel stays JSON). The daemon
-        logs only accepted plans here, with :meth:`write_raw` (they are checked JSON)."""
+        """Append an uploaded plan as received (bytes that are not a JSON object with a
+        plan's keys are kept as ``{"invalid_payload": text}``, so the channel stays JSON).
+        The daemon logs only accepted plans here, with :meth:`write_raw` (they are checked
+        JSON)."""
         try:
-            ok = isinstance(json.loads(payload), dict)
+            doc = json.loads(payload)
+            ok = isinstance(doc, dict) and all(k in doc for k in _PLAN_FIELDS["required"])
         except (ValueError, UnicodeDecodeError):
             ok = False
         if not ok:
@@ -223,23 +314,28 @@ class Recorder:
             RecorderError: wrong shape or not finite.
         """
         pts = _points(points_mm, "body", BODY_POINTS)
-        self.write_raw("/foxglove/body", log_time_ns, _json.encode(fox.scene_update(
-            log_time_ns, frame_id, "body", pts, color=(0.1, 0.6, 0.2, 1.0), thickness=0.03)))
+        t = self._log_ns("/foxglove/body", log_time_ns)
+        self._emit("/foxglove/body", t, _json.encode(fox.scene_update(
+            t, frame_id, "body", pts, color=(0.1, 0.6, 0.2, 1.0), thickness=0.03)))
 
     def plan_path(self, log_time_ns: int, points_mm: Any, *, plan_id: str = "plan",
                   frame_id: str = "world") -> None:
         """A plan's path as a line strip (N × 2 or N × 3 points in mm, N ≥ 2) on
         ``/foxglove/plan``; it replaces the previous path of the same ``plan_id``."""
         pts = _points(points_mm, "plan path", None)
-        self.write_raw("/foxglove/plan", log_time_ns, _json.encode(fox.scene_update(
-            log_time_ns, frame_id, plan_id, pts, color=(0.2, 0.4, 0.9, 1.0), thickness=0.01)))
+        t = self._log_ns("/foxglove/plan", log_time_ns)
+        self._emit("/foxglove/plan", t, _json.encode(fox.scene_update(
+            t, frame_id, plan_id, pts, color=(0.2, 0.4, 0.9, 1.0), thickness=0.01)))
 
     # -- durability ------------------------------------------------------------------------
 
     def maybe_flush(self, log_time_ns: int) -> bool:
         """Flush (and fsync) if ``flush_period_s`` of log time passed since the last flush;
-        the writes call it, a quiet daemon may call it each cycle. Returns whether it did."""
-        t = int(log_time_ns)
+        the writes call it, a quiet daemon may call it each cycle (``log_time_ns`` on the
+        caller's clock). Returns whether it did."""
+        return self._maybe_flush_at(int(log_time_ns) + self.clock_offset_ns)
+
+    def _maybe_flush_at(self, t: int) -> bool:
         if self._last_flush_ns is None or t < self._last_flush_ns:  # first, or time went back
             self._last_flush_ns = t
             return False
@@ -255,7 +351,7 @@ class Recorder:
         Raises:
             RecorderError: the write failed (disk full, …).
         """
-        if self._closed:
+        if self._closed or self._writer is None or self._file is None:
             return
         try:
             self._writer.flush()
@@ -265,11 +361,13 @@ class Recorder:
             raise RecorderError(f"cannot write the log {self.path}: {exc.strerror}") from None
 
     def close(self) -> None:
-        """Write the summary (schemas, channels, statistics, indexes) and close the file.
-        Idempotent."""
+        """Write the summary (schemas, channels, statistics, indexes) and close the file
+        (the live view belongs to the caller). Idempotent."""
         if self._closed:
             return
         self._closed = True
+        if self._writer is None or self._file is None:
+            return
         try:
             self._writer.finish()
             self._file.flush()
@@ -339,11 +437,11 @@ class RecorderThread:
             except Exception as exc:
                 self.errors += 1
                 self.last_error = exc
-                log.warning("recorder %s: %s", self.recorder.path, exc)
+                log.warning("recorder %s: %s", self.recorder._where(), exc)
 
     def _submit(self, call: Callable[[], object]) -> None:
         if self._closed:
-            raise RecorderError(f"{self.recorder.path}: write after close")
+            raise RecorderError(f"{self.recorder._where()}: write after close")
         try:
             self._queue.put_nowait(call)
         except queue.Full:
@@ -387,7 +485,7 @@ class RecorderThread:
         self._queue.put(None)  # may wait for room: every queued call is written first
         self._thread.join(timeout_s)
         if self._thread.is_alive():  # never close the file under a writing thread
-            raise RecorderError(f"{self.recorder.path}: the recorder thread did not finish "
+            raise RecorderError(f"{self.recorder._where()}: the recorder thread did not finish "
                                 f"within {timeout_s:g} s ({self.pending} call(s) pending)")
         self.recorder.close()
 

@@ -144,9 +144,11 @@ def test_invalid_plan_bytes_are_kept_as_json(tmp_path):
     path = tmp_path / "plan.mcap"
     with Recorder(path, fsync=False) as rec:
         rec.plan(0, b"\xff not json")
-        rec.plan(1, b'{"ok": 1}')
-    assert read_log(path).decoded("/plan") == [{"invalid_payload": "\ufffd not json"},
-                                               {"ok": 1}]
+        rec.plan(1, b'{"ok": 1}')  # JSON, not a plan
+        rec.plan(2, b'{"version": "v", "robot": "r", "waypoints": []}')  # a plan's keys
+    assert read_log(path).decoded("/plan") == [
+        {"invalid_payload": "\ufffd not json"}, {"invalid_payload": '{"ok": 1}'},
+        {"version": "v", "robot": "r", "waypoints": []}]
 
 
 def test_misuse_is_a_recorder_error(tmp_path):
