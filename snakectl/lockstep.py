@@ -40,7 +40,8 @@ from typing import Any, TypeVar
 from drivers import messages as m
 from drivers.canbus import CanBusConfig, open_bus
 from drivers.clock import SimClock
-from drivers.recorder import Recorder
+from drivers.foxglove_live import LiveView
+from drivers.recorder import Recorder, wall_offset_ns
 from drivers.zenoh_bus import ZenohConfig, declare_publisher, keys, open_session, request
 from firmware_host.assembly import DaemonAssembly, DaemonHandles
 from firmware_host.config import DaemonConfig, daemon_config
@@ -54,6 +55,7 @@ from sim.assembly import SimRobotAssembly, SimRobotConfig
 from sim.dynamics import Model
 from sim.robot import LockstepError, PoseStreamConfig, SimRobot
 from snakectl.config import REPO_ROOT
+from snakectl.logmeta import log_metadata
 
 M = TypeVar("M", bound=m.Message)
 _channels = itertools.count()
@@ -89,6 +91,11 @@ class RigSettings:
     pose_timeout_s: float = 0.5
     lockstep_timeout_s: float = 5.0
     daemon: tuple[tuple[str, Any], ...] = ()
+    #: serve the log's channels live over the Foxglove WebSocket protocol on this port of
+    #: 127.0.0.1 (0: a free one, see ``LockstepRig.live.port``); None: no live view
+    foxglove_port: int | None = None
+    #: the log's ``scenario`` metadata record (map, start, goal, seed, ...)
+    log_metadata: tuple[tuple[str, str], ...] = ()
 
 
 def rig_config(s: RigSettings, eds: str | os.PathLike[str]) -> DaemonConfig:
@@ -179,9 +186,21 @@ class LockstepRig:
         # its own (RecorderThread) so that the loop never waits for the disk; here there is
         # no deadline to miss, and the handoff of every message costs more than the write.
         # Flushed every 0.5 s of log time, without fsync: a killed run keeps what was flushed.
-        recorder = (Recorder(s.record, metadata={"robot": name}, fsync=False)
-                    if s.record is not None else None)
-        if recorder is not None:
+        # Log time is wall time: simulated time 0 is logged at the moment the rig was built.
+        config = rig_config(s, self.eds)
+        self.live: LiveView | None = None
+        if s.foxglove_port is not None:
+            self.live = LiveView(s.foxglove_port, name=f"snakectl {name} (simulated)")
+            st.callback(self.live.close)
+        recorder = None
+        if s.record is not None or self.live is not None:
+            wall0 = time.time_ns()
+            head, records = log_metadata(self.robot, config, simulated=True,
+                                         start_wall_ns=wall0,
+                                         scenario=dict(s.log_metadata) or None)
+            recorder = Recorder(s.record, metadata=head, records=records, fsync=False,
+                                clock_offset_ns=wall_offset_ns(self.clock(), wall0),
+                                live=self.live)
             st.callback(recorder.close)
         pose_pub = declare_publisher(robot_session or session, self.keys.pose, m.Pose)
         st.callback(pose_pub.close)
@@ -192,7 +211,7 @@ class LockstepRig:
         self.sim: SimRobot = sim.robot
         self.drives = sim.drives
         asm = st.enter_context(DaemonAssembly(
-            self.robot, rig_config(s, self.eds), self.tables, self.maps,
+            self.robot, config, self.tables, self.maps,
             DaemonHandles(open_can=lambda: open_bus(can_cfg), session=session,
                           clock=self.clock, sleep=self.clock.sleep, recorder=recorder,
                           loop_stats=self.loop.stats.summary),

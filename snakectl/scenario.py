@@ -99,6 +99,11 @@ class RunSettings:
     # its own connected over TCP loopback, as a motion-capture process would (a thread
     # handoff and ~0.1-0.3 ms of latency per pose, which the runner waits out)
     pose_session: str = "shared"
+    #: serve the daemon's log channels live over the Foxglove WebSocket protocol on this
+    #: port of 127.0.0.1 (0: a free one); None: no live view
+    foxglove_port: int | None = None
+    #: the log's ``scenario`` metadata record: map, start, goal, seed, ...
+    log_metadata: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         if self.pose_session not in ("shared", "own"):
@@ -133,12 +138,13 @@ def gait_switches(records: list[tuple[str | None, str]]) -> int:
 def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: bytes,
                  goal: tuple[float, float], tables: dict[str, JointTable], maps: GaitMaps,
                  eds: str | os.PathLike[str], settings: RunSettings,
-                 progress: Callable[[float, float, float], None] | None = None
-                 ) -> ScenarioResult:
+                 progress: Callable[[float, float, float], None] | None = None,
+                 on_live: Callable[[str], None] | None = None) -> ScenarioResult:
     """Run a plan on the whole simulated robot in lockstep (see the module doc).
 
     ``progress(sim_time_s, time_limit_s, distance_to_goal_mm)`` is called every 10 s of
-    simulated time, for a long run's progress line.
+    simulated time, for a long run's progress line; ``on_live(url)`` once the live view
+    (``settings.foxglove_port``) serves.
 
     Raises:
         LockstepError: frames or poses did not arrive (a stack problem, not the robot's).
@@ -151,8 +157,11 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
         rate_hz=s.rate_hz, start=(w0.x_mm, w0.y_mm, w0.theta_deg), model=s.model, pose=s.pose,
         seed=s.seed, body_every=body_every(s), can_interface=s.can_interface,
         pose_session=s.pose_session, record=s.record, pose_timeout_s=s.pose_timeout_s,
-        lockstep_timeout_s=s.lockstep_timeout_s)
+        lockstep_timeout_s=s.lockstep_timeout_s, foxglove_port=s.foxglove_port,
+        log_metadata=s.log_metadata)
     with LockstepRig(robot, tables, maps, eds, rig_settings) as rig:
+        if rig.live is not None and on_live is not None:
+            on_live(rig.live.url)
         for f in s.faults:
             if f.kind == "pose_drop":
                 rig.sim.poses.drop(f.at_s, f.value)

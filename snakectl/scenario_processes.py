@@ -104,8 +104,10 @@ def _start(procs: list[subprocess.Popen[str]], logs: list[TextIO], tmp: Path,
         stdout=rlog, stderr=subprocess.STDOUT, text=True, env=env))
     dlog = open(tmp / "daemon.log", "w", encoding="utf-8")
     logs.append(dlog)
+    live = [] if s.foxglove_port is None else ["--foxglove", str(s.foxglove_port)]
+    meta = [f"--log-meta={k}={v}" for k, v in s.log_metadata]
     daemon = subprocess.Popen([*SNAKECTL, *robot_args, "run", "--config",
-                               str(tmp / "daemon.toml")],
+                               str(tmp / "daemon.toml"), *live, *meta],
                               stdout=dlog, stderr=subprocess.STDOUT, text=True, env=env)
     procs.append(daemon)
     return daemon

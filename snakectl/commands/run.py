@@ -30,7 +30,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, metavar="S",
                    help="stop after S seconds of running (default: the file's duration_s, "
                    "else until SIGTERM)")
-    p.add_argument("--record", metavar="FILE.mcap", help="MCAP log (overrides daemon.record)")
+    p.add_argument("--record", metavar="FILE.mcap", help="MCAP log (overrides daemon.record); "
+                   "log time is wall time (Unix epoch ns), metadata: robot, configuration, "
+                   "version, start time")
+    p.add_argument("--foxglove", type=int, metavar="PORT", help="serve the log's channels "
+                   "live over the Foxglove WebSocket protocol on 127.0.0.1:PORT (0: a free "
+                   "port; the address is printed), with or without --record")
+    p.add_argument("--log-meta", action="append", default=[], metavar="KEY=VALUE",
+                   help="add KEY=VALUE to the log's 'scenario' metadata record (repeatable; "
+                   "the scenario runner gives map, start, goal, seed)")
     p.set_defaults(run=run)
 
 
@@ -46,15 +54,24 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from drivers.canbus import CanBusConfig, open_bus
-    from drivers.recorder import Recorder, RecorderThread
+    from drivers.foxglove_live import LiveView
+    from drivers.recorder import Recorder, RecorderThread, wall_offset_ns
     from drivers.zenoh_bus import ZenohConfig, open_session
     from firmware_host.assembly import DaemonAssembly, DaemonHandles
     from firmware_host.loop import WallLoop, apply_realtime, raise_threads
+    from gaits.errors import ConfigError
     from gaits.table import table_for
     from snakectl.config import load_robot
+    from snakectl.logmeta import log_metadata
     from snakectl.mapfiles import load_gait_maps
 
     path = Path(args.config)
+    extra = {}
+    for item in args.log_meta:
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            raise ConfigError("--log-meta", item, "must be KEY=VALUE")
+        extra[key] = value
     cfg = load_daemon_config(path)
     robot = load_robot(args.robot)
     rate = cfg.rate_hz or robot.control_rate_hz
@@ -81,9 +98,23 @@ def run(args: argparse.Namespace) -> int:
     close_errors: list[str] = []
     with contextlib.ExitStack() as stack:
         recorder = None
-        if record is not None:
-            record.parent.mkdir(parents=True, exist_ok=True)
-            recorder = RecorderThread(Recorder(record, metadata={"robot": robot.name}))
+        live = None
+        if args.foxglove is not None:
+            live = LiveView(args.foxglove, name=f"snakectl {robot.name}")
+            stack.callback(_closing, live.close, "stop the live view", close_errors)
+            say(f"live view on {live.url} (Foxglove WebSocket)")
+        if record is not None or live is not None:
+            if record is not None:
+                record.parent.mkdir(parents=True, exist_ok=True)
+            # log time = wall time: the offset from the daemon's monotonic clock, read once
+            # (a later step of the wall clock does not reorder the log)
+            mono, wall = time.monotonic(), time.time_ns()
+            head, records = log_metadata(robot, cfg, simulated=False, start_wall_ns=wall,
+                                         scenario=extra or None)
+            # the live view is published from the recorder's thread, never the loop's
+            recorder = RecorderThread(Recorder(
+                record, metadata=head, records=records,
+                clock_offset_ns=wall_offset_ns(mono, wall), live=live))
             stack.callback(_closing, recorder.close, "close the log", close_errors)
         session = open_session(zcfg)
         stack.callback(_closing, session.close, "close the zenoh session", close_errors)

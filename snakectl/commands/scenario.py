@@ -65,7 +65,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "drives — lockstep (synchronous, the default) or python-can's virtual "
                    "(queues and notifier threads; the same run, slower)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--record", metavar="RUN.mcap", help="MCAP log of the daemon")
+    p.add_argument("--record", metavar="RUN.mcap", help="MCAP log of the daemon (log time: "
+                   "wall clock; the messages keep simulated time)")
+    p.add_argument("--foxglove", type=int, metavar="PORT", help="serve the log's channels "
+                   "live over the Foxglove WebSocket protocol on 127.0.0.1:PORT (0: a free "
+                   "port; the address is printed); open it in Foxglove with "
+                   "docs/foxglove_layout.json")
     p.add_argument("--plot", metavar="RUN.png", help="Figures 5 and 6 of the paper")
     p.add_argument("--plan-out", metavar="PLAN.json", help="write the plan")
     p.set_defaults(run=run)
@@ -99,6 +104,16 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, tuple, tuple,
     return robot, maps, grid, result, tuple(start), tuple(goal), created
 
 
+def _log_metadata(args: argparse.Namespace, start: tuple, goal: tuple
+                  ) -> tuple[tuple[str, str], ...]:
+    """The log's ``scenario`` record: which map, from where to where, with which seed."""
+    out = {"scenario": args.name or "", "map": str(args.map or args.name),
+           "start": ",".join(f"{v:g}" for v in start), "goal": ",".join(f"{v:g}" for v in goal),
+           "seed": str(args.seed), "faults": " ".join(args.fault),
+           "runner": "realtime" if args.realtime else "lockstep"}
+    return tuple(out.items())
+
+
 def run(args: argparse.Namespace) -> int:
     import time
 
@@ -125,7 +140,8 @@ def run(args: argparse.Namespace) -> int:
                               noise_mm=args.pose_noise, noise_deg=args.pose_noise / 5.0,
                               seed=args.seed),
         faults=faults, record=Path(args.record) if args.record else None,
-        can_interface=args.can_interface, body_rate_hz=args.body_rate)
+        can_interface=args.can_interface, body_rate_hz=args.body_rate,
+        foxglove_port=args.foxglove, log_metadata=_log_metadata(args, start, goal))
     try:
         body_every(settings)
     except ValueError as exc:
@@ -151,9 +167,14 @@ def run(args: argparse.Namespace) -> int:
                   flush=True)
 
         tty = sys.stderr.isatty()
+        def on_live(url: str) -> None:
+            print(f"snakectl scenario: live view on {url} (Foxglove: open connection → "
+                  "Foxglove WebSocket; layout docs/foxglove_layout.json)", file=sys.stderr,
+                  flush=True)
+
         result = run_lockstep(robot, grid, plan, payload, goal, tables, maps,
                               REPO_ROOT / "config" / "snake_servo.eds", settings,
-                              progress if tty else None)
+                              progress if tty else None, on_live)
         if tty:
             print(file=sys.stderr)
     result.wall_time_s = time.perf_counter() - wall0 if args.realtime else result.wall_time_s
