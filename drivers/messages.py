@@ -158,9 +158,16 @@ class Status(Message, kw_only=True):
     cycle does with the joints (``plan``, ``direct``, ``paused``, ``no_pose``,
     ``operator_lost``, ``idle``, ``done``, ``holding``), ``paused`` whether a pause holds
     them, ``gait``/``param`` the running gait command (``None`` when none),
-    ``plan_id``/``waypoint`` the plan progress, ``faults`` those since the last reset,
-    ``drives`` each node's CiA 402 state as read off the bus (so nobody has to trust the
-    summary), ``rejected_plans`` and ``pose_jumps`` counts since the start.
+    ``plan_id``/``waypoint`` the plan progress, ``faults`` those since the last reset
+    (a reset clears them; ``faults_total`` counts every fault since the start, and the run's
+    summary and log keep them all), ``drives`` each node's CiA 402 state as read off the bus
+    (so nobody has to trust the summary), ``rejected_plans`` and ``pose_jumps`` counts since
+    the start.
+
+    Clocks: ``t_s`` is the daemon's clock (monotonic on a robot, simulated time in a
+    simulation), the same as the ``t_s`` of ``joints``; ``pose_age_s`` is on it too (how
+    long ago the latest accepted pose arrived). ``pose_t_s`` is that pose's own stamp, on
+    its source's clock, carried as it came and never compared with ``t_s``.
     """
 
     t_s: Time_s
@@ -176,6 +183,9 @@ class Status(Message, kw_only=True):
     rejected_plans: Count = 0
     pose_jumps: Count = 0
     loop: LoopStats
+    faults_total: Count = 0
+    pose_t_s: Time_s | None = None
+    pose_age_s: Time_s | None = None
 
 
 class Command(Message, kw_only=True):

@@ -95,10 +95,11 @@ class Controller:
         self.engine = GaitEngine(robot, tables, blend_s=self.config.blend_s)
         self.smoother = JointSmoother(robot, self.period_s)
         self.requests: Mailbox[Request[Command | StorePlan, Outcome]] = Mailbox(capacity)
-        self.poses: LatestBox[tuple[Pose, float]] = LatestBox()
+        self.poses: LatestBox[tuple[Pose, float, float | None]] = LatestBox()
         self._on_event = on_event or (lambda t, msg: None)
         self._pose: Pose | None = None
         self._pose_t = -math.inf
+        self._pose_stamp: float | None = None
         self._plan: _PlanRun | None = None
         self._pending_plan: tuple[Plan, int] | None = None
         self._next_plan_id = 1
@@ -116,7 +117,8 @@ class Controller:
         self._hw_stale = False
         self._pose_reference_reset = False  # accept the next pose without the jump check
         self.faults: list[str] = []  # since the last reset (the status shows these)
-        self.fault_history: list[str] = []  # every fault of the run
+        self.fault_history: list[str] = []  # every fault of the run (the last 1000)
+        self.faults_total = 0  # every fault of the run, counted
         self.rejected_plans = 0
         self.pose_jumps = 0
         self.last_pose_jump: str | None = None
@@ -126,10 +128,11 @@ class Controller:
         """Hand a request to the next cycle (any thread). False: too many are waiting."""
         return self.requests.put(request)
 
-    def offer_pose(self, pose: Pose, t_s: float) -> None:
-        """A pose measurement (mm, mm, deg) that arrived at ``t_s`` on the daemon's clock
-        (any thread; the next cycle takes the newest)."""
-        self.poses.put((pose, t_s))
+    def offer_pose(self, pose: Pose, t_s: float, stamp_s: float | None = None) -> None:
+        """A pose measurement (mm, mm, deg) that arrived at ``t_s`` on the daemon's clock,
+        stamped ``stamp_s`` by its source (on the source's clock: kept, never compared with
+        the daemon's); any thread; the next cycle takes the newest."""
+        self.poses.put((pose, t_s, stamp_s))
 
     def configure(self, t_s: float) -> None:
         self.lifecycle.apply("configure", t_s)
@@ -251,7 +254,7 @@ class Controller:
         item = self.poses.take()
         if item is None:
             return
-        pose, arrived = item
+        pose, arrived, stamp = item
         if not all(math.isfinite(v) for v in pose):
             return  # a bad pose is no pose; the timeout takes care of the rest
         last = self._pose
@@ -271,6 +274,7 @@ class Controller:
                 return  # held: the last pose ages out and a plan waits (no_pose)
         self._pose = (float(pose[0]), float(pose[1]), float(pose[2]))
         self._pose_t = arrived
+        self._pose_stamp = stamp
         self._pose_reference_reset = False
 
     def _take_requests(self, t_s: float, hw: HardwareState) -> None:
@@ -382,6 +386,7 @@ class Controller:
         self.lifecycle.apply("fault", t_s, why)
         self.faults.append(why)
         self.fault_history.append(why)
+        self.faults_total += 1
         del self.faults[:-256], self.fault_history[:-1000]
         self.hardware.quick_stop(t_s, why)
         self._halt(t_s)
@@ -477,6 +482,11 @@ class Controller:
     def pose_received_s(self) -> float:
         """When the latest accepted pose arrived, on the daemon's clock (−inf before one)."""
         return self._pose_t
+
+    @property
+    def pose_stamp_s(self) -> float | None:
+        """The latest accepted pose's own stamp, on its source's clock (None: not given)."""
+        return self._pose_stamp
 
     @property
     def plan_id(self) -> int | None:

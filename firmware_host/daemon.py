@@ -245,12 +245,15 @@ class Daemon:
                         plan_id=None if rec is None or rec.plan_id is None else str(rec.plan_id),
                         waypoint=rec.waypoint if rec is not None and rec.plan_id else None,
                         faults=tuple(f[:4096] for f in c.faults[-256:]), drives=drives,
-                        rejected_plans=c.rejected_plans, pose_jumps=c.pose_jumps, loop=loop)
+                        rejected_plans=c.rejected_plans, pose_jumps=c.pose_jumps, loop=loop,
+                        faults_total=c.faults_total, pose_t_s=c.pose_stamp_s,
+                        pose_age_s=(max(t_s - c.pose_received_s, 0.0)
+                                    if math.isfinite(c.pose_received_s) else None))
 
     # ------------------------------------------------------------------ handlers
     def _on_pose(self, pose: m.Pose) -> None:
         t = self.clock()
-        self.controller.offer_pose((pose.x_mm, pose.y_mm, pose.theta_deg), t)
+        self.controller.offer_pose((pose.x_mm, pose.y_mm, pose.theta_deg), t, pose.t_s)
         self.poses_received += 1
         self._queue_log("msg", _ns(t), pose)
 
