@@ -13,6 +13,8 @@ Foxglove's schemas refuse (an empty PoseInFrame) is refused.
 from __future__ import annotations
 
 import json
+import re
+from pathlib import Path
 
 import foxglove.messages as fm
 import jsonschema
@@ -132,3 +134,51 @@ def test_the_projects_own_schemas_require_their_mandatory_fields(topic, doc):
     schema = TOPICS[topic][1]
     jsonschema.Draft202012Validator.check_schema(schema)
     assert not jsonschema.Draft202012Validator(schema).is_valid(doc)
+
+
+# ------------------------------------------------------------------ the layout in docs/
+LAYOUT = Path(__file__).resolve().parents[1] / "docs" / "foxglove_layout.json"
+
+
+def _leaves(node) -> list[str]:
+    if isinstance(node, str):
+        return [node]
+    return _leaves(node["first"]) + _leaves(node["second"])
+
+
+def _resolve(schema: dict, root: dict, path: list[str]) -> dict:
+    """The sub-schema a message path's fields and indices lead to (KeyError: none)."""
+    if "$ref" in schema:
+        ref = schema["$ref"]
+        schema = root if ref == "#" else root["$defs"][ref.rsplit("/", 1)[1]]
+    if "anyOf" in schema:  # Optional[...]: the non-null branch
+        [schema] = [s for s in schema["anyOf"] if s.get("type") != "null"]
+        return _resolve(schema, root, path)
+    if not path:
+        return schema
+    head, rest = path[0], path[1:]
+    if head.startswith("["):
+        assert schema["type"] == "array"
+        return _resolve(schema["items"], root, rest)
+    return _resolve(schema["properties"][head], root, rest)
+
+
+def test_the_layout_shows_only_what_the_log_and_the_live_view_carry():
+    layout = json.loads(LAYOUT.read_text(encoding="utf-8"))
+    panels = layout["configById"]
+    assert sorted(_leaves(layout["layout"])) == sorted(panels)  # every panel placed once
+    three_d = next(v for k, v in panels.items() if k.startswith("3D!"))
+    assert three_d["fixedFrame"] == "world"  # the frame the pose, body and plan are in
+    for topic in three_d["topics"]:
+        assert TOPICS[topic][0].startswith("foxglove.")
+    paths = [p["value"] for v in panels.values() for p in v.get("paths", [])]
+    paths += [v["topicPath"] for v in panels.values() if "topicPath" in v]
+    assert len(paths) >= 5
+    for p in paths:
+        topic = next(t for t in sorted(TOPICS, key=len, reverse=True) if p.startswith(t))
+        fields = re.findall(r"\.(\w+)|(\[\d+\])", p[len(topic):])
+        schema = TOPICS[topic][1]
+        try:
+            _resolve(schema, schema, [a or b for a, b in fields])
+        except (KeyError, ValueError) as exc:
+            raise AssertionError(f"{p}: not a field of {TOPICS[topic][0]} ({exc})") from None
