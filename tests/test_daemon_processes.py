@@ -21,9 +21,10 @@ import numpy as np
 import pytest
 
 from drivers import messages as m
-from drivers.recorder import read_log
+from drivers.recorder import TOPICS, read_log
 from drivers.zenoh_bus import ZenohConfig, declare_publisher, is_alive, keys, open_session
 from tests.test_daemon import plan_json
+from tests.test_foxglove_live import Client, drain
 
 RUN_S = 25.0
 SNAKECTL = [sys.executable, "-m", "snakectl"]
@@ -76,10 +77,23 @@ listen = ["{endpoint}"]
                                    channel], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                   stderr=subprocess.DEVNULL, env=env)
         procs.append(drives)
-        daemon = subprocess.Popen([*SNAKECTL, "run", "--config", str(cfg)],
+        start_wall_ns = time.time_ns()
+        daemon = subprocess.Popen([*SNAKECTL, "run", "--config", str(cfg), "--foxglove", "0"],
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                   env=env)
         procs.append(daemon)
+
+        url = None
+        for _ in range(20):  # the live view's address is said before the drives come up
+            line = daemon.stderr.readline()
+            assert line, "the daemon ended before serving the live view"
+            if "live view on ws://" in line:
+                url = line.split("live view on ", 1)[1].split()[0]
+                break
+        assert url is not None and url.startswith("ws://127.0.0.1:")
+        viewer = Client(int(url.rsplit(":", 1)[1]))
+        viewer.read_advertised(len(TOPICS))
+        viewer.subscribe("/joints", "/foxglove/body")
 
         session = open_session(ZenohConfig(robot=robot.name, connect=(endpoint,), listen=()))
         stop = threading.Event()
@@ -112,12 +126,15 @@ listen = ["{endpoint}"]
         assert reply["accepted"] and reply["waypoints"] == 4
 
         time.sleep(RUN_S)
+        drain(viewer)  # the live view went on while the loop ran
+        viewer.close()
         daemon.send_signal(signal.SIGTERM)  # as systemd stops it: the log must be finalised
         out, err = daemon.communicate(timeout=60)
         stop.set()
         session.close()
         assert daemon.returncode == 0, err
         summary = json.loads(out.strip().splitlines()[-1])
+        end_wall_ns = time.time_ns()
     finally:
         for p in reversed(procs):
             if p.poll() is None:
@@ -135,6 +152,16 @@ listen = ["{endpoint}"]
 
     contents = read_log(log)
     assert contents.complete  # SIGTERM finalised the file
+    # log time is wall time; the joints keep the daemon's monotonic clock, one offset apart
+    times = [ns for _, ns, _ in contents.messages]
+    assert start_wall_ns <= min(times) and max(times) <= end_wall_ns
+    offsets = [ns - j["t_s"] * 1e9 for t, ns, d in contents.messages if t == "/joints"
+               for j in [json.loads(d)]]
+    assert max(offsets) - min(offsets) < 1e4  # < 10 µs: float rounding only
+    # the viewer saw the live channels while the robot ran, at the same log times
+    assert {"/joints", "/foxglove/body"} <= viewer.topics_seen()
+    logged = set(contents.messages)
+    assert all(msg in logged for msg in viewer.messages)
     joints = contents.decoded("/joints")
     statuses = contents.decoded("/status")
     assert len(joints) == summary["cycles"]
