@@ -299,3 +299,26 @@ def test_a_lockstep_run_is_served_live_and_logged_at_wall_time(robot, tmp_path):
     assert len(json.loads(meta["robot"]["joints"])) == robot.joint_count
     assert json.loads(meta["daemon_config"]["rate_hz"]) == 100.0
     assert meta["scenario"] == {"map": "test", "seed": "3"}
+
+
+@pytest.mark.e2e
+def test_snakectl_scenario_foxglove_and_record(tmp_path, capsys):
+    """The command line end to end: ``snakectl scenario corridor --foxglove 0 --record``
+    says where the live view is, and the log holds the scenario's metadata at wall time."""
+    from snakectl.cli import main
+
+    log = tmp_path / "corridor.mcap"
+    before_ns = time.time_ns()
+    code = main(["scenario", "corridor", "--time-limit", "3", "--seed", "7", "--foxglove",
+                 "0", "--record", str(log), "--json"])
+    after_ns = time.time_ns()
+    assert code in (0, 1)  # ran (3 s do not reach the goal)
+    err = capsys.readouterr().err
+    assert "live view on ws://127.0.0.1:" in err
+    with open(log, "rb") as f:
+        meta = {r.name: r.metadata for r in make_reader(f).iter_metadata()}
+    sc = meta["scenario"]
+    assert sc["map"].endswith("corridor.yaml") and sc["seed"] == "7"
+    assert sc["start"] == "700,1000,90" and sc["goal"] == "8800,4900"  # the scenario file's
+    times = [ns for _, ns, _ in read_log(log).messages]
+    assert before_ns <= min(times) <= max(times) <= after_ns + 10 * 10**9

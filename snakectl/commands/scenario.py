@@ -104,10 +104,20 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, tuple, tuple,
     return robot, maps, grid, result, tuple(start), tuple(goal), created
 
 
-def _log_metadata(args: argparse.Namespace, start: tuple, goal: tuple
+def _log_metadata(args: argparse.Namespace, start: tuple, goal: tuple, grid: Any
                   ) -> tuple[tuple[str, str], ...]:
     """The log's ``scenario`` record: which map, from where to where, with which seed."""
-    out = {"scenario": args.name or "", "map": str(args.map or args.name),
+    from snakectl.mapfiles import load_scenario, scenario_path
+
+    h, w = grid.blocked.shape
+    if args.name:
+        where = scenario_path(args.name)
+        map_file = str(where.parent / load_scenario(args.name)[0].map_file)
+    else:
+        where, map_file = "", str(args.map)
+    out = {"scenario": str(where), "map": map_file,
+           "map_cells": f"{w} x {h}", "map_resolution_mm": f"{grid.resolution_mm:g}",
+           "map_origin_mm": ",".join(f"{v:g}" for v in grid.origin_mm),
            "start": ",".join(f"{v:g}" for v in start), "goal": ",".join(f"{v:g}" for v in goal),
            "seed": str(args.seed), "faults": " ".join(args.fault),
            "runner": "realtime" if args.realtime else "lockstep"}
@@ -141,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
                               seed=args.seed),
         faults=faults, record=Path(args.record) if args.record else None,
         can_interface=args.can_interface, body_rate_hz=args.body_rate,
-        foxglove_port=args.foxglove, log_metadata=_log_metadata(args, start, goal))
+        foxglove_port=args.foxglove, log_metadata=_log_metadata(args, start, goal, grid))
     try:
         body_every(settings)
     except ValueError as exc:
