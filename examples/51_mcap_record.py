@@ -1,18 +1,21 @@
 """Example 41 — record one Turn-in-Place cycle to MCAP and read it back.
 
 The log has the pose, the joints, and Foxglove's pose and scene (the body as a line strip
-through its 14 chain points, the plan path), so it opens in Foxglove as a picture. Log time
-is an argument (here simulated: 0.2 s steps). The file goes to a temporary folder; pass a
-path to keep it: ``python examples/51_mcap_record.py out/tip.mcap``.
+through its 14 chain points, the plan path), so it opens in Foxglove as a picture. The
+messages keep simulated time (0.2 s steps); the log time is wall time, simulated time 0
+being now (``clock_offset_ns``), so Foxglove shows the file at today's date. The file goes
+to a temporary folder; pass a path to keep it: ``python examples/51_mcap_record.py
+out/tip.mcap``.
 """
 
 import math
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from drivers.messages import JointState, Pose
-from drivers.recorder import Recorder, read_log
+from drivers.recorder import Recorder, read_log, wall_offset_ns
 from gaits.chain import Base, forward_kinematics
 from gaits.fit import fit_curve, fit_sigma_mm
 from gaits.registry import get_gait
@@ -26,7 +29,8 @@ tmp = tempfile.TemporaryDirectory()  # removed at exit unless a path is given
 path = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(tmp.name) / "tip.mcap"
 path.parent.mkdir(parents=True, exist_ok=True)
 
-with Recorder(path, metadata={"robot": robot.name, "gait": "tip 80 mm"}) as rec:
+with Recorder(path, metadata={"robot": robot.name, "gait": "tip 80 mm"},
+              clock_offset_ns=wall_offset_ns(0.0, time.time_ns())) as rec:
     rec.plan_path(0, [[0.0, 0.0], [300.0, 0.0], [500.0, 200.0]], plan_id="demo")
     previous = None
     for i in range(26):  # one 5 s cycle at 5 Hz
