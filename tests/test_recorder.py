@@ -26,6 +26,7 @@ from drivers.recorder import (
     RecorderThread,
     read_log,
 )
+from gaits.errors import ConfigError
 
 MS = 1_000_000  # ns
 LOOP = m.LoopStats(period_ms_mean=10.0, period_ms_max=11.0, compute_ms_p99=0.5, overruns=0,
@@ -289,3 +290,48 @@ def test_recorder_thread_drops_instead_of_blocking(tmp_path):
     release.set()
     rt.close()
     assert read_log(tmp_path / "slow.mcap").counts()["/plan"] == 50 - rt.dropped
+
+
+class ListSink:
+    def __init__(self) -> None:
+        self.got: list[tuple[str, int, bytes]] = []
+
+    def publish(self, topic: str, log_time_ns: int, data: bytes) -> None:
+        self.got.append((topic, log_time_ns, data))
+
+
+def test_clock_offset_metadata_records_and_the_live_sink(tmp_path):
+    path = tmp_path / "wall.mcap"
+    sink = ListSink()
+    t0 = 1_765_000_000 * 10**9  # 2025-12-06, Unix epoch ns
+    with Recorder(path, fsync=False, metadata={"robot": "testsnake"}, clock_offset_ns=t0,
+                  records={"scenario": {"map": "rooms.yaml", "seed": "4"}}, live=sink) as rec:
+        rec.write(2 * 10**9, m.Pose(t_s=2.0, x_mm=0.0, y_mm=0.0, theta_deg=0.0, seq=0))
+        rec.body(3 * 10**9, straight_body())
+    contents = read_log(path)
+    assert [(t, ns) for t, ns, _ in contents.messages] == [
+        ("/pose", t0 + 2 * 10**9), ("/foxglove/pose", t0 + 2 * 10**9),
+        ("/foxglove/body", t0 + 3 * 10**9)]
+    assert sink.got == contents.messages  # the live view gets the file's bytes and times
+    [fox_pose] = contents.decoded("/foxglove/pose")
+    assert fox_pose["timestamp"] == {"sec": t0 // 10**9 + 2, "nsec": 0}  # wall time
+    assert contents.decoded("/pose")[0]["t_s"] == 2.0  # the message keeps its own clock
+    with open(path, "rb") as f:
+        meta = {r.name: r.metadata for r in make_reader(f).iter_metadata()}
+    assert meta == {"snakectl": {"robot": "testsnake"},
+                    "scenario": {"map": "rooms.yaml", "seed": "4"}}
+
+
+def test_no_file_only_the_live_sink_and_bad_metadata(tmp_path):
+    sink = ListSink()
+    with Recorder(None, live=sink) as rec:
+        rec.write(5, m.Command(cmd="stop"))
+        rec.flush()
+    assert [(t, ns) for t, ns, _ in sink.got] == [("/cmd", 5)]
+    with pytest.raises(RecorderError, match="after close"):
+        rec.write(6, m.Command(cmd="stop"))
+    with pytest.raises(ConfigError, match="seed"):
+        Recorder(tmp_path / "x.mcap", records={"scenario": {"seed": 4}})
+    with Recorder(None, clock_offset_ns=-10) as rec, pytest.raises(RecorderError,
+                                                                   match="must be >= 0"):
+        rec.write_raw("/cmd", 5, b"{}")
