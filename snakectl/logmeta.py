@@ -8,7 +8,8 @@
   run, ``clock`` (what the messages' ``t_s`` count: the daemon's monotonic clock, or
   simulated time) and ``log_time`` (what the MCAP log times are: Unix epoch ns);
 - ``robot``: every field of the robot description (values as JSON);
-- ``daemon_config``: every field of the daemon's configuration (values as JSON);
+- ``daemon_config``: every field of the daemon's configuration (values as JSON; the values
+  of keys that look like credentials — password, secret, token, private key — redacted);
 - ``scenario`` (scenario runs only): ``map``, ``start``, ``goal``, ``seed`` and the rest the
   runner gives.
 
@@ -22,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import subprocess
+from collections.abc import Mapping
 from datetime import UTC, datetime
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -63,15 +65,29 @@ def git_revision(root: Path = REPO_ROOT) -> str:
     return rev + ("+dirty" if dirty.returncode == 0 and dirty.stdout.strip() else "")
 
 
+#: configuration keys whose values never go into a log (credentials of the Zenoh [bus], …)
+_SECRET = ("password", "secret", "token", "credential", "private_key")
+
+
+def _redacted(value: Any) -> Any:
+    """``value`` with the values of secret-looking keys replaced, at any depth."""
+    if isinstance(value, Mapping):
+        return {k: "(redacted)" if any(w in str(k).lower() for w in _SECRET)
+                else _redacted(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_redacted(v) for v in value]
+    return value
+
+
 def _json_fields(obj: Any) -> dict[str, str]:
-    """A dataclass's fields as {name: JSON text} (paths as text)."""
+    """A dataclass's fields as {name: JSON text} (paths as text, secrets redacted)."""
     out = {}
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
         value = dataclasses.asdict(value) if dataclasses.is_dataclass(value) else value
         if isinstance(value, tuple) and value and dataclasses.is_dataclass(value[0]):
             value = [dataclasses.asdict(v) for v in value]
-        out[f.name] = json.dumps(value, default=str, sort_keys=True)
+        out[f.name] = json.dumps(_redacted(value), default=str, sort_keys=True)
     return out
 
 
