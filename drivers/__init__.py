@@ -13,8 +13,10 @@
   ``snake/<robot>/...``, opening a session, the bus's errors), :mod:`drivers.zenoh_bus`
   (typed publish/subscribe, queryables answered at once or later, requests, liveliness) and
   :mod:`drivers.messages` (the wire types, validated both ways);
-- the log — :mod:`drivers.recorder` (the daemon's MCAP log, readable by Foxglove) and
-  :mod:`drivers.foxglove` (the Foxglove message types it uses);
+- the log — :mod:`drivers.recorder` (the daemon's MCAP log, readable by Foxglove),
+  :mod:`drivers.foxglove` (the Foxglove message types it uses, with Foxglove's schemas) and
+  :mod:`drivers.foxglove_live` (the same channels live over the Foxglove WebSocket
+  protocol);
 - :mod:`drivers.clock` — clocks the daemon, the master and the simulated drives share
   (simulated time that moves only when told).
 """

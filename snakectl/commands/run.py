@@ -2,7 +2,8 @@
 
 Order of start-up: robot description and configuration (refused whole if a key is wrong),
 control-to-action maps, joint tables (a few seconds), the CAN bus and the drives' bring-up
-(boot-up of all 12 nodes, or an error naming the missing ones), the Zenoh session, the log.
+(boot-up of all 12 nodes, or an error naming the missing ones), the Zenoh session, the log
+(log time: wall time) and, with ``--foxglove PORT``, the live view (its address printed).
 The daemon then cycles at its rate in state *inactive* until ``snakectl cmd start``
 (or ``auto_start``). SIGTERM or SIGINT stop the loop; the assembly's teardown runs every
 step even when the bus is gone (lifecycle, undeclare, the drives' orderly shutdown, the
