@@ -12,6 +12,11 @@ Protocol: the SDK's server speaks the subprotocol ``foxglove.sdk.v1``, Foxglove'
 for ``foxglove.websocket.v1`` (the messages are the same; a client that offers only the old
 name is refused with HTTP 400 — current Foxglove apps offer the new one).
 
+Late viewers: a plan is sent once, when it is accepted. The last message of each
+:data:`LATCHED` topic (the plan, its picture, its reply) is kept and sent again when a
+client subscribes to it, with the next message published, so a viewer that connects in the
+middle of a run still sees the plan.
+
 Never holding the loop up: :meth:`LiveView.publish` hands the bytes to the SDK and returns;
 the SDK queues at most ``backlog`` messages per client and drops the oldest when a client
 does not keep up (a client that falls behind on control messages is disconnected). Nothing
@@ -29,7 +34,10 @@ import logging
 
 from gaits.errors import SnakectlError
 
-__all__ = ["LiveView", "LiveViewError"]
+__all__ = ["LATCHED", "LiveView", "LiveViewError"]
+
+#: topics whose last message a newly subscribed client is sent (they change rarely)
+LATCHED = ("/plan", "/plan/reply", "/foxglove/plan")
 
 log = logging.getLogger(__name__)
 
@@ -63,10 +71,12 @@ class LiveView:
         if backlog < 1:
             raise LiveViewError(f"live view backlog {backlog}: must be >= 1")
         self._context = foxglove.Context()
+        self._last: dict[str, tuple[int, bytes]] = {}  # latched topic → its last message
+        self._resend: set[str] = set()  # latched topics a client subscribed to since
         try:
             self._server = foxglove.start_server(
                 name=name, host=host, port=int(port), context=self._context,
-                message_backlog_size=int(backlog))
+                message_backlog_size=int(backlog), server_listener=_Listener(self._resend))
         except RuntimeError as exc:
             raise LiveViewError(f"cannot serve the live view on {host}:{port}: {exc}") from None
         schemas: dict[str, foxglove.Schema] = {}
@@ -104,8 +114,13 @@ class LiveView:
         if channel is None or self._closed:
             self.errors += 1
             return
+        data = bytes(data)
+        if self._resend:
+            self._send_latched()
+        if topic in LATCHED:
+            self._last[topic] = (int(log_time_ns), data)
         try:
-            channel.log(bytes(data), log_time=int(log_time_ns))
+            channel.log(data, log_time=int(log_time_ns))
         except Exception as exc:  # the view is a convenience: it never stops the caller
             self.errors += 1
             if self.errors == 1 or self.errors % 1000 == 0:
@@ -113,6 +128,20 @@ class LiveView:
                             self.errors, exc)
             return
         self.published += 1
+
+    def _send_latched(self) -> None:
+        """Send the kept message of each latched topic a client subscribed to since the
+        last call (to every subscriber of it: a repeat is harmless, the scene entity of the
+        same id is replaced)."""
+        while self._resend:
+            topic = self._resend.pop()
+            last = self._last.get(topic)
+            if last is None:
+                continue
+            try:
+                self._channels[topic].log(last[1], log_time=last[0])
+            except Exception:
+                self.errors += 1
 
     def close(self) -> None:
         """Unadvertise the channels and stop the server. Idempotent."""
@@ -131,3 +160,16 @@ class LiveView:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class _Listener:
+    """The server's callbacks (on the SDK's thread): note a subscription to a latched
+    topic; the publishing thread sends it (:meth:`LiveView.publish`)."""
+
+    def __init__(self, resend: set[str]) -> None:
+        self._resend = resend
+
+    def on_subscribe(self, client: object, channel: object) -> None:
+        topic = getattr(channel, "topic", None)
+        if topic in LATCHED:
+            self._resend.add(topic)

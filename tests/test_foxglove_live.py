@@ -322,3 +322,19 @@ def test_snakectl_scenario_foxglove_and_record(tmp_path, capsys):
     assert sc["start"] == "700,1000,90" and sc["goal"] == "8800,4900"  # the scenario file's
     times = [ns for _, ns, _ in read_log(log).messages]
     assert before_ns <= min(times) <= max(times) <= after_ns + 10 * 10**9
+
+
+def test_a_viewer_that_connects_late_still_gets_the_plan(view):
+    rec = Recorder(None, live=view)
+    rec.plan_path(0, [[0.0, 0.0], [1000.0, 0.0]], plan_id="7")  # before anyone listens
+    rec.write(0, m.PlanReply(accepted=True, plan_id="7", waypoints=2))
+    c = Client(view.port)
+    try:
+        c.read_advertised(len(TOPICS))
+        c.subscribe("/foxglove/plan", "/plan/reply", "/status")
+        publish_until_seen(rec, c, {"/foxglove/plan", "/plan/reply", "/status"})
+        [(_, ns, data)] = [x for x in c.messages if x[0] == "/foxglove/plan"]
+        assert ns == 0 and json.loads(data)["entities"][0]["id"] == "7"  # as first sent
+        assert view.errors == 0
+    finally:
+        c.close()
