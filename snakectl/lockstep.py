@@ -88,14 +88,14 @@ class RigSettings:
     can_interface: str = "lockstep"
     pose_session: str = "shared"
     record: Path | None = None
-    pose_timeout_s: float = 0.5
-    lockstep_timeout_s: float = 5.0
-    daemon: tuple[tuple[str, Any], ...] = ()
     #: serve the log's channels live over the Foxglove WebSocket protocol on this port of
     #: 127.0.0.1 (0: a free one, see ``LockstepRig.live.port``); None: no live view
     foxglove_port: int | None = None
     #: the log's ``scenario`` metadata record (map, start, goal, seed, ...)
     log_metadata: tuple[tuple[str, str], ...] = ()
+    pose_timeout_s: float = 0.5
+    lockstep_timeout_s: float = 5.0
+    daemon: tuple[tuple[str, Any], ...] = ()
 
 
 def rig_config(s: RigSettings, eds: str | os.PathLike[str]) -> DaemonConfig:
