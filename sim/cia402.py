@@ -16,6 +16,7 @@ faults the drive (EMCY 0x8611).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -25,6 +26,7 @@ EMCY_GENERIC = 0x1000
 EMCY_HEARTBEAT = 0x8130
 EMCY_PDO_LENGTH = 0x8210
 EMCY_FOLLOWING_ERROR = 0x8611
+EMCY_PARAMETER = 0x6320
 
 # error register (0x1001) bits
 ERR_GENERIC = 0x01
@@ -84,6 +86,9 @@ class DriveCore:
     _limit_active: bool = False
     _fe_flag: bool = False
     _prev_target: float | None = None  # last cycle's target: velocity feed-forward
+    #: a strict drive's check before operation enabled: the reason it refuses, or None
+    refuse_enable: Callable[[], str | None] | None = None
+    refusal: str | None = None  # the reason of the last refused enable
 
     def power_on(self) -> None:
         """Transition 1: not ready to switch on → switch on disabled, after self-test."""
@@ -103,12 +108,17 @@ class DriveCore:
             sw |= 1 << 10
         return sw
 
-    def controlword(self, cw: int) -> None:
-        """Apply a controlword (0x6040), as CiA 402's transition table says."""
+    def controlword(self, cw: int, *, report: bool = True) -> str | None:
+        """Apply a controlword (0x6040), as CiA 402's transition table says.
+
+        Returns why operation enabled was refused (:attr:`refuse_enable`), or None; a
+        refusal stops at switched on and, with ``report``, sends EMCY 0x6320 once per
+        new controlword."""
         cw &= 0xFFFF
         if cw == self._last_cw and cw & 0x8F == 0x0F and self.state is DriveState.OPERATION_ENABLED:
-            return  # enable operation held while enabled, as every cycle: no transition
+            return None  # enable operation held while enabled, as every cycle: no transition
         rising_reset = bool(cw & 0x80) and not self._last_cw & 0x80
+        repeated = cw == self._last_cw
         self._last_cw = cw
         s = self.state
         if s is DriveState.FAULT:
@@ -119,9 +129,9 @@ class DriveCore:
                 self._fe_flag = False
                 self._fe_time = 0.0
                 self.emcy_out.append((EMCY_NO_ERROR, 0, b""))
-            return
+            return None
         if s in (DriveState.NOT_READY, DriveState.FAULT_REACTION_ACTIVE) or cw & 0x80:
-            return
+            return None
         if not cw & 0x02:
             cmd = "disable_voltage"
         elif not cw & 0x04:
@@ -136,6 +146,16 @@ class DriveCore:
         if s is DriveState.QUICK_STOP_ACTIVE and new is DriveState.OPERATION_ENABLED \
                 and self.params.quick_stop_option not in (5, 6, 7, 8):
             new = s  # transition 16 only where the quick stop option code allows it
+        refusal = None
+        if new is DriveState.OPERATION_ENABLED and s is not DriveState.OPERATION_ENABLED \
+                and self.refuse_enable is not None:
+            refusal = self.refuse_enable()
+            if refusal is not None:
+                new = DriveState.SWITCHED_ON if s is not DriveState.QUICK_STOP_ACTIVE else s
+                self.refusal = refusal
+                if report and not repeated:
+                    self.emcy_out.append((EMCY_PARAMETER, ERR_GENERIC,
+                                          b"\x00" * 5))
         if new is DriveState.OPERATION_ENABLED and s is not DriveState.OPERATION_ENABLED:
             self.target = self.position  # no jump on enable
             self._prev_target = None
@@ -143,6 +163,7 @@ class DriveCore:
         if new is not DriveState.QUICK_STOP_ACTIVE and new not in _MOVING:
             self.velocity = 0.0
         self.state = new
+        return refusal
 
     def quick_stop(self) -> None:
         """Quick stop from inside the drive (e.g. the master's heartbeat stopped)."""

@@ -1,10 +1,14 @@
 """One simulated drive's object dictionary: a canopen ``LocalNode`` glued to a DriveCore.
 
 The SDO server and the object dictionary come from canopen and the drive's EDS; this module
-checks every SDO write against what the drive implements (CSP only, the one PDO layout of
-DESIGN.md, transmission type 1, software limits inside the end stops) and refuses the
-rest with the CiA 301 abort code, and answers reads of the live objects (statusword,
-position actual, mode display, error code, error register) from the :class:`DriveCore`.
+checks every SDO write against what the drive implements (CSP only, transmission type 1,
+software limits inside the end stops) and refuses the rest with the CiA 301 abort code, and
+answers reads of the live objects (statusword, position actual, mode display, error code,
+error register) from the :class:`DriveCore`. A strict drive (the default of
+:class:`sim.drives.SimDriveSet`) takes PDO mappings only by the CiA 301 procedure and
+enables operation only when set up as CiA 402 and DESIGN.md ask (:mod:`sim.strict_drive`);
+a lenient one takes the DESIGN.md layout written in any order. Either packs and unpacks
+its PDOs by the mapping it holds (:meth:`SimDrive.layout`), as real drives do.
 The bus side (NMT, SYNC, PDO, heartbeat, fault injection) is :mod:`sim.drives`.
 """
 
@@ -18,6 +22,14 @@ import canopen
 from canopen.sdo import SdoAbortedError
 
 from sim.cia402 import DriveCore, ServoParams
+from sim.strict_drive import (
+    ABORT_DEVICE_STATE,
+    PDO_OBJECTS,
+    Entry,
+    check_pdo_write,
+    decode_entry,
+    enable_refusal,
+)
 
 NMT_INITIALISING = 0x00
 NMT_STOPPED = 0x04
@@ -31,6 +43,8 @@ _TPDO1_MAP = (0x60410010, 0x60640020)
 _ABORT_VALUE_RANGE = 0x06090030
 _ABORT_CANNOT_MAP = 0x06040041
 _ABORT_MAP_LENGTH = 0x06040042
+#: objects whose writes the strict rules check (sim.strict_drive)
+_STRICT_OBJECTS = (0x1400, 0x1600, 0x1800, 0x1A00, 0x1016, 0x1019)
 FRAME_KINDS = ("tpdo", "heartbeat", "emcy", "bootup")
 
 
@@ -47,14 +61,25 @@ class Injection:
 class SimDrive:
     """One simulated drive: a canopen LocalNode (SDO, object dictionary) and a DriveCore."""
 
-    def __init__(self, node_id: int, name: str, eds_path: str, params: ServoParams) -> None:
+    def __init__(self, node_id: int, name: str, eds_path: str, params: ServoParams, *,
+                 strict: bool = True) -> None:
         self.node_id = node_id
         self.name = name
+        self.strict = strict
         self.node = canopen.LocalNode(node_id, canopen.import_od(eds_path, node_id))
         # canopen's NmtSlave would start a bus-side periodic heartbeat task on a write of
         # 0x1017; this drive produces its heartbeat from tick() so injected faults apply.
         self.node.nmt.start_heartbeat = self._set_heartbeat_ms  # type: ignore[method-assign]
         self.core = DriveCore(params)
+        if strict:
+            self.core.refuse_enable = lambda: enable_refusal(self)
+        self._layouts: dict[int, tuple[Entry, ...]] = {}
+        #: per mapping object: (index, subindex, bytes, OD variable) of each entry
+        self._fields: dict[int, tuple[tuple[int, int, int, canopen.objectdictionary.ODVariable],
+                                      ...]] = {}
+        self.sync_counter = 0  # counter byte of the last SYNC (0x1019 > 0), else 0
+        self.sync_overflow = 0  # 0x1019
+        self.sync_length_reported = False  # EMCY 0x8240 sent for the current SYNC length
         self.factory = params
         self.nmt = NMT_INITIALISING
         self.heartbeat_s = 0.0
@@ -84,12 +109,16 @@ class SimDrive:
         for index in list(store):
             if not comm_only or 0x1000 <= index < 0x2000:
                 del store[index]
-        self.heartbeat_s = self._od_int(0x1017, 0) / 1000.0
+        self.heartbeat_s = self.od_int(0x1017, 0) / 1000.0
         self.consumer_master_id = 0
         self.consumer_timeout_s = 0.0
         self.last_master_hb_t = None
         self.rpdo_enabled = self.tpdo_enabled = True
         self.rpdo = None
+        self.sync_overflow = self.od_int(0x1019, 0) if 0x1019 in self.node.object_dictionary \
+            else 0
+        for mapping in PDO_OBJECTS:
+            self._set_layout(mapping, self.od_int(mapping, 0))
         if not comm_only:
             p = self.factory
             self.core.params = ServoParams(**vars(p))
@@ -126,8 +155,11 @@ class SimDrive:
         """Check and apply an SDO write; raise SdoAbortedError to refuse it."""
         v = od.decode_raw(data)
         c, p = self.core, self.core.params
+        if self.strict and index in _STRICT_OBJECTS:
+            check_pdo_write(self, index, subindex, v)
         if index == 0x6040:
-            c.controlword(v)
+            if c.controlword(v, report=not self.strict) and self.strict:
+                raise SdoAbortedError(ABORT_DEVICE_STATE)
         elif index == 0x607A:
             c.set_target(v)
         elif index == 0x6060:
@@ -159,8 +191,8 @@ class SimDrive:
             attr = {0x6080: "v_max", 0x6083: "a_max", 0x6085: "qs_decel"}[index]
             setattr(p, attr, float(v))
         elif index == 0x60C2:
-            value = self._od_int(0x60C2, 1) if subindex == 2 else v
-            exp = self._od_int(0x60C2, 2) if subindex == 1 else v
+            value = self.od_int(0x60C2, 1) if subindex == 2 else v
+            exp = self.od_int(0x60C2, 2) if subindex == 1 else v
             dt = value * 10.0 ** exp
             if subindex == 1 and not 0.0005 <= dt <= 0.1:
                 raise SdoAbortedError(_ABORT_VALUE_RANGE)
@@ -172,6 +204,9 @@ class SimDrive:
             self.consumer_master_id = (v >> 16) & 0x7F
             self.consumer_timeout_s = (v & 0xFFFF) / 1000.0
             self.last_master_hb_t = None  # monitoring starts with the next heartbeat
+        elif index == 0x1019:
+            self.sync_overflow = v
+            self.sync_counter = 0
         elif index in (0x1400, 0x1800) and subindex == 1:
             base = 0x200 if index == 0x1400 else 0x180
             if v & 0x7FF != base + self.node_id:
@@ -179,25 +214,80 @@ class SimDrive:
             enabled = not v & 0x80000000
             if index == 0x1400:
                 self.rpdo_enabled = enabled
+                self.rpdo = None  # a PDO made anew starts without data
             else:
                 self.tpdo_enabled = enabled
         elif index in (0x1400, 0x1800) and subindex == 2:
             if v != 1:  # synchronous, every SYNC: the only transmission type implemented
                 raise SdoAbortedError(_ABORT_VALUE_RANGE)
-        elif index in (0x1600, 0x1A00):
-            mapping = _RPDO1_MAP if index == 0x1600 else _TPDO1_MAP
+        elif index in PDO_OBJECTS:
+            if not self.strict:
+                self._check_lenient_mapping(index, subindex, v)
             if subindex == 0:
-                if v not in (0, len(mapping)):
-                    raise SdoAbortedError(_ABORT_MAP_LENGTH)
-                if v and tuple(self._od_int(index, k) for k in (1, 2)) != mapping:
-                    raise SdoAbortedError(_ABORT_CANNOT_MAP)
-            elif subindex <= len(mapping):
-                if v != mapping[subindex - 1]:
-                    raise SdoAbortedError(_ABORT_CANNOT_MAP)
-            elif v != 0:
-                raise SdoAbortedError(_ABORT_MAP_LENGTH)
+                self._set_layout(index, v)
 
-    def _od_int(self, index: int, subindex: int) -> int:
+    def _check_lenient_mapping(self, index: int, subindex: int, v: int) -> None:
+        """The lenient drive: the DESIGN.md layout only, written in any order."""
+        mapping = _RPDO1_MAP if index == 0x1600 else _TPDO1_MAP
+        if subindex == 0:
+            if v not in (0, len(mapping)):
+                raise SdoAbortedError(_ABORT_MAP_LENGTH)
+            if v and tuple(self.od_int(index, k) for k in (1, 2)) != mapping:
+                raise SdoAbortedError(_ABORT_CANNOT_MAP)
+        elif subindex <= len(mapping):
+            if v != mapping[subindex - 1]:
+                raise SdoAbortedError(_ABORT_CANNOT_MAP)
+        elif v != 0:
+            raise SdoAbortedError(_ABORT_MAP_LENGTH)
+
+    # -------------------------------------------------------------- PDO layout
+    def _set_layout(self, mapping: int, count: int) -> None:
+        entries = tuple(decode_entry(self.od_int(mapping, k)) for k in range(1, count + 1))
+        od = self.node.object_dictionary
+        self._layouts[mapping] = entries
+        fields = []
+        for index, sub, bits in entries:
+            obj = od[index]
+            var = obj if isinstance(obj, canopen.objectdictionary.ODVariable) else obj[sub]
+            fields.append((index, sub, bits // 8, var))
+        self._fields[mapping] = tuple(fields)
+
+    def layout(self, mapping: int) -> tuple[Entry, ...]:
+        """The entries (index, subindex, bits) PDO mapping object ``mapping`` holds now."""
+        return self._layouts[mapping]
+
+    def rpdo_size(self) -> int:
+        """Bytes an RPDO1 must have by the current mapping."""
+        return sum(n for _, _, n, _ in self._fields[0x1600])
+
+    def unpack_rpdo(self, data: bytes) -> tuple[int | None, int | None]:
+        """(controlword, target position) from an RPDO1 by the current mapping (None for
+        an object it does not carry)."""
+        out: dict[int, int] = {}
+        k = 0
+        for index, _, n, var in self._fields[0x1600]:
+            out[index] = int(var.decode_raw(data[k:k + n]))
+            k += n
+        return out.get(0x6040), out.get(0x607A)
+
+    def pack_tpdo(self) -> bytes:
+        """TPDO1 by the current mapping: live values from the servo, the SYNC counter of the
+        SYNC it answers (0x2001), anything else from the object dictionary."""
+        c = self.core
+        parts = []
+        for index, sub, n, var in self._fields[0x1A00]:
+            if index == 0x6041:
+                v = c.statusword
+            elif index == 0x6064:
+                v = round(c.position)
+            elif index == 0x2001:
+                v = self.sync_counter
+            else:
+                v = self.od_int(index, sub)
+            parts.append(var.encode_raw(v)[:n])
+        return b"".join(parts)
+
+    def od_int(self, index: int, subindex: int) -> int:
         od = self.node.object_dictionary[index]
         od = od[subindex] if subindex or not isinstance(od, canopen.objectdictionary.ODVariable) \
             else od

@@ -14,6 +14,14 @@ and servo). What this module adds on the bus, per CiA 301 and CiA 402:
 - Bad frames never crash a drive and never move a joint past its limit: an RPDO of the
   wrong length is dropped and answered by EMCY 0x8210; an out-of-range target is clamped
   to 0x607D (statusword bit 11); frames with ids no drive listens to are counted.
+- Strict by default (``strict=True``): PDO mapping only by the CiA 301 procedure, the
+  standard SDO abort code for each violation, and operation enabled only when the PDOs and
+  the mode are as required (:mod:`sim.strict_drive`); a SYNC whose length disagrees with
+  the SYNC counter overflow 0x1019 (no byte when 0, one byte otherwise) is answered by EMCY
+  0x8240 once and still acted on. ``strict=False`` is the lenient drive of the
+  fault-injection tests: it takes the DESIGN.md layout written in any order.
+- SYNC counter (0x1019 > 0): the drive keeps the counter byte of each SYNC and, where
+  TPDO1 maps 0x2001, sends it back in the TPDO that answers that SYNC.
 
 Time: the set reads its clock only to stamp frame arrivals; :meth:`SimDriveSet.tick` is
 handed ``t`` on the same clock (``run`` calls it from a thread with ``time.monotonic``;
@@ -59,10 +67,10 @@ from sim.drive_node import (
     NMT_OPERATIONAL,
     NMT_PRE_OPERATIONAL,
     NMT_STOPPED,
-    PDO_STRUCT,
     Injection,
     SimDrive,
 )
+from sim.strict_drive import EMCY_SYNC_LENGTH
 
 
 class SimDriveSet:
@@ -76,11 +84,14 @@ class SimDriveSet:
         tau_s: lag of the servo's position loop.
         clock: stamps frame arrivals; the ``t`` given to :meth:`tick` must be on it.
         node_ids: simulate only these nodes (default: every joint's).
+        strict: drives that follow CiA 301/402 to the letter (see the module doc); False
+            for the lenient drive.
     """
 
     def __init__(self, bus: can.BusABC, robot: Robot, eds_path: str | os.PathLike[str], *,
                  tau_s: float = 0.02, clock: Callable[[], float] = time.monotonic,
-                 node_ids: Iterable[int] | None = None, seed: int = 0) -> None:
+                 node_ids: Iterable[int] | None = None, seed: int = 0,
+                 strict: bool = True) -> None:
         self.robot = robot
         self._clock = clock
         self._lock = threading.RLock()
@@ -106,7 +117,7 @@ class SimDriveSet:
                 tau_s=tau_s,
                 min_counts=ends[0], max_counts=ends[1],
             )
-            drive = SimDrive(j.node_id, j.name, os.fspath(eds_path), params)
+            drive = SimDrive(j.node_id, j.name, os.fspath(eds_path), params, strict=strict)
             drive.core.position = float(j.zero_offset_counts)
             drive.core.target = drive.core.position
             self.drives[j.node_id] = drive
@@ -388,15 +399,15 @@ class SimDriveSet:
         with self._lock:
             if d.inj.dead or d.nmt != NMT_OPERATIONAL or not d.rpdo_enabled:
                 return
-            if len(data) != PDO_STRUCT.size:
+            if len(data) != d.rpdo_size():
                 d.counts["bad_rpdo_length"] += 1
                 extra = bytes([len(data)]) + bytes(4)  # manufacturer field: the length received
                 self._send(d, "emcy", 0x080 + d.node_id, EMCY_STRUCT.pack(
                     EMCY_PDO_LENGTH, ERR_GENERIC | ERR_COMMUNICATION, extra))
                 return
-            cw, target = PDO_STRUCT.unpack(data)
+            cw, target = d.unpack_rpdo(data)
             p = d.core.params
-            if not p.min_counts <= target <= p.max_counts:
+            if target is not None and not p.min_counts <= target <= p.max_counts:
                 d.core.clamped_targets += 1
             d.rpdo = (cw, target)
 
@@ -411,15 +422,31 @@ class SimDriveSet:
                 if d.inj.dead or d.nmt != NMT_OPERATIONAL:
                     continue
                 c = d.core
+                self._sync_counter(d, data)
                 if d.rpdo is not None:
-                    c.controlword(d.rpdo[0])
-                    c.set_target(d.rpdo[1])
+                    cw, target = d.rpdo
+                    if cw is not None:
+                        c.controlword(cw)
+                    if target is not None:
+                        c.set_target(target)
                 c.step(d.dt)
                 d.last_motion_t = now
                 self._flush_emcy(d)
                 if d.tpdo_enabled:
-                    self._send(d, "tpdo", 0x180 + d.node_id,
-                               PDO_STRUCT.pack(c.statusword, round(c.position)))
+                    self._send(d, "tpdo", 0x180 + d.node_id, d.pack_tpdo())
+
+    def _sync_counter(self, d: SimDrive, data: bytes) -> None:
+        """Keep the SYNC's counter byte; a strict drive reports a length that disagrees
+        with 0x1019 (CiA 301: EMCY 0x8240), once until the SYNC is right again."""
+        expected = 1 if d.sync_overflow else 0
+        d.sync_counter = data[0] if len(data) == 1 else 0
+        if len(data) == expected:
+            d.sync_length_reported = False
+        elif d.strict and not d.sync_length_reported:
+            d.sync_length_reported = True
+            d.counts["bad_sync_length"] += 1
+            self._send(d, "emcy", 0x080 + d.node_id, EMCY_STRUCT.pack(
+                EMCY_SYNC_LENGTH, ERR_GENERIC | ERR_COMMUNICATION, bytes([len(data)]) + bytes(4)))
 
 
 class _Audit(can.Listener):
