@@ -5,6 +5,14 @@
 position mode with the PDO layout of DESIGN.md, in the order CiA 301 asks for PDO mapping
 (disable the PDO, clear the map, write the entries, set the count, enable). Pure: no bus.
 
+The master relies on no default of the drive's EDS: everything the cycle depends on is
+written — the mode (0x6060 = 8; the EDS default 0 is "no mode"), what the drive does when
+the master falls silent (0x6007 = 3, quick stop) and after a quick stop (0x605A = 6, stay in
+quick stop active, which the master's halt expects), the PDOs, the heartbeats. With
+:attr:`MasterConfig.sync_counter_overflow` > 0 the SYNC carries a counter (0x1019) and
+TPDO1 maps a third entry, the manufacturer object 0x2001 (the counter of the SYNC it
+answers), so the master can tell which cycle a TPDO answers.
+
 Errors: :class:`~drivers.errors.BusConfigError`.
 """
 
@@ -18,6 +26,12 @@ from drivers.errors import BusConfigError
 
 #: (index, subindex, value, what) of one SDO write
 SdoWrite = tuple[int, int, int, str]
+#: objects read back after writing: CiA 301 lets a drive take them without acting on them
+READ_BACK: tuple[tuple[int, int], ...] = ((0x1016, 1), (0x1019, 0))
+#: the TPDO1 entry that carries the SYNC counter (manufacturer object 0x2001, 8 bits)
+SYNC_COUNTER_ENTRY = 0x20010008
+QUICK_STOP_ON_COMMUNICATION_LOSS = 3  # 0x6007
+STAY_IN_QUICK_STOP = 6  # 0x605A
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,6 +48,9 @@ class MasterConfig:
     sdo_timeout_s: float = 0.5
     following_error_window_rad: float = 0.30
     following_error_timeout_s: float = 0.050
+    #: CiA 301 SYNC counter overflow (0x1019): 0 = SYNC without a counter (the default);
+    #: 2..240 = SYNC carries a counter 1..n and TPDO1 echoes it (see the module doc)
+    sync_counter_overflow: int = 0
 
     def __post_init__(self) -> None:
         if not 10.0 <= self.rate_hz <= 1000.0:
@@ -49,6 +66,9 @@ class MasterConfig:
             raise BusConfigError(
                 f"drive_consumer_timeout_s = {self.drive_consumer_timeout_s!r}: must exceed "
                 f"the master's heartbeat period {self.master_heartbeat_period_s:g} s")
+        if self.sync_counter_overflow != 0 and not 2 <= self.sync_counter_overflow <= 240:
+            raise BusConfigError(f"sync_counter_overflow = {self.sync_counter_overflow!r}: "
+                                 "must be 0 (off) or lie in [2, 240] (CiA 301, 0x1019)")
         interpolation_period(1.0 / self.rate_hz)  # raises if 0x60C2 cannot express it
 
     @property
@@ -76,8 +96,16 @@ def drive_configuration(node_id: int, min_counts: int, max_counts: int, counts_p
     value, index = interpolation_period(cfg.period_s)
     fe_window = max(1, round(cfg.following_error_window_rad * counts_per_rev / (2 * math.pi)))
     n = node_id
+    tpdo = [(1, 0x60410010, "TPDO1 map statusword"),
+            (2, 0x60640020, "TPDO1 map position actual value")]
+    counter: list[SdoWrite] = []
+    if cfg.sync_counter_overflow:
+        tpdo.append((3, SYNC_COUNTER_ENTRY, "TPDO1 map SYNC counter (0x2001)"))
+        counter = [(0x1019, 0, cfg.sync_counter_overflow, "synchronous counter overflow")]
     return [
         (0x6060, 0, MODE_CSP, "modes of operation = 8 (CSP)"),
+        (0x6007, 0, QUICK_STOP_ON_COMMUNICATION_LOSS, "abort connection option = quick stop"),
+        (0x605A, 0, STAY_IN_QUICK_STOP, "quick stop option = stay in quick stop active"),
         (0x60C2, 2, index, "interpolation time index"),
         (0x60C2, 1, value, "interpolation time period value"),
         (0x607D, 1, min_counts, "software position limit min"),
@@ -92,13 +120,13 @@ def drive_configuration(node_id: int, min_counts: int, max_counts: int, counts_p
         (0x1600, 2, 0x607A0020, "RPDO1 map target position"),
         (0x1600, 0, 2, "RPDO1 mapping count = 2"),
         (0x1400, 1, 0x200 + n, "RPDO1 COB-ID (enable)"),
-        # TPDO1: statusword + position actual value, every SYNC
+        # TPDO1: statusword + position actual value (+ SYNC counter), every SYNC
+        *counter,
         (0x1800, 1, 0x80000000 | (0x180 + n), "TPDO1 COB-ID (disable)"),
         (0x1800, 2, 1, "TPDO1 transmission type 1"),
         (0x1A00, 0, 0, "TPDO1 mapping count = 0"),
-        (0x1A00, 1, 0x60410010, "TPDO1 map statusword"),
-        (0x1A00, 2, 0x60640020, "TPDO1 map position actual value"),
-        (0x1A00, 0, 2, "TPDO1 mapping count = 2"),
+        *((0x1A00, sub, v, what) for sub, v, what in tpdo),
+        (0x1A00, 0, len(tpdo), f"TPDO1 mapping count = {len(tpdo)}"),
         (0x1800, 1, 0x180 + n, "TPDO1 COB-ID (enable)"),
         (0x1016, 1, (cfg.master_node_id << 16) | round(cfg.drive_consumer_timeout_s * 1000),
          "consumer heartbeat time (master)"),

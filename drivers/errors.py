@@ -41,12 +41,19 @@ class BootUpError(CanBusError):
 
 
 class NodeConfigError(CanBusError):
-    """A node refused or did not answer an SDO access during configuration."""
+    """A node refused or did not answer an SDO access during configuration.
 
-    def __init__(self, node_id: int, what: str, reason: str) -> None:
+    :attr:`index`, :attr:`subindex` name the object and :attr:`abort_code` the SDO abort
+    (CiA 301) where there was one, else they are None."""
+
+    def __init__(self, node_id: int, what: str, reason: str, *, index: int | None = None,
+                 subindex: int | None = None, abort_code: int | None = None) -> None:
         self.node_id = node_id
         self.what = what
         self.reason = reason
+        self.index = index
+        self.subindex = subindex
+        self.abort_code = abort_code
         super().__init__(f"node {node_id}: {what}: {reason}")
 
 

@@ -363,8 +363,9 @@ def test_drive_protocol_bytes_and_bad_frames(raw):
     assert m.sdo_write(4, 0x6065, 0, 100_000, 4)[0] == 0x60  # no following-error trip here
     resp = m.sdo_write(4, 0x6060, 0, 3, 1)  # profile position: not implemented
     assert resp[0] == 0x80 and struct.unpack("<I", resp[4:8])[0] == 0x06090030
-    resp = m.sdo_write(4, 0x1600, 1, 0x60FF0020, 4)  # cannot map target velocity
-    assert resp[0] == 0x80 and struct.unpack("<I", resp[4:8])[0] == 0x06040041
+    # remapping a valid RPDO (COB-ID bit 31 clear): CiA 301 says disable it first
+    resp = m.sdo_write(4, 0x1600, 1, 0x60FF0020, 4)
+    assert resp[0] == 0x80 and struct.unpack("<I", resp[4:8])[0] == 0x06010000
     m.send(0x000, b"\x01\x04")  # NMT start node 4
     time.sleep(0.05)
     m.drain()
