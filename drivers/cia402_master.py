@@ -83,6 +83,7 @@ from drivers.errors import TargetError
 from gaits.robot import Robot
 
 _PDO = struct.Struct("<Hi")
+_PDO_COUNTED = struct.Struct("<HiB")  # TPDO1 with the SYNC counter (0x2001) mapped third
 _EMCY = struct.Struct("<HB5s")
 
 __all__ = ["EMCY_TEXT", "BusEvent", "BusState", "Cia402Master", "MasterConfig", "MasterState",
@@ -134,6 +135,9 @@ class Cia402Master(BringUpMixin):
         self.unknown_ids: Counter[int] = Counter()
         self.clamped = np.zeros(robot.joint_count, dtype=np.int64)
         self.sync_count = 0
+        self._counter_n = self.config.sync_counter_overflow  # 0: SYNC without a counter
+        self._counter = 0  # counter byte of the last SYNC sent (1..n)
+        self._tpdo = _PDO_COUNTED if self._counter_n else _PDO
         self._sync_t = 0.0
         self._cycle_seen = 0
         self.latencies_s: deque[float] = deque(maxlen=100_000)  # SYNC → last TPDO
@@ -314,7 +318,8 @@ class Cia402Master(BringUpMixin):
                                       f"(statusword 0x{n.statusword:04X})")
             return BusState(t, self.state, self.robot.counts_to_rad(counts), sws, states, fresh,
                             tuple(n.id for n in self.nodes if n.lost), self.fault,
-                            np.array([n.tpdo_count for n in self.nodes]))
+                            np.array([n.tpdo_count for n in self.nodes]),
+                            np.array([n.tpdo_seen_sync for n in self.nodes]))
 
     def write(self, t: float, targets_rad: np.ndarray | None = None) -> None:
         """Send RPDO1 to every node, the master heartbeat when due, then SYNC.
@@ -362,6 +367,11 @@ class Cia402Master(BringUpMixin):
                 frames.append(_PDO.pack(cw, target))
             self.sync_count += 1
             self._cycle_seen = 0
+            if self._counter_n:
+                self._counter = self._counter % self._counter_n + 1
+                sync_data = bytes([self._counter])
+            else:
+                sync_data = b""
         bus = self.network.bus
         try:
             if bus is None:  # being reopened (recovery): the cycle is not sent
@@ -376,7 +386,7 @@ class Cia402Master(BringUpMixin):
                     bus.send(can.Message(arbitration_id=0x700 + self.config.master_node_id,
                                          data=b"\x05", is_extended_id=False))
                 self._sync_t = self._clock()
-                bus.send(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False))
+                bus.send(can.Message(arbitration_id=0x080, data=sync_data, is_extended_id=False))
             self.last_send_ok = True
         except (can.CanError, OSError) as exc:
             self.last_send_ok = False
@@ -399,17 +409,26 @@ class Cia402Master(BringUpMixin):
 
     # ================================================================== frame handlers
     def _on_tpdo(self, can_id: int, data: bytes, timestamp: float) -> None:
-        if len(data) != _PDO.size:
+        if len(data) != self._tpdo.size:
             self._bad(can_id)
             return
         now = self._clock()
         n = self._by_id[can_id - 0x180]
-        sw, pos = _PDO.unpack(data)
+        sw, pos, *counter = self._tpdo.unpack(data)
         with self._lock:
+            # with the SYNC counter, the SYNC a TPDO answers is the last one sent with that
+            # counter (exact while a TPDO is less than n SYNCs late); without, the last sent
+            answers = self.sync_count
+            if counter:
+                answers -= (self._counter - counter[0]) % self._counter_n
+            if answers < n.tpdo_seen_sync:
+                return  # older than what this node already answered: overtaken, dropped
             n.statusword, n.position = sw, pos
             n.tpdo_count += 1
-            if n.tpdo_seen_sync != self.sync_count:
-                n.tpdo_seen_sync = self.sync_count
+            if n.tpdo_seen_sync != answers:
+                n.tpdo_seen_sync = answers
+                if answers != self.sync_count:
+                    return
                 self._cycle_seen += 1
                 if self._cycle_seen == len(self.nodes):
                     self.latencies_s.append(now - self._sync_t)

@@ -24,8 +24,10 @@ EMCY_TEXT: dict[int, str] = {
     0x1000: "generic error",
     0x5530: "device hardware: data storage",
     0x8110: "CAN overrun",
+    0x6320: "parameter error",
     0x8130: "life guard error or heartbeat error",
     0x8210: "PDO not processed due to length error",
+    0x8240: "unexpected SYNC data length",
     0x8611: "following error",
 }
 
@@ -80,6 +82,10 @@ class BusState:
     # TPDOs received from each node since the master started: a TPDO names no SYNC, but on
     # a lossless bus the m-th answer of a node is to the m-th SYNC it saw operational
     tpdo_counts: np.ndarray
+    # the SYNC number (the master's count) each node's last TPDO answered, -1 before any:
+    # exact with the SYNC counter option (MasterConfig.sync_counter_overflow), else the
+    # SYNC last sent when the TPDO arrived
+    tpdo_sync: np.ndarray
 
 
 class NodeRecord:

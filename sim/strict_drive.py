@@ -116,9 +116,11 @@ def check_pdo_write(drive: SimDrive, index: int, subindex: int, value: int) -> N
         _, _, base = PDO_OBJECTS[mapping]
         current = drive.od_int(index, 1)
         valid_now, valid_new = not current & 0x80000000, not value & 0x80000000
-        if value & 0x3FFFF800 or value & 0x7FF != base + drive.node_id:
+        if value & 0x3FFFF800:
             raise SdoAbortedError(ABORT_VALUE_RANGE)
         if valid_now and valid_new and (value ^ current) & 0x7FF:
+            raise SdoAbortedError(ABORT_VALUE_RANGE)
+        if value & 0x7FF != base + drive.node_id:
             raise SdoAbortedError(ABORT_VALUE_RANGE)
         if valid_new and drive.od_int(mapping, 0) == 0:
             raise SdoAbortedError(ABORT_VALUE_RANGE)
