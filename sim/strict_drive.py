@@ -90,7 +90,9 @@ def od_variable(od: canopen.ObjectDictionary, index: int,
         if subindex != 0:
             raise SdoAbortedError(ABORT_NO_SUBINDEX)
         return obj
-    if subindex not in obj:
+    # an array (0x607D) has the subs 1..its sub 0; canopen's ODArray makes up any other
+    highest = obj[0].default if isinstance(obj, canopen.objectdictionary.ODArray) else None
+    if subindex not in obj or (highest is not None and subindex > highest):
         raise SdoAbortedError(ABORT_NO_SUBINDEX)
     return obj[subindex]
 
