@@ -2,10 +2,14 @@
 
 Bring-up (:meth:`Cia402Master.bring_up`, blocking, once): NMT reset communication, wait for
 the boot-up of every joint's node (a timeout names the missing ones), SDO configuration of
-each drive (CSP mode 0x6060 = 8, interpolation period 0x60C2, software position limits
-0x607D from the robot description, following-error window 0x6065/0x6066, RPDO1/TPDO1
-mapping and transmission type 1, heartbeat producer 0x1017, master-heartbeat consumer
-0x1016), NMT start.
+each drive (CSP mode 0x6060 = 8, quick stop on communication loss 0x6007 and after a quick
+stop 0x605A, interpolation period 0x60C2, software position limits 0x607D from the robot
+description, following-error window 0x6065/0x6066, RPDO1/TPDO1 mapping by the CiA 301
+procedure and transmission type 1, heartbeat producer 0x1017, master-heartbeat consumer
+0x1016, read back), NMT start. Every SDO answer is checked; an abort names node, index,
+subindex and the abort code's meaning (:mod:`drivers.cia402_sdo`). With
+``MasterConfig.sync_counter_overflow`` the SYNC carries a counter and TPDO1 echoes it:
+:attr:`BusState.tpdo_sync` is then the SYNC each TPDO answered, exactly.
 
 Cycle (the daemon calls these every control period, ``t`` on the master's clock):
 
