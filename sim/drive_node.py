@@ -74,9 +74,8 @@ class SimDrive:
         if strict:
             self.core.refuse_enable = lambda: enable_refusal(self)
         self._layouts: dict[int, tuple[Entry, ...]] = {}
-        #: per mapping object: (index, subindex, bytes, OD variable) of each entry
-        self._fields: dict[int, tuple[tuple[int, int, int, canopen.objectdictionary.ODVariable],
-                                      ...]] = {}
+        #: per mapping object: (index, subindex, bytes, struct) of each entry
+        self._fields: dict[int, tuple[tuple[int, int, int, struct.Struct], ...]] = {}
         self.sync_counter = 0  # counter byte of the last SYNC (0x1019 > 0), else 0
         self.sync_overflow = 0  # 0x1019
         self.sync_length_reported = False  # EMCY 0x8240 sent for the current SYNC length
@@ -249,7 +248,8 @@ class SimDrive:
         for index, sub, bits in entries:
             obj = od[index]
             var = obj if isinstance(obj, canopen.objectdictionary.ODVariable) else obj[sub]
-            fields.append((index, sub, bits // 8, var))
+            # mapped objects are numbers of their full length (checked when mapped)
+            fields.append((index, sub, bits // 8, var.STRUCT_TYPES[var.data_type]))
         self._fields[mapping] = tuple(fields)
 
     def layout(self, mapping: int) -> tuple[Entry, ...]:
@@ -265,8 +265,8 @@ class SimDrive:
         an object it does not carry)."""
         out: dict[int, int] = {}
         k = 0
-        for index, _, n, var in self._fields[0x1600]:
-            out[index] = int(var.decode_raw(data[k:k + n]))
+        for index, _, n, st in self._fields[0x1600]:
+            out[index] = st.unpack_from(data, k)[0]
             k += n
         return out.get(0x6040), out.get(0x607A)
 
@@ -275,7 +275,7 @@ class SimDrive:
         SYNC it answers (0x2001), anything else from the object dictionary."""
         c = self.core
         parts = []
-        for index, sub, n, var in self._fields[0x1A00]:
+        for index, sub, _, st in self._fields[0x1A00]:
             if index == 0x6041:
                 v = c.statusword
             elif index == 0x6064:
@@ -284,7 +284,7 @@ class SimDrive:
                 v = self.sync_counter
             else:
                 v = self.od_int(index, sub)
-            parts.append(var.encode_raw(v)[:n])
+            parts.append(st.pack(v))
         return b"".join(parts)
 
     def od_int(self, index: int, subindex: int) -> int:
