@@ -29,6 +29,7 @@ from sim.strict_drive import (
     check_pdo_write,
     decode_entry,
     enable_refusal,
+    od_variable,
 )
 
 NMT_INITIALISING = 0x00
@@ -134,6 +135,8 @@ class SimDrive:
                 store.setdefault(index, {})[sub] = var.encode_raw(value)
 
     def _on_read(self, index: int, subindex: int, od: object) -> int | None:
+        if self.strict:
+            od_variable(self.node.object_dictionary, index, subindex)  # arrays: 1..sub 0 only
         c = self.core
         if index == 0x6041:
             return c.statusword
@@ -154,8 +157,10 @@ class SimDrive:
         """Check and apply an SDO write; raise SdoAbortedError to refuse it."""
         v = od.decode_raw(data)
         c, p = self.core, self.core.params
-        if self.strict and index in _STRICT_OBJECTS:
-            check_pdo_write(self, index, subindex, v)
+        if self.strict:
+            od_variable(self.node.object_dictionary, index, subindex)  # arrays: 1..sub 0 only
+            if index in _STRICT_OBJECTS:
+                check_pdo_write(self, index, subindex, v)
         if index == 0x6040:
             if c.controlword(v, report=not self.strict) and self.strict:
                 raise SdoAbortedError(ABORT_DEVICE_STATE)

@@ -27,6 +27,8 @@ heartbeat consumer entry with reserved bits 24..31 set           0609 0030h  val
 SYNC counter overflow (0x1019) of 1 or above 240                 0609 0030h  value range
 controlword 0x6040 written over SDO to enable operation while    0800 0022h  device state
 enabling is refused (below)
+read or write of an array's sub-index past its sub 0 (canopen's  0609 0011h  no sub-index
+object dictionary would make one up)
 ===============================================================  ==========  ==============
 
 Operation enabled (CiA 402 transition 4, or 3 + 4) is refused — the drive stays switched

@@ -265,15 +265,17 @@ def disable_and_clear(m: Raw, comm: int, mapping: int, cob: int) -> None:
     (["tpdo"], 0x1A00, 1, 0x60400010, 4, UNSUPPORTED_ACCESS),  # TPDO sub 0 still 2
     # heartbeat consumer, SYNC counter, drive profile
     ([], 0x1016, 1, 0x017F00C8, 4, VALUE_RANGE_EXCEEDED),  # reserved bits 24..31
+    ([], 0x1016, 1, 0x008000C8, 4, VALUE_RANGE_EXCEEDED),  # node id 128
     ([], 0x1019, 0, 1, 1, VALUE_RANGE_EXCEEDED),  # 1 is reserved
     ([], 0x1019, 0, 241, 1, VALUE_RANGE_EXCEEDED),  # above 240
     ([], 0x6060, 0, 1, 1, VALUE_RANGE_EXCEEDED),  # profile position: not implemented
+    ([], 0x607D, 3, 0, 4, SUBINDEX_DOES_NOT_EXIST),  # an array of 2 (its sub 0)
     (["shutdown", "switch on"], 0x6040, 0, 0x0F, 2, DEVICE_STATE),  # mode 0: no enable
 ])
 def test_each_cia301_violation_is_refused_with_its_abort_code(raw, steps, index, sub, value,
                                                               size, code):
     m, _ = raw
-    before = m.read(index, sub) if index != 0x6040 else None
+    before = m.read(index, sub) if index != 0x6040 and (index, sub) != (0x607D, 3) else None
     for step in steps:
         if step == "clear":
             disable_and_clear(m, 0x1400, 0x1600, 0x204)
@@ -419,6 +421,25 @@ def test_the_master_names_a_silent_node_and_an_answer_for_another_object(robot):
 
     with pytest.raises(NodeConfigError, match="not the download response 60 606000"):
         sdo_write(Confused(), 1, 0x6060, 0, 8, "modes of operation")
+
+
+def test_the_master_names_an_object_its_eds_lacks_and_a_refused_read(robot):
+    from drivers.cia402_sdo import sdo_read
+
+    r = Rig(robot, node_ids=[3])
+    try:
+        sdo = r.master.nodes[2].remote.sdo
+        with pytest.raises(NodeConfigError, match=r"node 3: 0x60FF:00 .*not in the drive's EDS"):
+            sdo_write(sdo, 3, 0x60FF, 0, 1, "target velocity")
+        # 0x607D is an array of 2 (its sub 0): there is no sub 3 to read
+        with pytest.raises(NodeConfigError) as err:
+            sdo_read(sdo, 3, 0x607D, 3, "software position limit 3")
+        e = err.value
+        assert (e.node_id, e.index, e.subindex, e.abort_code) == (3, 0x607D, 3,
+                                                                  SUBINDEX_DOES_NOT_EXIST)
+        assert "(subindex does not exist)" in str(e)
+    finally:
+        r.close()
 
 
 def test_the_eds_and_the_configuration_agree(robot):
