@@ -133,8 +133,7 @@ def check_pdo_write(drive: SimDrive, index: int, subindex: int, value: int) -> N
         if not drive.od_int(comm, 1) & 0x80000000:
             raise SdoAbortedError(ABORT_UNSUPPORTED_ACCESS)  # the PDO exists: disable it first
         if subindex == 0:
-            entries = [drive.od_int(index, k) for k in range(1, value + 1)
-                       if k in od[index]] if value <= 0xFF else []
+            entries = [drive.od_int(index, k) for k in range(1, value + 1) if k in od[index]]
             if len(entries) != value:
                 raise SdoAbortedError(ABORT_MAP_LENGTH)
             if any(e == 0 for e in entries):

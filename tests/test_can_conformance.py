@@ -442,6 +442,22 @@ def test_the_master_names_an_object_its_eds_lacks_and_a_refused_read(robot):
         r.close()
 
 
+@pytest.mark.parametrize(("index", "value", "match"), [
+    (0x1000, 0x00020191, r"device type 0x1000: 0x00020191 is not a CiA 402 drive"),  # 401
+    (0x6502, 0x00000004, r"0x6502: 0x00000004 lacks cyclic synchronous position"),  # pv only
+])
+def test_bring_up_refuses_a_drive_that_is_not_a_csp_cia402_drive(robot, index, value, match):
+    r = Rig(robot)
+    try:
+        r.drives.drives[9].node.add_read_callback(
+            lambda index, subindex, od, want=index: value if index == want else None)
+        with pytest.raises(NodeConfigError, match=match) as err:
+            r.master.bring_up()
+        assert err.value.node_id == 9 and err.value.index == index
+    finally:
+        r.close()
+
+
 def test_the_eds_and_the_configuration_agree(robot):
     """Every object the master writes is in the EDS, writable, of a type its value fits;
     0x6060 defaults to 0 (no mode) and the master sets 8, which 0x6502 offers."""
