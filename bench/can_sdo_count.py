@@ -6,8 +6,9 @@ connection records every frame with python-can's own candump ``-L`` writer
 requests (0x600 + node) and answers (0x580 + node) are counted per node, with the aborts
 (command byte 0x80) among the answers. Nothing here asks the master what it sent.
 
-Usage: python bench/can_sdo_count.py [--lenient]   (``--lenient``: the drives accept any
-PDO mapping sequence; needed to measure a master that does not follow CiA 301)
+Usage: python bench/can_sdo_count.py [--lenient] [--sync-counter N]   (``--lenient``: the
+drives accept the PDO mapping in any order, to measure a master that does not follow
+CiA 301; ``--sync-counter N``: the master's SYNC counter option, 0x1019 = N)
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
 import can  # noqa: E402
 
 from drivers.canbus import CanBusConfig, open_bus  # noqa: E402
-from drivers.cia402_master import Cia402Master  # noqa: E402
+from drivers.cia402_master import Cia402Master, MasterConfig  # noqa: E402
 from sim.drives import SimDriveSet  # noqa: E402
 from snakectl.config import REPO_ROOT, load_robot  # noqa: E402
 
@@ -38,6 +39,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--lenient", action="store_true",
                     help="simulated drives that accept any PDO mapping sequence")
+    ap.add_argument("--sync-counter", type=int, default=0, metavar="N",
+                    help="MasterConfig.sync_counter_overflow (0 = off)")
     args = ap.parse_args()
     robot = load_robot()
     channel = f"sdo-count-{os.getpid()}"
@@ -51,7 +54,8 @@ def main() -> None:
         writer = can.CanutilsLogWriter(path, channel="can0")
         notifier = can.Notifier(rec_bus, [writer])
         drives = SimDriveSet(open_bus(cfg), robot, EDS, **kw).start().run()
-        master = Cia402Master(open_bus(cfg), robot, EDS)
+        mcfg = {"sync_counter_overflow": args.sync_counter} if args.sync_counter else {}
+        master = Cia402Master(open_bus(cfg), robot, EDS, MasterConfig(**mcfg))
         error = None
         t0 = time.monotonic()
         try:
@@ -78,6 +82,7 @@ def main() -> None:
     nodes = sorted(set(requests) | set(answers))
     print(json.dumps({
         "drives": "lenient" if args.lenient or not kw else "strict",
+        "sync_counter_overflow": args.sync_counter,
         "bring_up_error": error,
         "bring_up_s": round(elapsed, 3),
         "sdo_requests_per_node": {n: requests[n] for n in nodes},

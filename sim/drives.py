@@ -206,6 +206,7 @@ class SimDriveSet:
                 "unknown_ids": {f"0x{k:03X}": v for k, v in sorted(self.unknown_ids.items())},
                 "nodes": {
                     n: {"state": d.core.state.name.lower(), "nmt": d.nmt,
+                        "strict": d.strict, "enable_refused": d.core.refusal,
                         "position_counts": round(d.core.position),
                         "clamped_targets": d.core.clamped_targets, **dict(d.counts)}
                     for n, d in self.drives.items()
