@@ -1,0 +1,55 @@
+"""``python -m tools.vcan_vm [OPTIONS] -- CMD [ARG...]``: run CMD in the vcan VM."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from tools.vcan_vm import image
+from tools.vcan_vm.runner import SKIP, TIMEOUT, VM_FAILED, Options, run
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m tools.vcan_vm",
+        description="Run a command in a QEMU virtual machine whose kernel has SocketCAN, with "
+        "vcan0 and vcan1 up: the host's root read-only under an in-memory overlay, the "
+        "current directory (or --share) read-write, the caller's environment and directory. "
+        "The command's output is streamed; the exit code is the command's.",
+        epilog=f"exit codes: the command's own; {SKIP} cannot run here (reason printed); "
+        f"{VM_FAILED} the VM failed (boot log tail printed); {TIMEOUT} timeout; 128+N "
+        "after signal N. Missing Debian packages (qemu-system-x86, linux-image-amd64, "
+        "busybox-static, can-utils) are installed when running as root.")
+    p.add_argument("--timeout", type=float, default=900.0, metavar="S",
+                   help="kill the VM after S seconds in all (default: 900)")
+    p.add_argument("--memory", type=int, default=2048, metavar="MIB",
+                   help="guest memory in MiB; the overlay's writes live in it (default: 2048)")
+    p.add_argument("--cpus", type=int, default=None, help="guest CPUs (default: up to 2)")
+    p.add_argument("--accel", choices=("auto", "kvm", "tcg"), default="auto",
+                   help="auto: KVM only where the CPU has vmx/svm and a boot under it works, "
+                   "else QEMU's software CPU (TCG) (default: auto)")
+    p.add_argument("--share", type=Path, default=Path.cwd(),
+                   help="directory the guest may write, at the same path (default: current)")
+    p.add_argument("--cache", type=Path, default=image.default_cache_dir(),
+                   help="where the extracted kernel and the initramfs are kept "
+                   "(default: %(default)s)")
+    p.add_argument("--no-install", action="store_true",
+                   help="skip instead of installing missing packages")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="say which kernel, accelerator and QEMU command line, and the time")
+    p.add_argument("command", nargs=argparse.REMAINDER, help="-- CMD [ARG...]")
+    args = p.parse_args(argv)
+    cmd = args.command[1:] if args.command[:1] == ["--"] else args.command
+    if args.timeout <= 0 or args.memory < 256:
+        p.error(f"--timeout {args.timeout:g} must be > 0 and --memory {args.memory} >= 256")
+    opts = Options(timeout_s=args.timeout, memory_mib=args.memory, accel=args.accel,
+                   cache=args.cache, share=args.share, install=not args.no_install,
+                   verbose=args.verbose)
+    if args.cpus is not None:
+        opts.cpus = args.cpus
+    return run(cmd, opts)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
