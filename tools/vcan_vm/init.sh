@@ -47,11 +47,18 @@ for i in vcan0 vcan1; do
     ip link add dev $i type vcan && ip link set $i up || fail "create $i"
 done
 hostname vcan-vm
-echo "vcan-vm: ready"
+echo "vcan-vm: ready at $(cut -d" " -f1 /proc/uptime) s"
 
 stty -F /dev/ttyS1 raw -echo 2>/dev/null
-chroot $R /bin/sh "$VCANVM_RUN/cmd.sh" </dev/null >/dev/ttyS1 2>&1
-echo $? > "$R$VCANVM_RUN/rc"
+if [ -e "$R$VCANVM_RUN/tty" ]; then  # the caller's output is a terminal: so is the command's
+    chroot $R /bin/sh "$VCANVM_RUN/cmd.sh" </dev/null >/dev/ttyS1 2>&1
+    rc=$?
+else  # a pipe, as the caller's: no colours, no terminal line buffering
+    set -o pipefail
+    chroot $R /bin/sh "$VCANVM_RUN/cmd.sh" </dev/null 2>&1 | cat >/dev/ttyS1
+    rc=$?
+fi
+echo $rc > "$R$VCANVM_RUN/rc"
 sync
-echo "vcan-vm: done"
+echo "vcan-vm: done at $(cut -d" " -f1 /proc/uptime) s"
 poweroff -f

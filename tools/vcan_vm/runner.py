@@ -183,6 +183,16 @@ def _boot_tail(run_dir: Path, lines: int = 30) -> str:
     return "\n".join(text.replace("\r", "").splitlines()[-lines:])
 
 
+def _guest_marks(run_dir: Path) -> list[str]:
+    """The init's own lines of the boot log ('ready at 2.9 s' ...: guest uptime)."""
+    try:
+        text = (run_dir / "boot.log").read_text(errors="replace")
+    except OSError:
+        return []
+    return [x.strip().removeprefix("vcan-vm: ") for x in text.splitlines()
+            if x.startswith("vcan-vm: ") and " at " in x]
+
+
 def _choose_accel(opts: Options) -> str:
     if opts.accel != "auto":
         return opts.accel
@@ -249,6 +259,8 @@ def _boot(argv: Sequence[str], opts: Options, vmlinux: Path, initramfs: Path, ac
     try:
         share = opts.share.resolve()
         (run_dir / "cmd.sh").write_text(command_script(argv, os.getcwd(), dict(os.environ)))
+        if os.isatty(out.fileno()):
+            (run_dir / "tty").touch()
         cmd = qemu_command(vmlinux, initramfs, run_dir, share, accel, opts)
         if opts.verbose:
             say(f"{accel}: {shlex.join(cmd)}")
@@ -276,7 +288,8 @@ def _boot(argv: Sequence[str], opts: Options, vmlinux: Path, initramfs: Path, ac
         if rc_file.exists():
             rc = int(rc_file.read_text().strip() or VM_FAILED)
             if opts.verbose:
-                say(f"exit {rc} after {elapsed:.1f} s in the VM ({accel})")
+                say(f"exit {rc} after {elapsed:.1f} s in the VM ({accel}); guest: "
+                    + "; ".join(_guest_marks(run_dir)))
             return rc
         failed = (run_dir / "failed").read_text().strip() if (run_dir / "failed").exists() \
             else ""
