@@ -2,13 +2,15 @@
 #   make demo     — create .venv, install, run scenario 1 (rooms) on the simulated robot, show the result
 #   make test     — create .venv, install, run the test suite but the whole scenarios (minutes)
 #   make test-e2e — the three whole scenarios end to end (tests marked e2e; CI runs them too)
+#   make test-vcan — the socketcan tests in a small QEMU VM whose kernel has vcan (tools/vcan_vm);
+#                   skipped, with the reason, where no VM can start
 PY ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 OUT := out
 
-.PHONY: install demo test test-e2e lint bench maps examples clean
+.PHONY: install demo test test-e2e test-vcan lint bench maps examples clean
 
 $(STAMP): pyproject.toml
 	@$(PY) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "snakectl needs Python >= 3.11, found " + sys.version.split()[0])'
@@ -34,6 +36,15 @@ test: install
 
 test-e2e: install
 	MPLBACKEND=Agg $(BIN)/python -m pytest -m e2e
+
+# The runner exits 77 where it cannot run (the reason printed): the target then skips. In the
+# VM SNAKECTL_REQUIRE_VCAN=1 makes a missing vcan0 a failure, not a skip.
+VCAN_TESTS := tests/test_can_vcan.py tests/test_can_bus.py::TestVcan
+test-vcan: install
+	@$(BIN)/python -m tools.vcan_vm -v --timeout 900 -- env MPLBACKEND=Agg SNAKECTL_REQUIRE_VCAN=1 \
+	  $(BIN)/python -m pytest -p no:cacheprovider -rs $(VCAN_TESTS); \
+	  rc=$$?; if [ $$rc -eq 77 ]; then echo "make test-vcan: SKIPPED (reason above)"; exit 0; fi; \
+	  exit $$rc
 
 lint: install
 	$(BIN)/ruff check .

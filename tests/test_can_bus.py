@@ -1,12 +1,13 @@
 """One test class, every bus backend: python-can ``virtual`` (one process), this project's
 ``lockstep`` (one process, synchronous), ``remote`` (a python-can-remote server this test
 starts on a free port) and ``socketcan`` on vcan0 (skipped, with the reason, where the
-kernel has no vcan)."""
+kernel has no vcan; ``make test-vcan`` runs it in a VM whose kernel has it)."""
 
 from __future__ import annotations
 
 import itertools
 import math
+import os
 import re
 import time
 
@@ -123,8 +124,9 @@ class TestVcan(BusContract):
     @pytest.fixture
     def config(self) -> CanBusConfig:
         ok, why = vcan_available("vcan0")
-        if not ok:
-            pytest.skip(f"socketcan vcan0 unavailable: {why}")
+        if not ok:  # make test-vcan runs this class in a VM, where vcan0 must be there
+            required = os.environ.get("SNAKECTL_REQUIRE_VCAN") == "1"
+            (pytest.fail if required else pytest.skip)(f"socketcan vcan0 unavailable: {why}")
         return CanBusConfig("socketcan", "vcan0")
 
 

@@ -21,6 +21,7 @@ can-utils' ``candump -L`` running beside it.
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import signal
 import socket
@@ -37,7 +38,11 @@ from drivers.cia402_master import Cia402Master, MasterConfig, MasterState
 from sim.drives import SimDriveSet
 from snakectl.config import REPO_ROOT
 
+#: set by ``make test-vcan`` in the VM: there a missing vcan0 or candump is a failure
+REQUIRED = os.environ.get("SNAKECTL_REQUIRE_VCAN") == "1"
 _ok0, _why0 = vcan_available("vcan0")
+if REQUIRED and not _ok0:
+    pytest.fail(f"socketcan vcan0 unavailable: {_why0} (SNAKECTL_REQUIRE_VCAN=1)", pytrace=False)
 pytestmark = pytest.mark.skipif(
     not _ok0, reason=f"socketcan vcan0 unavailable: {_why0} (make test-vcan runs these in a VM)")
 
@@ -273,7 +278,8 @@ def test_vcan1_is_a_separate_bus():
             b.shutdown()
 
 
-@pytest.mark.skipif(shutil.which("candump") is None, reason="can-utils' candump not installed")
+@pytest.mark.skipif(shutil.which("candump") is None and not REQUIRED,
+                    reason="can-utils' candump not installed")
 def test_candump_beside_the_project_logger_sees_the_same_frames(rig, tmp_path):
     ours = tmp_path / "ours.log"
     theirs = tmp_path / "candump.log"

@@ -36,6 +36,9 @@ def main(argv: list[str] | None = None) -> int:
                    "(default: %(default)s)")
     p.add_argument("--no-install", action="store_true",
                    help="skip instead of installing missing packages")
+    p.add_argument("--bzimage", action="store_true",
+                   help="boot the packaged compressed kernel instead of the extracted vmlinux "
+                   "(slower under TCG; for comparison)")
     p.add_argument("-v", "--verbose", action="store_true",
                    help="say which kernel, accelerator and QEMU command line, and the time")
     p.add_argument("command", nargs=argparse.REMAINDER, help="-- CMD [ARG...]")
@@ -45,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--timeout {args.timeout:g} must be > 0 and --memory {args.memory} >= 256")
     opts = Options(timeout_s=args.timeout, memory_mib=args.memory, accel=args.accel,
                    cache=args.cache, share=args.share, install=not args.no_install,
-                   verbose=args.verbose)
+                   verbose=args.verbose, kernel_format="bzimage" if args.bzimage else "vmlinux")
     if args.cpus is not None:
         opts.cpus = args.cpus
     return run(cmd, opts)

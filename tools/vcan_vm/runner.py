@@ -17,6 +17,7 @@ run ends.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shlex
@@ -66,6 +67,10 @@ class Options:
     share: Path = field(default_factory=Path.cwd)
     install: bool = True
     verbose: bool = False
+    #: ``vmlinux`` (extracted once: saves the guest decompressing itself under TCG) or
+    #: ``bzimage`` (the packaged image as it is, for comparison)
+    kernel_format: str = "vmlinux"
+    qemu: str = QEMU
 
 
 def kvm_usable() -> tuple[bool, str]:
@@ -81,10 +86,10 @@ def kvm_usable() -> tuple[bool, str]:
     return True, ""
 
 
-def _missing_packages() -> list[str]:
+def _missing_packages(qemu: str = QEMU) -> list[str]:
     """The :data:`PACKAGES` whose files are not here (checked by what the VM uses)."""
     missing = []
-    if shutil.which(QEMU) is None:
+    if shutil.which(qemu) is None:
         missing.append("qemu-system-x86")
     try:
         image.find_kernel()
@@ -99,13 +104,13 @@ def _missing_packages() -> list[str]:
     return missing
 
 
-def ensure_packages(install: bool, log: BinaryIO) -> None:
+def ensure_packages(install: bool, log: BinaryIO, qemu: str = QEMU) -> None:
     """Install the missing :data:`PACKAGES` with apt-get where this is Debian and root.
 
     Raises:
         Skip: a package is missing and cannot be installed here (the reason names it).
     """
-    missing = _missing_packages()
+    missing = _missing_packages(qemu)
     if not missing:
         return
     why = f"missing {', '.join(missing)}"
@@ -125,7 +130,7 @@ def ensure_packages(install: bool, log: BinaryIO) -> None:
         subprocess.run(["apt-get", "update", "-q"], env=env, stdout=subprocess.DEVNULL,
                        stderr=subprocess.DEVNULL)
         r = subprocess.run(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    still = _missing_packages()
+    still = _missing_packages(qemu)
     if r.returncode != 0 or still:
         tail = r.stdout.decode(errors="replace").strip().splitlines()[-3:]
         raise Skip(f"{why}; apt-get install failed (exit {r.returncode}): "
@@ -156,7 +161,7 @@ def qemu_command(kernel: Path, initramfs: Path, run_dir: Path, share: Path, acce
                f"VCANVM_RUN={run_dir} VCANVM_SHARE={share}")
     fs = "security_model=none,multidevs=remap"
     return [
-        QEMU, "-nodefaults", "-no-user-config", "-no-reboot", "-display", "none",
+        opts.qemu, "-nodefaults", "-no-user-config", "-no-reboot", "-display", "none",
         "-accel", accel_opt, "-cpu", "host" if accel == "kvm" else "max",
         "-m", str(opts.memory_mib), "-smp", str(opts.cpus),
         "-kernel", str(kernel), "-initrd", str(initramfs), "-append", cmdline,
@@ -167,6 +172,21 @@ def qemu_command(kernel: Path, initramfs: Path, run_dir: Path, share: Path, acce
         "-virtfs", f"local,path={share},mount_tag=share,{fs}",
         "-virtfs", f"local,path={run_dir},mount_tag=run,{fs}",
     ]
+
+
+def _is_tty(stream: BinaryIO) -> bool:
+    try:
+        return os.isatty(stream.fileno())
+    except (AttributeError, OSError, ValueError):  # io.BytesIO and the like
+        return False
+
+
+def _die_with_parent() -> None:
+    """In QEMU's process before exec: SIGKILL when the runner dies, even by SIGKILL."""
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
 def _pump(src: BinaryIO, dst: BinaryIO) -> None:
@@ -193,13 +213,39 @@ def _guest_marks(run_dir: Path) -> list[str]:
             if x.startswith("vcan-vm: ") and " at " in x]
 
 
-def _choose_accel(opts: Options) -> str:
+def choose_accel(opts: Options) -> str:
+    """``opts.accel``, or for ``auto``: KVM where :func:`kvm_usable` and no boot under it
+    failed before (remembered in the cache), else TCG."""
     if opts.accel != "auto":
         return opts.accel
     ok, _ = kvm_usable()
     if ok and not (opts.cache / "kvm-failed").exists():
         return "kvm"
     return "tcg"
+
+
+def prepare(opts: Options, say: Callable[[str], None]) -> tuple[Path, Path]:
+    """The kernel and initramfs to boot, built or taken from the cache; packages installed
+    where missing.
+
+    Raises:
+        Skip: the VM cannot run here (the message says why).
+    """
+    if sys.platform != "linux" or os.uname().machine != "x86_64":
+        raise Skip(f"needs Linux on x86_64, this is {sys.platform} {os.uname().machine}")
+    try:
+        ensure_packages(opts.install, sys.stderr.buffer, opts.qemu)
+        kernel = image.find_kernel()
+        t0 = time.monotonic()
+        boot = kernel.vmlinuz if opts.kernel_format == "bzimage" \
+            else image.cached_vmlinux(kernel, opts.cache)
+        initramfs = image.cached_initramfs(kernel, opts.cache)
+    except (image.ImageError, OSError) as exc:
+        raise Skip(str(exc)) from None
+    if opts.verbose:
+        say(f"kernel {kernel.version} ({boot.name}), images in {opts.cache} "
+            f"({time.monotonic() - t0:.2f} s)")
+    return boot, initramfs
 
 
 def run(argv: Sequence[str], opts: Options | None = None, out: BinaryIO | None = None,
@@ -218,33 +264,24 @@ def run(argv: Sequence[str], opts: Options | None = None, out: BinaryIO | None =
         say("no command given (usage: python -m tools.vcan_vm -- CMD [ARG...])")
         return 2
     try:
-        if sys.platform != "linux" or os.uname().machine != "x86_64":
-            raise Skip(f"needs Linux on x86_64, this is {sys.platform} {os.uname().machine}")
-        ensure_packages(opts.install, err)
-        kernel = image.find_kernel()
-        t0 = time.monotonic()
-        vmlinux = image.cached_vmlinux(kernel, opts.cache)
-        initramfs = image.cached_initramfs(kernel, opts.cache)
-        if opts.verbose:
-            say(f"kernel {kernel.version}, images in {opts.cache} "
-                f"({time.monotonic() - t0:.2f} s)")
+        kernel, initramfs = prepare(opts, say)
     except Skip as exc:
         say(f"SKIP: {exc}")
         return SKIP
-    except (image.ImageError, OSError) as exc:
-        say(f"SKIP: {exc}")
-        return SKIP
-    accel = _choose_accel(opts)
-    rc = _boot(argv, opts, vmlinux, initramfs, accel, out, say)
+    accel = choose_accel(opts)
+    rc = boot(argv, opts, kernel, initramfs, accel, out, say)
     if rc == VM_FAILED and accel == "kvm" and opts.accel == "auto":
         say("KVM did not run the guest; falling back to TCG (remembered in the cache)")
         (opts.cache / "kvm-failed").touch()
-        rc = _boot(argv, opts, vmlinux, initramfs, "tcg", out, say)
+        rc = boot(argv, opts, kernel, initramfs, "tcg", out, say)
     return rc
 
 
-def _boot(argv: Sequence[str], opts: Options, vmlinux: Path, initramfs: Path, accel: str,
-          out: BinaryIO, say: Callable[[str], None]) -> int:
+def boot(argv: Sequence[str], opts: Options, kernel: Path, initramfs: Path, accel: str,
+         out: BinaryIO, say: Callable[[str], None]) -> int:
+    """One boot of the VM running ``argv``: its exit code, :data:`VM_FAILED`,
+    :data:`TIMEOUT` or ``128 + signal``. QEMU is killed and the run directory removed
+    however it ends."""
     run_dir = Path(tempfile.mkdtemp(prefix="snakectl-vm-"))
     proc: subprocess.Popen[bytes] | None = None
     caught: list[int] = []
@@ -259,14 +296,15 @@ def _boot(argv: Sequence[str], opts: Options, vmlinux: Path, initramfs: Path, ac
     try:
         share = opts.share.resolve()
         (run_dir / "cmd.sh").write_text(command_script(argv, os.getcwd(), dict(os.environ)))
-        if os.isatty(out.fileno()):
+        if _is_tty(out):
             (run_dir / "tty").touch()
-        cmd = qemu_command(vmlinux, initramfs, run_dir, share, accel, opts)
+        cmd = qemu_command(kernel, initramfs, run_dir, share, accel, opts)
         if opts.verbose:
             say(f"{accel}: {shlex.join(cmd)}")
         t0 = time.monotonic()
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, start_new_session=True)
+                                stderr=subprocess.PIPE, start_new_session=True,
+                                preexec_fn=_die_with_parent)
         pump = threading.Thread(target=_pump, args=(proc.stdout, out), daemon=True)
         pump.start()
         try:
