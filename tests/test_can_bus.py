@@ -16,11 +16,12 @@ import numpy as np
 import pytest
 
 from drivers.canbus import BusLog, CanBusConfig, RemoteServer, open_bus, vcan_available
-from drivers.cia402_master import Cia402Master, MasterConfig, MasterState
+from drivers.cia402_master import MasterState
 from drivers.errors import BusConfigError, BusOpenError
 from drivers.scan import scan
 from sim.drives import SimDriveSet
 from snakectl.config import REPO_ROOT
+from tests.can_rig import SteppedRig
 
 EDS = REPO_ROOT / "config" / "snake_servo.eds"
 _names = itertools.count()
@@ -29,6 +30,10 @@ CANDUMP_LINE = re.compile(r"^\(\d+\.\d{6}\) \w+ [0-9A-F]{3}#([0-9A-F]{2})*$")
 
 class BusContract:
     """What every backend must do; subclasses give the ``config`` fixture."""
+
+    #: how many times longer than in-process backends this one may take to deliver (wall
+    #: time: the scan's listening and SDO timeout, the log's settling, one cycle's frames)
+    PATIENCE = 1.0
 
     @pytest.fixture
     def config(self) -> CanBusConfig:  # pragma: no cover - overridden
@@ -49,12 +54,12 @@ class BusContract:
             b.shutdown()
 
     def test_twelve_drives_come_up_follow_and_shut_down(self, config, robot):
-        drives = SimDriveSet(open_bus(config), robot, EDS).start().run()
-        master = Cia402Master(open_bus(config), robot, EDS, MasterConfig())
+        # on a stepped clock (tests/can_rig.py): the protocol's timeouts are simulated time,
+        # whatever the backend's speed (socketcan runs in an emulated CPU under make test-vcan)
+        rig = SteppedRig(config, robot, wall_s=5.0 * self.PATIENCE)
+        master, drives = rig.master, rig.drives
         try:
-            master.bring_up()
-            st = master.enable_and_wait(timeout_s=3.0)
-            assert st.master_state is MasterState.DRIVES_ENABLED, st.fault
+            st = rig.up()
             assert all(sw & 0x6F == 0x27 for sw in st.statuswords)  # x01x 0111
             q = np.where(robot.is_yaw, 0.15, -0.1)
             st = master.run_until(lambda s: bool(np.allclose(s.positions_rad, q, atol=3e-3)),
@@ -65,13 +70,13 @@ class BusContract:
             assert master.state is MasterState.SHUT_DOWN
             assert all(s.value == 0x0040 for s in drives.states().values())  # switch on disabled
         finally:
-            master.close()
-            drives.close()
+            rig.close()
 
     def test_scan_lists_every_node_with_its_states(self, config, robot):
         drives = SimDriveSet(open_bus(config), robot, EDS).start().run()
         try:
-            found = scan(open_bus(config), EDS, listen_s=0.4)
+            found = scan(open_bus(config), EDS, listen_s=0.4 * self.PATIENCE,
+                         sdo_timeout_s=0.1 * self.PATIENCE)
         finally:
             drives.close()
         assert [f.node_id for f in found] == list(range(1, 13))
@@ -89,7 +94,7 @@ class BusContract:
             for k in range(5):
                 a.send(can.Message(arbitration_id=0x180 + k, data=bytes([k] * k),
                                    is_extended_id=False))
-            time.sleep(0.3)
+            time.sleep(0.3 * self.PATIENCE)
         finally:
             a.shutdown()
             log.close()
@@ -121,6 +126,10 @@ class TestRemote(BusContract):
 
 
 class TestVcan(BusContract):
+    # under make test-vcan the kernel's CAN runs in a guest on QEMU's software CPU (~17x
+    # slower), on a host shared with other work
+    PATIENCE = 20.0
+
     @pytest.fixture
     def config(self) -> CanBusConfig:
         ok, why = vcan_available("vcan0")

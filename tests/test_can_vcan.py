@@ -4,11 +4,11 @@ kernel, through the kernel's CAN socket layer (``can``, ``can_raw``, ``vcan``).
 This machine's kernel has no CAN, so these tests skip here with the reason; ``make
 test-vcan`` runs them in a small virtual machine whose kernel has it (tools/vcan_vm). The
 guest runs on QEMU's software CPU, where Python is ~17x slower than on the host, so the CiA
-402 master and the simulated drives share a stepped clock (one control period per cycle, as
-in tests/test_can_faults.py): the protocol's times (heartbeats, consumer timeouts) are
-simulated time, and the rig waits, bounded in wall time, until every frame of a cycle has
-crossed the kernel. No 100 Hz wall-clock loop runs here; real-bus timing is not what this
-proves.
+402 master and the simulated drives share a stepped clock (tests/can_rig.py: one control
+period per cycle, as in tests/test_can_faults.py): the protocol's times (heartbeats,
+consumer timeouts) are simulated time, and the rig waits, bounded in wall time, until every
+frame of a cycle has crossed the kernel. No 100 Hz wall-clock loop runs here; real-bus
+timing is not what this proves.
 
 What it proves: the master brings the 12 simulated drives up over socketcan and they
 follow; a silent node is named; error frames reach python-can as error frames and are
@@ -34,9 +34,8 @@ import numpy as np
 import pytest
 
 from drivers.canbus import BusLog, CanBusConfig, open_bus, vcan_available
-from drivers.cia402_master import Cia402Master, MasterConfig, MasterState
-from sim.drives import SimDriveSet
-from snakectl.config import REPO_ROOT
+from drivers.cia402_master import MasterState
+from tests.can_rig import SteppedRig
 
 #: set by ``make test-vcan`` in the VM: there a missing vcan0 or candump is a failure
 REQUIRED = os.environ.get("SNAKECTL_REQUIRE_VCAN") == "1"
@@ -46,7 +45,6 @@ if REQUIRED and not _ok0:
 pytestmark = pytest.mark.skipif(
     not _ok0, reason=f"socketcan vcan0 unavailable: {_why0} (make test-vcan runs these in a VM)")
 
-EDS = REPO_ROOT / "config" / "snake_servo.eds"
 VCAN0 = CanBusConfig("socketcan", "vcan0")
 #: wall-time bound on one cycle's frames crossing the kernel (the guest is slow, not lossy)
 CYCLE_WALL_S = 5.0
@@ -65,60 +63,9 @@ def is_state(sw: int, mask_value: tuple[int, int]) -> bool:
     return sw & mask_value[0] == mask_value[1]
 
 
-class SteppedClock:
-    def __init__(self) -> None:
-        self.t = 1000.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
-class Rig:
-    """The master and the 12 simulated drives, each on its own socket on vcan0, on one
-    stepped clock: a cycle advances it one control period, runs the drives' timers and waits
-    until the drives have seen the SYNC and every answering drive's TPDO has reached the
-    master (:meth:`SimDriveSet.answering_nodes`, :meth:`Cia402Master.answered`)."""
-
-    def __init__(self, robot, **master_kw) -> None:
-        self.clock = SteppedClock()
-        self.drives = SimDriveSet(open_bus(VCAN0), robot, EDS, clock=self.clock).start()
-        self.master = Cia402Master(open_bus(VCAN0), robot, EDS, MasterConfig(**master_kw),
-                                   clock=self.clock, sleep=self.sleep)
-
-    def sleep(self, dt: float) -> None:
-        self.clock.t += max(dt, 1e-4)
-        self.drives.tick(self.clock.t)
-        sync = self.master.sync_count
-        deadline = time.monotonic() + CYCLE_WALL_S
-        while self.drives.sync_count < sync and time.monotonic() < deadline:
-            time.sleep(0.0005)
-        waiting = self.drives.answering_nodes()
-        while waiting and time.monotonic() < deadline:
-            got = set(self.master.answered(sync))
-            waiting = [n for n in waiting if n not in got]
-            time.sleep(0.0005)
-        time.sleep(0.001)  # heartbeats and EMCYs of this step: they have no answer to wait for
-
-    def cycle(self, targets=None):
-        st = self.master.read(self.clock.t)
-        self.master.write(self.clock.t, targets)
-        self.sleep(self.master.config.period_s)
-        return st
-
-    def up(self):
-        self.master.bring_up()
-        st = self.master.enable_and_wait(timeout_s=1.0)
-        assert st.master_state is MasterState.DRIVES_ENABLED, st.fault
-        return st
-
-    def close(self) -> None:
-        self.master.close()
-        self.drives.close()
-
-
 @pytest.fixture
 def rig(robot):
-    r = Rig(robot)
+    r = SteppedRig(VCAN0, robot, wall_s=CYCLE_WALL_S)
     yield r
     r.close()
 
