@@ -38,11 +38,12 @@ test-e2e: install
 	MPLBACKEND=Agg $(BIN)/python -m pytest -m e2e
 
 # The runner exits 77 where it cannot run (the reason printed): the target then skips. In the
-# VM SNAKECTL_REQUIRE_VCAN=1 makes a missing vcan0 a failure, not a skip.
+# VM SNAKECTL_REQUIRE_VCAN=1 makes a missing vcan0 a failure, not a skip; hypothesis is not
+# loaded (no property tests here; its plugin costs about a minute of emulated CPU).
 VCAN_TESTS := tests/test_can_vcan.py tests/test_can_bus.py::TestVcan
 test-vcan: install
 	@$(BIN)/python -m tools.vcan_vm -v --timeout 900 -- env MPLBACKEND=Agg SNAKECTL_REQUIRE_VCAN=1 \
-	  $(BIN)/python -m pytest -p no:cacheprovider -rs $(VCAN_TESTS); \
+	  $(BIN)/python -m pytest -p no:cacheprovider -p no:hypothesispytest -rs $(VCAN_TESTS); \
 	  rc=$$?; if [ $$rc -eq 77 ]; then echo "make test-vcan: SKIPPED (reason above)"; exit 0; fi; \
 	  exit $$rc
 

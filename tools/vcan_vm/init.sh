@@ -40,7 +40,7 @@ mount -t tmpfs tmpfs $R/run
 mount -t tmpfs tmpfs $R/tmp
 mkdir -p "$R$VCANVM_RUN" "$R$VCANVM_SHARE"
 mount -t 9p -o "$P9,cache=none" run "$R$VCANVM_RUN" || fail "mount run directory (9p)"
-mount -t 9p -o "$P9,cache=mmap" share "$R$VCANVM_SHARE" || fail "mount $VCANVM_SHARE (9p)"
+mount -t 9p -o "$P9,cache=loose" share "$R$VCANVM_SHARE" || fail "mount $VCANVM_SHARE (9p)"
 
 ip link set lo up || fail "loopback up"
 for i in vcan0 vcan1; do
