@@ -38,11 +38,16 @@ FAKE_QEMU = textwrap.dedent("""\
     with open(os.environ["FAKE_QEMU_RECORD"], "w") as f:
         f.write(f"{{os.getpid()}} {{run}}")
     mode = os.environ["FAKE_QEMU_MODE"]
+    if mode == "kvm-stuck":  # hangs booting under KVM, works under TCG
+        mode = "stuck" if args[args.index("-accel") + 1] == "kvm" else "guest"
+    boot_log = next(a[5:] for a in args if a.startswith("file:"))
+    if mode != "stuck":  # what the init says when the command starts
+        open(boot_log, "w").write("vcan-vm: ready at 3.1 s\\r\\n")
     if mode == "guest":  # the guest's work, done by this machine's shell
         r = subprocess.run(["/bin/sh", os.path.join(run, "cmd.sh")], stdin=subprocess.DEVNULL,
                            stderr=subprocess.STDOUT)
         open(os.path.join(run, "rc"), "w").write(f"{{r.returncode}}\\n")
-    elif mode == "hang":
+    elif mode in ("hang", "stuck"):
         time.sleep(600)
     elif mode == "crash":
         open(os.path.join(run, "boot.log"), "w").write(
@@ -112,6 +117,29 @@ def test_timeout_kills_qemu_and_removes_the_run_directory(fake, monkeypatch):
     assert "TIMEOUT" in said and "1 s" in said
     pid, run_dir = recorded(record)
     assert gone(pid) and not run_dir.exists()
+
+
+def test_a_guest_that_never_gets_ready_is_a_vm_failure_not_a_long_wait(fake, monkeypatch):
+    opts, record = fake
+    opts.boot_timeout_s = 1.0
+    rc, _, said = boot(opts, ["true"], "stuck", monkeypatch)
+    assert rc == runner.VM_FAILED
+    assert "not ready within 1 s" in said
+    pid, run_dir = recorded(record)
+    assert gone(pid) and not run_dir.exists()
+
+
+def test_a_kvm_boot_that_hangs_is_repeated_on_tcg_and_remembered(fake, monkeypatch):
+    opts, _ = fake
+    opts.kvm_boot_timeout_s = 1.0
+    monkeypatch.setattr(runner, "kvm_usable", lambda: (True, ""))
+    monkeypatch.setattr(runner, "prepare", lambda o, say: (Path("/x"), Path("/y")))
+    monkeypatch.setenv("FAKE_QEMU_MODE", "kvm-stuck")
+    said = io.BytesIO()
+    assert runner.choose_accel(opts) == "kvm"
+    assert runner.run(["sh", "-c", "exit 5"], opts, io.BytesIO(), said) == 5
+    assert b"falling back to TCG" in said.getvalue()
+    assert runner.choose_accel(opts) == "tcg"  # the failure is remembered in the cache
 
 
 def test_a_vm_that_fails_gives_its_own_code_and_the_boot_log_tail(fake, monkeypatch):

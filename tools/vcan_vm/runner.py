@@ -71,6 +71,11 @@ class Options:
     #: ``bzimage`` (the packaged image as it is, for comparison)
     kernel_format: str = "vmlinux"
     qemu: str = QEMU
+    #: wall time (s) from QEMU's start to the init's ready line before the VM counts as
+    #: failed: generous under TCG on a loaded host; short under KVM, which on a nested host
+    #: can hang unpacking the kernel (then the run is repeated on TCG)
+    boot_timeout_s: float = 300.0
+    kvm_boot_timeout_s: float = 30.0
 
 
 def kvm_usable() -> tuple[bool, str]:
@@ -195,6 +200,29 @@ def _pump(src: BinaryIO, dst: BinaryIO) -> None:
         dst.flush()
 
 
+READY = "vcan-vm: ready"
+
+
+def _ready(run_dir: Path) -> bool:
+    """The guest's init has said it is ready to run the command (in the boot log)."""
+    try:
+        return READY in (run_dir / "boot.log").read_text(errors="replace")
+    except OSError:
+        return False
+
+
+def _wait_ready(proc: subprocess.Popen[bytes], run_dir: Path, deadline: float) -> bool:
+    """Wait until the guest is ready or QEMU has ended (True) or ``deadline`` passes."""
+    while time.monotonic() < deadline:
+        try:
+            proc.wait(timeout=0.25)
+            return True
+        except subprocess.TimeoutExpired:
+            if _ready(run_dir):
+                return False
+    return proc.poll() is not None
+
+
 def _boot_tail(run_dir: Path, lines: int = 30) -> str:
     try:
         text = (run_dir / "boot.log").read_text(errors="replace")
@@ -272,6 +300,7 @@ def run(argv: Sequence[str], opts: Options | None = None, out: BinaryIO | None =
     rc = boot(argv, opts, kernel, initramfs, accel, out, say)
     if rc == VM_FAILED and accel == "kvm" and opts.accel == "auto":
         say("KVM did not run the guest; falling back to TCG (remembered in the cache)")
+        opts.cache.mkdir(parents=True, exist_ok=True)
         (opts.cache / "kvm-failed").touch()
         rc = boot(argv, opts, kernel, initramfs, "tcg", out, say)
     return rc
@@ -307,8 +336,17 @@ def boot(argv: Sequence[str], opts: Options, kernel: Path, initramfs: Path, acce
                                 preexec_fn=_die_with_parent)
         pump = threading.Thread(target=_pump, args=(proc.stdout, out), daemon=True)
         pump.start()
+        boot_limit = opts.boot_timeout_s if accel == "tcg" else opts.kvm_boot_timeout_s
+        ended = _wait_ready(proc, run_dir, t0 + min(boot_limit, opts.timeout_s))
+        if not ended and not _ready(run_dir) and boot_limit < opts.timeout_s:
+            proc.kill()
+            proc.wait()
+            pump.join(2.0)
+            say(f"VM FAILED ({accel}): the guest was not ready within {boot_limit:g} s; "
+                f"QEMU killed. Boot log tail:\n{_boot_tail(run_dir)}")
+            return VM_FAILED
         try:
-            proc.wait(timeout=opts.timeout_s)
+            proc.wait(timeout=max(0.0, t0 + opts.timeout_s - time.monotonic()))
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
