@@ -11,6 +11,11 @@ acceleration a), plus one control period of the target's own motion. A TPDO carr
 SYNC number, but the drives answer every SYNC in order on this lossless bus, so the m-th
 TPDO of a node is compared with the target sent with the m-th SYNC, however late it
 arrives: the servo's lag is checked, the bus delay is measured by bench/can.py.
+
+These run on the wall clock at 100 and 200 Hz, so they stay on this host's ``remote`` bus;
+the same protocol over a real SocketCAN interface (vcan0, in a VM: ``make test-vcan``) is
+tests/test_can_vcan.py, on a stepped clock, and with the drives in their own process at the
+protocol's slowest timing.
 """
 
 from __future__ import annotations

@@ -15,7 +15,8 @@ follow; a silent node is named; error frames reach python-can as error frames an
 counted, not taken for a drive's frame; bus filters are set in the kernel (the socket holds
 them) and do what CAN filters do; the project's candump ``-L`` log is read back by
 python-can's reader and holds the same frames, with the same kernel timestamps, as
-can-utils' ``candump -L`` running beside it.
+can-utils' ``candump -L`` running beside it; and ``snakectl can sim-drives -i socketcan``
+in its own process serves the master in this one.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import signal
 import socket
 import struct
 import subprocess
+import sys
 import time
 
 import can
@@ -34,8 +36,8 @@ import numpy as np
 import pytest
 
 from drivers.canbus import BusLog, CanBusConfig, open_bus, vcan_available
-from drivers.cia402_master import MasterState
-from tests.can_rig import SteppedRig
+from drivers.cia402_master import Cia402Master, MasterConfig, MasterState
+from tests.can_rig import EDS, SteppedRig
 
 #: set by ``make test-vcan`` in the VM: there a missing vcan0 or candump is a failure
 REQUIRED = os.environ.get("SNAKECTL_REQUIRE_VCAN") == "1"
@@ -271,3 +273,39 @@ def test_candump_beside_the_project_logger_sees_the_same_frames(rig, tmp_path):
     assert max(dt) <= same_time, max(dt)
     assert {m.arbitration_id for m in a} >= {0x000, 0x080, 0x181, 0x201, 0x581, 0x601,
                                              0x701, 0x77F}
+
+
+def test_drives_in_their_own_process_over_socketcan_come_up_and_a_silent_one_is_named(robot):
+    # `snakectl can sim-drives -i socketcan` as its own process on the wall clock: the
+    # master here gives the protocol's slowest timing (heartbeat 1 s, lost after 3 s, at
+    # 10 Hz), which an emulated CPU on a loaded host keeps; the stepped tests above check
+    # the default timing
+    drives = subprocess.Popen([sys.executable, "-m", "snakectl", "can", "sim-drives",
+                               "-i", "socketcan", "-c", "vcan0"],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    master = None
+    try:
+        ready = drives.stdout.readline()  # type: ignore[union-attr]
+        assert "12 drives" in ready and "ready" in ready, ready
+        cfg = MasterConfig(rate_hz=10.0, heartbeat_period_s=1.0, heartbeat_timeout_s=3.0,
+                           master_heartbeat_period_s=0.5, drive_consumer_timeout_s=3.0,
+                           sdo_timeout_s=5.0)
+        master = Cia402Master(open_bus(VCAN0), robot, EDS, cfg)
+        master.bring_up()
+        st = master.enable_and_wait(timeout_s=30.0)
+        assert st.master_state is MasterState.DRIVES_ENABLED, st.fault
+        q = np.where(robot.is_yaw, 0.1, -0.05)
+        st = master.run_until(lambda s: bool(np.allclose(s.positions_rad, q, atol=3e-3)),
+                              timeout_s=30.0, targets_rad=q)
+        np.testing.assert_allclose(st.positions_rad, q, atol=3e-3)
+        drives.stdin.write("kill 7\n")  # type: ignore[union-attr]
+        drives.stdin.flush()  # type: ignore[union-attr]
+        assert drives.stdout.readline().strip() == "sim-drives: kill 7"  # type: ignore[union-attr]
+        st = master.run_until(lambda s: s.master_state is MasterState.HALTED, 30.0)
+        assert st.master_state is MasterState.HALTED and st.lost == (7,), st.fault
+        assert "node 7 (j07)" in st.fault
+    finally:
+        if master is not None:
+            master.close()
+        drives.terminate()
+        drives.wait(30)
