@@ -44,8 +44,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("command", nargs=argparse.REMAINDER, help="-- CMD [ARG...]")
     args = p.parse_args(argv)
     cmd = args.command[1:] if args.command[:1] == ["--"] else args.command
-    if args.timeout <= 0 or args.memory < 256:
-        p.error(f"--timeout {args.timeout:g} must be > 0 and --memory {args.memory} >= 256")
+    if args.share.resolve() == Path("/"):
+        p.error("--share /: the host's root is already in the guest (read-only); share a "
+                "directory below it")
+    if args.timeout <= 0 or args.memory < 256 or (args.cpus is not None and args.cpus < 1):
+        p.error(f"--timeout {args.timeout:g} must be > 0, --memory {args.memory} >= 256, "
+                f"--cpus {args.cpus} >= 1")
     opts = Options(timeout_s=args.timeout, memory_mib=args.memory, accel=args.accel,
                    cache=args.cache, share=args.share, install=not args.no_install,
                    verbose=args.verbose, kernel_format="bzimage" if args.bzimage else "vmlinux")

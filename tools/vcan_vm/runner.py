@@ -109,7 +109,7 @@ def _missing_packages(qemu: str = QEMU) -> list[str]:
     return missing
 
 
-def ensure_packages(install: bool, log: BinaryIO, qemu: str = QEMU) -> None:
+def ensure_packages(install: bool, say: Callable[[str], None], qemu: str = QEMU) -> None:
     """Install the missing :data:`PACKAGES` with apt-get where this is Debian and root.
 
     Raises:
@@ -126,8 +126,7 @@ def ensure_packages(install: bool, log: BinaryIO, qemu: str = QEMU) -> None:
                    f"{' '.join(PACKAGES)})")
     if os.geteuid() != 0:
         raise Skip(f"{why}; as root: apt-get install {' '.join(missing)}")
-    log.write(f"vcan-vm: installing {' '.join(missing)} ...\n".encode())
-    log.flush()
+    say(f"installing {' '.join(missing)} with apt-get (once; a minute or two) ...")
     env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
     cmd = ["apt-get", "install", "-y", "-q", "--no-install-recommends", *missing]
     r = subprocess.run(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
@@ -262,7 +261,7 @@ def prepare(opts: Options, say: Callable[[str], None]) -> tuple[Path, Path]:
     if sys.platform != "linux" or os.uname().machine != "x86_64":
         raise Skip(f"needs Linux on x86_64, this is {sys.platform} {os.uname().machine}")
     try:
-        ensure_packages(opts.install, sys.stderr.buffer, opts.qemu)
+        ensure_packages(opts.install, say, opts.qemu)
         kernel = image.find_kernel()
         t0 = time.monotonic()
         boot = kernel.vmlinuz if opts.kernel_format == "bzimage" \
