@@ -166,7 +166,9 @@ def test_error_frames_arrive_as_error_frames_and_are_counted_not_obeyed(rig, tmp
         watcher.shutdown()
         log.close()
     lines = (tmp_path / "bus.log").read_text().splitlines()
-    assert lines and not any("#" not in x or x.split()[2].startswith("2000") for x in lines)
+    # the log holds data frames only: the error frames (ids 0x004, 0x008 once the flag is
+    # masked off) are not written as frames the drives never sent
+    assert lines and all(x.split()[2].split("#")[0] not in ("004", "008") for x in lines)
     assert not any(m.is_error_frame for m in can.LogReader(str(tmp_path / "bus.log")))
 
 
@@ -227,6 +229,9 @@ def test_vcan1_is_a_separate_bus():
             b.shutdown()
 
 
+END_ID = 0x7E6
+
+
 @pytest.mark.skipif(shutil.which("candump") is None and not REQUIRED,
                     reason="can-utils' candump not installed")
 def test_candump_beside_the_project_logger_sees_the_same_frames(rig, tmp_path):
@@ -237,18 +242,26 @@ def test_candump_beside_the_project_logger_sees_the_same_frames(rig, tmp_path):
     log = None
     try:
         probe = open_bus(VCAN0)
-        deadline = time.monotonic() + 30.0
-        while theirs.stat().st_size == 0 and time.monotonic() < deadline:
-            probe.send(can.Message(arbitration_id=0x7E5, data=b"", is_extended_id=False))
-            time.sleep(0.2)
-        probe.shutdown()
-        assert theirs.stat().st_size > 0, "candump did not start listening within 30 s"
-        log = BusLog(VCAN0, ours)  # after candump: every frame it logs, candump logs
-        rig.up()  # NMT, boot-ups, SDO configuration of 12 drives, PDOs, SYNC, heartbeats
-        for _ in range(20):
-            rig.cycle(np.full(12, 0.05))
-        rig.master.shutdown()
-        time.sleep(0.5)
+        try:
+            deadline = time.monotonic() + 30.0
+            while theirs.stat().st_size == 0 and time.monotonic() < deadline:
+                probe.send(can.Message(arbitration_id=0x7E5, data=b"", is_extended_id=False))
+                time.sleep(0.2)
+            assert theirs.stat().st_size > 0, "candump did not start listening within 30 s"
+            log = BusLog(VCAN0, ours)  # after candump: every frame it logs, candump logs
+            rig.up()  # NMT, boot-ups, SDO configuration of 12 drives, PDOs, SYNC, heartbeats
+            for _ in range(20):
+                rig.cycle(np.full(12, 0.05))
+            rig.master.shutdown()
+            # an end marker: once candump has it, it has everything before it; our logger's
+            # thread gets a moment more to drain its socket before it stops
+            probe.send(can.Message(arbitration_id=END_ID, data=b"end", is_extended_id=False))
+            deadline = time.monotonic() + 30.0
+            while "7E6#656E64" not in theirs.read_text() and time.monotonic() < deadline:
+                time.sleep(0.1)
+            time.sleep(1.0)
+        finally:
+            probe.shutdown()
     finally:
         if log is not None:
             log.close()
@@ -267,8 +280,10 @@ def test_candump_beside_the_project_logger_sees_the_same_frames(rig, tmp_path):
     start = next(i for i, m in enumerate(b)
                  if key(m) == key(a[0]) and abs(m.timestamp - a[0].timestamp) <= same_time)
     assert len(a) > 500  # bring-up and 20 cycles of 12 drives
-    # every frame, in order
-    assert [key(m) for m in a] == [key(m) for m in b[start:start + len(a)]]
+    assert a[-1].arbitration_id == END_ID, "our log stopped before the end marker"
+    end = next(i for i in range(start, len(b)) if b[i].arbitration_id == END_ID)
+    # every frame, in order, and nothing else
+    assert [key(m) for m in a] == [key(m) for m in b[start:end + 1]]
     dt = [abs(x.timestamp - y.timestamp) for x, y in zip(a, b[start:], strict=False)]
     assert max(dt) <= same_time, max(dt)
     assert {m.arbitration_id for m in a} >= {0x000, 0x080, 0x181, 0x201, 0x581, 0x601,
