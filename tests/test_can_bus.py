@@ -135,7 +135,8 @@ class TestVcan(BusContract):
         ok, why = vcan_available("vcan0")
         if not ok:  # make test-vcan runs this class in a VM, where vcan0 must be there
             required = os.environ.get("SNAKECTL_REQUIRE_VCAN") == "1"
-            (pytest.fail if required else pytest.skip)(f"socketcan vcan0 unavailable: {why}")
+            (pytest.fail if required else pytest.skip)(
+                f"socketcan vcan0 unavailable: {why} (make test-vcan runs these in a VM)")
         return CanBusConfig("socketcan", "vcan0")
 
 
