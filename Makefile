@@ -43,7 +43,7 @@ test-e2e: install
 VCAN_TESTS := tests/test_can_vcan.py tests/test_can_bus.py::TestVcan
 test-vcan: install
 	@$(BIN)/python -m tools.vcan_vm -v --timeout 900 -- env MPLBACKEND=Agg SNAKECTL_REQUIRE_VCAN=1 \
-	  $(BIN)/python -m pytest -p no:cacheprovider -p no:hypothesispytest -rs $(VCAN_TESTS); \
+	  $(BIN)/python -m pytest -p no:cacheprovider -p no:hypothesispytest -rs --durations=5 $(VCAN_TESTS); \
 	  rc=$$?; if [ $$rc -eq 77 ]; then echo "make test-vcan: SKIPPED (reason above)"; exit 0; fi; \
 	  exit $$rc
 
