@@ -11,12 +11,12 @@ frame of a cycle has crossed the kernel. No 100 Hz wall-clock loop runs here; re
 timing is not what this proves.
 
 What it proves: the master brings the 12 simulated drives up over socketcan and they
-follow; a silent node is named; error frames reach python-can as error frames and are
-counted, not taken for a drive's frame; bus filters are set in the kernel (the socket holds
-them) and do what CAN filters do; the project's candump ``-L`` log is read back by
-python-can's reader and holds the same frames, with the same kernel timestamps, as
-can-utils' ``candump -L`` running beside it; and ``snakectl can sim-drives -i socketcan``
-in its own process serves the master in this one.
+follow; a silent node is named; a drive's fault arrives as its EMCY; error frames reach
+python-can as error frames and are counted, not taken for a drive's frame; bus filters are
+set in the kernel (the socket holds them) and do what CAN filters do; the project's candump
+``-L`` log is read back by python-can's reader and holds the same frames, with the same
+kernel timestamps, as can-utils' ``candump -L`` running beside it; and ``snakectl can
+sim-drives -i socketcan`` in its own process serves the master in this one.
 """
 
 from __future__ import annotations
@@ -123,6 +123,19 @@ def test_a_silent_node_is_named_within_three_heartbeat_periods_others_quick_stop
     for n, sw in zip(rig.master.nodes, st.statuswords, strict=True):
         if n.id != 7:
             assert is_state(sw, QUICK_STOP_ACTIVE), (n.id, hex(sw))
+
+
+def test_a_drive_fault_reaches_the_master_as_emcy_and_halts_it(rig):
+    rig.up()
+    rig.drives.raise_fault(3, 0x5530)  # device hardware, as the drive's EMCY says
+    st = rig.cycle()
+    for _ in range(10):
+        if st.master_state is MasterState.HALTED:
+            break
+        st = rig.cycle()
+    assert st.master_state is MasterState.HALTED, st.fault
+    assert "node 3 (j03) EMCY 0x5530" in st.fault
+    assert rig.master.report()["emcy"] >= 1
 
 
 def _raw_socket(channel: str) -> socket.socket:
