@@ -5,7 +5,7 @@ control period, runs the drives' timers and waits, bounded in wall time, until t
 have seen the SYNC and every answering drive's TPDO has reached the master — asked through
 :meth:`SimDriveSet.answering_nodes` and :meth:`Cia402Master.answered`. Heartbeats and
 consumer timeouts are then simulated time, so a slow machine (or a guest on QEMU's software
-CPU, where Python runs ~17x slower) cannot trip them; only SDO transfers wait on the wall
+CPU, where Python runs ~20x slower) cannot trip them; only SDO transfers wait on the wall
 clock (canopen's client), with a bound far above what a lossless bus needs.
 """
 
