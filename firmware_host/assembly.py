@@ -64,7 +64,8 @@ def master_config(cfg: DaemonConfig, rate_hz: float) -> MasterConfig:
     return MasterConfig(rate_hz=rate_hz, heartbeat_timeout_s=cfg.heartbeat_timeout_s,
                         boot_timeout_s=cfg.boot_timeout_s,
                         drive_consumer_timeout_s=cfg.drive_consumer_timeout_s,
-                        heartbeat_period_s=cfg.heartbeat_period_s)
+                        heartbeat_period_s=cfg.heartbeat_period_s,
+                        sync_counter_overflow=cfg.sync_counter_overflow)
 
 
 def controller_config(cfg: DaemonConfig, rate_hz: float) -> ControllerConfig:

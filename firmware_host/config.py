@@ -14,7 +14,9 @@ Tables and keys (defaults in brackets)::
               plan_check ["process"; "thread" checks plans on a thread of the daemon]
     [can]     interface [socketcan], channel [can0], bitrate [1000000],
               eds [config/snake_servo.eds], boot_timeout_s [5], heartbeat_timeout_s [0.25],
-              drive_consumer_timeout_s [0.2], heartbeat_period_s [0.1]
+              drive_consumer_timeout_s [0.2], heartbeat_period_s [0.1],
+              sync_counter_overflow [0: SYNC without a counter; 2..240: the SYNC carries
+              CiA 301's counter (0x1019) and each TPDO1 says which SYNC it answers]
     [bus]     mode [peer], listen [["tcp/127.0.0.1:7447"]], connect [[]],
               scouting_multicast [false]; or zenoh_config [none]: a zenoh configuration
               file (TLS, access control: the secure profile of ``snakectl security
@@ -42,7 +44,8 @@ _TABLES = {
                "max_plan_bytes": (int,), "max_plan_waypoints": (int,), "plan_check": (str,)},
     "can": {"interface": (str,), "channel": (str,), "bitrate": (int,), "eds": (str,),
             "boot_timeout_s": (int, float), "heartbeat_timeout_s": (int, float),
-            "drive_consumer_timeout_s": (int, float), "heartbeat_period_s": (int, float)},
+            "drive_consumer_timeout_s": (int, float), "heartbeat_period_s": (int, float),
+            "sync_counter_overflow": (int,)},
     "bus": None,  # checked by drivers.zenoh_bus.ZenohConfig.from_table
 }
 
@@ -73,6 +76,7 @@ class DaemonConfig:
     enable_timeout_s: float = 3.0
     max_plan_bytes: int = DEFAULT_MAX_BYTES
     max_plan_waypoints: int = DEFAULT_MAX_WAYPOINTS
+    sync_counter_overflow: int = 0
     plan_check: str = "process"
     ros2: bool = False
     ros2_domain_id: int = 0
@@ -184,9 +188,20 @@ def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
         max_plan_waypoints=int(num(d, "daemon", "max_plan_waypoints", DEFAULT_MAX_WAYPOINTS,
                                    2, MAX_WAYPOINTS)),
         plan_check=_choice(d, "plan_check", ("process", "thread"), "process", source),
+        sync_counter_overflow=_sync_counter(c, source),
         ros2=ros2,
         ros2_domain_id=ros2_domain_id,
     )
+
+
+def _sync_counter(can: Mapping[str, Any], source: str | None) -> int:
+    """``[can] sync_counter_overflow``: 0 (no counter) or CiA 301's 2..240."""
+    n = can.get("sync_counter_overflow", 0)
+    if n != 0 and not 2 <= n <= 240:
+        raise ConfigError("can.sync_counter_overflow", n,
+                          "must be 0 (SYNC without a counter) or lie in [2, 240] (CiA 301 0x1019)",
+                          source)
+    return int(n)
 
 
 def _bus_table(bus: Mapping[str, Any], resolve: Any) -> dict[str, Any]:

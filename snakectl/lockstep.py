@@ -98,6 +98,8 @@ class RigSettings:
     lockstep_timeout_s: float = 5.0
     daemon: tuple[tuple[str, Any], ...] = ()
     bus: tuple[tuple[str, Any], ...] = ()
+    #: more keys of ``[can]`` (e.g. ``sync_counter_overflow``)
+    can: tuple[tuple[str, Any], ...] = ()
 
 
 def rig_config(s: RigSettings, eds: str | os.PathLike[str]) -> DaemonConfig:
@@ -107,7 +109,8 @@ def rig_config(s: RigSettings, eds: str | os.PathLike[str]) -> DaemonConfig:
     table = {"rate_hz": s.rate_hz, "pose_timeout_s": s.pose_timeout_s, "realtime": False,
              "plan_check": "thread", **dict(s.daemon)}
     return daemon_config({"daemon": table,
-                          "can": {"interface": s.can_interface, "eds": os.fspath(eds)},
+                          "can": {"interface": s.can_interface, "eds": os.fspath(eds),
+                                  **dict(s.can)},
                           "bus": dict(s.bus)},
                          Path.cwd(), REPO_ROOT)
 

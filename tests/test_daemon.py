@@ -396,6 +396,33 @@ def test_settings_reach_the_daemon(robot, tables, maps):
         assert rig.master.config.heartbeat_timeout_s == 0.25  # snakectl run's default
 
 
+def test_the_sync_counter_key_reaches_the_drives_and_the_robot_moves(robot, tables, maps):
+    """``[can] sync_counter_overflow`` maps 0x1019 on the (strict) drives; the plan runs."""
+    s = replace(RigSettings(rate_hz=RATE), can=(("sync_counter_overflow", 7),))
+    with LockstepRig(robot, tables, maps, EDS, s) as rig:
+        assert rig.master.config.sync_counter_overflow == 7
+        rig.publish_first_pose()
+        assert rig.upload(plan_json(robot.name)).accepted
+        assert rig.command("start").ok and enabled(rig)
+        recs = run(rig, 2.0)
+        assert moved(recs) > 0.05
+        bus = rig.master.read(rig.master.read_clock())
+        # every drive answered the same, latest SYNC: known exactly from the echoed counter
+        assert bus.fresh.all() and len(set(bus.tpdo_sync.tolist())) == 1
+        assert bus.tpdo_sync[0] > 150  # ~2 s of SYNCs at 100 Hz
+        check_limits(robot, recs)
+
+
+@pytest.mark.parametrize("bad", [1, 241, -3])
+def test_a_sync_counter_past_cia_301_is_refused_by_name(bad):
+    from firmware_host.config import daemon_config
+    from gaits.errors import ConfigError
+    from snakectl.config import REPO_ROOT
+
+    with pytest.raises(ConfigError, match="sync_counter_overflow"):
+        daemon_config({"can": {"sync_counter_overflow": bad}}, REPO_ROOT, REPO_ROOT)
+
+
 def test_an_estop_during_a_reset_wins(rig, robot):
     assert rig.command("start").ok
     assert rig.command("estop").ok
