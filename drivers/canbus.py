@@ -177,8 +177,19 @@ class CandumpWriter:
                 self._stream.close()
 
 
-def candump_logger(path: str | os.PathLike[str]) -> CandumpWriter:
-    """A :class:`CandumpWriter` on a new file ``path`` (which must end in ``.log``).
+def log_channel(config: CanBusConfig) -> str:
+    """The interface name a candump log gives the frames of ``config``'s bus: its channel
+    where that is a network interface name (``can0``, ``vcan0``), else ``can0`` (a
+    ``remote`` URL or a virtual channel is no name candump or canplayer take)."""
+    ch = config.channel
+    ok = config.interface == "socketcan" and 0 < len(ch) < 16 and all(
+        c.isascii() and (c.isalnum() or c in "_-.") for c in ch)
+    return ch if ok else "can0"
+
+
+def candump_logger(path: str | os.PathLike[str], channel: str = "can0") -> CandumpWriter:
+    """A :class:`CandumpWriter` on a new file ``path`` (which must end in ``.log``), naming
+    the frames' interface ``channel``.
 
     Raises:
         BusConfigError: the name does not end in ``.log`` or the file cannot be created.
@@ -190,7 +201,7 @@ def candump_logger(path: str | os.PathLike[str]) -> CandumpWriter:
         stream = open(name, "w", encoding="ascii")  # closed by stop()
     except OSError as exc:
         raise BusConfigError(f"candump log file = {name!r}: {exc.strerror}") from None
-    return CandumpWriter(stream, close=True)
+    return CandumpWriter(stream, channel, close=True)
 
 
 class RemoteServer:
@@ -245,7 +256,7 @@ class BusLog:
     def __init__(self, config: CanBusConfig, path: str | os.PathLike[str]) -> None:
         import can
 
-        self.writer = candump_logger(path)
+        self.writer = candump_logger(path, log_channel(config))
         self.bus = open_bus(config)
         self.notifier = can.Notifier(self.bus, [self.writer], timeout=0.1)  # type: ignore[list-item]
 

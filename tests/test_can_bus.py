@@ -15,7 +15,14 @@ import can
 import numpy as np
 import pytest
 
-from drivers.canbus import BusLog, CanBusConfig, RemoteServer, open_bus, vcan_available
+from drivers.canbus import (
+    BusLog,
+    CanBusConfig,
+    RemoteServer,
+    log_channel,
+    open_bus,
+    vcan_available,
+)
 from drivers.cia402_master import MasterState
 from drivers.errors import BusConfigError, BusOpenError
 from drivers.scan import scan
@@ -147,6 +154,24 @@ def test_bus_config_errors_name_the_value():
         open_bus(CanBusConfig("nosuch", "x"))
     with pytest.raises(BusOpenError, match=r"ws://127\.0\.0\.1:1/"):
         open_bus(CanBusConfig("remote", "ws://127.0.0.1:1/"))
+
+
+def test_the_candump_log_names_the_socketcan_interface_and_can0_otherwise(tmp_path):
+    assert log_channel(CanBusConfig("socketcan", "vcan1")) == "vcan1"
+    assert log_channel(CanBusConfig("remote", "ws://127.0.0.1:9/")) == "can0"
+    assert log_channel(CanBusConfig("virtual", "snake bus")) == "can0"
+    channel = f"log-{os.getpid()}"
+    log = BusLog(CanBusConfig("virtual", channel), tmp_path / "bus.log")
+    try:
+        with open_bus(CanBusConfig("virtual", channel)) as bus:
+            bus.send(can.Message(arbitration_id=0x701, data=b"\x05", is_extended_id=False))
+            deadline = time.monotonic() + 5.0
+            while not (tmp_path / "bus.log").read_text() and time.monotonic() < deadline:
+                time.sleep(0.01)
+    finally:
+        log.close()
+    (line,) = (tmp_path / "bus.log").read_text().splitlines()
+    assert line.split()[1:] == ["can0", "701#05"]
 
 
 def test_radians_and_counts_agree_with_the_encoder(robot):

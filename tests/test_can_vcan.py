@@ -295,8 +295,9 @@ def test_candump_beside_the_project_logger_sees_the_same_frames(rig, tmp_path):
     assert len(a) > 500  # bring-up and 20 cycles of 12 drives
     assert a[-1].arbitration_id == END_ID, "our log stopped before the end marker"
     end = next(i for i in range(start, len(b)) if b[i].arbitration_id == END_ID)
-    # every frame, in order, and nothing else
+    # every frame, in order, and nothing else, on the same interface
     assert [key(m) for m in a] == [key(m) for m in b[start:end + 1]]
+    assert {m.channel for m in a} == {m.channel for m in b[start:end + 1]} == {"vcan0"}
     dt = [abs(x.timestamp - y.timestamp) for x, y in zip(a, b[start:], strict=False)]
     assert max(dt) <= same_time, max(dt)
     assert {m.arbitration_id for m in a} >= {0x000, 0x080, 0x181, 0x201, 0x581, 0x601,

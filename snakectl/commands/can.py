@@ -203,15 +203,21 @@ def _run_scan(args: argparse.Namespace) -> int:
 def _run_dump(args: argparse.Namespace) -> int:
     import can
 
-    from drivers.canbus import CandumpWriter, bus_config_from_args, candump_logger, open_bus
+    from drivers.canbus import (
+        CandumpWriter,
+        bus_config_from_args,
+        candump_logger,
+        log_channel,
+        open_bus,
+    )
 
     cfg = bus_config_from_args(args)
     stop = _stop_event(args.duration)
     bus = open_bus(cfg)
     if args.output:
-        writer = candump_logger(args.output)
+        writer = candump_logger(args.output, log_channel(cfg))
     else:  # standard output; never closed here
-        writer = CandumpWriter(sys.stdout)
+        writer = CandumpWriter(sys.stdout, log_channel(cfg))
     notifier = can.Notifier(bus, [writer], timeout=0.1)  # type: ignore[list-item]
     try:
         stop.wait()
