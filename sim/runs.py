@@ -9,7 +9,10 @@ facing +x, and reports the net motion and the time-averaged body velocity. The t
   angles the backbone fit gives for the gait's chain variant (one link of ground margin and
   servo-friendly timing, see :mod:`gaits.fit`, :func:`gaits.tip.chain_variant`), fitted at
   ``fit_phases`` instants per cycle and splined — or by what the drives reach for them
-  (``RunConfig.servo``).
+  (``RunConfig.servo``);
+- ``mujoco`` — the same joints driving the 13 rigid links of the rigid-body world
+  (:mod:`sim.mujoco_world`, :mod:`sim.mujoco_runs`; ``RunConfig.world``): Coulomb contact
+  instead of the shape-centric model.
 """
 
 from __future__ import annotations
@@ -31,9 +34,11 @@ from sim.dynamics import Model, Trajectory, simulate
 from sim.errors import SimulationError
 from sim.sources import ChainSource, CurveSource, Periodic, sampled_joints
 
-BodyModel = Literal["continuous", "articulated"]
+BodyModel = Literal["continuous", "articulated", "mujoco"]
 ServoResponse = Callable[[Robot, np.ndarray, np.ndarray, float], tuple[np.ndarray, np.ndarray]]
-MODELS: tuple[str, ...] = ("continuous", "articulated")
+MODELS: tuple[str, ...] = ("continuous", "articulated", "mujoco")
+#: the models whose body is the 13-link chain (driven by the fitted joints)
+CHAIN_MODELS: tuple[str, ...] = ("articulated", "mujoco")
 #: sweeps look past the robot's ±120 mm to ±150 mm, as the paper's Figure 4 does
 WIDE_AMPLITUDE_LIMIT_MM = 160.0
 WIDE_CURVATURE_LIMIT_PER_MM = 2.0e-3
@@ -59,6 +64,9 @@ class RunConfig:
     #: period, ``servo(robot, t_s, q_rad, period_s) -> (t_s, q_rad)`` (the snakectl command
     #: line passes the joint smoother's steady response); None: the targets themselves
     servo: ServoResponse | None = None
+    #: mujoco model: the rigid-body world (a :class:`sim.mujoco_world.WorldConfig`);
+    #: None: its defaults
+    world: Any = None
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -91,7 +99,7 @@ def gait_params(gait: str, value: float, robot: Robot, body_model: str, wide: bo
     """Checked gait parameters for a model; ``wide`` lifts the parameter limit for sweeps;
     ``period_s`` replaces the gait's period."""
     spec = get_gait(gait)
-    chain = body_model == "articulated"
+    chain = body_model in CHAIN_MODELS
     if spec.name == tip.NAME:
         p = tip.TipParams(value, body_length_mm=robot.body_length_mm,
                           amplitude_limit_mm=WIDE_AMPLITUDE_LIMIT_MM if wide
@@ -118,6 +126,16 @@ def fitted_joints(gait: str, params: Any, robot: Robot, phases: int) -> tuple[np
     return float(params.period_s) * np.arange(phases) / phases, q
 
 
+def chain_joints(gait: str, params: Any, robot: Robot,
+                 config: RunConfig) -> Callable[[float], np.ndarray]:
+    """The chain's joint angles over time (periodic): fitted, through ``config.servo``."""
+    period = float(params.period_s)
+    t, q = fitted_joints(get_gait(gait).name, params, robot, config.fit_phases)
+    if config.servo is not None:
+        t, q = config.servo(robot, t, q, period)
+    return sampled_joints(t, q, period)
+
+
 def body_source(gait: str, params: Any, robot: Robot, body_model: str,
                 config: RunConfig) -> Periodic:
     """The prepared, one-cycle-tabulated body of a gait on the chosen model."""
@@ -126,10 +144,8 @@ def body_source(gait: str, params: Any, robot: Robot, body_model: str,
     if body_model == "continuous":
         src: Any = CurveSource(spec.body_curve, params, robot.body_length_mm, config.samples)
     elif body_model == "articulated":
-        t, q = fitted_joints(spec.name, params, robot, config.fit_phases)
-        if config.servo is not None:
-            t, q = config.servo(robot, t, q, period)
-        src = ChainSource(sampled_joints(t, q, period), robot, config.samples_per_link)
+        src = ChainSource(chain_joints(spec.name, params, robot, config), robot,
+                          config.samples_per_link)
     else:
         raise SimulationError(f"unknown body model {body_model!r}; known: {', '.join(MODELS)}")
     return Periodic(src, period, config.steps_per_cycle)
@@ -146,8 +162,16 @@ def run_gait(gait: str, value: float, robot: Robot, body_model: str = "continuou
                               "cycles ≥ 1 and 0 ≤ warmup < cycles")
     params = gait_params(spec.name, value, robot, body_model, wide, cfg.period_s)
     period = float(params.period_s)
-    source = body_source(spec.name, params, robot, body_model, cfg)
-    traj = simulate(source, cfg.model, cycles * period, period / cfg.steps_per_cycle)
+    if body_model == "mujoco":
+        from sim.mujoco_runs import simulate_joints
+        from sim.mujoco_world import WorldConfig
+
+        traj = simulate_joints(robot, cfg.world or WorldConfig(),
+                               chain_joints(spec.name, params, robot, cfg), cycles * period,
+                               period / cfg.steps_per_cycle)
+    else:
+        source = body_source(spec.name, params, robot, body_model, cfg)
+        traj = simulate(source, cfg.model, cycles * period, period / cfg.steps_per_cycle)
     start = warmup_cycles * period
     xi = traj.mean_xi(start)
     return RunResult(spec.name, float(value), body_model, cycles, period, traj,
@@ -178,6 +202,18 @@ def model_parameters(gait: str, robot: Robot, body_model: str, config: RunConfig
 
     m = config.model
     params = gait_params(gait, 0.0, robot, body_model, period_s=config.period_s)
+    if body_model == "mujoco":
+        from sim.mujoco_runs import world_parameters
+        from sim.mujoco_world import WorldConfig
+
+        out = {"body_model": body_model, "robot": robot.name,
+               **world_parameters(config.world or WorldConfig()),
+               "period_s": float(params.period_s), "cycles": cycles,
+               "warmup_cycles": warmup_cycles, "steps_per_cycle": config.steps_per_cycle,
+               "fit_phases": config.fit_phases,
+               "servo": ("ideal" if config.servo is None
+                         else getattr(config.servo, "__name__", "custom"))}
+        return _gait_parameters(gait, params, out)
     out: dict[str, Any] = {
         "body_model": body_model,
         "robot": robot.name,
@@ -201,6 +237,10 @@ def model_parameters(gait: str, robot: Robot, body_model: str, config: RunConfig
         out["servo"] = ("ideal" if config.servo is None
                         else getattr(config.servo, "__name__", "custom"))
         out["contact_band_mm"] = [sources.CONTACT_FULL_MM, sources.CONTACT_NONE_MM]
+    return _gait_parameters(gait, params, out)
+
+
+def _gait_parameters(gait: str, params: Any, out: dict[str, Any]) -> dict[str, Any]:
     if gait == tip.NAME:
         out["ground_margin_mm"] = params.ground_margin_mm
         out["amplitude_profile"] = params.amplitude_profile
@@ -215,6 +255,9 @@ def sweep_chunk(gait: str, values: Sequence[float], robot: Robot, body_model: st
     (:func:`sim.batch.simulate_batch`): the same numbers, a fraction of the time."""
     from sim.batch import simulate_batch
 
+    if body_model == "mujoco":  # one world per value: nothing to batch
+        return [sweep_point(gait, float(v), robot, body_model, cycles, warmup_cycles, config)
+                for v in values]
     spec = get_gait(gait)
     params = [gait_params(spec.name, float(v), robot, body_model, True, config.period_s)
               for v in values]

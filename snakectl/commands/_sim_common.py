@@ -25,9 +25,20 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     from sim.friction import Friction
 
     d = Friction()
-    p.add_argument("--model", choices=("continuous", "articulated"), default="continuous",
-                   help="body model: the gait's continuous curve (default) or the 13-link "
-                   "chain driven by the fitted joint angles")
+    p.add_argument("--model", choices=("continuous", "articulated", "mujoco"),
+                   default="continuous",
+                   help="body model: the gait's continuous curve (default), the 13-link "
+                   "chain driven by the fitted joint angles (articulated), or the same joints "
+                   "driving 13 rigid links with Coulomb contact in MuJoCo (mujoco)")
+    p.add_argument("--world-file", metavar="FILE.toml",
+                   help="mujoco model: the rigid-body world's description (default "
+                   "config/world_mujoco.toml)")
+    p.add_argument("--mu-axial", type=float, default=None, metavar="MU",
+                   help="mujoco model: Coulomb friction along the links (default: the world "
+                   "file's)")
+    p.add_argument("--mu-lateral", type=float, default=None, metavar="MU",
+                   help="mujoco model: Coulomb friction across the links (default: the world "
+                   "file's)")
     p.add_argument("--mu-f", type=float, default=d.mu_f, metavar="X",
                    help=f"forward (anterior) viscous friction, N·s/m² (default {d.mu_f:g})")
     p.add_argument("--mu-b", type=float, default=d.mu_b, metavar="X",
@@ -63,10 +74,47 @@ def run_config(args: argparse.Namespace, gait: str) -> Any:
                   friction=Friction(args.mu_f, args.mu_b, args.mu_n),
                   quasi_static=args.quasi_static)
     servo = None
-    if args.model == "articulated" and args.servo == "smoother":
+    if args.model in ("articulated", "mujoco") and args.servo == "smoother":
         from firmware_host.smoother import smoother as servo
+    world = load_world_args(args) if args.model == "mujoco" else None
     return RunConfig(steps_per_cycle=int(steps), model=model, period_s=args.period,
-                     servo=servo)
+                     servo=servo, world=world)
+
+
+def load_world_args(args: argparse.Namespace) -> Any:
+    """The rigid-body world of ``--world-file`` (default config/world_mujoco.toml) with
+    ``--mu-axial`` / ``--mu-lateral`` over it."""
+    world = load_world(getattr(args, "world_file", None))
+    changes = {k: v for k, v in (("mu_axial", getattr(args, "mu_axial", None)),
+                                 ("mu_lateral", getattr(args, "mu_lateral", None)))
+               if v is not None}
+    return world.replace(**changes) if changes else world  # replace checks the values
+
+
+#: the rigid-body world's description file
+WORLD_FILE = REPO_ROOT / "config" / "world_mujoco.toml"
+
+
+def load_world(path: str | os.PathLike[str] | None = None) -> Any:
+    """Read a world description file (TOML) into a :class:`sim.mujoco_world.WorldConfig`.
+
+    Raises:
+        ConfigError: the file is missing, not TOML, or breaks a rule (named).
+    """
+    import tomllib
+    from pathlib import Path
+
+    from gaits.errors import ConfigError
+    from sim.mujoco_world import world_from_mapping
+
+    f = Path(path) if path else WORLD_FILE
+    try:
+        data = tomllib.loads(f.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError("--world-file", str(f), f"cannot be read: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("--world-file", str(f), f"is not TOML: {exc}") from None
+    return world_from_mapping(data, str(f))
 
 
 def jobs(args: argparse.Namespace) -> int:

@@ -1,0 +1,440 @@
+"""The rigid-body world of the simulated robot (MuJoCo): 13 links, Coulomb contact, servos.
+
+What the paper's Gazebo row is to its shape-centric model: a world the dynamics was *not*
+derived in, so the whole-robot simulation can find out where the model is wrong.
+
+The body (:func:`build_mjcf`, from the robot description and a :class:`WorldConfig`):
+
+- 13 equal links in series, each a rigid body of mass ``m/13`` along its own x axis, joined
+  by hinges about the axes of :mod:`gaits.chain` (yaw: the previous link's z, pitch: its y,
+  right-hand rule, yaw first at the tail). The middle link carries the free joint.
+- The belly of each link is two capsules along the link, side by side ``body_width`` apart
+  (outer edges): it rests on two rails and cannot roll.
+- Ground contact is explicit ``<pair>`` contacts between each capsule and the floor, and no
+  other contact (the links do not touch each other). A capsule–plane contact has its frame
+  along the capsule (MuJoCo's capsule–plane collider), so the pair's five friction
+  coefficients give *anisotropic Coulomb friction*: axial ``μ_a`` along the link, lateral
+  ``μ_n`` across it, an elliptic friction cone (condim 3, ``cone = elliptic``). Forward and
+  backward axial friction are the same: MuJoCo's cones are symmetric, so a forward/backward
+  difference is not modelled (the world file says so by having one axial coefficient).
+- Each joint is driven by a position servo (``kp``, ``kv``, the servo's reflected rotor
+  inertia as joint armature), whose set point is what the simulated drives *reached*,
+  interpolated linearly across each step the caller makes.
+
+:class:`MujocoWorld` has the interface of :class:`sim.robot_physics.RobotPhysics` (``step``,
+``pose``, ``pose_mm_deg``, ``xi``, ``links_xy_mm``), so :class:`sim.robot.SimRobot` moves it
+the same way; it also exposes the ground contact forces and the links' frames.
+
+Body frame (as :func:`sim.sources.ground_chain` defines it for the other models): origin at
+the ground projection of the middle link's midpoint, x along the projected chord from the
+tail end to the head end. Units at the interface: mm, rad, s (MuJoCo works in SI inside).
+
+Deterministic: MuJoCo is deterministic for the same model and inputs; there is no noise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from gaits.errors import ConfigError, GaitParameterError, check_range
+from gaits.robot import Robot
+from sim.errors import SimulationError
+
+MM = 1e-3  # m per mm
+
+
+@dataclass(frozen=True, slots=True)
+class WorldConfig:
+    """The rigid-body world's settings (``config/world_mujoco.toml``; defaults here).
+
+    Body: total mass, each link's height (its inertia, not its contact), belly rail radius.
+    Friction: Coulomb coefficients axial (along the link) and lateral (across it), and the
+    torsional one (spin about the normal, per metre). Servos: stiffness, damping, rotor
+    inertia reflected through the gear. Solver: time step, cone, solver, iterations,
+    tolerance, ``impratio`` (friction-to-normal impedance ratio: > 1 makes sticking harder),
+    contact ``solref`` time constant (must be ≥ 2 steps).
+    """
+
+    mass_kg: float = 2.4
+    link_height_mm: float = 40.0
+    rail_radius_mm: float = 8.0
+    mu_axial: float = 0.3
+    mu_lateral: float = 0.3
+    mu_spin_m: float = 0.0
+    kp_nm_per_rad: float = 300.0
+    kv_nm_s_per_rad: float = 5.0
+    armature_kg_m2: float = 1.0e-2
+    timestep_s: float = 0.005
+    cone: str = "elliptic"
+    solver: str = "Newton"
+    iterations: int = 30
+    tolerance: float = 1e-6
+    impratio: float = 1.0
+    jacobian: str = "sparse"
+    ls_iterations: int = 10
+    noslip_iterations: int = 0
+    contact_timeconst_s: float = 0.01
+    gravity_m_s2: float = 9.81
+
+    def __post_init__(self) -> None:
+        check_range("mass_kg", self.mass_kg, 1e-3, 1e3, "kg")
+        check_range("link_height_mm", self.link_height_mm, 1.0, 500.0, "mm")
+        check_range("rail_radius_mm", self.rail_radius_mm, 0.5, 100.0, "mm")
+        check_range("mu_axial", self.mu_axial, 0.0, 10.0, "")
+        check_range("mu_lateral", self.mu_lateral, 0.0, 10.0, "")
+        check_range("mu_spin_m", self.mu_spin_m, 0.0, 1.0, "m")
+        check_range("kp_nm_per_rad", self.kp_nm_per_rad, 1e-3, 1e6, "N·m/rad")
+        check_range("kv_nm_s_per_rad", self.kv_nm_s_per_rad, 0.0, 1e5, "N·m·s/rad")
+        check_range("armature_kg_m2", self.armature_kg_m2, 0.0, 10.0, "kg·m²")
+        check_range("timestep_s", self.timestep_s, 1e-5, 0.02, "s")
+        check_range("iterations", self.iterations, 1, 1000, "")
+        check_range("tolerance", self.tolerance, 0.0, 1e-2, "")
+        check_range("impratio", self.impratio, 1.0, 1e3, "")
+        check_range("contact_timeconst_s", self.contact_timeconst_s, 2.0 * self.timestep_s,
+                    1.0, "s (at least 2 time steps)")
+        check_range("gravity_m_s2", self.gravity_m_s2, 0.0, 100.0, "m/s²")
+        for key in ("iterations", "ls_iterations", "noslip_iterations"):
+            if not isinstance(getattr(self, key), int):
+                raise ConfigError(key, getattr(self, key), "must be an integer")
+        if self.cone not in ("elliptic", "pyramidal"):
+            raise ConfigError("cone", self.cone, "must be elliptic or pyramidal")
+        if self.jacobian not in ("sparse", "dense", "auto"):
+            raise ConfigError("jacobian", self.jacobian, "must be sparse, dense or auto")
+        check_range("ls_iterations", self.ls_iterations, 1, 1000, "")
+        check_range("noslip_iterations", self.noslip_iterations, 0, 1000, "")
+        if self.solver not in ("Newton", "CG", "PGS"):
+            raise ConfigError("solver", self.solver, "must be Newton, CG or PGS")
+
+    def replace(self, **changes: Any) -> WorldConfig:
+        import dataclasses
+
+        return dataclasses.replace(self, **changes)
+
+    def as_mapping(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+#: the sections of the world file and the fields they hold
+_SECTIONS = {
+    "body": ("mass_kg", "link_height_mm", "rail_radius_mm"),
+    "friction": ("mu_axial", "mu_lateral", "mu_spin_m"),
+    "servo": ("kp_nm_per_rad", "kv_nm_s_per_rad", "armature_kg_m2"),
+    "solver": ("timestep_s", "cone", "solver", "iterations", "tolerance", "impratio",
+               "jacobian", "ls_iterations", "noslip_iterations", "contact_timeconst_s",
+               "gravity_m_s2"),
+}
+
+
+def world_from_mapping(data: Mapping[str, Any], source: str | None = None) -> WorldConfig:
+    """A :class:`WorldConfig` from the world file's content (sections body, friction,
+    servo, solver; anything left out keeps its default).
+
+    Raises:
+        ConfigError: an unknown section or key, or a value out of range (named).
+    """
+    kw: dict[str, Any] = {}
+    for section, table in data.items():
+        if section not in _SECTIONS or not isinstance(table, Mapping):
+            raise ConfigError(f"[{section}]", table if not isinstance(table, Mapping) else "",
+                              f"not a section of the world file; known: "
+                              f"{', '.join(_SECTIONS)}", source)
+        for key, value in table.items():
+            if key not in _SECTIONS[section]:
+                raise ConfigError(f"{section}.{key}", value, "unknown key; known: "
+                                  f"{', '.join(_SECTIONS[section])}", source)
+            kw[key] = value
+    try:
+        return WorldConfig(**kw)
+    except GaitParameterError as exc:
+        raise ConfigError(exc.name, exc.value, str(exc), source) from exc
+    except ConfigError as exc:
+        raise ConfigError(exc.key, exc.value, exc.rule, source) from exc
+
+
+def _f(v: float) -> str:
+    return f"{v:.9g}"
+
+
+def build_mjcf(robot: Robot, world: WorldConfig) -> str:
+    """The MJCF text of the robot on flat ground (see the module doc). Bodies ``link0`` …
+    ``link12`` (tail to head), each with its origin at its midpoint; joints ``j01`` …;
+    capsules ``link<i>_l``/``_r``; actuators named as the joints."""
+    n = robot.link_count
+    m = robot.link_count // 2
+    ell = robot.link_length_mm * MM
+    r = world.rail_radius_mm * MM
+    half_w = 0.5 * robot.body_width_mm * MM
+    y_rail = half_w - r
+    if y_rail <= 0.0:
+        raise SimulationError(f"rail_radius_mm = {world.rail_radius_mm}: wider than half the "
+                              f"body ({robot.body_width_mm} mm)")
+    link_mass = world.mass_kg / n
+    h = world.link_height_mm * MM
+    w = robot.body_width_mm * MM
+    # a box of the link's size for the inertia (the capsules carry no mass)
+    ixx = link_mass * (w * w + h * h) / 12.0
+    iyy = link_mass * (ell * ell + h * h) / 12.0
+    izz = link_mass * (ell * ell + w * w) / 12.0
+    half = 0.5 * ell - r  # capsule half-length: the capsule spans the whole link
+
+    def link_body(i: int, pos: str, joint: str) -> str:
+        return (
+            f'<body name="link{i}" pos="{pos}">{joint}'
+            f'<inertial pos="0 0 0" mass="{_f(link_mass)}" '
+            f'diaginertia="{_f(ixx)} {_f(iyy)} {_f(izz)}"/>'
+            f'<geom name="link{i}_l" type="capsule" size="{_f(r)}" '
+            f'fromto="{_f(-half)} {_f(y_rail)} 0 {_f(half)} {_f(y_rail)} 0"/>'
+            f'<geom name="link{i}_r" type="capsule" size="{_f(r)}" '
+            f'fromto="{_f(-half)} {_f(-y_rail)} 0 {_f(half)} {_f(-y_rail)} 0"/>')
+
+    def hinge(k: int, sign: float) -> str:
+        jt = robot.joints[k - 1]
+        axis = "0 0 1" if jt.axis == "yaw" else "0 1 0"
+        if sign < 0:
+            axis = axis.replace("1", "-1")
+        # the joint sits at the end of the link that is nearer the middle
+        px = -0.5 * ell if sign > 0 else 0.5 * ell
+        lim = jt.limits.position_rad
+        return (f'<joint name="{jt.name}" type="hinge" axis="{axis}" pos="{_f(px)} 0 0" '
+                f'range="{_f(-lim)} {_f(lim)}" limited="true" '
+                f'armature="{_f(world.armature_kg_m2)}"/>')
+
+    # head side: link i is the child of link i-1 through joint i
+    head = ""
+    for i in range(n - 1, m, -1):
+        head = link_body(i, f"{_f(ell)} 0 0", hinge(i, +1.0)) + head + "</body>"
+    # tail side: link i is the child of link i+1 through joint i+1, rotating by −q
+    tail = ""
+    for i in range(m - 1, -1, -1):
+        tail = tail + link_body(i, f"{_f(-ell)} 0 0", hinge(i + 1, -1.0))
+    tail += "</body>" * m
+    middle = (link_body(m, f"0 0 {_f(r)}", '<freejoint name="root"/>') + head + tail
+              + "</body>")
+    fr = world
+    pairs = "".join(
+        f'<pair geom1="link{i}_{s}" geom2="floor" condim="3" '
+        f'friction="{_f(fr.mu_axial)} {_f(fr.mu_lateral)} {_f(fr.mu_spin_m)} 0 0"/>'
+        for i in range(n) for s in ("l", "r"))
+    acts = "".join(
+        f'<position name="{jt.name}" joint="{jt.name}" kp="{_f(fr.kp_nm_per_rad)}" '
+        f'kv="{_f(fr.kv_nm_s_per_rad)}"/>' for jt in robot.joints)
+    tc = world.contact_timeconst_s
+    return (
+        f'<mujoco model="{robot.name}"><compiler angle="radian"/>'
+        f'<option timestep="{_f(world.timestep_s)}" gravity="0 0 {_f(-world.gravity_m_s2)}" '
+        f'cone="{world.cone}" solver="{world.solver}" iterations="{int(world.iterations)}" '
+        f'tolerance="{_f(world.tolerance)}" impratio="{_f(world.impratio)}" '
+        f'integrator="implicitfast" jacobian="{world.jacobian}" '
+        f'ls_iterations="{world.ls_iterations}" '
+        f'noslip_iterations="{world.noslip_iterations}"/>'
+        f'<default><geom contype="0" conaffinity="0" solref="{_f(tc)} 1"/>'
+        f'<pair solref="{_f(tc)} 1"/></default>'
+        f'<worldbody><geom name="floor" type="plane" size="0 0 1"/>'
+        f'{middle}</worldbody>'
+        f'<contact>{pairs}</contact><actuator>{acts}</actuator></mujoco>')
+
+
+def _body_frame(pts: np.ndarray, m: int) -> np.ndarray:
+    """(x, y, θ) of the body frame of the chain points (tail end, joints, head end) in 3-D."""
+    c = 0.5 * (pts[m, :2] + pts[m + 1, :2])
+    d = pts[-1, :2] - pts[0, :2]
+    return np.array([c[0], c[1], math.atan2(d[1], d[0])])
+
+
+def _twist(g0: np.ndarray, g1: np.ndarray) -> np.ndarray:
+    """The body twist (dx, dy, dθ) that takes pose g0 to g1 (SE(2) logarithm of g0⁻¹g1)."""
+    c, s = math.cos(g0[2]), math.sin(g0[2])
+    dxw, dyw = g1[0] - g0[0], g1[1] - g0[1]
+    lx, ly = c * dxw + s * dyw, -s * dxw + c * dyw
+    th = (g1[2] - g0[2] + math.pi) % (2.0 * math.pi) - math.pi
+    if abs(th) < 1e-6:
+        a, b = 1.0, 0.5 * th
+    else:
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th
+    det = a * a + b * b  # inverse of [[a, −b], [b, a]]
+    return np.array([(a * lx + b * ly) / det, (-b * lx + a * ly) / det, th])
+
+
+class MujocoWorld:
+    """The robot in the rigid-body world, stepped by the joint angles the drives reached.
+
+    Args:
+        robot: the robot description (links, joints, width).
+        world: the world's settings.
+        pose0: start pose of the body frame (x_mm, y_mm, θ_rad).
+        q0_rad: joint angles at the start (the servos hold them).
+        settle_s: time the body is left to settle on the ground at ``q0_rad`` before t = 0.
+
+    Raises:
+        SimulationError: the model does not build, or the simulation diverges.
+    """
+
+    def __init__(self, robot: Robot, world: WorldConfig | None = None,
+                 pose0: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                 q0_rad: np.ndarray | None = None, settle_s: float = 0.3) -> None:
+        import mujoco
+
+        self._mj = mujoco
+        self.robot = robot
+        self.world = world or WorldConfig()
+        try:
+            self.model = mujoco.MjModel.from_xml_string(build_mjcf(robot, self.world))
+        except ValueError as exc:
+            raise SimulationError(f"the MuJoCo model did not build: {exc}") from exc
+        self.data = mujoco.MjData(self.model)
+        n = robot.link_count
+        self._m = n // 2
+        self._bodies = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY,
+                                                   f"link{i}") for i in range(n)])
+        self._qadr = np.array([self.model.jnt_qposadr[mujoco.mj_name2id(
+            self.model, mujoco.mjtObj.mjOBJ_JOINT, j.name)] for j in robot.joints])
+        self._vadr = np.array([self.model.jnt_dofadr[mujoco.mj_name2id(
+            self.model, mujoco.mjtObj.mjOBJ_JOINT, j.name)] for j in robot.joints])
+        self._geom_link = {mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM,
+                                             f"link{i}_{s}"): i
+                           for i in range(n) for s in ("l", "r")}
+        self._half = 0.5 * robot.link_length_mm * MM
+        q = np.zeros(robot.joint_count) if q0_rad is None else np.asarray(q0_rad, float)
+        self._place(q, np.asarray(pose0, dtype=float))
+        self.q_cmd = q.copy()
+        self.data.ctrl[:] = q
+        for _ in range(round(settle_s / self.model.opt.timestep)):
+            self._substep()
+        self.t_s = 0.0
+        self.pose = self._frame()
+        self.xi = np.zeros(3)
+        self.newton_max = 0
+
+    # ------------------------------------------------------------------ placement
+    def _place(self, q: np.ndarray, pose0: np.ndarray) -> None:
+        """Joints at q, the chain's lowest rail on the ground, its body frame at pose0."""
+        mj = self._mj
+        d = self.data
+        d.qpos[self._qadr] = q
+        d.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
+        d.qpos[0:3] = 0.0
+        mj.mj_kinematics(self.model, d)
+        pts = self.points_3d_m()
+        g = _body_frame(pts, self._m)
+        # rotate about z by pose0.θ − g.θ, then move the frame's origin to pose0
+        dth = float(pose0[2] - g[2])
+        c, s = math.cos(dth), math.sin(dth)
+        gx, gy = g[0], g[1]
+        tx = pose0[0] * MM - (c * gx - s * gy)
+        ty = pose0[1] * MM - (s * gx + c * gy)
+        d.qpos[0:3] = (tx, ty, 0.0)
+        d.qpos[3:7] = (math.cos(0.5 * dth), 0.0, 0.0, math.sin(0.5 * dth))
+        # the geoms' lowest point: a capsule's end sphere below its axis end
+        mj.mj_kinematics(self.model, d)
+        z_min = min(self._capsule_bottom(gi) for gi in self._geom_link)
+        d.qpos[2] -= z_min
+        d.qvel[:] = 0.0
+        mj.mj_forward(self.model, d)
+
+    def _capsule_bottom(self, gi: int) -> float:
+        d = self.data
+        axis = d.geom_xmat[gi].reshape(3, 3)[:, 2]  # a capsule's axis is its local z
+        half = float(self.model.geom_size[gi][1])
+        r = float(self.model.geom_size[gi][0])
+        return float(d.geom_xpos[gi][2]) - abs(axis[2]) * half - r
+
+    # ------------------------------------------------------------------ stepping
+    def _substep(self) -> None:
+        self._mj.mj_step(self.model, self.data)
+
+    def step(self, dt_s: float, q_rad: np.ndarray) -> np.ndarray:
+        """Advance by ``dt_s`` with the servos' set point moving linearly to ``q_rad`` (the
+        angles the drives reached at its end); the new pose (x_mm, y_mm, θ_rad)."""
+        if not dt_s > 0.0:
+            raise SimulationError(f"dt_s = {dt_s!r}: must be > 0")
+        q = np.asarray(q_rad, dtype=float)
+        if q.shape != (self.robot.joint_count,) or not np.isfinite(q).all():
+            raise SimulationError(f"q_rad = {q!r}: need {self.robot.joint_count} finite angles")
+        h = self.model.opt.timestep
+        k = max(1, round(dt_s / h))
+        q0 = self.q_cmd
+        d = self.data
+        for i in range(1, k + 1):
+            d.ctrl[:] = q0 + (q - q0) * (i / k)
+            self._substep()
+            self.newton_max = max(self.newton_max, int(d.solver_niter[0]))
+        if not np.isfinite(d.qpos).all():
+            raise SimulationError(f"the MuJoCo world diverged at t = {self.t_s:.3f} s")
+        self.q_cmd = q.copy()
+        pose = self._frame()
+        self.xi = _twist(self.pose, pose) / dt_s
+        self.pose = pose
+        self.t_s += dt_s
+        return self.pose
+
+    # ------------------------------------------------------------------ what it exposes
+    def points_3d_m(self) -> np.ndarray:
+        """The 14 chain points (tail end, 12 joints, head end) in the world, m."""
+        d = self.data
+        xpos = d.xpos[self._bodies]
+        xaxis = d.xmat[self._bodies].reshape(-1, 3, 3)[:, :, 0]
+        tails = xpos - self._half * xaxis
+        return np.vstack([tails, xpos[-1:] + self._half * xaxis[-1:]])
+
+    def _frame(self) -> np.ndarray:
+        g = _body_frame(self.points_3d_m(), self._m)
+        g[:2] /= MM
+        # keep θ continuous across ±π (the pose integrates turns)
+        if hasattr(self, "pose"):
+            g[2] = self.pose[2] + ((g[2] - self.pose[2] + math.pi) % (2 * math.pi) - math.pi)
+        return g
+
+    @property
+    def q_rad(self) -> np.ndarray:
+        """The joint angles the body has (not the set point)."""
+        return self.data.qpos[self._qadr].copy()
+
+    @property
+    def pose_mm_deg(self) -> tuple[float, float, float]:
+        """The pose as the pose stream carries it: x_mm, y_mm, θ in degrees."""
+        return float(self.pose[0]), float(self.pose[1]), math.degrees(float(self.pose[2]))
+
+    def links_xy_mm(self) -> np.ndarray:
+        """The 14 chain points in the world, ground plane (mm)."""
+        return self.points_3d_m()[:, :2] / MM
+
+    def link_frames(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each link's midpoint (13, 3) in mm and rotation (13, 3, 3; columns x, y, z)."""
+        d = self.data
+        return d.xpos[self._bodies] / MM, d.xmat[self._bodies].reshape(-1, 3, 3).copy()
+
+    def contact_forces(self) -> np.ndarray:
+        """Ground force on each link now, world axes, N: (13, 3) — x, y friction, z normal."""
+        mj = self._mj
+        out = np.zeros((self.robot.link_count, 3))
+        f6 = np.zeros(6)
+        d = self.data
+        for i in range(d.ncon):
+            con = d.contact[i]
+            link = self._geom_link.get(int(con.geom1), self._geom_link.get(int(con.geom2)))
+            if link is None:
+                continue
+            mj.mj_contactForce(self.model, d, i, f6)
+            frame = con.frame.reshape(3, 3)  # rows: normal, tangent 1, tangent 2
+            f = frame.T @ f6[:3]  # on geom2 from geom1, world axes
+            out[link] += f if int(con.geom1) == self._floor_id else -f
+        return out
+
+    @property
+    def _floor_id(self) -> int:
+        return self._mj.mj_name2id(self.model, self._mj.mjtObj.mjOBJ_GEOM, "floor")
+
+    def joint_velocities_rad_s(self) -> np.ndarray:
+        return self.data.qvel[self._vadr].copy()
+
+
+def mujoco_version() -> str:
+    import mujoco
+
+    return str(mujoco.__version__)
+
