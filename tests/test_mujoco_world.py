@@ -36,7 +36,7 @@ def test_start_pose_and_weight_on_the_ground() -> None:
 def test_servos_hold_a_lifted_shape() -> None:
     q = np.zeros(12)
     q[5] = 0.3  # the pitch joint beside the middle: a ∧ resting on its two ends
-    w = MujocoWorld(ROBOT, q0_rad=q)
+    w = MujocoWorld(ROBOT, q0_rad=q, settle_s=1.0)  # the servos' sway dies out
     assert np.abs(w.q_rad - q).max() < 0.01
     f = w.contact_forces()
     on = f[:, 2] > 1e-6
