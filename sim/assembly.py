@@ -3,7 +3,9 @@
 ``snakectl sim robot`` (its own process, wall clock) and the lockstep scenario runner
 (one process, simulated clock) both build it here. What differs is what they hand in:
 the bus, the clock (``None``: the drives run on their own thread on the wall clock), the
-function that publishes a pose, the start pose.
+function that publishes a pose, the start pose, the world the body moves in (the
+articulated shape-centric model, :class:`~sim.robot_physics.RobotPhysics`, or the
+rigid-body world, :class:`~sim.mujoco_world.MujocoWorld`: the same interface).
 
 :class:`SimRobotAssembly` is a context manager: entering starts the drives (boot-up on the
 bus; with no clock, their own thread), leaving stops and disconnects them. The publisher
@@ -16,7 +18,7 @@ import math
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from drivers import messages as m
 from gaits.robot import Robot
@@ -32,13 +34,16 @@ if TYPE_CHECKING:
 @dataclass(frozen=True)
 class SimRobotConfig:
     """The simulated robot's settings: start pose (mm, mm, deg), body model, pose stream,
-    seed of the drives' noise, and how many control cycles one body step covers."""
+    seed of the drives' noise, how many control cycles one body step covers, and the world
+    the body moves in: ``world`` None is the shape-centric model (``model``), a
+    :class:`sim.mujoco_world.WorldConfig` the rigid-body world."""
 
     start: tuple[float, float, float] = (0.0, 0.0, 0.0)
     model: Model = field(default_factory=Model)
     pose: PoseStreamConfig = field(default_factory=PoseStreamConfig)
     seed: int = 0
     body_every: int = 1
+    world: Any = None
 
 
 class SimRobotAssembly:
@@ -58,8 +63,13 @@ class SimRobotAssembly:
         self.drives = SimDriveSet(bus, robot, eds, seed=c.seed, **kw)
         self._wall = clock is None
         x, y, th = c.start
-        self.physics = RobotPhysics(robot, c.model, (x, y, math.radians(th)),
-                                    self.drives.positions_rad())
+        pose0 = (x, y, math.radians(th))
+        if c.world is not None:
+            from sim.mujoco_world import MujocoWorld
+
+            self.physics: Any = MujocoWorld(robot, c.world, pose0, self.drives.positions_rad())
+        else:
+            self.physics = RobotPhysics(robot, c.model, pose0, self.drives.positions_rad())
         self.robot = SimRobot(self.drives, self.physics, publish, c.pose, c.body_every)
 
     def __enter__(self) -> SimRobotAssembly:

@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "sim": "snakectl.commands.sim",
     "sweep": "snakectl.commands.sweep",
     "scenario": "snakectl.commands.scenario",
+    "validate": "snakectl.commands.validate",
 }
 
 

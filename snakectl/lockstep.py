@@ -89,6 +89,9 @@ class RigSettings:
     pose_timeout_s: float = 0.5
     lockstep_timeout_s: float = 5.0
     daemon: tuple[tuple[str, Any], ...] = ()
+    #: the world the simulated body moves in: None, the shape-centric model; a
+    #: sim.mujoco_world.WorldConfig, the rigid-body world
+    world: Any = None
 
 
 def rig_config(s: RigSettings, eds: str | os.PathLike[str]) -> DaemonConfig:
@@ -188,7 +191,7 @@ class LockstepRig:
         sim = st.enter_context(SimRobotAssembly(
             self.robot, open_bus(can_cfg), self.eds, pose_pub.put,
             SimRobotConfig(start=s.start, model=s.model, pose=s.pose, seed=s.seed,
-                           body_every=s.body_every), clock=self.clock))
+                           body_every=s.body_every, world=s.world), clock=self.clock))
         self.sim: SimRobot = sim.robot
         self.drives = sim.drives
         asm = st.enter_context(DaemonAssembly(

@@ -99,6 +99,8 @@ class RunSettings:
     # its own connected over TCP loopback, as a motion-capture process would (a thread
     # handoff and ~0.1-0.3 ms of latency per pose, which the runner waits out)
     pose_session: str = "shared"
+    #: the world the simulated body moves in (RigSettings.world): None, shape-centric
+    world: Any = None
 
     def __post_init__(self) -> None:
         if self.pose_session not in ("shared", "own"):
@@ -151,7 +153,7 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
         rate_hz=s.rate_hz, start=(w0.x_mm, w0.y_mm, w0.theta_deg), model=s.model, pose=s.pose,
         seed=s.seed, body_every=body_every(s), can_interface=s.can_interface,
         pose_session=s.pose_session, record=s.record, pose_timeout_s=s.pose_timeout_s,
-        lockstep_timeout_s=s.lockstep_timeout_s)
+        lockstep_timeout_s=s.lockstep_timeout_s, world=s.world)
     with LockstepRig(robot, tables, maps, eds, rig_settings) as rig:
         for f in s.faults:
             if f.kind == "pose_drop":

@@ -20,8 +20,11 @@ blocked cell), ``min_clearance_mm``, ``sim_time_s``, ``wall_time_s``, ``gait_swi
 and ``faults`` when faults were injected. Exit codes: 0 goal reached, 1 not reached, 2 user
 error.
 
-The planner uses ``maps/articulated.json`` by default: the control-to-action maps regressed
-from the articulated model that executes here.
+``--world`` is the world the simulated body moves in: ``shape`` (the articulated
+shape-centric model, the default) or ``mujoco`` (the rigid-body world of
+``config/world_mujoco.toml``, ``--world-file`` for another). The planner uses the
+control-to-action maps regressed from that world — ``maps/articulated.json`` or
+``maps/mujoco.json`` — unless ``--maps`` says otherwise.
 """
 
 from __future__ import annotations
@@ -34,6 +37,10 @@ from typing import Any
 
 from snakectl.commands.plan import _floats
 
+#: worlds of --world, and the map set each plans with by default
+WORLDS = ("shape", "mujoco")
+WORLD_MAPS = {"shape": "articulated.json", "mujoco": "mujoco.json"}
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("scenario", help="plan, upload and run a route on the simulated robot",
@@ -44,7 +51,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--start", metavar="X,Y,THETA_DEG", type=lambda s: _floats(s, 3, "--start"))
     p.add_argument("--goal", metavar="X,Y", type=lambda s: _floats(s, 2, "--goal"))
     p.add_argument("--maps", metavar="FILE", help="control-to-action maps for the planner and "
-                   "the tracker (default maps/articulated.json)")
+                   "the tracker (default: the world's, maps/articulated.json for shape, "
+                   "maps/mujoco.json for mujoco)")
+    p.add_argument("--world", choices=WORLDS, default="shape",
+                   help="the world the simulated body moves in: shape (the articulated "
+                   "shape-centric model; default) or mujoco (rigid bodies, Coulomb contact)")
+    p.add_argument("--world-file", metavar="FILE.toml", help="--world mujoco: the world's "
+                   "description (default config/world_mujoco.toml)")
     p.add_argument("--time-limit", type=float, metavar="S", help="simulated seconds "
                    "(default: 2.5 × the plan's duration + 60 s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the pose noise (default 0)")
@@ -81,7 +94,8 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, tuple, tuple,
     from snakectl.mapfiles import load_gait_maps, load_occupancy_map, load_scenario
 
     robot = load_robot(args.robot)
-    maps = load_gait_maps(args.maps or REPO_ROOT / "maps" / "articulated.json")
+    world = getattr(args, "world", "shape")
+    maps = load_gait_maps(args.maps or REPO_ROOT / "maps" / WORLD_MAPS[world])
     if args.name and args.map:
         raise OccupancyMapError("NAME/--map", args.map, "give a scenario name or --map, not both")
     if args.name:
@@ -97,6 +111,15 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, tuple, tuple,
     created = datetime.now(UTC).isoformat(timespec="seconds")
     result = plan_route(grid, robot, maps, tuple(start), tuple(goal), created)
     return robot, maps, grid, result, tuple(start), tuple(goal), created
+
+
+def _world(args: argparse.Namespace) -> Any:
+    """The rigid-body world of ``--world mujoco`` (None for the shape-centric one)."""
+    if getattr(args, "world", "shape") != "mujoco":
+        return None
+    from snakectl.commands._sim_common import load_world
+
+    return load_world(args.world_file)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -125,7 +148,8 @@ def run(args: argparse.Namespace) -> int:
                               noise_mm=args.pose_noise, noise_deg=args.pose_noise / 5.0,
                               seed=args.seed),
         faults=faults, record=Path(args.record) if args.record else None,
-        can_interface=args.can_interface, body_rate_hz=args.body_rate)
+        can_interface=args.can_interface, body_rate_hz=args.body_rate,
+        world=_world(args))
     try:
         body_every(settings)
     except ValueError as exc:
@@ -133,6 +157,10 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if settings.record is not None:
         settings.record.parent.mkdir(parents=True, exist_ok=True)
+    if args.realtime and settings.world is not None:
+        print("snakectl scenario: --realtime runs the shape-centric world only (snakectl sim "
+              "robot); leave out --world mujoco or --realtime", file=sys.stderr)
+        return 2
     if args.realtime:
         from snakectl.scenario_processes import run_realtime
 
