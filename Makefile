@@ -2,13 +2,14 @@
 #   make demo     — create .venv, install, run scenario 1 (rooms) on the simulated robot, show the result
 #   make test     — create .venv, install, run the test suite but the whole scenarios (minutes)
 #   make test-e2e — the three whole scenarios end to end (tests marked e2e; CI runs them too)
+#   make validate — the paper's validation table: every body model beside the paper's points
 PY ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 OUT := out
 
-.PHONY: install demo test test-e2e lint bench maps examples clean
+.PHONY: install demo test test-e2e lint bench maps maps-mujoco validate examples clean
 
 $(STAMP): pyproject.toml
 	@$(PY) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "snakectl needs Python >= 3.11, found " + sys.version.split()[0])'
@@ -45,6 +46,14 @@ maps: install  # the articulated sweeps the simulated robot plans with (about a 
 	$(BIN)/snakectl sweep tip --model articulated --out maps/tip_articulated.json --plot docs/img/tip_map.png --compare maps/tip_continuous.json
 	$(BIN)/snakectl sweep rectilinear --model articulated --out maps/rectilinear_articulated.json --plot docs/img/rectilinear_map.png --compare maps/rectilinear_continuous.json
 	$(BIN)/python maps/build_articulated.py maps
+
+maps-mujoco: install  # the MuJoCo world's sweeps: what --world mujoco plans with (minutes)
+	$(BIN)/snakectl sweep tip --model mujoco --out maps/tip_mujoco.json
+	$(BIN)/snakectl sweep rectilinear --model mujoco --out maps/rectilinear_mujoco.json
+	$(BIN)/python maps/build_mujoco.py maps
+
+validate: install  # the validation table and its figure (a minute or two)
+	MPLBACKEND=Agg $(BIN)/snakectl validate --plot docs/img/validation.png
 
 examples: install
 	@for f in examples/[0-9]*.py; do echo "== $$f"; MPLBACKEND=Agg $(BIN)/python $$f || exit 1; done

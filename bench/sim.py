@@ -3,7 +3,19 @@
 Prints one JSON object:
 
     {"cores": n, "jobs": n, "sweep": {"continuous": {"wall_s": ..., "cpu_s": ...}, ...},
-     "single_run": {"<model>": {"simulated_s": ..., "wall_s": ..., "realtime_factor": ...}}}
+     "single_run": {"<model>": {"simulated_s": ..., "wall_s": ..., "realtime_factor": ...,
+                                "cpu_realtime_factor": ...}},
+     "mujoco_timestep": {"timestep_s": ..., "omega_deg_s": ..., "omega_fine_deg_s": ...,
+                         "change": ...},
+     "lockstep": {"shape" | "mujoco": {"simulated_s": ..., "wall_s": ..., "cpu_s": ...,
+                                       "realtime_factor": ..., "cpu_realtime_factor": ...}}}
+
+The models are continuous, articulated and mujoco (the rigid-body world, one world per
+value: its sweep is not batched). ``mujoco_timestep`` is the check behind the world's time
+step: ω at Ā = 120 mm over 4 cycles against a 4× finer step (the aim: < 5 %).
+``lockstep`` is the whole stack (daemon, CAN, drives, body, poses) on the simulated clock
+for the first 60 s of the corridor scenario in each world (the aims: body alone ≥ 50×,
+the whole stack ≥ 8× real time).
 
 The sweep is the one ``snakectl sweep tip`` runs: 31 amplitudes × 20 cycles (100 s of
 gait each), on all cores (amplitudes in lockstep batches per process), with the default
@@ -38,25 +50,70 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+def _timestep_check(robot) -> dict:
+    from sim.mujoco_world import WorldConfig
+
+    base = WorldConfig()
+    fine = base.replace(timestep_s=base.timestep_s / 4)
+    om = [float(run_gait("tip", 120.0, robot, "mujoco", 4, RunConfig(world=w)).xi_mean[2])
+          for w in (base, fine)]
+    return {"timestep_s": base.timestep_s, "cone": base.cone, "solver": base.solver,
+            "omega_deg_s": round(om[0], 4), "omega_fine_deg_s": round(om[1], 4),
+            "change": round(om[0] / om[1] - 1.0, 4)}
+
+
+def _lockstep(robot, world: str, seconds: float = 60.0) -> dict:
+    """The first ``seconds`` of the corridor scenario, whole stack, in one world."""
+    from datetime import UTC, datetime
+
+    from gaits.table import table_for
+    from planner.pipeline import plan_route
+    from planner.plan import encode_plan
+    from sim.mujoco_world import WorldConfig
+    from snakectl.config import REPO_ROOT
+    from snakectl.mapfiles import load_gait_maps, load_scenario
+    from snakectl.scenario import RunSettings, run_lockstep
+
+    maps_file = {"shape": "articulated.json", "mujoco": "mujoco.json"}[world]
+    maps = load_gait_maps(REPO_ROOT / "maps" / maps_file)
+    sc, grid = load_scenario("corridor")
+    plan = plan_route(grid, robot, maps, sc.start, sc.goal,
+                      datetime.now(UTC).isoformat(timespec="seconds")).plan
+    tables = {g: table_for(g, robot) for g in ("tip", "rectilinear")}
+    settings = RunSettings(time_limit_s=seconds, rate_hz=robot.control_rate_hz,
+                           world=WorldConfig() if world == "mujoco" else None)
+    c0, t0 = time.process_time(), time.perf_counter()
+    res = run_lockstep(robot, grid, plan, encode_plan(plan).encode(), sc.goal, tables, maps,
+                       REPO_ROOT / "config" / "snake_servo.eds", settings)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"scenario": "corridor", "simulated_s": round(res.sim_time_s, 2),
+            "wall_s": round(wall, 2), "cpu_s": round(cpu, 2),
+            "realtime_factor": round(res.sim_time_s / wall, 1),
+            "cpu_realtime_factor": round(res.sim_time_s / cpu, 1)}
+
+
 def main() -> int:
     robot = load_robot()
     cores = os.cpu_count() or 1
     cfg = RunConfig()
     out: dict = {"cores": cores, "jobs": cores, "steps_per_cycle": cfg.steps_per_cycle,
                  "sweep": {}, "single_run": {}}
-    for model in ("continuous", "articulated"):
+    for model in ("continuous", "articulated", "mujoco"):
         values = default_values("tip")
         c0, t0 = _cpu_s(), time.perf_counter()
         sweep("tip", values, robot, model, 20, 2, cfg, cores)
         out["sweep"][model] = {"runs": len(values), "cycles": 20,
                                "wall_s": round(time.perf_counter() - t0, 2),
                                "cpu_s": round(_cpu_s() - c0, 2)}
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         r = run_gait("tip", 100.0, robot, model, 20, cfg)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         out["single_run"][model] = {"amplitude_mm": 100.0, "simulated_s": r.duration_s,
                                     "wall_s": round(wall, 3),
-                                    "realtime_factor": round(r.duration_s / wall, 1)}
+                                    "realtime_factor": round(r.duration_s / wall, 1),
+                                    "cpu_realtime_factor": round(r.duration_s / cpu, 1)}
+    out["mujoco_timestep"] = _timestep_check(robot)
+    out["lockstep"] = {w: _lockstep(robot, w) for w in ("shape", "mujoco")}
     json.dump(out, sys.stdout, indent=1)
     sys.stdout.write("\n")
     return 0
