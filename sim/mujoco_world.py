@@ -239,6 +239,23 @@ def build_mjcf(robot: Robot, world: WorldConfig) -> str:
         f'<contact>{pairs}</contact><actuator>{acts}</actuator></mujoco>')
 
 
+def _support_slope(pts: np.ndarray) -> float:
+    """Slope dz/dx of the line under all points (x, z) that is highest under their mean x
+    (equal links: the centre of mass) — the ground the chain rests on, in its own plane."""
+    x, z = pts[:, 0], pts[:, 2]
+    xc = float((0.5 * (x[1:] + x[:-1])).mean())
+    i, j = np.triu_indices(x.size, 1)
+    dx = x[j] - x[i]
+    ok = np.abs(dx) > 1e-12
+    slope = np.where(ok, (z[j] - z[i]) / np.where(ok, dx, 1.0), 0.0)
+    icpt = z[i] - slope * x[i]
+    below = z[None, :] - (icpt[:, None] + slope[:, None] * x[None, :])
+    valid = ok & (below.min(axis=1) >= -1e-9)
+    if not valid.any():
+        raise SimulationError("cannot lay the chain on the ground (degenerate shape)")
+    return float(slope[int(np.argmax(np.where(valid, icpt + slope * xc, -np.inf)))])
+
+
 def _body_frame(pts: np.ndarray, m: int) -> np.ndarray:
     """(x, y, θ) of the body frame of the chain points (tail end, joints, head end) in 3-D."""
     c = 0.5 * (pts[m, :2] + pts[m + 1, :2])
@@ -312,27 +329,37 @@ class MujocoWorld:
 
     # ------------------------------------------------------------------ placement
     def _place(self, q: np.ndarray, pose0: np.ndarray) -> None:
-        """Joints at q, the chain's lowest rail on the ground, its body frame at pose0."""
+        """Joints at q, the chain resting on the ground, its body frame at pose0.
+
+        The chain is laid as :func:`sim.sources.ground_chain` lays it: on the supporting
+        line of its points in the (x, z) plane of the middle link (the lower convex hull)
+        where it passes under the centre of mass — the plane it comes to rest on — and
+        then dropped until its lowest rail touches the floor.
+        """
         mj = self._mj
         d = self.data
         d.qpos[self._qadr] = q
         d.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
         d.qpos[0:3] = 0.0
         mj.mj_kinematics(self.model, d)
-        pts = self.points_3d_m()
-        g = _body_frame(pts, self._m)
-        # rotate about z by pose0.θ − g.θ, then move the frame's origin to pose0
+        pitch = math.atan(_support_slope(self.points_3d_m()))
+        # pitch the middle link so that the supporting line is level
+        qp = np.array([math.cos(0.5 * pitch), 0.0, math.sin(0.5 * pitch), 0.0])
+        d.qpos[3:7] = qp
+        mj.mj_kinematics(self.model, d)
+        g = _body_frame(self.points_3d_m(), self._m)
+        # turn about z by pose0.θ − g.θ, then move the frame's origin to pose0
         dth = float(pose0[2] - g[2])
         c, s = math.cos(dth), math.sin(dth)
-        gx, gy = g[0], g[1]
-        tx = pose0[0] * MM - (c * gx - s * gy)
-        ty = pose0[1] * MM - (s * gx + c * gy)
+        tx = pose0[0] * MM - (c * g[0] - s * g[1])
+        ty = pose0[1] * MM - (s * g[0] + c * g[1])
+        qz = np.array([math.cos(0.5 * dth), 0.0, 0.0, math.sin(0.5 * dth)])
+        quat = np.empty(4)
+        mj.mju_mulQuat(quat, qz, qp)
         d.qpos[0:3] = (tx, ty, 0.0)
-        d.qpos[3:7] = (math.cos(0.5 * dth), 0.0, 0.0, math.sin(0.5 * dth))
-        # the geoms' lowest point: a capsule's end sphere below its axis end
+        d.qpos[3:7] = quat
         mj.mj_kinematics(self.model, d)
-        z_min = min(self._capsule_bottom(gi) for gi in self._geom_link)
-        d.qpos[2] -= z_min
+        d.qpos[2] -= min(self._capsule_bottom(gi) for gi in self._geom_link)
         d.qvel[:] = 0.0
         mj.mj_forward(self.model, d)
 

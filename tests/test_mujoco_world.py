@@ -44,6 +44,26 @@ def test_servos_hold_a_lifted_shape() -> None:
     assert f[:, 2].sum() == pytest.approx(WEIGHT_N, rel=1e-3)
 
 
+def test_a_wavy_start_rests_on_its_belly() -> None:
+    """The Rectilinear chain's first shape (a vertical wave along an arc) is laid on its
+    supporting plane: it rests on several links, upright, where it was put, and the gait
+    from there keeps every link upright (a chain laid level under its middle link instead
+    stood on its tail end and fell over)."""
+    from firmware_host.smoother import smoother
+    from sim.runs import chain_joints, gait_params
+
+    p = gait_params("rectilinear", 1.25e-3, ROBOT, "mujoco", wide=True)
+    joints = chain_joints("rectilinear", p, ROBOT, RunConfig(servo=smoother))
+    w = MujocoWorld(ROBOT, pose0=(0.0, 0.0, 0.5), q0_rad=joints(0.0))
+    assert (w.contact_forces()[:, 2] > 1e-6).sum() >= 2
+    assert abs(w.pose[2] - 0.5) < 0.02 and np.linalg.norm(w.pose[:2]) < 5.0
+    upright = 1.0
+    for k in range(1, 201):  # one cycle
+        w.step(0.02, joints(0.02 * k))
+        upright = min(upright, float(w.link_frames()[1][:, 2, 2].min()))
+    assert upright > 0.5  # no link pitched past 60°, none upside down
+
+
 def test_belly_does_not_roll() -> None:
     q = np.zeros(12)
     q[::2] = 0.4  # strongly curled in the plane
