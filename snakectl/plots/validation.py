@@ -37,6 +37,8 @@ def plot_validation(tip: Sequence[Mapping[str, Any]], rl: Sequence[Mapping[str, 
                 st = STYLE.get(s, dict(marker="o", ls="-"))
                 ax.plot([p for p, _ in pts], [v for _, v in pts], label=s, ms=5, lw=1, **st)
             ax.grid(alpha=0.3)
+            if r == 1:
+                ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 2))
             ax.set_xlabel(label)
             ax.set_ylabel(ylabel)
             ax.set_title(f"{title}: {ylabel.split(' ')[0]}", fontsize=9)
