@@ -64,6 +64,9 @@ class RunConfig:
     #: period, ``servo(robot, t_s, q_rad, period_s) -> (t_s, q_rad)`` (the snakectl command
     #: line passes the joint smoother's steady response); None: the targets themselves
     servo: ServoResponse | None = None
+    #: articulated model: contact weighting of the samples (sim.contact_weighting):
+    #: "band" (height band, the default and the maps'), "ground", "load"
+    contact: str = "band"
     #: mujoco model: the rigid-body world (a :class:`sim.mujoco_world.WorldConfig`);
     #: None: its defaults
     world: Any = None
@@ -143,6 +146,11 @@ def body_source(gait: str, params: Any, robot: Robot, body_model: str,
     period = float(params.period_s)
     if body_model == "continuous":
         src: Any = CurveSource(spec.body_curve, params, robot.body_length_mm, config.samples)
+    elif body_model == "articulated" and config.contact != "band":
+        from sim.contact_weighting import WeightedChainSource
+
+        src = WeightedChainSource(chain_joints(spec.name, params, robot, config), robot,
+                                  config.samples_per_link, weighting=config.contact)
     elif body_model == "articulated":
         src = ChainSource(chain_joints(spec.name, params, robot, config), robot,
                           config.samples_per_link)
@@ -237,6 +245,8 @@ def model_parameters(gait: str, robot: Robot, body_model: str, config: RunConfig
         out["servo"] = ("ideal" if config.servo is None
                         else getattr(config.servo, "__name__", "custom"))
         out["contact_band_mm"] = [sources.CONTACT_FULL_MM, sources.CONTACT_NONE_MM]
+        if config.contact != "band":
+            out["contact_weighting"] = config.contact
     return _gait_parameters(gait, params, out)
 
 

@@ -58,6 +58,10 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
                    help="articulated model: drive the chain with the joint smoother's steady "
                    "command, what the servos are asked to reach (default), or with the fitted "
                    "joint targets themselves (ideal)")
+    p.add_argument("--contact", choices=("band", "ground", "load"), default="band",
+                   help="articulated model: which samples carry friction — a height band "
+                   "(default, the maps'), only those on the ground, or those on the ground "
+                   "in proportion to their normal load (sim/contact_weighting.py)")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="worker processes (default: all cores)")
 
@@ -78,7 +82,7 @@ def run_config(args: argparse.Namespace, gait: str) -> Any:
         from firmware_host.smoother import smoother as servo
     world = load_world_args(args) if args.model == "mujoco" else None
     return RunConfig(steps_per_cycle=int(steps), model=model, period_s=args.period,
-                     servo=servo, world=world)
+                     servo=servo, world=world, contact=getattr(args, "contact", "band"))
 
 
 def load_world_args(args: argparse.Namespace) -> Any:
