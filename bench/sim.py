@@ -5,8 +5,9 @@ Prints one JSON object:
     {"cores": n, "jobs": n, "sweep": {"continuous": {"wall_s": ..., "cpu_s": ...}, ...},
      "single_run": {"<model>": {"simulated_s": ..., "wall_s": ..., "realtime_factor": ...,
                                 "cpu_realtime_factor": ...}},
-     "mujoco_timestep": {"timestep_s": ..., "omega_deg_s": ..., "omega_fine_deg_s": ...,
-                         "change": ...},
+     "mujoco_body_alone": {"simulated_s": ..., "realtime_factor": ..., ...},
+     "mujoco_timestep": {"timestep_s": ..., "smoother" | "fitted_joints":
+                         {"omega_deg_s": ..., "omega_fine_deg_s": ..., "change": ...}},
      "lockstep": {"shape" | "mujoco": {"simulated_s": ..., "wall_s": ..., "cpu_s": ...,
                                        "realtime_factor": ..., "cpu_realtime_factor": ...}}}
 
@@ -50,16 +51,43 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+def _body_alone(robot, seconds: float = 100.0) -> dict:
+    """The rigid-body world stepped by the smoother's Turn-in-Place joints at Ā = 100 mm,
+    the joints prepared beforehand (the single run above also fits them)."""
+    from firmware_host.smoother import smoother
+    from sim.mujoco_runs import simulate_joints
+    from sim.mujoco_world import WorldConfig
+    from sim.runs import chain_joints, gait_params
+
+    p = gait_params("tip", 100.0, robot, "mujoco")
+    joints = chain_joints("tip", p, robot, RunConfig(servo=smoother))
+    world = WorldConfig()
+    c0, t0 = time.process_time(), time.perf_counter()
+    simulate_joints(robot, world, joints, seconds, float(p.period_s) / 200)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"simulated_s": seconds, "timestep_s": world.timestep_s, "step_s": 0.025,
+            "wall_s": round(wall, 3), "cpu_s": round(cpu, 3),
+            "realtime_factor": round(seconds / wall, 1),
+            "cpu_realtime_factor": round(seconds / cpu, 1)}
+
+
 def _timestep_check(robot) -> dict:
+    """ω at Ā = 120 mm (4 cycles, first left out) at the world's step and a 4× finer one,
+    driven by the smoother's command (as the stack drives it) and by the fitted joints."""
+    from firmware_host.smoother import smoother
     from sim.mujoco_world import WorldConfig
 
     base = WorldConfig()
     fine = base.replace(timestep_s=base.timestep_s / 4)
-    om = [float(run_gait("tip", 120.0, robot, "mujoco", 4, RunConfig(world=w)).xi_mean[2])
-          for w in (base, fine)]
-    return {"timestep_s": base.timestep_s, "cone": base.cone, "solver": base.solver,
-            "omega_deg_s": round(om[0], 4), "omega_fine_deg_s": round(om[1], 4),
-            "change": round(om[0] / om[1] - 1.0, 4)}
+    out = {"timestep_s": base.timestep_s, "cone": base.cone, "solver": base.solver,
+           "tolerance": base.tolerance}
+    for name, servo in (("smoother", smoother), ("fitted_joints", None)):
+        om = [float(run_gait("tip", 120.0, robot, "mujoco", 4,
+                             RunConfig(world=w, servo=servo), warmup_cycles=1).xi_mean[2])
+              for w in (base, fine)]
+        out[name] = {"omega_deg_s": round(om[0], 4), "omega_fine_deg_s": round(om[1], 4),
+                     "change": round(om[0] / om[1] - 1.0, 4)}
+    return out
 
 
 def _lockstep(robot, world: str, seconds: float = 60.0) -> dict:
@@ -112,6 +140,7 @@ def main() -> int:
                                     "wall_s": round(wall, 3),
                                     "realtime_factor": round(r.duration_s / wall, 1),
                                     "cpu_realtime_factor": round(r.duration_s / cpu, 1)}
+    out["mujoco_body_alone"] = _body_alone(robot)
     out["mujoco_timestep"] = _timestep_check(robot)
     out["lockstep"] = {w: _lockstep(robot, w) for w in ("shape", "mujoco")}
     json.dump(out, sys.stdout, indent=1)

@@ -73,7 +73,7 @@ class WorldConfig:
     cone: str = "elliptic"
     solver: str = "Newton"
     iterations: int = 30
-    tolerance: float = 1e-6
+    tolerance: float = 1e-5
     impratio: float = 1.0
     jacobian: str = "sparse"
     ls_iterations: int = 10
@@ -376,20 +376,24 @@ class MujocoWorld:
 
     def step(self, dt_s: float, q_rad: np.ndarray) -> np.ndarray:
         """Advance by ``dt_s`` with the servos' set point moving linearly to ``q_rad`` (the
-        angles the drives reached at its end); the new pose (x_mm, y_mm, θ_rad)."""
+        angles the drives reached at its end); the new pose (x_mm, y_mm, θ_rad). The world
+        integrates in whole substeps of at most its time step that add up to ``dt_s``."""
         if not dt_s > 0.0:
             raise SimulationError(f"dt_s = {dt_s!r}: must be > 0")
         q = np.asarray(q_rad, dtype=float)
         if q.shape != (self.robot.joint_count,) or not np.isfinite(q).all():
             raise SimulationError(f"q_rad = {q!r}: need {self.robot.joint_count} finite angles")
-        h = self.model.opt.timestep
-        k = max(1, round(dt_s / h))
-        q0 = self.q_cmd
+        # whole substeps of at most the world's time step, exactly dt_s together
+        k = max(1, math.ceil(dt_s / self.world.timestep_s - 1e-9))
+        self.model.opt.timestep = dt_s / k
+        ramp = self.q_cmd + np.outer(np.arange(1, k + 1) / k, q - self.q_cmd)
         d = self.data
-        for i in range(1, k + 1):
-            d.ctrl[:] = q0 + (q - q0) * (i / k)
-            self._substep()
-            self.newton_max = max(self.newton_max, int(d.solver_niter[0]))
+        step, model, niter = self._mj.mj_step, self.model, 0
+        for i in range(k):
+            d.ctrl[:] = ramp[i]
+            step(model, d)
+            niter = max(niter, int(d.solver_niter[0]))
+        self.newton_max = max(self.newton_max, niter)
         if not np.isfinite(d.qpos).all():
             raise SimulationError(f"the MuJoCo world diverged at t = {self.t_s:.3f} s")
         self.q_cmd = q.copy()

@@ -119,11 +119,14 @@ def test_deterministic() -> None:
 
 
 def test_timestep_converged() -> None:
-    """The world's time step moves ω at Ā = 120 mm by less than 5 % against a 4× finer one."""
+    """The world's time step moves ω at Ā = 120 mm by less than 5 % against a 4× finer one,
+    driven as the stack drives it (the joint smoother's command)."""
+    from firmware_host.smoother import smoother
+
     base = WorldConfig()
     fine = base.replace(timestep_s=base.timestep_s / 4)
-    om = [run_gait("tip", 120.0, ROBOT, "mujoco", 2, RunConfig(world=w)).xi_mean[2]
-          for w in (base, fine)]
+    om = [run_gait("tip", 120.0, ROBOT, "mujoco", 3, RunConfig(world=w, servo=smoother),
+                   warmup_cycles=1).xi_mean[2] for w in (base, fine)]
     assert om[1] > 1.0  # it turns
     assert abs(om[0] / om[1] - 1.0) < 0.05, om
 
