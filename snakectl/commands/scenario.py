@@ -158,8 +158,9 @@ def run(args: argparse.Namespace) -> int:
     if settings.record is not None:
         settings.record.parent.mkdir(parents=True, exist_ok=True)
     if args.realtime and settings.world is not None:
-        print("snakectl scenario: --realtime runs the shape-centric world only (snakectl sim "
-              "robot); leave out --world mujoco or --realtime", file=sys.stderr)
+        print("snakectl scenario: --realtime does not pass --world mujoco to its robot process "
+              "yet (snakectl sim robot --world mujoco runs that body on its own); leave out "
+              "--world mujoco or --realtime", file=sys.stderr)
         return 2
     if args.realtime:
         from snakectl.scenario_processes import run_realtime

@@ -4,7 +4,8 @@
         --connect tcp/127.0.0.1:7447 --trajectory out/robot.jsonl
 
 What stands where the robot would: the 12 simulated drives on the CAN bus (the daemon's
-master brings them up), the articulated body moved by the positions the drives reach, and
+master brings them up), the body moved by the positions the drives reach (the articulated
+shape-centric model, or the rigid-body world with ``--world mujoco``), and
 the pose stream on ``snake/<robot>/pose`` (rate, latency and noise as motion capture). The
 body starts at the scenario's start pose (or ``--start``). ``--trajectory`` writes one JSON
 line per sample (``t_s``, ``pose`` [x_mm, y_mm, theta_deg], ``links_xy_mm``), flushed as it
@@ -44,6 +45,11 @@ def add_parser(gaits: Any) -> None:
                    help="trajectory samples a second (default 4)")
     p.add_argument("--trajectory", metavar="FILE.jsonl", help="write the true trajectory")
     p.add_argument("--duration", type=float, metavar="S")
+    p.add_argument("--world", choices=("shape", "mujoco"), default="shape",
+                   help="the world the body moves in: shape (the articulated shape-centric "
+                   "model; default) or mujoco (rigid bodies, Coulomb contact)")
+    p.add_argument("--world-file", metavar="FILE.toml", help="--world mujoco: the world's "
+                   "description (default config/world_mujoco.toml)")
     p.set_defaults(run=run)
 
 
@@ -71,9 +77,14 @@ def run(args: argparse.Namespace) -> int:
     stream = PoseStreamConfig(rate_hz=args.pose_rate, latency_s=args.pose_latency,
                               noise_mm=args.pose_noise, noise_deg=args.pose_noise / 5.0,
                               seed=args.seed)
+    world = None
+    if args.world == "mujoco":
+        from snakectl.commands._sim_common import load_world
+
+        world = load_world(args.world_file)
     asm = SimRobotAssembly(robot, open_bus(cfg), REPO_ROOT / "config" / "snake_servo.eds",
                            pub.put, SimRobotConfig(start=tuple(start), pose=stream,
-                                                   seed=args.seed))
+                                                   seed=args.seed, world=world))
     sim, physics, drives = asm.robot, asm.physics, asm.drives
     out = open(args.trajectory, "w", encoding="utf-8") if args.trajectory else None
     next_sample = [0.0]
