@@ -439,6 +439,12 @@ class MujocoWorld:
         d = self.data
         return d.xpos[self._bodies] / MM, d.xmat[self._bodies].reshape(-1, 3, 3).copy()
 
+    @property
+    def upright(self) -> float:
+        """The least cosine of any link's tilt now (its z axis against the world's): 1 flat,
+        0 on its side, < 0 upside down — the body has rolled over."""
+        return float(self.data.xmat[self._bodies, 8].min())
+
     def contact_forces(self) -> np.ndarray:
         """Ground force on each link now, world axes, N: (13, 3) — x, y friction, z normal."""
         mj = self._mj

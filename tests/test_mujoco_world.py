@@ -60,7 +60,8 @@ def test_a_wavy_start_rests_on_its_belly() -> None:
     upright = 1.0
     for k in range(1, 201):  # one cycle
         w.step(0.02, joints(0.02 * k))
-        upright = min(upright, float(w.link_frames()[1][:, 2, 2].min()))
+        upright = min(upright, w.upright)
+        assert w.upright == pytest.approx(float(w.link_frames()[1][:, 2, 2].min()))
     assert upright > 0.5  # no link pitched past 60°, none upside down
 
 
