@@ -69,7 +69,7 @@ class WorldConfig:
     kp_nm_per_rad: float = 300.0
     kv_nm_s_per_rad: float = 5.0
     armature_kg_m2: float = 1.0e-2
-    timestep_s: float = 0.005
+    timestep_s: float = 0.00625
     cone: str = "elliptic"
     solver: str = "Newton"
     iterations: int = 30
@@ -78,7 +78,7 @@ class WorldConfig:
     jacobian: str = "sparse"
     ls_iterations: int = 10
     noslip_iterations: int = 0
-    contact_timeconst_s: float = 0.01
+    contact_timeconst_s: float = 0.0125
     gravity_m_s2: float = 9.81
 
     def __post_init__(self) -> None:
