@@ -53,8 +53,8 @@ class WorldConfig:
     """The rigid-body world's settings (``config/world_mujoco.toml``; defaults here).
 
     Body: total mass, each link's height (its inertia, not its contact), belly rail radius.
-    Friction: Coulomb coefficients axial (along the link) and lateral (across it), and the
-    torsional one (spin about the normal, per metre). Servos: stiffness, damping, rotor
+    Friction: Coulomb coefficients axial (along the link) and lateral (across it); condim 3
+    has no torsional or rolling friction. Servos: stiffness, damping, rotor
     inertia reflected through the gear. Solver: time step, cone, solver, iterations,
     tolerance, ``impratio`` (friction-to-normal impedance ratio: > 1 makes sticking harder),
     contact ``solref`` time constant (must be ≥ 2 steps).
@@ -65,7 +65,6 @@ class WorldConfig:
     rail_radius_mm: float = 8.0
     mu_axial: float = 0.3
     mu_lateral: float = 0.3
-    mu_spin_m: float = 0.0
     kp_nm_per_rad: float = 300.0
     kv_nm_s_per_rad: float = 5.0
     armature_kg_m2: float = 1.0e-2
@@ -87,7 +86,6 @@ class WorldConfig:
         check_range("rail_radius_mm", self.rail_radius_mm, 0.5, 100.0, "mm")
         check_range("mu_axial", self.mu_axial, 0.0, 10.0, "")
         check_range("mu_lateral", self.mu_lateral, 0.0, 10.0, "")
-        check_range("mu_spin_m", self.mu_spin_m, 0.0, 1.0, "m")
         check_range("kp_nm_per_rad", self.kp_nm_per_rad, 1e-3, 1e6, "N·m/rad")
         check_range("kv_nm_s_per_rad", self.kv_nm_s_per_rad, 0.0, 1e5, "N·m·s/rad")
         check_range("armature_kg_m2", self.armature_kg_m2, 0.0, 10.0, "kg·m²")
@@ -122,7 +120,7 @@ class WorldConfig:
 #: the sections of the world file and the fields they hold
 _SECTIONS = {
     "body": ("mass_kg", "link_height_mm", "rail_radius_mm"),
-    "friction": ("mu_axial", "mu_lateral", "mu_spin_m"),
+    "friction": ("mu_axial", "mu_lateral"),
     "servo": ("kp_nm_per_rad", "kv_nm_s_per_rad", "armature_kg_m2"),
     "solver": ("timestep_s", "cone", "solver", "iterations", "tolerance", "impratio",
                "jacobian", "ls_iterations", "noslip_iterations", "contact_timeconst_s",
@@ -218,7 +216,7 @@ def build_mjcf(robot: Robot, world: WorldConfig) -> str:
     fr = world
     pairs = "".join(
         f'<pair geom1="link{i}_{s}" geom2="floor" condim="3" '
-        f'friction="{_f(fr.mu_axial)} {_f(fr.mu_lateral)} {_f(fr.mu_spin_m)} 0 0"/>'
+        f'friction="{_f(fr.mu_axial)} {_f(fr.mu_lateral)} 0 0 0"/>'
         for i in range(n) for s in ("l", "r"))
     acts = "".join(
         f'<position name="{jt.name}" joint="{jt.name}" kp="{_f(fr.kp_nm_per_rad)}" '
