@@ -9,7 +9,7 @@ Turn-in-Place, speed and turn rate for Rectilinear. The chain models are driven 
 joint smoother's steady command (what the drives are asked to reach).
 
 ``--json`` prints one object: ``{"tip": {"rows": [...], "omega_slope_deg_s_per_mm": {...}},
-"rectilinear": {"rows": [...], "omega_slope_deg_s_per_per_mm": {...}}, "settings": {...}}``;
+"rectilinear": {"rows": [...], "omega_slope_deg_mm_per_s": {...}}, "settings": {...}}``;
 each row has ``source``, ``param`` (Ā in mm or κ in 1/mm), ``xi_x_mm_s``, ``xi_y_mm_s``,
 ``drift_mm_s``, ``omega_deg_s``. ``--plot FILE.png`` draws the figure (the paper's Figure 4
 layout: ξ̄_x, ξ̄_y, ω̄ over Ā, and the Rectilinear row over κ).
@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     doc = {
         "tip": {"rows": tip, "omega_slope_deg_s_per_mm": {
             s: omega_slope(tip, s) for s in dict.fromkeys(r["source"] for r in tip)}},
-        "rectilinear": {"rows": rl, "omega_slope_deg_s_per_per_mm": {
+        "rectilinear": {"rows": rl, "omega_slope_deg_mm_per_s": {
             s: omega_slope(rl, s) for s in dict.fromkeys(r["source"] for r in rl)}},
         "settings": {"models": models, "cycles": cycles, "warmup_cycles": warmup,
                      "servo": "smoother", "world": world.as_mapping() if world else None,
