@@ -29,6 +29,7 @@ COMMANDS: dict[str, str] = {
     "sweep": "snakectl.commands.sweep",
     "scenario": "snakectl.commands.scenario",
     "security": "snakectl.commands.security",
+    "validate": "snakectl.commands.validate",
 }
 
 

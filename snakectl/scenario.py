@@ -104,6 +104,8 @@ class RunSettings:
     foxglove_port: int | None = None
     #: the log's ``scenario`` metadata record: map, start, goal, seed, ...
     log_metadata: tuple[tuple[str, str], ...] = ()
+    #: the world the simulated body moves in (RigSettings.world): None, shape-centric
+    world: Any = None
 
     def __post_init__(self) -> None:
         if self.pose_session not in ("shared", "own"):
@@ -158,7 +160,7 @@ def run_lockstep(robot: Robot, grid: OccupancyGrid, plan: Plan, plan_payload: by
         seed=s.seed, body_every=body_every(s), can_interface=s.can_interface,
         pose_session=s.pose_session, record=s.record, pose_timeout_s=s.pose_timeout_s,
         lockstep_timeout_s=s.lockstep_timeout_s, foxglove_port=s.foxglove_port,
-        log_metadata=s.log_metadata)
+        log_metadata=s.log_metadata, world=s.world)
     with LockstepRig(robot, tables, maps, eds, rig_settings) as rig:
         if rig.live is not None and on_live is not None:
             on_live(rig.live.url)
