@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import threading
 import time
 from pathlib import Path
@@ -190,7 +191,7 @@ def test_every_role_file_is_a_complete_zenoh_configuration(profile):
 
     for role, path in profile.configs.items():
         text = path.read_text()
-        assert "@" not in text.replace("@/", "")
+        assert not re.search(r"@[A-Z_]+@", text), role  # a placeholder left
         zenoh.Config.from_file(str(path))  # zenoh's own check of every key and message name
         cfg = ZenohConfig.from_file(path, robot=ROBOT)
         assert not cfg.scouting_multicast
@@ -446,6 +447,60 @@ def test_monitors_read_the_pose_through_the_daemon_and_see_it_alive(profile, dae
     finally:
         token.undeclare()
         for s in sessions:
+            s.close()
+
+
+def test_ros2_readers_get_the_daemons_ros2_topics_and_nobody_else_does(profile, daemon, robot):
+    """``[bus] ros2 = true`` on the secure profile: the monitor and the operator (and a ROS 2
+    router holding a monitor certificate) receive the ROS 2 pose and joint states and see
+    the graph tokens; the planner and the pose source, whose roles are no readers, get none."""
+    import queue
+
+    from rosbags.typesys import Stores, get_typestore
+
+    from drivers import ros2_cdr as cdr
+    from drivers.ros2_zenoh import Ros2Publishers
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+
+    class Named:
+        name, joints = ROBOT, robot.joints
+
+    ros = Ros2Publishers(daemon.session, Named(), domain_id=0)
+    roles = ("monitor", "operator", "planner", "pose")
+    sessions = {r: role_session(profile, r) for r in roles}
+    got: dict[str, queue.Queue] = {r: queue.Queue() for r in roles}
+    subs = [sessions[r].declare_subscriber(
+        f"*/snake/{ROBOT}/**", lambda s, r=r: got[r].put((str(s.key_expr), s.payload.to_bytes())))
+        for r in roles]
+    try:
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and (got["monitor"].qsize() < 10
+                                               or got["operator"].qsize() < 10):
+            ros.publish_pose(120.0, -40.0, 30.0, "world")
+            ros.publish_joints([0.1] * 12)
+            time.sleep(0.01)
+        for reader in ("monitor", "operator"):
+            samples = []
+            while not got[reader].empty():
+                samples.append(got[reader].get())
+            keys_seen = {k.split("/")[3] for k, _ in samples}
+            assert keys_seen == {"pose", "joint_states"}, (reader, keys_seen)
+            pose = next(ts.deserialize_cdr(p, cdr.POSE_STAMPED) for k, p in samples
+                        if k.split("/")[3] == "pose")
+            assert (pose.pose.position.x, pose.pose.position.y) == pytest.approx((0.12, -0.04))
+            tokens = [r for r in sessions[reader].liveliness().get("@ros2_lv/0/**", timeout=2.0)
+                      if r.ok]
+            assert len(tokens) == 3, reader  # the node and its two publishers
+        for stranger in ("planner", "pose"):
+            assert got[stranger].empty(), stranger
+            assert not [r for r in sessions[stranger].liveliness().get("@ros2_lv/0/**",
+                                                                        timeout=1.0) if r.ok]
+    finally:
+        for sub in subs:
+            sub.undeclare()
+        ros.close()
+        for s in sessions.values():
             s.close()
 
 
