@@ -26,9 +26,9 @@ def test_defaults_match_design(robot):
     assert robot.control_rate_hz == 100.0
     for j in robot.joints:
         assert j.limits.position_rad == pytest.approx(math.pi / 2)
-        assert j.limits.velocity_rad_s == 4.8
-        assert j.limits.acceleration_rad_s2 == 20.0
-        assert j.limits.jerk_rad_s3 == 200.0
+        assert j.limits.velocity_rad_s == 6.0
+        assert j.limits.acceleration_rad_s2 == 100.0
+        assert j.limits.jerk_rad_s3 == 2000.0
     assert robot.link_length_mm == pytest.approx(800 / 13)
     # joints sit at the link boundaries, symmetric about the centre
     s = robot.joint_sigma_mm
@@ -89,8 +89,8 @@ def test_per_joint_limit_override():
     raw["joints"][4]["limits"] = {"velocity_limit_rad_s": 2.0}
     r = robot_from_mapping(raw)
     assert r.joints[4].limits.velocity_rad_s == 2.0
-    assert r.joints[4].limits.jerk_rad_s3 == 200.0  # the rest still from joint_defaults
-    assert r.joints[3].limits.velocity_rad_s == 4.8
+    assert r.joints[4].limits.jerk_rad_s3 == 2000.0  # the rest still from joint_defaults
+    assert r.joints[3].limits.velocity_rad_s == 6.0
 
 
 def test_not_toml_is_a_config_error():
