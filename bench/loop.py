@@ -260,7 +260,7 @@ def main() -> None:
     args = ap.parse_args()
     robot = load_robot()
     tables = {g: table_for(g, robot) for g in ("tip", "rectilinear")}
-    maps = load_gait_maps()  # the daemon's default maps (paper_gazebo)
+    maps = load_gait_maps()  # the default maps (articulated)
     limits = PlanLimits.from_maps(maps)
     out: dict[str, object] = {}
     endpoint = f"tcp/127.0.0.1:{free_port()}"

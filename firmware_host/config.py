@@ -7,7 +7,8 @@ Relative paths are resolved against ``base_dir`` (the file's folder).
 Tables and keys (defaults in brackets)::
 
     [daemon]  rate_hz [robot's control rate], pose_timeout_s [0.5], blend_s [0.5],
-              maps [paper_gazebo], record [none], auto_start [false],
+              maps [snakectl.mapfiles.DEFAULT_MAPS, articulated], record [none],
+              auto_start [false],
               realtime [true], cpu [none], duration_s [none: until SIGTERM],
               operator_timeout_s [0.5], enable_timeout_s [3],
               max_plan_bytes [2000000], max_plan_waypoints [20000],

@@ -182,6 +182,19 @@ class ControlToActionMap:
             "model_parameters": dict(self.model_parameters),
         }
 
+    @property
+    def period_s(self) -> float | None:
+        """The gait period the map was measured at (``model_parameters``: ``period_s``, or
+        ``frequency_hz`` as 1/|f|), s; None when the map does not say. A map holds only at
+        its own timing: the planner times its plans by it."""
+        mp = self.model_parameters
+        t, f = mp.get("period_s"), mp.get("frequency_hz")
+        if _finite(t) and t > 0:
+            return float(t)
+        if _finite(f) and f != 0:
+            return 1.0 / abs(float(f))
+        return None
+
     # ------------------------------------------------------------------ using
     def evaluate(self, param: float | np.ndarray) -> tuple[Any, Any, Any]:
         """ξ(param) from the fit: (x mm/s, y mm/s, ω deg/s); arrays broadcast."""

@@ -34,12 +34,13 @@ from gaits.errors import GaitParameterError, check_range
 
 NAME = "rectilinear"
 CURVATURE_LIMIT_PER_MM = 1.5e-3
-#: what the chain variant changes so that its joints stay near the servos' limits (4.8 rad/s,
-#: 20 rad/s², 200 rad/s³; config/robot.toml): at the paper's −0.4 Hz the fitted pitch joints
-#: need 4.9 rad/s and 55 rad/s², and the smoothed command crawls 0.6 mm/s instead of 22; at
-#: −0.25 Hz they need 3.0 rad/s and 22 rad/s² and the smoothed command crawls as the gait
-#: does (13.0 against 13.6 mm/s). The amplitude and wavelength stay the paper's.
-CHAIN_VARIANT = {"frequency_hz": -0.25}
+#: what the chain variant changes in the gait's shape: nothing — amplitude, wavelength and
+#: lift fraction stay the paper's. Its timing follows the robot's joint limits
+#: (gaits/timing.py): with the first limits (4.8 rad/s, 20 rad/s², 200 rad/s³) it ran at
+#: −0.25 Hz, because the paper's −0.4 Hz asks 4.9 rad/s and 55 rad/s² of the pitch joints.
+CHAIN_VARIANT: dict[str, float] = {}
+#: the paper's frequency (the sign sends the wave to the head): the fastest the gait runs
+PAPER_FREQUENCY_HZ = -0.4
 _TABLE_POINTS = 2049
 
 
@@ -53,7 +54,7 @@ class RectilinearParams:
     """
 
     curvature_per_mm: float
-    frequency_hz: float = -0.4
+    frequency_hz: float = PAPER_FREQUENCY_HZ
     amplitude_mm: float = 60.0
     wavelength_mm: float = 390.0
     lift_fraction: float = 2.0 / 3.0  # hump over 2/3 of each wavelength, 1/3 on the ground
@@ -85,8 +86,14 @@ class RectilinearParams:
 
 
 def chain_variant(p: RectilinearParams) -> RectilinearParams:
-    """The gait as the 12-joint chain runs it (:data:`CHAIN_VARIANT`)."""
+    """The gait's shape as the 12-joint chain runs it (:data:`CHAIN_VARIANT`); the frequency
+    is ``p``'s (the robot's comes from :func:`gaits.timing.chain_timing`)."""
     return dataclasses.replace(p, **CHAIN_VARIANT)
+
+
+def with_period(p: RectilinearParams, period_s: float) -> RectilinearParams:
+    """The same gait at another period, its wave's direction (the sign of f) kept."""
+    return dataclasses.replace(p, frequency_hz=math.copysign(1.0 / period_s, p.frequency_hz))
 
 
 def lift_mm(sigma_mm: np.ndarray, t_s: float, p: RectilinearParams) -> np.ndarray:

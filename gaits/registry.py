@@ -1,7 +1,9 @@
 """The explicit registry of gaits: name → how to build its parameters and its body curve.
 
 Each gait has one scalar control parameter (Turn-in-Place: the peak amplitude Ā in mm;
-Rectilinear: the reference curvature κ in 1/mm), symmetric limits, and a period. Callers
+Rectilinear: the reference curvature κ in 1/mm), symmetric limits, and a period: the
+paper's for the continuous curve, and for the chain variant the robot runs the fastest its
+joint limits allow, never faster than the paper's (:mod:`gaits.timing`). Callers
 look gaits up by name here; nothing dispatches on a name taken from a message by
 attribute lookup.
 """
@@ -36,9 +38,18 @@ class GaitSpec:
     unit: str
     limit: float  # |parameter| ≤ limit on the robot
     #: (parameter, robot, for_chain) → checked parameter object; ``for_chain`` asks for
-    #: the variant the 12-joint chain can realise (see gaits.fit)
+    #: the variant the 12-joint chain can realise (see gaits.fit), timed by the robot's
+    #: joint limits (:func:`gaits.timing.chain_timing`)
     make_params: Callable[[float, Robot, bool], Any]
     body_curve: Callable[[float, Any, np.ndarray], Curve]
+    #: (parameter, robot) → the chain variant's shape at the paper's timing (what the
+    #: timing is derived from)
+    make_shape: Callable[[float, Robot], Any] | None = None
+    #: (parameters, period in s) → the same gait at that period (the sign of a frequency,
+    #: the wave's direction, kept)
+    with_period: Callable[[Any, float], Any] | None = None
+    #: the paper's period, s: the fastest the gait is ever run
+    paper_period_s: float = 5.0
     #: None: a new parameter waits for the cycle boundary, like a gait switch (Turn-in-Place:
     #: its net turn is made over a whole cycle, and it is straight at the boundary). A
     #: duration in s: the shape depends smoothly on the parameter at every phase, so a new
@@ -49,15 +60,35 @@ class GaitSpec:
         return float(params.period_s)
 
 
-def _tip_params(amplitude_mm: float, robot: Robot, for_chain: bool) -> tip.TipParams:
+def _timed(name: str, p: Any, robot: Robot) -> Any:
+    from gaits.timing import chain_timing
+
+    spec = GAITS[name]
+    assert spec.with_period is not None
+    return spec.with_period(p, chain_timing(name, robot).period_s)
+
+
+def _tip_shape(amplitude_mm: float, robot: Robot) -> tip.TipParams:
     p = tip.TipParams(amplitude_mm, body_length_mm=robot.body_length_mm)
-    return tip.chain_variant(p, robot.link_length_mm) if for_chain else p
+    return tip.chain_variant(p, robot.link_length_mm)
+
+
+def _tip_params(amplitude_mm: float, robot: Robot, for_chain: bool) -> tip.TipParams:
+    if for_chain:
+        return _timed(tip.NAME, _tip_shape(amplitude_mm, robot), robot)
+    return tip.TipParams(amplitude_mm, body_length_mm=robot.body_length_mm)
+
+
+def _rl_shape(curvature_per_mm: float, robot: Robot) -> rectilinear.RectilinearParams:
+    p = rectilinear.RectilinearParams(curvature_per_mm, body_length_mm=robot.body_length_mm)
+    return rectilinear.chain_variant(p)
 
 
 def _rl_params(curvature_per_mm: float, robot: Robot, for_chain: bool
                ) -> rectilinear.RectilinearParams:
-    p = rectilinear.RectilinearParams(curvature_per_mm, body_length_mm=robot.body_length_mm)
-    return rectilinear.chain_variant(p) if for_chain else p
+    if for_chain:
+        return _timed(rectilinear.NAME, _rl_shape(curvature_per_mm, robot), robot)
+    return rectilinear.RectilinearParams(curvature_per_mm, body_length_mm=robot.body_length_mm)
 
 
 #: Rectilinear κ blend, half a cycle. A full −1.5e−3 → +1.5e−3 step swings yaw joints by up
@@ -69,10 +100,13 @@ RL_RETUNE_BLEND_S = 1.25
 
 GAITS: dict[str, GaitSpec] = {
     tip.NAME: GaitSpec(tip.NAME, "amplitude_mm", "mm", tip.AMPLITUDE_LIMIT_MM,
-                       _tip_params, tip.body_curve),
+                       _tip_params, tip.body_curve, make_shape=_tip_shape,
+                       with_period=tip.with_period, paper_period_s=tip.PAPER_PERIOD_S),
     rectilinear.NAME: GaitSpec(rectilinear.NAME, "curvature_per_mm", "1/mm",
                                rectilinear.CURVATURE_LIMIT_PER_MM, _rl_params,
-                               rectilinear.body_curve, retune_blend_s=RL_RETUNE_BLEND_S),
+                               rectilinear.body_curve, retune_blend_s=RL_RETUNE_BLEND_S,
+                               make_shape=_rl_shape, with_period=rectilinear.with_period,
+                               paper_period_s=1.0 / abs(rectilinear.PAPER_FREQUENCY_HZ)),
 }
 #: short names used by plans (DESIGN.md, plan schema)
 ALIASES = {"TiP": tip.NAME, "RL": rectilinear.NAME}

@@ -24,9 +24,10 @@ opens and closes at zero width). The continuous model uses no margin; the joint 
 one link length (see :mod:`gaits.fit`), because the chain bends vertically only at every
 other joint and a link of the contact set lies flat only if the next pitch joint is down.
 
-The chain variant (:func:`chain_variant`, what the robot runs) also smooths the timing for
-the servos: ``A(τ) = Ā sin²(πτ/T)``, the corner of the max rounded, wider ramps
-(:data:`CHAIN_VARIANT`).
+The chain variant (:func:`chain_variant`, what the robot runs) also smooths the shape's
+course over the cycle for the servos: ``A(τ) = Ā sin²(πτ/T)``, the corner of the max
+rounded, wider ramps (:data:`CHAIN_VARIANT`). Its period is derived from the robot's joint
+limits (:mod:`gaits.timing`), never shorter than the paper's T = 5 s.
 """
 
 from __future__ import annotations
@@ -47,8 +48,9 @@ NAME = "tip"
 AMPLITUDE_LIMIT_MM = 120.0
 #: the shapes A(τ)/Ā may take over a cycle (see :func:`amplitude_at`)
 AMPLITUDE_PROFILES = frozenset({"sine", "raised_cosine"})
-#: what the chain variant changes so that its joints stay within the servos' limits
-#: (4.8 rad/s, 20 rad/s², 200 rad/s³; config/robot.toml). The paper's sharp timing asks up to
+#: what the chain variant changes so that its joints' course stays smooth for jerk-limited
+#: servos (chosen against the first limits, 4.8 rad/s, 20 rad/s², 200 rad/s³; the timing now
+#: follows config/robot.toml, gaits/timing.py). The paper's sharp timing asks up to
 #: 260 rad/s² of the pitch joints (the corner of max(·, ℓ̄_cont) and 40 mm lift ramps) and
 #: 220 rad/s² of the yaw joints (the kink of Ā sin(πτ/T) at each cycle boundary); the smoothed
 #: command then hardly turns (−0.005 °/s at Ā = −120 mm against the gait's −1.17). With these
@@ -57,6 +59,8 @@ AMPLITUDE_PROFILES = frozenset({"sine", "raised_cosine"})
 #: The wider ramps overlap in the gaps, so the clearance is raised to keep ~20 mm of lift.
 CHAIN_VARIANT = {"amplitude_profile": "raised_cosine", "ramp_mm": 120.0,
                  "contact_blend_mm": 80.0, "clearance_mm": 25.0}
+#: the paper's period T, s: the fastest the gait runs
+PAPER_PERIOD_S = 5.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,7 +75,7 @@ class TipParams:
     """
 
     amplitude_mm: float
-    period_s: float = 5.0
+    period_s: float = PAPER_PERIOD_S
     body_length_mm: float = 800.0
     min_contact_mm: float = 100.0  # ℓ̄_cont: a 100 mm patch at the centre, 50 mm at each tip
     clearance_mm: float = 20.0
@@ -106,10 +110,16 @@ class TipParams:
 
 
 def chain_variant(p: TipParams, link_length_mm: float) -> TipParams:
-    """The gait as the 12-joint chain runs it: one link of ground kept beyond each contact
-    segment (the chain bends vertically only at every other joint, see :mod:`gaits.fit`) and
-    the servo-friendly timing of :data:`CHAIN_VARIANT`."""
+    """The gait's shape as the 12-joint chain runs it: one link of ground kept beyond each
+    contact segment (the chain bends vertically only at every other joint, see
+    :mod:`gaits.fit`) and the servo-friendly course of :data:`CHAIN_VARIANT`; the period is
+    ``p``'s (the robot's comes from :func:`gaits.timing.chain_timing`)."""
     return dataclasses.replace(p, ground_margin_mm=link_length_mm, **CHAIN_VARIANT)
+
+
+def with_period(p: TipParams, period_s: float) -> TipParams:
+    """The same gait at another period (checked)."""
+    return dataclasses.replace(p, period_s=period_s)
 
 
 def amplitude_at(t_s: float, p: TipParams) -> float:

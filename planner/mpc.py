@@ -1,7 +1,7 @@
 """Pass 2: unicycle trajectory synthesis by MPC (casadi + ipopt).
 
 The seed path is resampled at the arc length the Rectilinear gait covers in
-T^intvl = N̄^RL/|f^RL| (2/0.25 Hz = 8 s on the robot), and a unicycle
+T^intvl = N̄^RL/|f^RL| (two periods of the robot's crawl), and a unicycle
 ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω tracks it with v ∈ [Φ^RL_x − ε, Φ^RL_x + ε] and
 ω ∈ [ω^TiP_min, ω^TiP_max] from the maps. :class:`UnicycleMPC` follows python-control's
 ``OptimalControlProblem``: :meth:`~UnicycleMPC.compute_trajectory` solves the finite-horizon

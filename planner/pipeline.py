@@ -38,6 +38,7 @@ from planner.refine import (
     Refined,
     from_polyline,
     refine,
+    rl_period_s,
     tip_block,
     tip_rl_tip,
 )
@@ -49,8 +50,8 @@ from planner.world import OccupancyGrid
 class PlannerConfig:
     """Every planner setting, with its default and why.
 
-    - ``rl_cycles_per_interval`` N̄^RL = 2 (paper) → T^intvl = N̄^RL/|f^RL| = 8 s at the
-      robot's −0.25 Hz (5 s at the paper's −0.4 Hz).
+    - ``rl_cycles_per_interval`` N̄^RL = 2 (paper) → T^intvl = N̄^RL/|f^RL|: two periods of
+      the crawl the maps were measured at (5 s at the paper's −0.4 Hz).
     - ``speed_slack_fraction`` ε = 10 % of Φ^RL_x: enough for the resampled path's length to be
       matched exactly, small enough that the Rectilinear speed stays what the gait gives.
     - ``goal_tolerance_mm`` 100 mm: how near the goal the plan's last waypoint must end (the
@@ -70,9 +71,10 @@ class PlannerConfig:
     mpc_clearance_mm: float = 50.0
     mpc_weights: MPCWeights = field(default_factory=MPCWeights)
 
-    @property
-    def interval_s(self) -> float:
-        return self.rl_cycles_per_interval / abs(self.refine.rl_frequency_hz)
+    def interval_s(self, maps: GaitMaps) -> float:
+        """T^intvl = N̄^RL · T^RL, the Rectilinear period the plan is timed by
+        (:func:`planner.refine.rl_period_s`: the maps' own unless set)."""
+        return self.rl_cycles_per_interval * rl_period_s(maps, self.refine)
 
 
 @dataclass(frozen=True)
@@ -300,11 +302,11 @@ def _unicycle(grid: OccupancyGrid, robot: Robot, maps: GaitMaps, config: Planner
     turn rate within Turn-in-Place's, kept off the obstacles near the reference by a soft
     term."""
     eps = config.speed_slack_fraction * v_rl
-    ref = seed_reference(vertices, start, v_rl * config.interval_s)
+    ref = seed_reference(vertices, start, v_rl * config.interval_s(maps))
     w_lo, w_hi = maps.tip.omega_range()
     w_soft = config.refine.rl_fraction * maps.rectilinear.omega_range()[1]
-    mpc = UnicycleMPC(config.interval_s, v_rl - eps, v_rl + eps, w_lo, w_hi, config.mpc_weights,
-                      omega_soft_deg_s=0.95 * w_soft)
+    mpc = UnicycleMPC(config.interval_s(maps), v_rl - eps, v_rl + eps, w_lo, w_hi,
+                      config.mpc_weights, omega_soft_deg_s=0.95 * w_soft)
     field = ObstaclePoints.near_reference(
         grid.blocked, grid.resolution_mm, grid.origin_mm, ref,
         checker.clearance_needed_mm + config.mpc_clearance_mm, 0.5 * robot.body_length_mm)

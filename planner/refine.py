@@ -32,23 +32,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gaits.maps import GaitMaps
-from gaits.rectilinear import CHAIN_VARIANT as _RL_CHAIN
-from gaits.tip import TipParams
+from gaits.maps import ControlToActionMap, GaitMaps
+from gaits.rectilinear import PAPER_FREQUENCY_HZ
+from gaits.tip import PAPER_PERIOD_S
 from planner.errors import PlanningError
 from planner.kinematic import step_pose
 from planner.mpc import UnicycleTrajectory
 from planner.plan import Waypoint
 
-RL_CHAIN_FREQUENCY_HZ: float = _RL_CHAIN["frequency_hz"]
-
 
 @dataclass(frozen=True)
 class RefineConfig:
-    # the gaits as the robot runs them (their chain variants): TiP T = 5 s; RL −0.25 Hz,
-    # T = 4 s (the paper's −0.4 Hz asks more than the servos give, gaits.rectilinear)
-    tip_frequency_hz: float = 1.0 / TipParams(0.0).period_s
-    rl_frequency_hz: float = RL_CHAIN_FREQUENCY_HZ  # the sign sets the direction
+    # The gaits' frequencies. None (default): the timing the maps were measured at (their
+    # model_parameters; the robot's own, derived from its joint limits by gaits.timing, when
+    # the maps are the robot's) — a map holds only at its own timing, so a plan timed
+    # otherwise would run at the wrong speed. The paper's (TiP 0.2 Hz, RL −0.4 Hz) when the
+    # maps do not say.
+    tip_frequency_hz: float | None = None
+    rl_frequency_hz: float | None = None  # the sign sets the direction
     rl_fraction: float = 0.85          # isRLTraversable threshold, × ω^RL_max
     tip_cycles: int = 6
     min_turn_deg: float = 1.0
@@ -66,6 +67,23 @@ class Refined:
     anchors: tuple[int | None, ...] = ()
 
 
+def _period(m: ControlToActionMap, f_hz: float | None, paper_s: float) -> float:
+    if f_hz is not None:
+        return 1.0 / abs(f_hz)
+    t = m.period_s
+    return paper_s if t is None else t
+
+
+def tip_period_s(maps: GaitMaps, cfg: RefineConfig) -> float:
+    """The Turn-in-Place period the plan is timed by (see :class:`RefineConfig`)."""
+    return _period(maps.tip, cfg.tip_frequency_hz, PAPER_PERIOD_S)
+
+
+def rl_period_s(maps: GaitMaps, cfg: RefineConfig) -> float:
+    """The Rectilinear period the plan is timed by (see :class:`RefineConfig`)."""
+    return _period(maps.rectilinear, cfg.rl_frequency_hz, 1.0 / abs(PAPER_FREQUENCY_HZ))
+
+
 def _wrap(a: float) -> float:
     return (a + 180.0) % 360.0 - 180.0
 
@@ -74,7 +92,7 @@ def _tip_cycles(dtheta: float, maps: GaitMaps, cfg: RefineConfig) -> tuple[int, 
     """(number of cycles, Ā) of a Turn-in-Place block turning by ``dtheta`` deg."""
     w_lo, w_hi = maps.tip.omega_range()
     w_max = min(abs(w_lo), abs(w_hi))
-    f = abs(cfg.tip_frequency_hz)
+    f = 1.0 / tip_period_s(maps, cfg)
     n = max(cfg.tip_cycles, math.ceil(abs(dtheta) * f / w_max - 1e-9))
     return n, maps.tip.inverse_omega(dtheta * f / n)
 
@@ -90,7 +108,7 @@ def tip_poses(x: float, y: float, theta0: float, dtheta: float, maps: GaitMaps,
         return 0.0, []
     n, a = _tip_cycles(dtheta, maps, cfg)
     vx, vy, _ = maps.tip.evaluate(a)
-    period = 1.0 / abs(cfg.tip_frequency_hz)
+    period = tip_period_s(maps, cfg)
     w = dtheta / n / period  # = Φ^TiP_ω(Ā) unless saturated; the plan's heading is exact
     out, pose = [], (x, y, theta0)
     for _ in range(n):
@@ -110,7 +128,7 @@ def tip_block(x: float, y: float, theta0: float, dtheta: float, t0: float, maps:
               cfg: RefineConfig) -> list[Waypoint]:
     """Turn-in-Place cycles from (x, y, θ0) turning by ``dtheta`` deg, one waypoint per cycle."""
     a, poses = tip_poses(x, y, theta0, dtheta, maps, cfg)
-    period = 1.0 / abs(cfg.tip_frequency_hz)
+    period = tip_period_s(maps, cfg)
     return [Waypoint(t0 + (c + 1) * period, p[0], p[1], p[2], "TiP", a)
             for c, p in enumerate(poses)]
 
@@ -121,7 +139,7 @@ def rl_line(x0: float, y0: float, x1: float, y1: float, theta: float, t0: float,
     d = math.hypot(x1 - x0, y1 - y0)
     if d < 1e-6:
         return []
-    period = 1.0 / abs(cfg.rl_frequency_hz)
+    period = rl_period_s(maps, cfg)
     v = float(maps.rectilinear.evaluate(0.0)[0])
     n = max(1, round(d / (v * period)))
     return [Waypoint(t0 + (c + 1) * period, x0 + (x1 - x0) * (c + 1) / n,

@@ -51,9 +51,9 @@ class RunConfig:
     samples_per_link: int = 6
     fit_phases: int = 100
     model: Model = field(default_factory=Model)
-    #: gait period; None keeps the gait's own (Turn-in-Place 5 s, the paper's T;
-    #: Rectilinear 2.5 s from the paper's f = −0.4 Hz on the continuous model, 4 s on the
-    #: chain; the sign of f, the wave's direction, is kept)
+    #: gait period; None keeps the gait's own (the paper's on the continuous model:
+    #: Turn-in-Place 5 s, Rectilinear 2.5 s from f = −0.4 Hz; on the chain the robot's,
+    #: from its joint limits, gaits.timing; the sign of f, the wave's direction, is kept)
     period_s: float | None = None
     #: articulated model: what the drives reach for the fitted joint targets over one
     #: period, ``servo(robot, t_s, q_rad, period_s) -> (t_s, q_rad)`` (the snakectl command
@@ -92,6 +92,10 @@ def gait_params(gait: str, value: float, robot: Robot, body_model: str, wide: bo
     ``period_s`` replaces the gait's period."""
     spec = get_gait(gait)
     chain = body_model == "articulated"
+    if chain and period_s is None:  # the robot's timing, from its joint limits
+        from gaits.timing import chain_timing
+
+        period_s = chain_timing(spec.name, robot).period_s
     if spec.name == tip.NAME:
         p = tip.TipParams(value, body_length_mm=robot.body_length_mm,
                           amplitude_limit_mm=WIDE_AMPLITUDE_LIMIT_MM if wide

@@ -9,8 +9,10 @@ Files are read here, once, and handed to ``planner``/``gaits`` as parsed data.
 - Scenario: ``scenarios/NAME.scenario.yaml`` (or a path); its ``map`` is relative to it.
 - Control-to-action maps (``--maps``): a JSON file with both gaits
   (``snakectl.control_to_action_maps/1``), or a directory holding ``tip.json`` and
-  ``rectilinear.json`` (each ``snakectl.control_to_action_map/1``). Default:
-  ``maps/paper_gazebo.json`` (provisional: the paper's Gazebo regression).
+  ``rectilinear.json`` (each ``snakectl.control_to_action_map/1``). Default: the maps of
+  the world the simulated robot runs in, ``maps/articulated.json`` (regressed from the
+  articulated model at the robot's timing, ``make maps``); ``maps/paper_gazebo.json`` is the
+  paper's Gazebo regression, for comparison.
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ from planner.world import OccupancyGrid, Scenario, check_map_meta, grid_from_map
 from snakectl.config import REPO_ROOT
 
 SCENARIO_DIR = REPO_ROOT / "scenarios"
-DEFAULT_MAPS = REPO_ROOT / "maps" / "paper_gazebo.json"
+#: the maps of the world the simulated robot runs in by default (the articulated model)
+DEFAULT_MAPS = REPO_ROOT / "maps" / "articulated.json"
 
 
 def _yaml(path: Path) -> Any:

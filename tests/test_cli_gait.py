@@ -9,7 +9,7 @@ import tomllib
 
 import pytest
 
-from gaits.rectilinear import CHAIN_VARIANT
+from gaits.rectilinear import PAPER_FREQUENCY_HZ
 from snakectl.cli import main
 from snakectl.config import DEFAULT_ROBOT_FILE
 
@@ -38,9 +38,29 @@ def test_tip_json_contract(capsys):
 
 def test_rectilinear_json_and_cycles(capsys):
     out = run_json(capsys, "rectilinear", "--curvature", "-1e-3", "--rate", "10", "--cycles", "2")
-    assert out["curvature_per_mm"] == -1e-3 and out["period_s"] == pytest.approx(
-        1.0 / abs(CHAIN_VARIANT["frequency_hz"]))  # the gait as the robot runs it
-    assert len(out["samples"]) == round(2 * out["period_s"] * 10) + 1  # 2 cycles at 10 Hz
+    assert out["curvature_per_mm"] == -1e-3
+    assert out["period_s"] == out["timing"]["period_s"]  # the gait as the robot runs it
+    assert out["period_s"] >= 1.0 / abs(PAPER_FREQUENCY_HZ) - 1e-12  # never the paper's
+    assert len(out["samples"]) == int(2 * out["period_s"] * 10 + 1e-9) + 1  # 2 cycles, 10 Hz
+
+
+def test_json_reports_the_timing_against_the_limits(capsys):
+    """The period and the joints' peaks over the range, each within the stated fraction of
+    the robot description's limit; the summary's peaks at this value no higher."""
+    robot = tomllib.loads(DEFAULT_ROBOT_FILE.read_text())["joint_defaults"]
+    for argv in (["tip", "--amplitude", "120"], ["rectilinear", "--curvature", "0"]):
+        tm = run_json(capsys, *argv, "--rate", "2")
+        t, sm = tm["timing"], tm["summary"]
+        assert t["limit_velocity_rad_s"] == robot["velocity_limit_rad_s"]
+        assert t["limit_acceleration_rad_s2"] == robot["acceleration_limit_rad_s2"]
+        assert t["limit_jerk_rad_s3"] == robot["jerk_limit_rad_s3"]
+        assert t["period_s"] >= t["paper_period_s"] - 1e-12
+        assert t["binding"] in ("paper", "velocity", "acceleration", "jerk")
+        for k, unit in (("velocity", "rad_s"), ("acceleration", "rad_s2"), ("jerk", "rad_s3")):
+            assert t[f"{k}_ratio"] <= t["limit_fraction"] + 1e-9
+            assert t[f"peak_{k}_{unit}"] == pytest.approx(
+                t[f"{k}_ratio"] * t[f"limit_{k}_{unit}"])
+            assert sm[f"{k}_max_{unit}"] <= t[f"peak_{k}_{unit}"] * (1 + 1e-9) + 1e-6  # rounded
 
 
 def test_plot_writes_a_png(tmp_path, capsys):

@@ -26,6 +26,7 @@ from snakectl.mapfiles import DEFAULT_MAPS, load_gait_maps
 
 #: the paper's control-to-action points (Figure 4), vendored: see tests/data/README.md
 PAPER_POINTS = Path(__file__).resolve().parent / "data" / "tip_control_to_action_points.csv"
+PAPER_MAPS = Path(__file__).resolve().parents[1] / "maps" / "paper_gazebo.json"
 
 
 def test_parity_fit_recovers_known_polynomial():
@@ -105,9 +106,23 @@ def test_bad_map_names_field(mutate, key):
     assert isinstance(info.value, ConfigError) and isinstance(info.value, SnakectlError)
 
 
-def test_provisional_paper_map_has_the_paper_numbers():
+def test_the_default_maps_are_the_robots_own():
+    """``snakectl plan`` without --maps plans with the maps of the world the simulated robot
+    runs in (the articulated model), measured at the robot's own gait timing."""
+    from gaits.registry import get_gait
+    from snakectl.config import load_robot
+
+    robot = load_robot()
     maps = load_gait_maps()
-    assert DEFAULT_MAPS.name == "paper_gazebo.json"
+    assert DEFAULT_MAPS.name == "articulated.json"
+    for m in (maps.tip, maps.rectilinear):
+        assert m.model_parameters["body_model"] == "articulated"
+        spec = get_gait(m.gait)
+        assert m.period_s == pytest.approx(spec.period_s(spec.make_params(0.0, robot, True)))
+
+
+def test_provisional_paper_map_has_the_paper_numbers():
+    maps = load_gait_maps(PAPER_MAPS)
     for m in (maps.tip, maps.rectilinear):
         assert m.model.startswith("paper: Gazebo regression (provisional")
     # Φ^TiP fitted from the paper's Gazebo points: 5.3 mm/s, ω = +0.0382·Ā (DESIGN.md point 3)
@@ -121,7 +136,7 @@ def test_provisional_map_points_are_the_csv_gazebo_points():
     with PAPER_POINTS.open(newline="", encoding="utf-8") as f:
         rows = [r for r in csv.DictReader(f) if r["source"] == "gazebo"]
     assert len(rows) == 31  # Ā = −150 … 150 mm by 10
-    pts = load_gait_maps().tip.points
+    pts = load_gait_maps(PAPER_MAPS).tip.points
     assert [p[0] for p in pts] == [float(r["A_bar_mm"]) for r in rows]
     assert [p[3] for p in pts] == [float(r["xi_omega_deg_per_s"]) for r in rows]
 

@@ -131,3 +131,25 @@ def test_the_turn_in_place_gait_is_followed_and_still_turns(robot):
     gait, commanded = turn
     assert gait < 0 and commanded < 0  # Ā < 0 turns clockwise
     assert commanded == pytest.approx(gait, rel=0.25)
+
+
+@pytest.mark.parametrize("gait, value", [("tip", -120.0), ("tip", 60.0),
+                                         ("rectilinear", 0.0), ("rectilinear", 1.5e-3)])
+def test_the_command_sent_for_each_gait_at_its_timing_stays_within_the_limits(robot, gait,
+                                                                              value):
+    """At the period derived from the limits (gaits/timing.py), the smoother's steady command
+    — what the drives are sent at the control rate — keeps every joint within its position,
+    velocity, acceleration and jerk limits (across the cycle boundary too), and follows the
+    gait closely: its targets ask no more than the smoother gives."""
+    from firmware_host.smoother import periodic_response
+    from gaits.registry import get_gait
+    from sim.runs import fitted_joints
+
+    spec = get_gait(gait)
+    p = spec.make_params(value, robot, True)
+    t, q = fitted_joints(spec.name, p, robot, 100)
+    dt = 1.0 / robot.control_rate_hz
+    r = periodic_response(robot, t, q, p.period_s, dt)
+    assert r.residual_rad < 1e-6
+    check_limits(robot, np.vstack([r.q_rad, r.q_rad, r.q_rad[:3]]), dt)
+    assert r.lag_rad < 0.02

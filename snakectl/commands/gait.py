@@ -8,9 +8,22 @@ Output contract (``--json``): one JSON object
                   "fit_error_mm": ...}, ...],
      "summary": {"samples": n, "fit_error_max_mm": ..., "fit_error_mean_mm": ...,
                  "planar_error_max_mm": ..., "joint_abs_max_rad": ...,
-                 "joint_limit_rad": ..., "saturated_samples": ...}}
+                 "joint_limit_rad": ..., "saturated_samples": ...,
+                 "velocity_max_rad_s": ..., "acceleration_max_rad_s2": ...,
+                 "jerk_max_rad_s3": ...},
+     "timing": {"period_s": ..., "frequency_hz": ..., "paper_period_s": ...,
+                "limit_fraction": ..., "binding": "paper|velocity|acceleration|jerk",
+                "peak_velocity_rad_s": ..., "peak_acceleration_rad_s2": ...,
+                "peak_jerk_rad_s3": ..., "limit_velocity_rad_s": ...,
+                "limit_acceleration_rad_s2": ..., "limit_jerk_rad_s3": ...,
+                "velocity_ratio": ..., "acceleration_ratio": ..., "jerk_ratio": ...}}
 
 ``link_contact[i]`` is true when link i (0 = tail) rests on the ground in the fitted chain.
+``period_s`` is the period the robot runs the gait at: the fastest whose joint velocity,
+acceleration and jerk stay within ``limit_fraction`` of the robot description's limits over
+the gait's whole parameter range, never faster than the paper's (``timing``: its peaks over
+the range at that period against the limits, and what set it; gaits/timing.py). The
+summary's ``*_max_*`` are the joints' peaks at this parameter value.
 """
 
 from __future__ import annotations
@@ -28,7 +41,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="sample a gait, fit it to the 12 joints, print joints/contacts/fit error",
         description="Sample a gait over whole cycles at a fixed rate, fit each instant to the "
         "robot's 12 joints and print, per sample, the time, the joint angles, the links on "
-        "the ground and the fit error.",
+        "the ground and the fit error. The gait runs at the robot's period: the fastest "
+        "whose joint velocity, acceleration and jerk stay within 80 %% of the robot "
+        "description's limits over the whole parameter range, never faster than the "
+        "paper's (Turn-in-Place 5 s, Rectilinear 0.4 Hz); the output says what set it.",
     )
     gaits = p.add_subparsers(dest="gait", metavar="GAIT", required=True)
     tip = gaits.add_parser("tip", help="Turn-in-Place (standing wave, contact schedule)",
@@ -90,6 +106,10 @@ def run(args: argparse.Namespace) -> int:
     if not args.json and sys.stderr.isatty() and n > 200:
         print("\r" + " " * 30 + "\r", end="", file=sys.stderr)
 
+    from gaits.timing import chain_timing, phase_peaks
+
+    timing = chain_timing(spec.name, robot)
+    here = phase_peaks(spec, params, robot).max(axis=1) / period ** np.arange(1, 4)
     errs = np.array([f.fit_error_mm for f in fits])
     qmax = float(max(np.abs(f.q_rad).max() for f in fits))
     summary = {
@@ -100,6 +120,9 @@ def run(args: argparse.Namespace) -> int:
         "joint_abs_max_rad": round(qmax, 9),
         "joint_limit_rad": round(float(robot.position_limits_rad.min()), 9),
         "saturated_samples": int(sum(f.saturated for f in fits)),
+        "velocity_max_rad_s": round(float(here[0]), 6),
+        "acceleration_max_rad_s2": round(float(here[1]), 6),
+        "jerk_max_rad_s3": round(float(here[2]), 6),
     }
     out = {
         "gait": spec.name,
@@ -110,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
         "robot": robot.name,
         "samples": samples,
         "summary": summary,
+        "timing": timing.as_dict(),
     }
     if args.plot:
         from snakectl.plots.gait import plot_gait
@@ -140,3 +164,10 @@ def _print_table(out: dict[str, Any], parameter: str, unit: str) -> None:
           f"{math.degrees(sm['joint_abs_max_rad']):.1f}° of ±"
           f"{math.degrees(sm['joint_limit_rad']):.0f}°; {sm['saturated_samples']} sample(s) "
           "clipped at a joint limit")
+    tm = out["timing"]
+    print(f"timing: period {tm['period_s']:g} s (paper {tm['paper_period_s']:g} s; set by "
+          f"{tm['binding']}); over the whole range the joints peak at "
+          f"{tm['peak_velocity_rad_s']:.2f} rad/s, {tm['peak_acceleration_rad_s2']:.1f} rad/s², "
+          f"{tm['peak_jerk_rad_s3']:.0f} rad/s³ against {tm['limit_velocity_rad_s']:g}, "
+          f"{tm['limit_acceleration_rad_s2']:g}, {tm['limit_jerk_rad_s3']:g} "
+          f"(at most {tm['limit_fraction']:.0%} of each)")

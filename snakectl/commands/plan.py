@@ -5,8 +5,12 @@
 
 Coordinates in mm, heading in degrees. ``--maps`` takes a control-to-action map set (JSON with
 both gaits) or a directory with ``tip.json`` and ``rectilinear.json``; the default is the
-provisional ``maps/paper_gazebo.json``. Prints a summary (length, duration, gait switches,
-planning time per pass), or with ``--json`` one object ``{"summary": …, "plan": …}``.
+robot's own, ``maps/articulated.json``: regressed from the articulated model the simulated
+robot runs in, at the robot's gait timing (``make maps``), so a plan uploaded by hand runs at
+the speed it was planned at. The plan is timed by the maps' own gait periods.
+``maps/paper_gazebo.json`` is the paper's Gazebo regression. Prints a summary (length,
+duration, gait switches, planning time per pass), or with ``--json`` one object
+``{"summary": …, "plan": …}``.
 """
 
 from __future__ import annotations
@@ -40,7 +44,8 @@ def register(sub: Any) -> None:
     p.add_argument("--goal", metavar="X,Y", type=lambda s: _floats(s, 2, "--goal"),
                    help="goal position, mm")
     p.add_argument("--maps", metavar="FILE", help="control-to-action maps (JSON set or "
-                   "directory); default maps/paper_gazebo.json")
+                   "directory); default maps/articulated.json, the maps of the world the "
+                   "simulated robot runs in (maps/paper_gazebo.json: the paper's)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", metavar="PLAN.json", help="write the plan (snakectl.plan/1)")
     p.add_argument("--plot", metavar="PLAN.png", help="draw map, seed, MPC and plan")

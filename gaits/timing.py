@@ -1,0 +1,164 @@
+"""Gait timing from the robot's joint limits: as fast as the servos allow, never faster
+than the paper.
+
+A chain variant's fitted joint angles depend only on its parameter and its phase φ = t/T in
+the cycle (the contact schedule, the amplitude profile and the travelling wave are all
+written in the phase), so the period only scales time: with ``q(φ)`` the fitted joints,
+
+    q̇ = q′/T,   q̈ = q″/T²,   q⃛ = q‴/T³      (′ = d/dφ, rad per cycle^k).
+
+The fastest period that keeps every joint within ``fraction`` of its velocity, acceleration
+and jerk limits over the gait's whole parameter range is then
+
+    T = max(T_paper, max_j q′_j/(c·v_j), max_j √(q″_j/(c·a_j)), max_j ∛(q‴_j/(c·j_j)))
+
+(the limit-bound part rounded up to a whole number of control periods)
+with the peaks taken over the range (Turn-in-Place |Ā| ≤ 120 mm, Rectilinear |κ| ≤
+1.5e−3 1/mm; their mirror images p → −p mirror the yaw joints and leave every peak as it is,
+tests/test_chain_fit.py, so the grid covers p ≥ 0). ``T_paper`` is the paper's timing
+(Turn-in-Place T = 5 s, Rectilinear |f| = 0.4 Hz): the gaits and their maps are the paper's
+at that timing, and nothing here runs them faster.
+
+The phase derivatives are those of a periodic quintic spline through the fits at
+:data:`PHASES` phases per cycle — the resolution of the joint tables the engine runs
+(:mod:`gaits.table`), so these are the rates of the targets the smoother is handed. (A
+Rectilinear hump meets the ground with a jump of curvature: its fitted joints' second and
+third phase derivatives grow as the phase grid is refined, so the figures are stated at
+this resolution; what the drives get is the smoother's jerk-limited command, checked
+within the limits by the tests.)
+
+``fraction`` (:data:`LIMIT_FRACTION`, 0.8) leaves room under the smoother's own share
+(0.85, :class:`firmware_host.smoother.JointSmoother`) for the blends between gaits and
+parameters and for tracking corrections. Pure: numpy/scipy, a few hundred joint fits,
+about two seconds per gait, once per process and robot (cached).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gaits.robot import Robot
+
+#: share of each joint limit the gait's own targets may use
+LIMIT_FRACTION = 0.8
+#: phases per cycle at which the fits are taken (the joint tables' resolution)
+PHASES = 100
+#: parameter values (from 0 to the limit) the peaks are taken over
+PARAM_POINTS = 5
+_EVAL = 2000  # evaluation points per cycle on the spline
+_ORDERS = ("velocity", "acceleration", "jerk")
+
+
+@dataclass(frozen=True)
+class GaitTiming:
+    """The period chosen for a gait on a robot, and the joints' peaks at it.
+
+    ``peak_*`` are the largest magnitudes over every joint, phase and parameter value at
+    ``period_s``; ``limit_*`` the joint limits (the smallest, where joints differ);
+    ``binding`` says what set the period: ``"paper"`` (the paper's timing fits), or the
+    ``"velocity"``, ``"acceleration"`` or ``"jerk"`` limit.
+    """
+
+    gait: str
+    period_s: float
+    paper_period_s: float
+    fraction: float
+    binding: str
+    peak_velocity_rad_s: float
+    peak_acceleration_rad_s2: float
+    peak_jerk_rad_s3: float
+    limit_velocity_rad_s: float
+    limit_acceleration_rad_s2: float
+    limit_jerk_rad_s3: float
+    #: per order, the parameter value where the peak (relative to its limit) is
+    worst_param: tuple[float, float, float]
+
+    @property
+    def frequency_hz(self) -> float:
+        return 1.0 / self.period_s
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready, unit-suffixed (``snakectl gait --json``'s ``timing``)."""
+        return {
+            "period_s": self.period_s,
+            "frequency_hz": self.frequency_hz,
+            "paper_period_s": self.paper_period_s,
+            "limit_fraction": self.fraction,
+            "binding": self.binding,
+            "peak_velocity_rad_s": self.peak_velocity_rad_s,
+            "peak_acceleration_rad_s2": self.peak_acceleration_rad_s2,
+            "peak_jerk_rad_s3": self.peak_jerk_rad_s3,
+            "limit_velocity_rad_s": self.limit_velocity_rad_s,
+            "limit_acceleration_rad_s2": self.limit_acceleration_rad_s2,
+            "limit_jerk_rad_s3": self.limit_jerk_rad_s3,
+            "velocity_ratio": self.peak_velocity_rad_s / self.limit_velocity_rad_s,
+            "acceleration_ratio": self.peak_acceleration_rad_s2 / self.limit_acceleration_rad_s2,
+            "jerk_ratio": self.peak_jerk_rad_s3 / self.limit_jerk_rad_s3,
+        }
+
+
+def phase_peaks(spec: Any, params: Any, robot: Robot, phases: int = PHASES) -> np.ndarray:
+    """Largest |dᵏq/dφᵏ| of each joint over one cycle, k = 1, 2, 3: shape (3, n_joints),
+    rad per cycle^k. ``params`` may have any period (the fit is taken at phases)."""
+    from scipy.interpolate import make_interp_spline
+
+    from gaits.table import fit_cycle
+
+    q, _ = fit_cycle(spec, params, robot, phases)
+    ph = np.arange(phases + 1) / phases
+    s = make_interp_spline(ph, np.vstack([q, q[:1]]), k=5, bc_type="periodic", axis=0)
+    x = np.arange(_EVAL) / _EVAL
+    return np.stack([np.abs(s(x, k)).max(axis=0) for k in (1, 2, 3)])
+
+
+def period_for(peaks: np.ndarray, robot: Robot, fraction: float
+               ) -> tuple[float, np.ndarray]:
+    """The shortest period keeping ``peaks`` (3, n) within ``fraction`` of the limits, and
+    that period's need per order (velocity, acceleration, jerk), s."""
+    lim = np.stack([robot.velocity_limits_rad_s, robot.acceleration_limits_rad_s2,
+                    robot.jerk_limits_rad_s3]) * fraction
+    need = np.array([float((peaks[k] / lim[k]).max()) ** (1.0 / (k + 1)) for k in range(3)])
+    return float(need.max()), need
+
+
+def derive_timing(spec: Any, shape: Any, robot: Robot, paper_period_s: float,
+                  fraction: float = LIMIT_FRACTION, points: int = PARAM_POINTS,
+                  phases: int = PHASES) -> GaitTiming:
+    """The period of ``spec`` (a :class:`~gaits.registry.GaitSpec`) for ``robot``.
+
+    ``shape(value, robot)`` gives the chain variant's parameters at ``value`` (any period);
+    the peaks are taken at ``points`` values from 0 to ``spec.limit``.
+    """
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f"limit fraction {fraction} must be in (0, 1]")
+    values = np.linspace(0.0, spec.limit, points)
+    per_value = [phase_peaks(spec, shape(float(v), robot), robot, phases) for v in values]
+    peaks = np.max(per_value, axis=0)  # (3, n)
+    t_need, need = period_for(peaks, robot, fraction)
+    # a whole number of control periods: one cycle is then the same targets every time
+    ticks = math.ceil(t_need * robot.control_rate_hz - 1e-9)
+    period = max(paper_period_s, ticks / robot.control_rate_hz)
+    binding = "paper" if paper_period_s >= t_need else _ORDERS[int(np.argmax(need))]
+    lim = (float(robot.velocity_limits_rad_s.min()), float(robot.acceleration_limits_rad_s2.min()),
+           float(robot.jerk_limits_rad_s3.min()))
+    lims = np.stack([robot.velocity_limits_rad_s, robot.acceleration_limits_rad_s2,
+                     robot.jerk_limits_rad_s3])
+    worst = tuple(float(values[int(np.argmax([float((pv[k] / lims[k]).max())
+                                              for pv in per_value]))]) for k in range(3))
+    at = [float(peaks[k].max()) / period ** (k + 1) for k in range(3)]
+    return GaitTiming(spec.name, period, paper_period_s, fraction, binding, at[0], at[1], at[2],
+                      *lim, worst)  # type: ignore[arg-type]
+
+
+@functools.cache
+def chain_timing(gait: str, robot: Robot, fraction: float = LIMIT_FRACTION) -> GaitTiming:
+    """The timing the robot runs ``gait``'s chain variant at (cached per process)."""
+    from gaits.registry import get_gait
+
+    spec = get_gait(gait)
+    return derive_timing(spec, spec.make_shape, robot, spec.paper_period_s, fraction)
