@@ -30,36 +30,68 @@ from gaits.errors import ConfigError
 from gaits.maps import GaitMaps
 from planner.plan import Plan
 
+#: the crawl's speed Φ^RL_x(0) the default gains are derived for: maps/articulated.json, the
+#: robot's Rectilinear at its timing from the joint limits (−0.339 Hz; tests check the two
+#: agree)
+DESIGN_CRAWL_SPEED_MM_S = 18.4
+#: the Turn-in-Place period the default gain is derived for (the robot's, the paper's 5 s)
+DESIGN_TIP_PERIOD_S = 5.0
+#: k_θ^RL per mm/s of crawl: 0.1 1/s at 13.0 mm/s, the gain the lockstep scenario showed
+#: clear of the bend's right-half-plane zeros (see :class:`TrackerGains`)
+K_THETA_RL_PER_SPEED = 0.1 / 13.0
+
 
 @dataclass(frozen=True)
 class TrackerGains:
-    """Gains and thresholds, with the reasons for the defaults.
+    """Gains and thresholds, with the reasons for the defaults (:meth:`for_speed` derives
+    them; the defaults are its values at the robot's speeds).
 
-    - ``k_theta_tip`` = 0.2 1/s = f^TiP: a heading error is closed over about one 5 s
-      Turn-in-Place cycle, the interval at which waypoints come.
-    - ``k_theta_rl`` = 0.1 1/s and ``k_y_rl`` = 0.011 deg/(s·mm): the pose does not answer
-      a κ step the way the unicycle does. Bending the body moves its frame at once the wrong
-      way — ≈ 22 mm sideways and, by the phase of the wave, −5…+3.5° per 1e−3/mm
-      (:data:`planner.closed_loop.ARTICULATED_BEND`, measured on the articulated robot) —
-      against a turn of only Φ^RL_ω ≈ 0.95 deg/s per 1e−3/mm: right-half-plane zeros near
-      0.13 1/s (lateral) and 0.18 1/s (heading). The loop must stay well below them: with
-      ÿ = v·θ̇, θ̇ = −k_θ·θ − k_y·y, s² + k_θ s + k_y v = 0, k_θ = 0.1 puts the closed-loop
-      poles at ≈ 0.05 1/s, and k_y = k_θ²/(4v) (in rad, v = Φ^RL_x = 13.0 mm/s of
-      maps/articulated.json, the robot's −0.25 Hz crawl) makes them critically damped (at the
-      paper's 36 mm/s: ζ ≈ 0.6).
-      The paper-style 0.2 1/s and 0.016 deg/(s·mm) (critical at 36 mm/s) sat on the zeros:
-      in the lockstep scenario κ went bang-bang between its limits, ±20° of heading.
+    - ``k_theta_tip`` = 1/T^TiP = 0.2 1/s at the robot's T = 5 s: a heading error is closed
+      over about one Turn-in-Place cycle, the interval at which waypoints come.
+    - ``k_theta_rl`` = v/130 mm and ``k_y_rl`` = k_θ²/(4v): the pose does not answer a κ
+      step the way the unicycle does. Bending the body moves its frame at once the wrong
+      way — ≈ b = 22 mm sideways and, by the phase of the wave, h = −5…+3.5° per 1e−3/mm
+      (:data:`planner.closed_loop.ARTICULATED_BEND`, geometric: it does not depend on the
+      speed) — while the turn it asks for is Φ^RL_ω ≈ c·v·κ (a body crawling along its arc,
+      c ≈ 0.77). With θ/κ = Φ^RL_ω/s − h and y/κ = v·θ/(κ s) − b the right-half-plane zeros
+      sit at s = Φ^RL_ω/h (heading) and s ≈ √(v·Φ^RL_ω/b) (lateral): both grow in
+      proportion to the crawl speed v (0.13 and 0.18 1/s at 13.0 mm/s). The loop must stay
+      well below them, so its gain scales with v: k_θ = v·(0.1 1/s)/(13.0 mm/s) keeps the
+      ratio the lockstep scenario showed free of the limit cycle (the paper-style 0.2 1/s
+      at 13 mm/s sat on the zeros: κ went bang-bang between its limits, ±20° of heading).
+      With ÿ = v·θ̇, θ̇ = −k_θ·θ − k_y·y the loop is s² + k_θ s + k_y v = 0; k_y = k_θ²/(4v)
+      (in rad) makes it critically damped, both poles at k_θ/2. At the robot's 18.4 mm/s
+      (maps/articulated.json): k_θ = 0.142 1/s, k_y = 0.0156 deg/(s·mm), the poles at
+      0.071 1/s — a heading error closes over ≈ 2/0.071 s ≈ 28 s, ≈ 520 mm of crawl, the
+      same distance as before at 13 mm/s.
     - ``forward_error_mm`` d̄_err = 20 mm: the robot turns in place within 20 mm of the planned
       spot, which keeps its swept sectors inside the planner's clearance margin (≥ 35 mm at
       25 mm cells); a larger value lets a late robot start a Turn-in-Place short of its spot.
     - ``goal_tolerance_mm`` = 50 mm: half the plan's acceptance radius.
     """
 
-    k_theta_rl: float = 0.1
-    k_y_rl: float = 0.011
-    k_theta_tip: float = 0.2
+    k_theta_rl: float = K_THETA_RL_PER_SPEED * DESIGN_CRAWL_SPEED_MM_S
+    k_y_rl: float = math.degrees((K_THETA_RL_PER_SPEED * DESIGN_CRAWL_SPEED_MM_S) ** 2
+                                 / (4.0 * DESIGN_CRAWL_SPEED_MM_S))
+    k_theta_tip: float = 1.0 / DESIGN_TIP_PERIOD_S
     forward_error_mm: float = 20.0
     goal_tolerance_mm: float = 50.0
+
+    @classmethod
+    def for_speed(cls, crawl_speed_mm_s: float, tip_period_s: float, **others: float
+                  ) -> TrackerGains:
+        """The gains derived (see the class doc) for a crawl at ``crawl_speed_mm_s``
+        (Φ^RL_x(0)) and Turn-in-Place cycles of ``tip_period_s``.
+
+        Raises:
+            ConfigError: a speed or period that is not a finite number > 0.
+        """
+        for key, v in (("crawl_speed_mm_s", crawl_speed_mm_s), ("tip_period_s", tip_period_s)):
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ConfigError(key, v, "must be a finite number > 0")
+        k = K_THETA_RL_PER_SPEED * crawl_speed_mm_s
+        return cls(k_theta_rl=k, k_y_rl=math.degrees(k * k / (4.0 * crawl_speed_mm_s)),
+                   k_theta_tip=1.0 / tip_period_s, **others)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], source: str | None = None) -> TrackerGains:
