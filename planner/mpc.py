@@ -63,13 +63,22 @@ class UnicycleTrajectory:
     inputs: np.ndarray
 
 
-def resample_path(points: np.ndarray, spacing_mm: float) -> np.ndarray:
-    """Points (m, 2) of a polyline resampled at equal arc length close to ``spacing_mm``."""
+def resample_path(points: np.ndarray, spacing_mm: float, min_spacing_mm: float = 0.0
+                  ) -> np.ndarray:
+    """Points (m, 2) of a polyline resampled at equal arc length close to ``spacing_mm``.
+
+    With ``min_spacing_mm`` (the least distance the unicycle covers in an interval) a count
+    whose spacing would be shorter takes one interval less: a reference the unicycle cannot
+    match then ends short of the polyline's end (within reach of the goal), not past it —
+    past the end the body may run into what the seed path stopped before.
+    """
     d = np.hypot(*np.diff(points, axis=0).T)
     keep = np.concatenate([[True], d > 1e-9])
     points, d = points[keep], d[d > 1e-9]
     s = np.concatenate([[0.0], np.cumsum(d)])
     n = max(1, round(s[-1] / spacing_mm))
+    if n > 1 and s[-1] / n < min_spacing_mm:
+        n -= 1
     q = np.linspace(0.0, s[-1], n + 1)
     return np.stack([np.interp(q, s, points[:, 0]), np.interp(q, s, points[:, 1])], axis=1)
 
@@ -247,10 +256,10 @@ class ObstaclePoints:
 
 
 def seed_reference(vertices: np.ndarray, start: tuple[float, float, float],
-                   spacing_mm: float) -> np.ndarray:
+                   spacing_mm: float, min_spacing_mm: float = 0.0) -> np.ndarray:
     """Reference (N+1, 3) for the MPC: the seed polyline resampled, θ along the path, unwrapped,
-    starting from the start heading."""
-    pts = resample_path(np.asarray(vertices, dtype=float), spacing_mm)
+    starting from the start heading (``min_spacing_mm``: see :func:`resample_path`)."""
+    pts = resample_path(np.asarray(vertices, dtype=float), spacing_mm, min_spacing_mm)
     d = np.diff(pts, axis=0)
     th = np.degrees(np.arctan2(d[:, 1], d[:, 0]))
     th = np.concatenate([[start[2]], th])

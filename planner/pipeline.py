@@ -302,7 +302,8 @@ def _unicycle(grid: OccupancyGrid, robot: Robot, maps: GaitMaps, config: Planner
     turn rate within Turn-in-Place's, kept off the obstacles near the reference by a soft
     term."""
     eps = config.speed_slack_fraction * v_rl
-    ref = seed_reference(vertices, start, v_rl * config.interval_s(maps))
+    ref = seed_reference(vertices, start, v_rl * config.interval_s(maps),
+                         (v_rl - eps) * config.interval_s(maps))
     w_lo, w_hi = maps.tip.omega_range()
     w_soft = config.refine.rl_fraction * maps.rectilinear.omega_range()[1]
     mpc = UnicycleMPC(config.interval_s(maps), v_rl - eps, v_rl + eps, w_lo, w_hi,

@@ -164,3 +164,17 @@ def test_mpc_obstacle_term_keeps_the_body_off_a_pillar():
         return float(np.min(gaps))
     assert min_gap(plain) == 0.0          # the paper's MPC runs straight through
     assert min_gap(aware) > 100.0         # the soft term moves it round the pillar
+
+
+def test_a_reference_the_unicycle_cannot_match_ends_short_not_past():
+    """274 mm at 108.7 mm an interval within ±10 %: 3 intervals would need 91 mm (under the
+    least the unicycle covers, 97.8 mm: it would run 20 mm past the path's end), 2 need
+    137 mm (over the most: it ends 35 mm short). The reference takes 2; a path that fits keeps
+    the nearest count."""
+    from planner.mpc import resample_path
+
+    pts = np.array([[0.0, 0.0], [274.0, 0.0]])
+    assert len(resample_path(pts, 108.7)) - 1 == 3  # without a floor: the nearest count
+    assert len(resample_path(pts, 108.7, 0.9 * 108.7)) - 1 == 2
+    fits = np.array([[0.0, 0.0], [1000.0, 0.0]])  # 9.2 intervals: 9 of 111 mm fit
+    assert len(resample_path(fits, 108.7, 0.9 * 108.7)) - 1 == 9

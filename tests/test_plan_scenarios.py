@@ -18,6 +18,7 @@ from planner.pipeline import PlanResult, plan_route
 from planner.plan import decode_plan, encode_plan
 from planner.tracker import track
 from planner.world import OccupancyGrid
+from snakectl.config import REPO_ROOT
 from snakectl.mapfiles import load_gait_maps, load_scenario
 from tests.plan_checks import RectangleChecker
 
@@ -27,7 +28,9 @@ SCENARIOS = ("rooms", "corridor", "clutter")
 
 @pytest.fixture(scope="module")
 def maps():
-    return load_gait_maps()
+    # the paper's Gazebo maps (this module's biases and noise are sized to their 36 mm/s and
+    # 4.7 deg/s; the robot's own maps are planned and run by tests/test_scenario.py)
+    return load_gait_maps(REPO_ROOT / "maps" / "paper_gazebo.json")
 
 
 @pytest.fixture(scope="module")
