@@ -18,7 +18,7 @@ with SimDriveSet(open_bus(bus), robot, eds).start().run(), \
     master.bring_up()
     master.enable_and_wait()
     step = np.zeros(12)
-    step[2] = 1.2  # rad, at once: far more than 4.8 rad/s covers in the 50 ms allowed
+    step[2] = 1.2  # rad, at once: far more than 6.0 rad/s covers in the 50 ms allowed
     state = master.run_until(lambda s: s.master_state is MasterState.HALTED, 1.0, targets_rad=step)
     for event in master.events:
         if event.kind in ("emcy", "fault"):
