@@ -14,9 +14,11 @@ Ground contact: the chain bends vertically only at its pitch joints, so between 
 joints (a *vertical segment*: links 0–1, 2–3, …, 10–11, and link 12) it is straight in
 elevation. The z residuals of the segment ends (the pitch joints and the two tips) carry
 the weight :data:`CONTACT_Z_WEIGHT`, so the chain takes the curve's heights there exactly
-and is straight between them. A gait curve meant for the chain keeps one link length of
-ground beyond its contact set (``ground_margin_mm``), which puts both ends of every segment
-that holds a contact-set link on the ground: those links lie flat. ``link_contact`` is read
+and is straight between them. A gait curve that keeps one link length of ground beyond its
+contact set (``ground_margin_mm``) puts both ends of every segment that holds a contact-set
+link on the ground: those links lie flat. With less (the robot's Turn-in-Place variant keeps
+none, :data:`gaits.tip.CHAIN_GROUND_MARGIN_LINKS`) the last link of a contact segment may
+tilt, its far end following the curve's lift one link on. ``link_contact`` is read
 off the fitted chain — a link rests on the ground when both its ends are within
 :data:`GROUND_TOLERANCE_MM` of it.
 

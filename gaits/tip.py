@@ -61,6 +61,13 @@ CHAIN_VARIANT = {"amplitude_profile": "raised_cosine", "ramp_mm": 120.0,
                  "contact_blend_mm": 80.0, "clearance_mm": 25.0}
 #: the paper's period T, s: the fastest the gait runs
 PAPER_PERIOD_S = 5.0
+#: ground kept past each contact segment by the chain variant, in links. One link makes
+#: every link of the contact set lie flat (the chain bends vertically only at every other
+#: joint, :mod:`gaits.fit`), but in the rigid-body world (MuJoCo, bench/variants.py,
+#: docs/dynamics.md) that extra ground costs ×1.54 of the turn rate (2.79 against 4.30 deg/s
+#: at Ā = 120 mm; ½ link: 3.43): the segment's end links tilt off the ground instead, which
+#: the rigid bodies bear.
+CHAIN_GROUND_MARGIN_LINKS = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -110,11 +117,12 @@ class TipParams:
 
 
 def chain_variant(p: TipParams, link_length_mm: float) -> TipParams:
-    """The gait's shape as the 12-joint chain runs it: one link of ground kept beyond each
-    contact segment (the chain bends vertically only at every other joint, see
-    :mod:`gaits.fit`) and the servo-friendly course of :data:`CHAIN_VARIANT`; the period is
-    ``p``'s (the robot's comes from :func:`gaits.timing.chain_timing`)."""
-    return dataclasses.replace(p, ground_margin_mm=link_length_mm, **CHAIN_VARIANT)
+    """The gait's shape as the 12-joint chain runs it: :data:`CHAIN_GROUND_MARGIN_LINKS` of
+    ground kept beyond each contact segment and the servo-friendly course of
+    :data:`CHAIN_VARIANT`; the period is ``p``'s (the robot's comes from
+    :func:`gaits.timing.chain_timing`)."""
+    return dataclasses.replace(p, ground_margin_mm=CHAIN_GROUND_MARGIN_LINKS * link_length_mm,
+                               **CHAIN_VARIANT)
 
 
 def with_period(p: TipParams, period_s: float) -> TipParams:

@@ -148,13 +148,27 @@ def _link_ends_in_contact(curve):
 
 
 def test_tip_contact_links_rest_and_the_others_are_lifted(robot):
+    from gaits.curve import smoothstep
+
     seen_lifted = 0
-    for _, _, curve, fit in _cases(robot, "tip", TIP_AMPLITUDES, 40):
+    for params, _, curve, fit in _cases(robot, "tip", TIP_AMPLITUDES, 40):
         z = fit.pose.points_mm[:, 2]
         ends = np.maximum(np.abs(z[:-1]), np.abs(z[1:]))
         on = _link_ends_in_contact(curve)
-        assert np.all(ends[on] <= 2.0)  # every link of the contact set rests on the ground
-        assert np.all(fit.link_contact[on])
+        # every link of the contact set rests on the ground, but for the last one of a
+        # segment when the chain variant keeps less than a link of ground past it
+        # (gaits.tip.CHAIN_GROUND_MARGIN_LINKS): the chain bends vertically only at every
+        # other joint, so that link may tilt, its far end no higher than the curve lifts
+        # one link past the segment's end
+        inner = on.copy()
+        inner[1:] &= on[:-1]
+        inner[:-1] &= on[1:]
+        ell = robot.link_length_mm
+        tilt = params.clearance_mm * float(
+            smoothstep(np.array((ell - params.ground_margin_mm) / params.ramp_mm)))
+        assert np.all(ends[inner] <= 2.0)
+        assert np.all(ends[on] <= 2.0 + (tilt if params.ground_margin_mm < ell else 0.0))
+        assert np.all(fit.link_contact[inner])
         # links the curve lifts at both ends by 5 mm or more (where the dynamics' contact
         # weight is 0) are off the ground: one end is a pitch joint the chain follows, the
         # other at least 0, so the midpoint is at least half the lower end's lift up. (The

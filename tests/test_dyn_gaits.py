@@ -223,9 +223,8 @@ def test_chain_contact_set_explains_the_model_factor(robot, tip_runs) -> None:
     # the continuous curve with the contact set of the paper-timed curve with one link of
     # ground margin (ground wherever the curve is at z = 0) turns like the chain fitted to
     # that curve, not like the paper's schedule: the model factor comes from the contact set,
-    # not from the articulation. (The robot's chain variant also smooths the timing for the
-    # servos, tip.CHAIN_VARIANT; its lift is then marginal where the ramps overlap, and it
-    # turns less than this again.)
+    # not from the articulation. (The robot's chain variant keeps no ground past its contact
+    # segments, tip.CHAIN_GROUND_MARGIN_LINKS: less ground, so it turns more than this.)
     from gaits import tip
     from sim.dynamics import simulate
     from sim.runs import RunConfig, body_source
@@ -245,7 +244,7 @@ def test_chain_contact_set_explains_the_model_factor(robot, tip_runs) -> None:
     chain = math.degrees(chain_tr.pose[-1, 2])
     assert math.degrees(tr.pose[-1, 2]) == pytest.approx(chain, rel=0.1)
     assert tip_runs["continuous", 80.0].net[2] > 1.5 * chain
-    assert 0 < tip_runs["articulated", 80.0].net[2] < chain
+    assert tip_runs["articulated", 80.0].net[2] > chain > 0
 
 
 @pytest.mark.parametrize("gait,model,value", [
