@@ -14,11 +14,11 @@ import pytest
 
 pytest.importorskip("mujoco")
 mujoco_runs = pytest.importorskip("sim.mujoco_runs")
+mujoco_world = pytest.importorskip("sim.mujoco_world")
 
 from firmware_host.smoother import periodic_response  # noqa: E402
 from gaits import rectilinear  # noqa: E402
 from gaits.registry import get_gait  # noqa: E402
-from sim.mujoco_world import WorldConfig  # noqa: E402
 from sim.runs import fitted_joints  # noqa: E402
 from sim.sources import sampled_joints  # noqa: E402
 
@@ -46,7 +46,7 @@ def _check_limits(robot, q_cmd, dt):
 
 def _world_xi(robot, p, r):
     period = float(p.period_s)
-    traj = mujoco_runs.simulate_joints(robot, WorldConfig(),
+    traj = mujoco_runs.simulate_joints(robot, mujoco_world.WorldConfig(),
                                        sampled_joints(r.t_s, r.q_rad, period),
                                        CYCLES * period, period / 200)
     xi = traj.mean_xi(period)
