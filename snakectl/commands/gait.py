@@ -42,7 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Sample a gait over whole cycles at a fixed rate, fit each instant to the "
         "robot's 12 joints and print, per sample, the time, the joint angles, the links on "
         "the ground and the fit error. The gait runs at the robot's period: the fastest "
-        "whose joint velocity, acceleration and jerk stay within 80 %% of the robot "
+        "whose joint velocity, acceleration and jerk stay within 80 % of the robot "
         "description's limits over the whole parameter range, never faster than the "
         "paper's (Turn-in-Place 5 s, Rectilinear 0.4 Hz); the output says what set it.",
     )
