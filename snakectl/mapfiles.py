@@ -32,6 +32,8 @@ from snakectl.config import REPO_ROOT
 SCENARIO_DIR = REPO_ROOT / "scenarios"
 #: the maps of the world the simulated robot runs in by default (the articulated model)
 DEFAULT_MAPS = REPO_ROOT / "maps" / "articulated.json"
+#: each world the simulated robot can run in (``--world``) → the map set regressed from it
+WORLD_MAP_FILES = {"shape": DEFAULT_MAPS, "mujoco": REPO_ROOT / "maps" / "mujoco.json"}
 
 
 def _yaml(path: Path) -> Any:

@@ -5,9 +5,11 @@
 
 Coordinates in mm, heading in degrees. ``--maps`` takes a control-to-action map set (JSON with
 both gaits) or a directory with ``tip.json`` and ``rectilinear.json``; the default is the
-robot's own, ``maps/articulated.json``: regressed from the articulated model the simulated
-robot runs in, at the robot's gait timing (``make maps``), so a plan uploaded by hand runs at
-the speed it was planned at. The plan is timed by the maps' own gait periods.
+robot's own, the maps of the world it runs in (``--world``): ``maps/articulated.json``,
+regressed from the articulated model the simulated robot runs in by default, or
+``maps/mujoco.json`` for the rigid-body world — at the robot's gait timing (``make maps``,
+``make maps-mujoco``), so a plan uploaded by hand runs at the speed it was planned at. The
+plan is timed by the maps' own gait periods.
 ``maps/paper_gazebo.json`` is the paper's Gazebo regression. Prints a summary (length,
 duration, gait switches, planning time per pass), or with ``--json`` one object
 ``{"summary": …, "plan": …}``.
@@ -44,8 +46,13 @@ def register(sub: Any) -> None:
     p.add_argument("--goal", metavar="X,Y", type=lambda s: _floats(s, 2, "--goal"),
                    help="goal position, mm")
     p.add_argument("--maps", metavar="FILE", help="control-to-action maps (JSON set or "
-                   "directory); default maps/articulated.json, the maps of the world the "
-                   "simulated robot runs in (maps/paper_gazebo.json: the paper's)")
+                   "directory); default: the maps of the world the robot runs in (--world), "
+                   "maps/articulated.json for shape, maps/mujoco.json for mujoco "
+                   "(maps/paper_gazebo.json: the paper's)")
+    p.add_argument("--world", choices=("shape", "mujoco"), default="shape",
+                   help="the world the plan is for, which picks the default --maps: shape "
+                   "(the articulated shape-centric model the simulated robot runs in by "
+                   "default) or mujoco (the rigid-body world)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", metavar="PLAN.json", help="write the plan (snakectl.plan/1)")
     p.add_argument("--plot", metavar="PLAN.png", help="draw map, seed, MPC and plan")
@@ -80,10 +87,15 @@ def run(args: argparse.Namespace) -> int:
     from planner.pipeline import plan_route
     from planner.plan import encode_plan
     from snakectl.config import load_robot
-    from snakectl.mapfiles import load_gait_maps, load_occupancy_map, load_scenario
+    from snakectl.mapfiles import (
+        WORLD_MAP_FILES,
+        load_gait_maps,
+        load_occupancy_map,
+        load_scenario,
+    )
 
     robot = load_robot(args.robot)
-    maps = load_gait_maps(args.maps)
+    maps = load_gait_maps(args.maps or WORLD_MAP_FILES[getattr(args, "world", "shape")])
     if args.scenario:
         sc, grid = load_scenario(args.scenario)
         start, goal = args.start or sc.start, args.goal or sc.goal
