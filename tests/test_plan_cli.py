@@ -42,3 +42,22 @@ def test_user_errors_exit_2(tmp_path, capsys):
     assert "goal" in capsys.readouterr().err
     assert main(["plan", "--scenario", "nowhere"]) == 2
     assert "no such scenario" in capsys.readouterr().err
+
+
+def test_the_default_maps_follow_the_world_and_time_the_plan(tmp_path, capsys):
+    """Without --maps the plan is timed by the maps of its world: the same route planned
+    with --maps naming them is the same plan; the two worlds' maps give different plans."""
+    from snakectl.mapfiles import WORLD_MAP_FILES
+
+    plans = {}
+    for world in ("shape", "mujoco"):
+        for explicit in (False, True):
+            out = tmp_path / f"{world}{explicit}.json"
+            argv = ["plan", "--scenario", "corridor", "--goal", "700,1800", "--out", str(out)]
+            argv += ["--maps", str(WORLD_MAP_FILES[world])] if explicit else ["--world", world]
+            assert main(argv) == 0
+            plans[world, explicit] = decode_plan(out.read_text()).waypoints
+    capsys.readouterr()
+    for world in ("shape", "mujoco"):
+        assert [w.t_s for w in plans[world, False]] == [w.t_s for w in plans[world, True]]
+    assert [w.t_s for w in plans["shape", False]] != [w.t_s for w in plans["mujoco", False]]
