@@ -26,16 +26,21 @@ import dataclasses
 import json
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
-import numpy as np
+# bench/ holds a sim.py: keep this folder off the path, or it hides the `sim` package
+_HERE = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 
-from firmware_host.smoother import periodic_response
-from gaits import rectilinear, tip
-from gaits.registry import get_gait
-from gaits.table import fit_cycle
-from gaits.timing import LIMIT_FRACTION, derive_timing
-from snakectl.config import load_robot
+import numpy as np  # noqa: E402
+
+from firmware_host.smoother import periodic_response  # noqa: E402
+from gaits import rectilinear, tip  # noqa: E402
+from gaits.registry import get_gait  # noqa: E402
+from gaits.table import fit_cycle  # noqa: E402
+from gaits.timing import LIMIT_FRACTION, derive_timing  # noqa: E402
+from snakectl.config import load_robot  # noqa: E402
 
 #: Turn-in-Place candidates: name → TipParams fields over the paper's (ground margin in links)
 TIP_CANDIDATES: dict[str, dict[str, Any]] = {
