@@ -83,7 +83,6 @@ def command_peaks(robot, q_cmd: np.ndarray, dt: float) -> list[float]:
 
 def run_world(robot, world, params, spec, cycles: int, warmup: int) -> dict[str, Any]:
     from sim.mujoco_runs import simulate_joints
-
     from sim.sources import sampled_joints
 
     period = float(params.period_s)
