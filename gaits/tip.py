@@ -64,8 +64,8 @@ PAPER_PERIOD_S = 5.0
 #: ground kept past each contact segment by the chain variant, in links. One link makes
 #: every link of the contact set lie flat (the chain bends vertically only at every other
 #: joint, :mod:`gaits.fit`), but in the rigid-body world (MuJoCo, bench/variants.py,
-#: docs/dynamics.md) that extra ground costs ×1.54 of the turn rate (2.79 against 4.30 deg/s
-#: at Ā = 120 mm; ½ link: 3.43): the segment's end links tilt off the ground instead, which
+#: docs/dynamics.md) that extra ground costs ×1.44 of the turn rate (2.88 against 4.15 deg/s
+#: at Ā = 120 mm; ½ link: 3.38): the segment's end links tilt off the ground instead, which
 #: the rigid bodies bear.
 CHAIN_GROUND_MARGIN_LINKS = 0.0
 
