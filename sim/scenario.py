@@ -9,6 +9,7 @@ of the map, the body as its 13 link segments with half the body width).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -93,8 +94,11 @@ class Clearance:
     ``blocked[iy, ix]`` with iy = 0 at the bottom, ``resolution_mm``, ``origin_mm`` as
     :class:`planner.world.OccupancyGrid`. The body is the chain's 13 segments, each sampled
     every ``step_mm``, widened by ``half_width_mm``; a negative clearance is a collision.
-    The distance transform measures centre to centre of cells, so it is within half a cell
-    (12.5 mm on the scenarios' maps) of the exact distance."""
+    A distance transform (centre to centre of cells, within half a cell diagonal of the
+    truth) finds the samples near an obstacle; for those closer than two cells the
+    distance is then measured exactly, to the squares of the blocked cells around them,
+    so a graze is told from a collision to within the sampling (``step_mm`` / 2 along the
+    body) rather than half a cell (12.5 mm on the scenarios' maps)."""
 
     def __init__(self, blocked: np.ndarray, resolution_mm: float,
                  origin_mm: tuple[float, float], half_width_mm: float = 30.0,
@@ -119,5 +123,29 @@ class Clearance:
         if off.any():
             return -self.half_width
         # the cell centre is within half a cell diagonal of the point
-        d = self.dist_mm[iy, ix] - self.res * 0.5 - self.half_width
-        return float(d.min())
+        coarse = self.dist_mm[iy, ix] - self.res * 0.5 - self.half_width
+        near = coarse < 2.0 * self.res
+        if not near.any():
+            return float(coarse.min())
+        return min(float(coarse[~near].min()) if (~near).any() else math.inf,
+                   self._exact(pts[near], ix[near], iy[near]) - self.half_width)
+
+    def _exact(self, pts: np.ndarray, ix: np.ndarray, iy: np.ndarray) -> float:
+        """The exact distance (mm) from the nearest of ``pts`` to a blocked cell's square
+        (the padding's cells included: the map's edge) within reach of the window."""
+        blocked = self.dist_mm == 0.0
+        r = int(np.ceil((self.half_width + 3.0 * self.res) / self.res))
+        h, w = blocked.shape
+        best = math.inf
+        for (px, py), cx, cy in zip(pts, ix, iy, strict=True):
+            y0, y1, x0, x1 = max(cy - r, 0), min(cy + r + 1, h), max(cx - r, 0), min(cx + r + 1, w)
+            by, bx = np.nonzero(blocked[y0:y1, x0:x1])
+            if by.size == 0:
+                continue
+            # cell (bx, by) of the padded grid spans origin + (b - 1) * res ... + res
+            lo_x = self.origin[0] + (bx + x0 - 1) * self.res
+            lo_y = self.origin[1] + (by + y0 - 1) * self.res
+            dx = np.maximum(np.maximum(lo_x - px, px - (lo_x + self.res)), 0.0)
+            dy = np.maximum(np.maximum(lo_y - py, py - (lo_y + self.res)), 0.0)
+            best = min(best, float(np.sqrt(dx * dx + dy * dy).min()))
+        return best

@@ -226,3 +226,31 @@ def test_body_rate_must_divide_the_control_rate():
     for bad in (30.0, 150.0, 0.0, float("nan")):
         with pytest.raises(ValueError, match="body_rate_hz"):
             body_every(RunSettings(10.0, body_rate_hz=bad))
+
+
+@pytest.mark.parametrize(("y_mm", "exact_mm"), [
+    (214.0, 6.0),     # under the cell: 36 mm to its lower edge, less the half width
+    (224.9, -4.9),    # a link 5 mm into it: a collision the cell centres alone call 7.5 mm
+    (20.0, -10.0),    # the map's lower edge is an obstacle too
+])
+def test_the_runners_clearance_is_exact_near_an_obstacle(y_mm, exact_mm):
+    """One blocked cell (x 250-275, y 250-275 mm) of a 25 mm grid; a straight body along
+    y = ``y_mm`` from x = 100 to 400 mm, 60 mm wide: its clearance, worked out by hand."""
+    from sim.scenario import Clearance
+
+    blocked = np.zeros((20, 20), dtype=bool)
+    blocked[10, 10] = True
+    clear = Clearance(blocked, 25.0, (0.0, 0.0), half_width_mm=30.0)
+    chain = np.column_stack([np.linspace(100.0, 400.0, 6), np.full(6, y_mm)])
+    assert clear.of_chain(chain) == pytest.approx(exact_mm, abs=1e-9)
+
+
+def test_the_runners_clearance_far_from_obstacles_is_within_half_a_cell_diagonal():
+    from sim.scenario import Clearance
+
+    blocked = np.zeros((40, 40), dtype=bool)  # 1 m square: its edges 150 mm off or more
+    blocked[10, 10] = True
+    clear = Clearance(blocked, 25.0, (0.0, 0.0), half_width_mm=30.0)
+    chain = np.column_stack([np.linspace(150.0, 400.0, 6), np.full(6, 150.0)])
+    # exact: 100 mm below the cell, less the half width
+    assert abs(clear.of_chain(chain) - 70.0) <= 25.0 * math.sqrt(2) / 2
