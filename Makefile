@@ -57,12 +57,12 @@ bench: install
 maps: install  # the articulated sweeps the simulated robot plans with (about a minute)
 	$(BIN)/snakectl sweep tip --model articulated --out maps/tip_articulated.json --plot docs/img/tip_map.png --compare maps/tip_continuous.json
 	$(BIN)/snakectl sweep rectilinear --model articulated --out maps/rectilinear_articulated.json --plot docs/img/rectilinear_map.png --compare maps/rectilinear_continuous.json
-	$(BIN)/python maps/build_articulated.py maps
+	$(BIN)/python maps/build_set.py articulated maps
 
 maps-mujoco: install  # the MuJoCo world's sweeps: what --world mujoco plans with (minutes)
 	$(BIN)/snakectl sweep tip --model mujoco --out maps/tip_mujoco.json
 	$(BIN)/snakectl sweep rectilinear --model mujoco --out maps/rectilinear_mujoco.json
-	$(BIN)/python maps/build_mujoco.py maps
+	$(BIN)/python maps/build_set.py mujoco maps
 
 validate: install  # the validation table and its figure (a minute or two)
 	MPLBACKEND=Agg $(BIN)/snakectl validate --plot docs/img/validation.png

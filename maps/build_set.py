@@ -1,0 +1,37 @@
+"""Build ``maps/MODEL.json``: the map set the simulated robot plans and tracks with in a world.
+
+It is the two sweeps of one body model put into one map set: ``maps/tip_MODEL.json`` and
+``maps/rectilinear_MODEL.json``, made by ``snakectl sweep tip|rectilinear --model MODEL``
+(the same joints, the joint smoother's steady command, what the drives are asked to reach).
+``articulated``: the 13-link shape-centric chain (``make maps``); ``mujoco``: 13 rigid links
+with Coulomb contact (``make maps-mujoco``; ``snakectl scenario --world mujoco`` plans with
+it by default).
+
+    python maps/build_set.py MODEL [MAPS_DIR]
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from gaits.maps import SET_SCHEMA, GaitMaps
+
+
+def build(folder: Path, model: str) -> dict:
+    doc = {"schema": SET_SCHEMA}
+    for gait in ("tip", "rectilinear"):
+        doc[gait] = json.loads((folder / f"{gait}_{model}.json").read_text(encoding="utf-8"))
+    GaitMaps.from_mapping(doc, f"{model} map set")  # it must load as the planner loads it
+    return doc
+
+
+if __name__ == "__main__":
+    if len(sys.argv) < 2 or sys.argv[1] in ("-h", "--help"):
+        sys.exit(__doc__)
+    model = sys.argv[1]
+    folder = Path(sys.argv[2] if len(sys.argv) > 2 else Path(__file__).parent)
+    out = folder / f"{model}.json"
+    out.write_text(json.dumps(build(folder, model), indent=1) + "\n", encoding="utf-8")
+    print(f"map set: {out}")
