@@ -30,32 +30,19 @@ class SteppedClock:
         return self.t
 
 
-class SteppedRig:
-    """Master and drives on ``config``'s bus; ``wall_s`` bounds one step's wait for frames."""
+class RigBase:
+    """What every stepped master-and-drives rig of the tests does with its ``master``,
+    ``drives`` and ``clock``; a rig builds them and says in :meth:`sleep` how one step's
+    frames cross its bus."""
 
-    def __init__(self, config: CanBusConfig, robot: Robot, *, wall_s: float = 5.0,
-                 sdo_timeout_s: float = 2.0, **master_kw: float) -> None:
-        self.clock = SteppedClock()
-        self.wall_s = wall_s
-        self.drives = SimDriveSet(open_bus(config), robot, EDS, clock=self.clock).start()
-        cfg = MasterConfig(sdo_timeout_s=sdo_timeout_s, **master_kw)
-        self.master = Cia402Master(open_bus(config), robot, EDS, cfg, clock=self.clock,
-                                   sleep=self.sleep)
+    master: Cia402Master
+    drives: SimDriveSet
+    clock: SteppedClock
 
     def sleep(self, dt: float) -> None:
-        """Advance simulated time; wait until this step's SYNC has been answered."""
+        """Advance simulated time and run the drives' timers."""
         self.clock.t += max(dt, 1e-4)
         self.drives.tick(self.clock.t)
-        sync = self.master.sync_count
-        deadline = time.monotonic() + self.wall_s
-        while self.drives.sync_count < sync and time.monotonic() < deadline:
-            time.sleep(0.0005)
-        waiting = self.drives.answering_nodes()
-        while waiting and time.monotonic() < deadline:
-            got = set(self.master.answered(sync))
-            waiting = [n for n in waiting if n not in got]
-            time.sleep(0.0005)
-        time.sleep(0.001)  # heartbeats and EMCYs of this step: they have no answer to wait for
 
     def cycle(self, targets=None):
         st = self.master.read(self.clock.t)
@@ -72,3 +59,30 @@ class SteppedRig:
     def close(self) -> None:
         self.master.close()
         self.drives.close()
+
+
+class SteppedRig(RigBase):
+    """Master and drives on ``config``'s bus; ``wall_s`` bounds one step's wait for frames."""
+
+    def __init__(self, config: CanBusConfig, robot: Robot, *, wall_s: float = 5.0,
+                 sdo_timeout_s: float = 2.0, **master_kw: float) -> None:
+        self.clock = SteppedClock()
+        self.wall_s = wall_s
+        self.drives = SimDriveSet(open_bus(config), robot, EDS, clock=self.clock).start()
+        cfg = MasterConfig(sdo_timeout_s=sdo_timeout_s, **master_kw)
+        self.master = Cia402Master(open_bus(config), robot, EDS, cfg, clock=self.clock,
+                                   sleep=self.sleep)
+
+    def sleep(self, dt: float) -> None:
+        """Advance simulated time; wait until this step's SYNC has been answered."""
+        super().sleep(dt)
+        sync = self.master.sync_count
+        deadline = time.monotonic() + self.wall_s
+        while self.drives.sync_count < sync and time.monotonic() < deadline:
+            time.sleep(0.0005)
+        waiting = self.drives.answering_nodes()
+        while waiting and time.monotonic() < deadline:
+            got = set(self.master.answered(sync))
+            waiting = [n for n in waiting if n not in got]
+            time.sleep(0.0005)
+        time.sleep(0.001)  # heartbeats and EMCYs of this step: they have no answer to wait for

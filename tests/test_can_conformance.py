@@ -29,6 +29,7 @@ from drivers.cia402_sdo import configure_drive, sdo_write
 from drivers.errors import NodeConfigError
 from sim.drives import SimDriveSet
 from snakectl.config import REPO_ROOT
+from tests.can_rig import RigBase, SteppedClock
 
 EDS = REPO_ROOT / "config" / "snake_servo.eds"
 _channels = itertools.count()
@@ -47,20 +48,12 @@ RPDO1 = [0x6040 << 16 | 16, 0x607A << 16 | 32]
 TPDO1 = [0x6041 << 16 | 16, 0x6064 << 16 | 32]
 
 
-class Clock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
-class Rig:
+class Rig(RigBase):
     """Strict drives and the master on one lockstep channel; ``record`` writes a candump."""
 
     def __init__(self, robot, record=None, node_ids=None, **cfg) -> None:
         self.channel = f"conformance{next(_channels)}"
-        self.clock = Clock()
+        self.clock = SteppedClock(100.0)
         self.recorder = None
         if record is not None:  # first on the channel: it hears every frame, in bus order
             self.rec_bus = self.bus()
@@ -74,19 +67,8 @@ class Rig:
     def bus(self) -> can.BusABC:
         return open_bus(CanBusConfig("lockstep", self.channel))
 
-    def sleep(self, dt: float) -> None:
-        self.clock.t += max(dt, 1e-4)
-        self.drives.tick(self.clock.t)
-
-    def cycle(self, targets=None):
-        st = self.master.read(self.clock())
-        self.master.write(self.clock(), targets)
-        self.sleep(self.master.config.period_s)
-        return st
-
     def close(self) -> None:
-        self.master.close()
-        self.drives.close()
+        super().close()
         if self.recorder is not None:
             self.recorder.stop()
             self.writer.stop()
@@ -232,7 +214,7 @@ def raw(robot):
     channel = f"raw{next(_channels)}"
     m = Raw(open_bus(CanBusConfig("lockstep", channel)))
     drives = SimDriveSet(open_bus(CanBusConfig("lockstep", channel)), robot, EDS,
-                         node_ids=[4], clock=Clock()).start()
+                         node_ids=[4], clock=SteppedClock(100.0)).start()
     yield m, drives
     m.bus.shutdown()
     drives.close()
@@ -371,7 +353,7 @@ def test_the_lenient_drive_takes_the_mapping_in_any_order(robot):
     channel = f"raw{next(_channels)}"
     m = Raw(open_bus(CanBusConfig("lockstep", channel)))
     drives = SimDriveSet(open_bus(CanBusConfig("lockstep", channel)), robot, EDS,
-                         node_ids=[4], clock=Clock(), strict=False).start()
+                         node_ids=[4], clock=SteppedClock(100.0), strict=False).start()
     try:
         assert m.write(0x1600, 1, RPDO1[0], 4) == 0  # PDO valid, sub 0 = 2: lenient
         assert m.write(0x1600, 1, 0x60FF0020, 4) == CANNOT_MAP  # only DESIGN.md's layout

@@ -16,43 +16,23 @@ from drivers.canbus import CanBusConfig, open_bus
 from drivers.cia402_master import Cia402Master, MasterConfig, MasterState
 from sim.localnode_drive import LocalNodeDriveSet, next_state
 from snakectl.config import REPO_ROOT
+from tests.can_rig import RigBase, SteppedClock
 
 EDS = REPO_ROOT / "config" / "snake_servo.eds"
 _channels = itertools.count()
 
 
-class Clock:
-    def __init__(self) -> None:
-        self.t = 500.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
-class Rig:
+class Rig(RigBase):
     """The master and 12 LocalNode drives on one lockstep channel, on a stepped clock."""
 
     def __init__(self, robot, **cfg) -> None:
         channel = f"localnode{next(_channels)}"
-        self.clock = Clock()
+        self.clock = SteppedClock(500.0)
         self.drives = LocalNodeDriveSet(open_bus(CanBusConfig("lockstep", channel)), robot,
                                         EDS, clock=self.clock).start()
         self.master = Cia402Master(open_bus(CanBusConfig("lockstep", channel)), robot, EDS,
                                    MasterConfig(**cfg), clock=self.clock, sleep=self.sleep)
 
-    def sleep(self, dt: float) -> None:
-        self.clock.t += max(dt, 1e-4)
-        self.drives.tick(self.clock.t)
-
-    def cycle(self, targets=None):
-        st = self.master.read(self.clock())
-        self.master.write(self.clock(), targets)
-        self.sleep(self.master.config.period_s)
-        return st
-
-    def close(self) -> None:
-        self.master.close()
-        self.drives.close()
 
 
 @pytest.fixture

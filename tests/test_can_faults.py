@@ -21,6 +21,7 @@ from drivers.cia402_master import Cia402Master, MasterConfig, MasterState
 from drivers.errors import BootUpError, TargetError
 from sim.drives import SimDriveSet
 from snakectl.config import REPO_ROOT
+from tests.can_rig import RigBase, SteppedClock
 
 EDS = REPO_ROOT / "config" / "snake_servo.eds"
 QUICK_STOP_ACTIVE = (0x6F, 0x07)  # x00x 0111
@@ -35,15 +36,7 @@ def is_state(sw: int, mask_value: tuple[int, int]) -> bool:
     return sw & mask_value[0] == mask_value[1]
 
 
-class SteppedClock:
-    def __init__(self) -> None:
-        self.t = 1000.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
-class Rig:
+class Rig(RigBase):
     """Master and simulated drives on one virtual channel, on a stepped clock."""
 
     def __init__(self, robot, node_ids=None, **master_kw) -> None:
@@ -62,8 +55,7 @@ class Rig:
 
     def sleep(self, dt: float) -> None:
         """Advance simulated time; let the frames of this step cross the bus."""
-        self.clock.t += max(dt, 1e-4)
-        self.drives.tick(self.clock.t)
+        super().sleep(dt)
         m = self.master
         deadline = time.monotonic() + 0.05
         while time.monotonic() < deadline:
@@ -73,22 +65,6 @@ class Rig:
                 break
             time.sleep(0.0002)
         time.sleep(0.0005)
-
-    def cycle(self, targets=None):
-        st = self.master.read(self.clock.t)
-        self.master.write(self.clock.t, targets)
-        self.sleep(self.master.config.period_s)
-        return st
-
-    def up(self):
-        self.master.bring_up()
-        st = self.master.enable_and_wait(timeout_s=1.0)
-        assert st.master_state is MasterState.DRIVES_ENABLED, st.fault
-        return st
-
-    def close(self) -> None:
-        self.master.close()
-        self.drives.close()
 
 
 @pytest.fixture
