@@ -143,6 +143,17 @@ def has_long_int(v: object) -> bool:
     return False
 
 
+def refused_before_parsing(ans: object, d: object, field: str, depth_limit: int) -> bool:
+    """Whether ``d`` breaks a limit checked before parsing (nesting past ``depth_limit``,
+    then an integer of too many digits); if so, ``ans`` must be that one refusal, of
+    ``field``, naming the limit."""
+    for broken, word in ((ref_depth(d) > depth_limit, "nest"), (has_long_int(d), "digits")):
+        if broken:
+            assert [p.field for p in ans] == [field] and word in ans[0].problem  # type: ignore[attr-defined]
+            return True
+    return False
+
+
 def nest(k: int) -> list:
     v: list = []
     for _ in range(k - 1):
@@ -478,11 +489,7 @@ def test_near_valid_plan_text_names_the_field(case, ascii_only):
     d, target = case
     text = to_text(d, ascii_only)
     ans = plan_answer(text)  # (no max_bytes: the default ceiling is 16 MB)
-    if ref_depth(d) > PLAN_DEPTH:
-        assert [p.field for p in ans] == ["plan"] and "nest" in ans[0].problem
-        return
-    if has_long_int(d):
-        assert [p.field for p in ans] == ["plan"] and "digits" in ans[0].problem
+    if refused_before_parsing(ans, d, "plan", PLAN_DEPTH):
         return
     parsed = resolve(d)
     expected = broken_plan_fields(parsed)
@@ -803,11 +810,7 @@ def test_command_json_against_oracle(d, ascii_only):
     if len(text) > m.MAX_COMMAND_BYTES:
         assert [p.field for p in ans] == ["$"] and "bytes" in ans[0].problem
         return
-    if ref_depth(d) > m.MAX_DEPTH:
-        assert [p.field for p in ans] == ["$"] and "nest" in ans[0].problem
-        return
-    if has_long_int(d):
-        assert [p.field for p in ans] == ["$"] and "digits" in ans[0].problem
+    if refused_before_parsing(ans, d, "$", m.MAX_DEPTH):
         return
     parsed = resolve(d)
     expected = broken_command_fields(parsed)
