@@ -21,6 +21,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -56,7 +57,7 @@ def run_realtime(robot: Any, grid: Any, plan: Any, payload: bytes, goal: tuple[f
         daemon = _start(procs, logs, tmp, robot_args, can_port, endpoint, plan.waypoints[0], s)
         end, detail, statuses = _watch(robot.name, endpoint, plan, payload, daemon, tmp, s)
     finally:
-        _stop(procs, logs)
+        stop_processes(procs, logs)
     return _result(robot, grid, plan, goal, s, tmp, statuses, end, detail, wall0)
 
 
@@ -164,14 +165,16 @@ def _watch(name: str, endpoint: str, plan: Any, payload: bytes,
         operator.close()
 
 
-def _stop(procs: list[subprocess.Popen[str]], logs: list[TextIO]) -> None:
-    """SIGTERM to every process, last started first; SIGKILL after 15 s; close the logs."""
+def stop_processes(procs: Sequence[subprocess.Popen], logs: Sequence[TextIO] = (),
+                   timeout_s: float = 15.0) -> None:
+    """SIGTERM to every process still running, last started first; SIGKILL to any not gone
+    ``timeout_s`` later; close the logs."""
     for p in reversed(procs):
         if p.poll() is None:
             p.terminate()
     for p in reversed(procs):
         try:
-            p.wait(15)
+            p.wait(timeout_s)
         except subprocess.TimeoutExpired:
             p.kill()
     for f in logs:

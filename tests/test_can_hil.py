@@ -33,6 +33,7 @@ from drivers.canbus import CanBusConfig, open_bus
 from drivers.cia402_master import Cia402Master, MasterConfig, MasterState
 from drivers.scan import scan
 from snakectl.config import REPO_ROOT
+from snakectl.scenario_processes import stop_processes
 
 pytestmark = pytest.mark.slow
 EDS = REPO_ROOT / "config" / "snake_servo.eds"
@@ -66,12 +67,7 @@ class Procs:
         return self.drives.stdout.readline().strip()  # type: ignore[union-attr]
 
     def close(self) -> None:
-        for p in (self.drives, self.server):
-            p.terminate()
-            try:
-                p.wait(5)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_processes([self.server, self.drives], timeout_s=5.0)  # the drives first
 
 
 @pytest.fixture(scope="module")

@@ -23,6 +23,7 @@ import pytest
 from drivers import messages as m
 from drivers.recorder import TOPICS, read_log
 from drivers.zenoh_bus import ZenohConfig, declare_publisher, is_alive, keys, open_session
+from snakectl.scenario_processes import stop_processes
 from tests.test_daemon import plan_json
 from tests.test_foxglove_live import Client, drain
 
@@ -136,13 +137,7 @@ listen = ["{endpoint}"]
         summary = json.loads(out.strip().splitlines()[-1])
         end_wall_ns = time.time_ns()
     finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+        stop_processes(procs, timeout_s=10.0)
 
     # the loop held its rate: it ran the whole time and missed few deadlines
     assert summary["state"] == "active" and not summary["faults"], summary["faults"]

@@ -23,6 +23,7 @@ from drivers import messages as m
 from drivers.recorder import read_log
 from drivers.zenoh_bus import ZenohConfig, declare_publisher, keys, open_session
 from snakectl import security
+from snakectl.scenario_processes import stop_processes
 from tests.test_daemon import plan_json
 
 SNAKECTL = [sys.executable, "-m", "snakectl"]
@@ -130,13 +131,7 @@ zenoh_config = "{setup.configs['daemon']}"
         time.sleep(0.1)
         for s in sessions:
             s.close()
-        for p in reversed(procs):
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+        stop_processes(procs, timeout_s=10.0)
     got = read_log(log)
     cmds = [json.loads(d)["cmd"] for topic, _, d in got.messages if topic == "/cmd"]
     assert cmds == ["start", "estop"]  # the operator's, and nothing of the stranger's
