@@ -9,9 +9,11 @@ arc length from the body centre):
   ``dσ/dt = −f·λ``: towards the head for f < 0 (the paper's sign), towards the tail for
   f > 0. An inextensible body with grounded troughs moves the way its lift wave travels
   (like a ruck pushed along a carpet), so f < 0 crawls forward.
-- lift: each wavelength has a raised hump ``z = A·sin²(π ψ/d)`` over the fraction
+- lift: each wavelength has a raised hump ``z = A·sin²ⁿ(π ψ/d)`` over the fraction
   ``d = lift_fraction`` of it (``ψ = φ mod 1 < d``) and rests on the ground over the rest —
-  the contact set. ``A`` is the hump height. The hump is C¹ where it meets the ground.
+  the contact set. ``A`` is the hump height, ``n = hump_power``. With n = 1 the hump is C¹
+  where it meets the ground (its curvature jumps there); with n = 2 it is C³, so the
+  joints that carry the foot of a hump have no jump of acceleration to follow.
 - plane: the ground projection follows a circular arc of curvature κ through the body
   frame origin, tangent to x there; a material point sits at the projected arc length
   ``p(σ) = ∫₀^σ √(1 − z_σ²) dσ'`` (so the body keeps its length in 3-D). ``p`` is read from
@@ -34,13 +36,15 @@ from gaits.errors import GaitParameterError, check_range
 
 NAME = "rectilinear"
 CURVATURE_LIMIT_PER_MM = 1.5e-3
-#: what the chain variant changes in the gait's shape: nothing — amplitude, wavelength and
-#: lift fraction stay the paper's. Its timing follows the robot's joint limits
-#: (gaits/timing.py): with the first limits (4.8 rad/s, 20 rad/s², 200 rad/s³) it ran at
-#: −0.25 Hz, because the paper's −0.4 Hz asks 4.9 rad/s and 55 rad/s² of the pitch joints.
-CHAIN_VARIANT: dict[str, float] = {}
 #: the paper's frequency (the sign sends the wave to the head): the fastest the gait runs
 PAPER_FREQUENCY_HZ = -0.4
+#: the paper's amplitude and wavelength, read as a sine on the ground plane: the body's
+#: height is ``A·(1 − cos 2πx/λ)``, troughs on the ground, crests 2A up (CHAIN_VARIANT)
+PAPER_AMPLITUDE_MM = 60.0
+PAPER_WAVELENGTH_MM = 390.0
+#: the chain variant's contact set: material points within this height of the ground (the
+#: joint fit's ground tolerance, gaits.fit.GROUND_TOLERANCE_MM)
+CHAIN_CONTACT_HEIGHT_MM = 2.0
 _TABLE_POINTS = 2049
 
 
@@ -58,6 +62,9 @@ class RectilinearParams:
     amplitude_mm: float = 60.0
     wavelength_mm: float = 390.0
     lift_fraction: float = 2.0 / 3.0  # hump over 2/3 of each wavelength, 1/3 on the ground
+    hump_power: int = 1  # n in z = A·sin²ⁿ(πψ/d)
+    #: points this close to the ground count in the contact set too (0: only the flat part)
+    contact_height_mm: float = 0.0
     body_length_mm: float = 800.0
     curvature_limit_per_mm: float = CURVATURE_LIMIT_PER_MM
 
@@ -72,8 +79,12 @@ class RectilinearParams:
         check_range("wavelength_mm", self.wavelength_mm, 50.0, 4.0 * self.body_length_mm, "mm")
         check_range("lift_fraction", self.lift_fraction, 0.05, 1.0, "")
         check_range("body_length_mm", self.body_length_mm, 1.0, 1e5, "mm")
-        steep = self.amplitude_mm * math.pi / (self.lift_fraction * self.wavelength_mm)
-        check_range("hump slope A·π/(d·λ)", steep, 0.0, 0.95, "")
+        check_range("contact_height_mm", self.contact_height_mm, 0.0, 20.0, "mm")
+        if self.hump_power not in (1, 2, 3):
+            raise GaitParameterError("hump_power", self.hump_power, 1, 3, "")
+        steep = self.amplitude_mm * math.pi / (self.lift_fraction * self.wavelength_mm) \
+            * _slope_factor(self.hump_power)
+        check_range("hump slope max |dz/dσ|", steep, 0.0, 0.95, "")
 
     @property
     def period_s(self) -> float:
@@ -83,6 +94,41 @@ class RectilinearParams:
     def wave_speed_mm_s(self) -> float:
         """Speed of the lift wave along the body, + towards the head."""
         return -self.frequency_hz * self.wavelength_mm
+
+
+def _slope_factor(n: int) -> float:
+    """max over u of |d(sin²ⁿ u)/du| = 2n·sin²ⁿ⁻¹u·cos u, at tan²u = 2n − 1."""
+    u = math.atan(math.sqrt(2 * n - 1))
+    return 2 * n * math.sin(u) ** (2 * n - 1) * math.cos(u)
+
+
+def _hump(psi: np.ndarray, p: RectilinearParams) -> tuple[np.ndarray, np.ndarray]:
+    """Height z (mm) and material slope dz/dσ of the hump at wave phases ψ ∈ [0, 1)."""
+    u = math.pi * psi / p.lift_fraction
+    s, c = np.sin(u), np.cos(u)
+    n = p.hump_power
+    inside = psi < p.lift_fraction
+    z = np.where(inside, p.amplitude_mm * s ** (2 * n), 0.0)
+    dz = np.where(inside, p.amplitude_mm * 2 * n * s ** (2 * n - 1) * c
+                  * math.pi / (p.lift_fraction * p.wavelength_mm), 0.0)
+    return z, dz
+
+
+def material_wavelength_mm(ground_wavelength_mm: float, height_mm: float,
+                           lift_fraction: float = 1.0, hump_power: int = 1) -> float:
+    """The wavelength along the body (material arc length) whose hump of ``height_mm``
+    projects onto ``ground_wavelength_mm`` of ground."""
+    from scipy.optimize import brentq
+
+    def excess(lam: float) -> float:
+        p = RectilinearParams(0.0, amplitude_mm=height_mm, wavelength_mm=lam,
+                              lift_fraction=lift_fraction, hump_power=hump_power)
+        return _projection_table(p)[2] - ground_wavelength_mm
+
+    # the projection grows with λ; the hump's slope bound sets the shortest λ allowed
+    lo = height_mm * math.pi * _slope_factor(hump_power) / (0.95 * lift_fraction)
+    return float(brentq(excess, max(lo, ground_wavelength_mm) * (1 + 1e-9),
+                        4.0 * ground_wavelength_mm + 2.0 * math.pi * height_mm, xtol=1e-9))
 
 
 def chain_variant(p: RectilinearParams) -> RectilinearParams:
@@ -99,13 +145,15 @@ def with_period(p: RectilinearParams, period_s: float) -> RectilinearParams:
 def lift_mm(sigma_mm: np.ndarray, t_s: float, p: RectilinearParams) -> np.ndarray:
     """Height of material points σ at time t."""
     psi = np.mod(np.asarray(sigma_mm, dtype=float) / p.wavelength_mm + p.frequency_hz * t_s, 1.0)
-    return np.where(psi < p.lift_fraction,
-                    p.amplitude_mm * np.sin(math.pi * psi / p.lift_fraction) ** 2, 0.0)
+    return _hump(psi, p)[0]
 
 
 def contact_mask(sigma_mm: np.ndarray, t_s: float, p: RectilinearParams) -> np.ndarray:
-    """True where material point σ rests on the ground (outside the hump)."""
+    """True where material point σ rests on the ground: outside the hump, or (with
+    ``contact_height_mm`` > 0) within that height of the ground."""
     psi = np.mod(np.asarray(sigma_mm, dtype=float) / p.wavelength_mm + p.frequency_hz * t_s, 1.0)
+    if p.contact_height_mm > 0.0:
+        return _hump(psi, p)[0] <= p.contact_height_mm
     return psi >= p.lift_fraction
 
 
@@ -113,9 +161,7 @@ def contact_mask(sigma_mm: np.ndarray, t_s: float, p: RectilinearParams) -> np.n
 def _projection_table(p: RectilinearParams) -> tuple[np.ndarray, np.ndarray, float]:
     """Projected length over one wavelength: Q(ψ) for ψ ∈ [0, 1], and Q(1)."""
     psi = np.linspace(0.0, 1.0, _TABLE_POINTS)
-    slope = np.where(psi < p.lift_fraction,
-                     p.amplitude_mm * math.pi / (p.lift_fraction * p.wavelength_mm)
-                     * np.sin(2.0 * math.pi * psi / p.lift_fraction), 0.0)
+    slope = _hump(psi, p)[1]
     dq = np.sqrt(1.0 - slope**2) * p.wavelength_mm  # d(projected length)/dψ
     # cumulative trapezoid; on 2049 points its error is far below a micrometre (tests check)
     q = np.concatenate([[0.0], np.cumsum(0.5 * (dq[1:] + dq[:-1]) * np.diff(psi))])
@@ -158,3 +204,19 @@ def body_curve(t_s: float, p: RectilinearParams, sigma_mm: np.ndarray) -> Curve:
         contact=contact_mask(sigma, t_s, p),
         lift_mm=p.amplitude_mm,
     )
+
+
+#: what the chain variant changes in the gait's shape (docs/dynamics.md, chosen in the
+#: rigid-body world): the paper's 60 mm and 390 mm read as a sine on the ground (crests
+#: 120 mm up over the whole wavelength, the body on the ground only about its troughs)
+#: instead of a 60 mm hump over 2/3 of each wavelength. Along the body the wave is then
+#: 477 mm long; a point advances by the 87 mm the wave takes out of its ground projection
+#: each time a wave passes it (the 60 mm hump: 38 mm), which at the limits' timing is what
+#: lets the chain crawl at the paper's Gazebo speed. Its timing follows the robot's joint
+#: limits (gaits/timing.py).
+CHAIN_VARIANT: dict[str, float] = {
+    "amplitude_mm": 2.0 * PAPER_AMPLITUDE_MM,
+    "lift_fraction": 1.0,
+    "wavelength_mm": material_wavelength_mm(PAPER_WAVELENGTH_MM, 2.0 * PAPER_AMPLITUDE_MM),
+    "contact_height_mm": CHAIN_CONTACT_HEIGHT_MM,
+}

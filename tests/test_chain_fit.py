@@ -112,11 +112,11 @@ def _rl_bound(robot, params, t):
     return params.amplitude_mm + max(deficits) + abs(params.curvature_per_mm) * (2 * ell) ** 2 / 8
 
 
-def _cases(robot, gait, values, n_times):
+def _cases(robot, gait, values, n_times, chain=True):
     spec = get_gait(gait)
     sigma = fit_sigma_mm(robot)
     for v in values:
-        params = spec.make_params(v, robot, True)
+        params = spec.make_params(v, robot, chain)
         for t in np.linspace(0.0, params.period_s, n_times, endpoint=False):
             curve = spec.body_curve(t, params, sigma)
             yield params, t, curve, fit_curve(curve, robot)
@@ -183,11 +183,15 @@ def test_tip_contact_links_rest_and_the_others_are_lifted(robot):
     assert seen_lifted > 0  # the test saw lifted links at all
 
 
-def test_rectilinear_links_rest_where_the_chain_can_and_humps_lift(robot):
+@pytest.mark.parametrize("chain", [False, True], ids=["paper-shape", "chain-variant"])
+def test_rectilinear_links_rest_where_the_chain_can_and_humps_lift(robot, chain):
+    """The paper's shape (a 60 mm hump over 2/3 of each wave) has flat contact segments the
+    chain lies on; the chain variant (a whole-wave sine) touches only about its troughs,
+    shorter than a vertical segment, so there only the lift is checked."""
     is_pitch = ~robot.is_yaw
     nodes = [0, *(np.flatnonzero(is_pitch) + 1), robot.link_count]  # ends of vertical segments
     checked = 0
-    for params, _, curve, fit in _cases(robot, "rectilinear", RL_CURVATURES, 20):
+    for params, _, curve, fit in _cases(robot, "rectilinear", RL_CURVATURES, 20, chain):
         z = fit.pose.points_mm[:, 2]
         assert z.min() >= -2.0  # never into the ground
         on_pts = curve.contact[::2]
@@ -200,7 +204,7 @@ def test_rectilinear_links_rest_where_the_chain_can_and_humps_lift(robot):
         lifted = np.minimum(zc[0:-1:2], zc[2::2]) >= 0.5 * params.amplitude_mm
         mid = 0.5 * (z[:-1] + z[1:])
         assert np.all(mid[lifted] >= 0.25 * params.amplitude_mm - 1.0)
-    assert checked > 0
+    assert checked > 0 or params.lift_fraction == 1.0
 
 
 def test_mirror_amplitude_mirrors_the_joints(robot):

@@ -1,8 +1,9 @@
 """The robot's gaits in the rigid-body world (MuJoCo) at the default limits, as the drives
 are sent them (the joint smoother's steady command at the control rate, the gaits timed by
 gaits/timing.py): Turn-in-Place turns at least 4.0 deg/s at Ā = 120 mm (the paper's Gazebo:
-4.68–4.92), mirrored within 5 %; the Rectilinear crawl at κ = 0 is at least what an
-inextensible body with grounded troughs gets kinematically; the command keeps every joint
+4.68–4.92), mirrored within 5 %; the Rectilinear crawl at κ = 0 is at least 25 mm/s (Gazebo:
+36) and at least what an inextensible body with grounded troughs gets kinematically; the
+command keeps every joint
 within its limits. A few seconds each (3 cycles, the first left out)."""
 
 from __future__ import annotations
@@ -67,11 +68,13 @@ def test_turn_in_place_turns_at_least_4_deg_s_mirrored(robot):
 def test_rectilinear_crawls_at_least_its_kinematic_speed(robot):
     """Each passing hump moves the body by what it takes out of the projected length,
     λ − Q(λ), when the troughs do not slip (the continuous model's exact answer); the chain
-    in the rigid-body world crawls at least that fast at the robot's frequency."""
+    in the rigid-body world crawls at least that fast at the robot's frequency, and at
+    least the 25 mm/s the robot's crawl is asked for (the paper's Gazebo: 36 mm/s)."""
     p, r, dt = _command(robot, "rectilinear", 0.0)
     _check_limits(robot, r.q_rad, dt)
     _, _, per_wave = rectilinear._projection_table(p)
     kinematic = (p.wavelength_mm - per_wave) / p.period_s
     vx, vy, w = _world_xi(robot, p, r)
     assert vx >= kinematic
+    assert vx >= 25.0
     assert abs(vy) < 0.1 * vx and abs(w) < 0.1  # straight on, at κ = 0
