@@ -25,6 +25,10 @@ class Curve:
     xyz_mm: np.ndarray  # (N, 3) positions in the body frame
     contact: np.ndarray  # (N,) bool, True where the point belongs to the contact set
     lift_mm: float  # the height the gait lifts non-contact parts to (its clearance)
+    #: whether the joint fit keeps the chain's points above the ground (gaits.fit): needed
+    #: where the chain must lie on flat contact segments; a gait that touches the ground
+    #: only at points (the whole-wave Rectilinear variant) is fitted without it
+    ground_penalty: bool = True
 
     @property
     def planar_mm(self) -> np.ndarray:

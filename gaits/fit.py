@@ -124,7 +124,8 @@ def fit_curve(curve: Curve, robot: Robot, start: FitResult | None = None) -> Fit
                          "fit_sigma_mm(robot)")
     material = curve.xyz_mm[::2]  # the chain points' material positions
     x0 = _start(material, lay)
-    x = _levenberg_marquardt(x0 if start is None else _warm(start, lay), x0[5:], material, lay)
+    x = _levenberg_marquardt(x0 if start is None else _warm(start, lay), x0[5:], material, lay,
+                             GROUND_WEIGHT if curve.ground_penalty else 0.0)
 
     q = x[5:]
     q_clipped = np.clip(q, -lay.limits, lay.limits)
@@ -145,7 +146,7 @@ def fit_curve(curve: Curve, robot: Robot, start: FitResult | None = None) -> Fit
 
 
 def _levenberg_marquardt(x: np.ndarray, q_ref: np.ndarray, target: np.ndarray,
-                         lay: _Layout) -> np.ndarray:
+                         lay: _Layout, ground_weight: float = GROUND_WEIGHT) -> np.ndarray:
     """Minimise the weighted squared distance of the chain points to ``target``, plus the
     regularisation ``Σ (ρ_j·ℓ)²·(q_j − q_ref,j)²`` towards the chord start and the one-sided
     penalty ``W_g·Σ |min(z_k, 0)|³/ε`` on points under the ground (C², none above).
@@ -157,7 +158,7 @@ def _levenberg_marquardt(x: np.ndarray, q_ref: np.ndarray, target: np.ndarray,
     reg = lay.ell * np.where(lay.is_yaw, REGULARISATION_YAW, REGULARISATION_PITCH)
     n = x.size
 
-    ground = math.sqrt(GROUND_WEIGHT)
+    ground = math.sqrt(ground_weight)
     n_r = sw.size
 
     def residual(x: np.ndarray, pose: ChainPose) -> np.ndarray:

@@ -38,10 +38,6 @@ NAME = "rectilinear"
 CURVATURE_LIMIT_PER_MM = 1.5e-3
 #: the paper's frequency (the sign sends the wave to the head): the fastest the gait runs
 PAPER_FREQUENCY_HZ = -0.4
-#: the paper's amplitude and wavelength, read as a sine on the ground plane: the body's
-#: height is ``A·(1 − cos 2πx/λ)``, troughs on the ground, crests 2A up (CHAIN_VARIANT)
-PAPER_AMPLITUDE_MM = 60.0
-PAPER_WAVELENGTH_MM = 390.0
 #: the chain variant's contact set: material points within this height of the ground (the
 #: joint fit's ground tolerance, gaits.fit.GROUND_TOLERANCE_MM)
 CHAIN_CONTACT_HEIGHT_MM = 2.0
@@ -112,23 +108,6 @@ def _hump(psi: np.ndarray, p: RectilinearParams) -> tuple[np.ndarray, np.ndarray
     dz = np.where(inside, p.amplitude_mm * 2 * n * s ** (2 * n - 1) * c
                   * math.pi / (p.lift_fraction * p.wavelength_mm), 0.0)
     return z, dz
-
-
-def material_wavelength_mm(ground_wavelength_mm: float, height_mm: float,
-                           lift_fraction: float = 1.0, hump_power: int = 1) -> float:
-    """The wavelength along the body (material arc length) whose hump of ``height_mm``
-    projects onto ``ground_wavelength_mm`` of ground."""
-    from scipy.optimize import brentq
-
-    def excess(lam: float) -> float:
-        p = RectilinearParams(0.0, amplitude_mm=height_mm, wavelength_mm=lam,
-                              lift_fraction=lift_fraction, hump_power=hump_power)
-        return _projection_table(p)[2] - ground_wavelength_mm
-
-    # the projection grows with λ; the hump's slope bound sets the shortest λ allowed
-    lo = height_mm * math.pi * _slope_factor(hump_power) / (0.95 * lift_fraction)
-    return float(brentq(excess, max(lo, ground_wavelength_mm) * (1 + 1e-9),
-                        4.0 * ground_wavelength_mm + 2.0 * math.pi * height_mm, xtol=1e-9))
 
 
 def chain_variant(p: RectilinearParams) -> RectilinearParams:
@@ -203,20 +182,25 @@ def body_curve(t_s: float, p: RectilinearParams, sigma_mm: np.ndarray) -> Curve:
         xyz_mm=xyz,
         contact=contact_mask(sigma, t_s, p),
         lift_mm=p.amplitude_mm,
+        # a wave over the whole wavelength touches the ground only about its troughs: no
+        # flat segment for the chain to lie on, and the fit's ground penalty (stiff: it acts
+        # as a constraint) would make the joints jerk each time a trough passes a joint
+        ground_penalty=p.lift_fraction < 1.0,
     )
 
 
-#: what the chain variant changes in the gait's shape (docs/dynamics.md, chosen in the
-#: rigid-body world): the paper's 60 mm and 390 mm read as a sine on the ground (crests
-#: 120 mm up over the whole wavelength, the body on the ground only about its troughs)
-#: instead of a 60 mm hump over 2/3 of each wavelength. Along the body the wave is then
-#: 477 mm long; a point advances by the 87 mm the wave takes out of its ground projection
-#: each time a wave passes it (the 60 mm hump: 38 mm), which at the limits' timing is what
-#: lets the chain crawl at the paper's Gazebo speed. Its timing follows the robot's joint
-#: limits (gaits/timing.py).
+#: what the chain variant changes in the gait's shape (chosen in the rigid-body world,
+#: docs/dynamics.md "Variants chosen in the rigid-body world"): instead of the paper's 60 mm
+#: hump over 2/3 of a 390 mm wave, an 80 mm hump over the whole of a 340 mm wave — the body
+#: touches the ground only about its troughs, 2.4 of them on the body. At the paper's 0.4 Hz
+#: (its joints now well within the limits: nothing in the wave jumps) it crawls 36 mm/s in
+#: the MuJoCo world, the paper's Gazebo speed; the 60 mm hump crawled 14.5 mm/s at the
+#: jerk-bound 2.95 s. Taller waves crawl faster still but roll over when κ changes (the
+#: 120 mm sine that the paper's numbers could also describe: in 2 of 4 random κ sequences).
+#: Its timing follows the robot's joint limits (gaits/timing.py).
 CHAIN_VARIANT: dict[str, float] = {
-    "amplitude_mm": 2.0 * PAPER_AMPLITUDE_MM,
+    "amplitude_mm": 80.0,
     "lift_fraction": 1.0,
-    "wavelength_mm": material_wavelength_mm(PAPER_WAVELENGTH_MM, 2.0 * PAPER_AMPLITUDE_MM),
+    "wavelength_mm": 340.0,
     "contact_height_mm": CHAIN_CONTACT_HEIGHT_MM,
 }

@@ -30,6 +30,7 @@ from gaits.curve import Curve
 from gaits.fit import fit_curve, fit_sigma_mm
 from gaits.registry import get_gait
 from gaits.wavelength import wavelength_mm
+from sim.sources import ground_chain
 
 TIP_AMPLITUDES = [-120.0, -90.0, -40.0, 0.0, 10.0, 60.0, 100.0, 120.0]
 RL_CURVATURES = [-1.5e-3, -5e-4, 0.0, 1e-3, 1.5e-3]
@@ -193,7 +194,15 @@ def test_rectilinear_links_rest_where_the_chain_can_and_humps_lift(robot, chain)
     checked = 0
     for params, _, curve, fit in _cases(robot, "rectilinear", RL_CURVATURES, 20, chain):
         z = fit.pose.points_mm[:, 2]
-        assert z.min() >= -2.0  # never into the ground
+        if curve.ground_penalty:
+            assert z.min() >= -2.0  # never into the ground
+        else:
+            # fitted without the ground penalty: the chain rests as gravity lays it, on the
+            # supporting line under its centre of mass, touching down at two points or more
+            h = ground_chain(fit.q_rad, robot).height_mm
+            assert h.min() >= -1e-6
+            assert int((h <= 2.0).sum()) >= 2
+            z = h
         on_pts = curve.contact[::2]
         for a, b in itertools.pairwise(nodes):
             if on_pts[a:b + 1].all():  # the whole vertical segment is on the contact set

@@ -27,9 +27,10 @@ def test_tip_json_contract(capsys):
     ts = [s["t_s"] for s in samples]
     assert ts == sorted(ts) and ts[0] == 0.0 and ts[-1] == pytest.approx(5.0)
     for s in samples:
-        assert set(s) == {"t_s", "joints_rad", "link_contact", "fit_error_mm"}
+        assert set(s) == {"t_s", "joints_rad", "link_contact", "link_touch", "fit_error_mm"}
         assert len(s["joints_rad"]) == 12 and len(s["link_contact"]) == 13
-        assert all(isinstance(c, bool) for c in s["link_contact"])
+        assert len(s["link_touch"]) == 13
+        assert all(isinstance(c, bool) for c in s["link_contact"] + s["link_touch"])
         assert s["fit_error_mm"] >= 0
     assert all(samples[0]["link_contact"])  # straight at the start: the whole body down
     assert samples[0]["joints_rad"] == [0.0] * 12
@@ -42,6 +43,12 @@ def test_rectilinear_json_and_cycles(capsys):
     assert out["period_s"] == out["timing"]["period_s"]  # the gait as the robot runs it
     assert out["period_s"] >= 1.0 / abs(PAPER_FREQUENCY_HZ) - 1e-12  # never the paper's
     assert len(out["samples"]) == int(2 * out["period_s"] * 10 + 1e-9) + 1  # 2 cycles, 10 Hz
+    # the whole-wave variant touches the ground about its troughs: at every instant the
+    # chain, laid on the ground, has an end of some link down at two places or more
+    for s in out["samples"]:
+        touch = s["link_touch"]
+        places = sum(1 for i, t in enumerate(touch) if t and (i == 0 or not touch[i - 1]))
+        assert places >= 2, s["t_s"]
 
 
 def test_json_reports_the_timing_against_the_limits(capsys):

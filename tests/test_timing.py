@@ -85,14 +85,16 @@ def test_the_period_scales_as_the_power_law_of_its_binding_limit(robot):
 
 
 def test_lower_limits_in_the_robot_description_slow_the_gaits():
-    """The first defaults (4.8 rad/s, 20 rad/s², 200 rad/s³) do not let the paper's timing
-    run: both gaits get longer periods, set by a limit, and their peaks fit under it."""
-    old = _robot(velocity_limit_rad_s=4.8, acceleration_limit_rad_s2=20.0,
-                 jerk_limit_rad_s3=200.0)
-    for gait in ("tip", "rectilinear"):
-        tm = chain_timing(gait, old)
+    """Limits below what the paper's timing asks slow each gait: a longer period, set by a
+    limit, and its peaks fit under it. The first defaults (4.8 rad/s, 20 rad/s², 200 rad/s³)
+    slow Turn-in-Place; the Rectilinear wave (nothing in it jumps) still fits them at the
+    paper's 0.4 Hz, so it is slowed by lower ones (2 rad/s, 5 rad/s², 20 rad/s³)."""
+    for gait, (v, a, j) in (("tip", (4.8, 20.0, 200.0)), ("rectilinear", (2.0, 5.0, 20.0))):
+        low = _robot(velocity_limit_rad_s=v, acceleration_limit_rad_s2=a, jerk_limit_rad_s3=j)
+        tm = chain_timing(gait, low)
         assert tm.binding != "paper"
         assert tm.period_s > get_gait(gait).paper_period_s
-        assert tm.peak_jerk_rad_s3 <= 0.8 * 200.0 * (1 + 1e-9)
-        assert tm.peak_acceleration_rad_s2 <= 0.8 * 20.0
+        assert tm.peak_velocity_rad_s <= 0.8 * v * (1 + 1e-9)
+        assert tm.peak_jerk_rad_s3 <= 0.8 * j * (1 + 1e-9)
+        assert tm.peak_acceleration_rad_s2 <= 0.8 * a * (1 + 1e-9)
         assert math.isfinite(tm.period_s)

@@ -5,7 +5,7 @@ Output contract (``--json``): one JSON object
     {"gait": ..., "<parameter with unit>": ..., "period_s": ..., "rate_hz": ...,
      "cycles": ..., "robot": ...,
      "samples": [{"t_s": ..., "joints_rad": [12], "link_contact": [13 × bool],
-                  "fit_error_mm": ...}, ...],
+                  "link_touch": [13 × bool], "fit_error_mm": ...}, ...],
      "summary": {"samples": n, "fit_error_max_mm": ..., "fit_error_mean_mm": ...,
                  "planar_error_max_mm": ..., "joint_abs_max_rad": ...,
                  "joint_limit_rad": ..., "saturated_samples": ...,
@@ -19,6 +19,10 @@ Output contract (``--json``): one JSON object
                 "velocity_ratio": ..., "acceleration_ratio": ..., "jerk_ratio": ...}}
 
 ``link_contact[i]`` is true when link i (0 = tail) rests on the ground in the fitted chain.
+``link_touch[i]`` is true when at least one end of link i touches the ground with the chain
+placed on it as gravity places it (on the supporting line under its centre of mass,
+:func:`sim.sources.ground_chain`): the whole-wave Rectilinear variant touches down only
+about its troughs, so no link lies flat, but some touch.
 ``period_s`` is the period the robot runs the gait at: the fastest whose joint velocity,
 acceleration and jerk stay within ``limit_fraction`` of the robot description's limits over
 the gait's whole parameter range, never faster than the paper's (``timing``: its peaks over
@@ -99,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
             "t_s": round(t, 9),
             "joints_rad": [round(float(q), 9) for q in fit.q_rad],
             "link_contact": [bool(c) for c in fit.link_contact],
+            "link_touch": [bool(c) for c in _touching(fit.q_rad, robot)],
             "fit_error_mm": round(fit.fit_error_mm, 6),
         })
         if not args.json and sys.stderr.isatty() and n > 200 and i % 50 == 0:
@@ -149,13 +154,26 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _touching(q_rad: Any, robot: Any) -> Any:
+    """Links with an end on the ground when the chain rests on it (the fit's tolerance)."""
+    import numpy as np
+
+    from gaits.fit import GROUND_TOLERANCE_MM
+    from sim.sources import ground_chain
+
+    h = ground_chain(q_rad, robot).height_mm
+    return np.minimum(h[:-1], h[1:]) <= GROUND_TOLERANCE_MM
+
+
 def _print_table(out: dict[str, Any], parameter: str, unit: str) -> None:
     print(f"{out['gait']}  {parameter} = {out[parameter]:g} {unit}   period {out['period_s']:g} s"
           f"   {out['cycles']} cycle(s) at {out['rate_hz']:g} Hz   robot {out['robot']}")
     print("   t_s   links on the ground (tail→head)   fit_error_mm   max|q| deg")
+    print("         # rests on it, + touches it at an end")
     step = max(1, len(out["samples"]) // 25)
     for s in out["samples"][::step]:
-        bar = "".join("#" if c else "." for c in s["link_contact"])
+        bar = "".join("#" if c else "+" if t else "." for c, t in zip(s["link_contact"],
+                                                                    s["link_touch"], strict=True))
         qd = max(abs(q) for q in s["joints_rad"]) * 180 / math.pi
         print(f"{s['t_s']:7.2f}   {bar:^33}   {s['fit_error_mm']:11.2f}   {qd:9.1f}")
     sm = out["summary"]
