@@ -34,6 +34,7 @@ from gaits.maps import GaitMaps
 from gaits.robot import Robot
 from gaits.table import JointTable
 from planner.plan import PlanLimits
+from planner.tracker import TrackerGains
 
 if TYPE_CHECKING:
     import can
@@ -68,11 +69,15 @@ def master_config(cfg: DaemonConfig, rate_hz: float) -> MasterConfig:
                         sync_counter_overflow=cfg.sync_counter_overflow)
 
 
-def controller_config(cfg: DaemonConfig, rate_hz: float) -> ControllerConfig:
-    """The cycle's settings from the daemon's (``[daemon]`` table)."""
+def controller_config(cfg: DaemonConfig, rate_hz: float, maps: GaitMaps) -> ControllerConfig:
+    """The cycle's settings from the daemon's (``[daemon]`` table), with the tracker's gains
+    derived for the speeds of the maps it tracks with (:meth:`TrackerGains.for_speed`: the
+    crawl Φ^RL_x(0) and the Turn-in-Place period), so that they follow the world the maps
+    were regressed from."""
     return ControllerConfig(rate_hz=rate_hz, pose_timeout_s=cfg.pose_timeout_s,
                             blend_s=cfg.blend_s, operator_timeout_s=cfg.operator_timeout_s,
-                            enable_timeout_s=cfg.enable_timeout_s)
+                            enable_timeout_s=cfg.enable_timeout_s,
+                            gains=TrackerGains.for_maps(maps))
 
 
 class DaemonAssembly:
@@ -123,7 +128,7 @@ class DaemonAssembly:
             mode=cfg.plan_check))
         self.hardware = CanHardware(self.master, reopen=h.open_can)
         self.controller = Controller(robot, self.hardware, self.tables, self.maps,
-                                     controller_config(cfg, self.rate_hz),
+                                     controller_config(cfg, self.rate_hz, self.maps),
                                      on_event=self.on_event)
         self.daemon = Daemon(self.controller, h.session, h.recorder, h.clock, h.loop_stats,
                              self.intake, self.settings).open()

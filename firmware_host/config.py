@@ -7,7 +7,7 @@ Relative paths are resolved against ``base_dir`` (the file's folder).
 Tables and keys (defaults in brackets)::
 
     [daemon]  rate_hz [robot's control rate], pose_timeout_s [0.5], blend_s [0.5],
-              maps [snakectl.mapfiles.DEFAULT_MAPS, articulated], record [none],
+              maps [snakectl.mapfiles.DEFAULT_MAPS: the simulated robot's world's], record [none],
               auto_start [false],
               realtime [true], cpu [none], duration_s [none: until SIGTERM],
               operator_timeout_s [0.5], enable_timeout_s [3],

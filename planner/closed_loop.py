@@ -131,7 +131,7 @@ def run_closed_loop(plan: Plan, maps: GaitMaps, robot: Robot,
     while t < t_end - 1e-9:
         seen = (pose[0] + rng.normal(0, pose_noise[0]), pose[1] + rng.normal(0, pose_noise[0]),
                 pose[2] + rng.normal(0, pose_noise[1]))
-        tc = track(plan, index, seen, w0.t_s + t, maps, gains or TrackerGains())
+        tc = track(plan, index, seen, w0.t_s + t, maps, gains or TrackerGains.for_maps(maps))
         index = tc.index
         if tc.done:
             done = True

@@ -30,10 +30,10 @@ from gaits.errors import ConfigError
 from gaits.maps import GaitMaps
 from planner.plan import Plan
 
-#: the crawl's speed Φ^RL_x(0) the default gains are derived for: maps/articulated.json, the
-#: robot's Rectilinear at its timing from the joint limits (−0.339 Hz; tests check the two
-#: agree)
-DESIGN_CRAWL_SPEED_MM_S = 18.4
+#: the crawl's speed Φ^RL_x(0) the default gains are derived for: maps/mujoco.json, the
+#: robot's Rectilinear in the world the simulated robot runs in by default (tests check the
+#: two agree). The daemon derives its gains from the maps it loads (:meth:`for_maps`).
+DESIGN_CRAWL_SPEED_MM_S = 35.86
 #: the Turn-in-Place period the default gain is derived for (the robot's, the paper's 5 s)
 DESIGN_TIP_PERIOD_S = 5.0
 #: k_θ^RL per mm/s of crawl: 0.1 1/s at 13.0 mm/s, the gain the lockstep scenario showed
@@ -60,10 +60,12 @@ class TrackerGains:
       ratio the lockstep scenario showed free of the limit cycle (the paper-style 0.2 1/s
       at 13 mm/s sat on the zeros: κ went bang-bang between its limits, ±20° of heading).
       With ÿ = v·θ̇, θ̇ = −k_θ·θ − k_y·y the loop is s² + k_θ s + k_y v = 0; k_y = k_θ²/(4v)
-      (in rad) makes it critically damped, both poles at k_θ/2. At the robot's 18.4 mm/s
-      (maps/articulated.json): k_θ = 0.142 1/s, k_y = 0.0156 deg/(s·mm), the poles at
-      0.071 1/s — a heading error closes over ≈ 2/0.071 s ≈ 28 s, ≈ 520 mm of crawl, the
-      same distance as before at 13 mm/s.
+      (in rad) makes it critically damped, both poles at k_θ/2. At 18.4 mm/s (the first
+      articulated maps at the new limits): k_θ = 0.142 1/s, k_y = 0.0156 deg/(s·mm), the
+      poles at 0.071 1/s — a heading error closes over ≈ 2/0.071 s ≈ 28 s, ≈ 520 mm of
+      crawl, the same distance as at 13 mm/s. The gains follow the maps' crawl
+      (:meth:`for_maps`, what the daemon uses): the defaults are those of maps/mujoco.json
+      (35.86 mm/s: k_θ = 0.276 1/s), the articulated maps' 14.65 mm/s gives 0.113 1/s.
     - ``forward_error_mm`` d̄_err = 20 mm: the robot turns in place within 20 mm of the planned
       spot, which keeps its swept sectors inside the planner's clearance margin (≥ 35 mm at
       25 mm cells); a larger value lets a late robot start a Turn-in-Place short of its spot.
@@ -92,6 +94,17 @@ class TrackerGains:
         k = K_THETA_RL_PER_SPEED * crawl_speed_mm_s
         return cls(k_theta_rl=k, k_y_rl=math.degrees(k * k / (4.0 * crawl_speed_mm_s)),
                    k_theta_tip=1.0 / tip_period_s, **others)
+
+    @classmethod
+    def for_maps(cls, maps: GaitMaps, **others: float) -> TrackerGains:
+        """The gains derived for the speeds of ``maps``: its crawl Φ^RL_x(0) and the period
+        its Turn-in-Place map was measured at (the robot's 5 s where the map does not say).
+
+        Raises:
+            ConfigError: a map whose crawl at κ = 0 is not forward (> 0 mm/s).
+        """
+        period = maps.tip.period_s or DESIGN_TIP_PERIOD_S
+        return cls.for_speed(float(maps.rectilinear.evaluate(0.0)[0]), period, **others)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], source: str | None = None) -> TrackerGains:

@@ -10,9 +10,10 @@ Files are read here, once, and handed to ``planner``/``gaits`` as parsed data.
 - Control-to-action maps (``--maps``): a JSON file with both gaits
   (``snakectl.control_to_action_maps/1``), or a directory holding ``tip.json`` and
   ``rectilinear.json`` (each ``snakectl.control_to_action_map/1``). Default: the maps of
-  the world the simulated robot runs in, ``maps/articulated.json`` (regressed from the
-  articulated model at the robot's timing, ``make maps``); ``maps/paper_gazebo.json`` is the
-  paper's Gazebo regression, for comparison.
+  the world the simulated robot runs in by default (:data:`DEFAULT_WORLD`, the rigid-body
+  world): ``maps/mujoco.json`` (``make maps-mujoco``; the articulated shape-centric model's
+  are ``maps/articulated.json``, ``make maps``), both at the robot's timing;
+  ``maps/paper_gazebo.json`` is the paper's Gazebo regression, for comparison.
 """
 
 from __future__ import annotations
@@ -27,13 +28,11 @@ import numpy as np
 from gaits.maps import ControlToActionMap, ControlToActionMapError, GaitMaps
 from planner.errors import OccupancyMapError
 from planner.world import OccupancyGrid, Scenario, check_map_meta, grid_from_map_server
-from snakectl.config import REPO_ROOT
+from snakectl.config import DEFAULT_WORLD, REPO_ROOT, WORLD_MAP_FILES
 
 SCENARIO_DIR = REPO_ROOT / "scenarios"
-#: the maps of the world the simulated robot runs in by default (the articulated model)
-DEFAULT_MAPS = REPO_ROOT / "maps" / "articulated.json"
-#: each world the simulated robot can run in (``--world``) → the map set regressed from it
-WORLD_MAP_FILES = {"shape": DEFAULT_MAPS, "mujoco": REPO_ROOT / "maps" / "mujoco.json"}
+#: the maps of the world the simulated robot runs in by default
+DEFAULT_MAPS = WORLD_MAP_FILES[DEFAULT_WORLD]
 
 
 def _yaml(path: Path) -> Any:

@@ -30,7 +30,7 @@ import numpy as np
 from drivers import messages as m
 from drivers.zenoh_bus import ZenohConfig, is_alive, keys, open_session, request, subscribe
 from sim.scenario import Clearance, Sample, ScenarioResult, SeriesPoint
-from snakectl.config import REPO_ROOT
+from snakectl.config import DEFAULT_WORLD, REPO_ROOT, WORLD_MAP_FILES
 from snakectl.scenario import free_endpoint, gait_switches
 
 SNAKECTL = [sys.executable, "-m", "snakectl"]
@@ -49,26 +49,33 @@ def run_realtime(robot: Any, grid: Any, plan: Any, payload: bytes, goal: tuple[f
     can_port = _port()
     endpoint = f"tcp/127.0.0.1:{_port()}"
     cfg = tmp / "daemon.toml"
-    cfg.write_text(_daemon_toml(s, can_port, endpoint), encoding="utf-8")
+    world = getattr(args, "world", None) or DEFAULT_WORLD
+    maps = Path(getattr(args, "maps", None) or WORLD_MAP_FILES[world]).resolve()
+    cfg.write_text(_daemon_toml(s, can_port, endpoint, maps), encoding="utf-8")
     robot_args = ["--robot", args.robot] if args is not None and args.robot else []
+    world_file = getattr(args, "world_file", None)
+    world_args = ["--world", world, *(["--world-file", str(Path(world_file).resolve())]
+                                      if world_file else [])]
     procs: list[subprocess.Popen[str]] = []
     logs: list[TextIO] = []
     try:
-        daemon = _start(procs, logs, tmp, robot_args, can_port, endpoint, plan.waypoints[0], s)
+        daemon = _start(procs, logs, tmp, robot_args, world_args, can_port, endpoint,
+                        plan.waypoints[0], s)
         end, detail, statuses = _watch(robot.name, endpoint, plan, payload, daemon, tmp, s)
     finally:
         stop_processes(procs, logs)
     return _result(robot, grid, plan, goal, s, tmp, statuses, end, detail, wall0)
 
 
-def _daemon_toml(s: Any, can_port: int, endpoint: str) -> str:
-    """The daemon's configuration: the robot's, but for the CAN interface and the bus."""
+def _daemon_toml(s: Any, can_port: int, endpoint: str, maps: Path) -> str:
+    """The daemon's configuration: the robot's, but for the CAN interface, the bus and the
+    maps (those the plan was made with: the world's unless --maps said otherwise)."""
     record = f'record = "{s.record}"' if s.record is not None else ""
     return f"""
 [daemon]
 rate_hz = {s.rate_hz}
 pose_timeout_s = {s.pose_timeout_s}
-maps = "{REPO_ROOT / 'maps' / 'articulated.json'}"
+maps = "{maps}"
 {record}
 realtime = false
 
@@ -84,8 +91,8 @@ listen = ["{endpoint}"]
 
 
 def _start(procs: list[subprocess.Popen[str]], logs: list[TextIO], tmp: Path,
-           robot_args: list[str], can_port: int, endpoint: str, w0: Any,
-           s: Any) -> subprocess.Popen[str]:
+           robot_args: list[str], world_args: list[str], can_port: int, endpoint: str,
+           w0: Any, s: Any) -> subprocess.Popen[str]:
     """Start the CAN server, the simulated robot and the daemon (in that order, each added
     to ``procs`` as it starts, so that :func:`_stop` ends those that did); the daemon."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -101,7 +108,7 @@ def _start(procs: list[subprocess.Popen[str]], logs: list[TextIO], tmp: Path,
          f"ws://127.0.0.1:{can_port}/", f"--start={w0.x_mm},{w0.y_mm},{w0.theta_deg}",
          "--connect", endpoint, "--trajectory", str(tmp / "robot.jsonl"), "--seed", str(s.seed),
          "--pose-rate", str(s.pose.rate_hz), "--pose-latency", str(s.pose.latency_s),
-         "--pose-noise", str(s.pose.noise_mm)],
+         "--pose-noise", str(s.pose.noise_mm), *world_args],
         stdout=rlog, stderr=subprocess.STDOUT, text=True, env=env))
     dlog = open(tmp / "daemon.log", "w", encoding="utf-8")
     logs.append(dlog)

@@ -22,6 +22,8 @@ import json
 import sys
 from typing import Any
 
+from snakectl.config import DEFAULT_WORLD, WORLD_MAP_FILES, WORLDS
+
 
 def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
     try:
@@ -47,12 +49,12 @@ def register(sub: Any) -> None:
                    help="goal position, mm")
     p.add_argument("--maps", metavar="FILE", help="control-to-action maps (JSON set or "
                    "directory); default: the maps of the world the robot runs in (--world), "
-                   "maps/articulated.json for shape, maps/mujoco.json for mujoco "
+                   "maps/mujoco.json for mujoco, maps/articulated.json for shape "
                    "(maps/paper_gazebo.json: the paper's)")
-    p.add_argument("--world", choices=("shape", "mujoco"), default="shape",
-                   help="the world the plan is for, which picks the default --maps: shape "
-                   "(the articulated shape-centric model the simulated robot runs in by "
-                   "default) or mujoco (the rigid-body world)")
+    p.add_argument("--world", choices=WORLDS, default=DEFAULT_WORLD,
+                   help="the world the plan is for, which picks the default --maps: mujoco "
+                   "(the rigid-body world the simulated robot runs in by default) or shape "
+                   "(the articulated shape-centric model)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", metavar="PLAN.json", help="write the plan (snakectl.plan/1)")
     p.add_argument("--plot", metavar="PLAN.png", help="draw map, seed, MPC and plan")
@@ -87,15 +89,10 @@ def run(args: argparse.Namespace) -> int:
     from planner.pipeline import plan_route
     from planner.plan import encode_plan
     from snakectl.config import load_robot
-    from snakectl.mapfiles import (
-        WORLD_MAP_FILES,
-        load_gait_maps,
-        load_occupancy_map,
-        load_scenario,
-    )
+    from snakectl.mapfiles import load_gait_maps, load_occupancy_map, load_scenario
 
     robot = load_robot(args.robot)
-    maps = load_gait_maps(args.maps or WORLD_MAP_FILES[getattr(args, "world", "shape")])
+    maps = load_gait_maps(args.maps or WORLD_MAP_FILES[getattr(args, "world", DEFAULT_WORLD)])
     if args.scenario:
         sc, grid = load_scenario(args.scenario)
         start, goal = args.start or sc.start, args.goal or sc.goal

@@ -36,10 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from snakectl.commands.plan import _floats
-
-#: worlds of --world, and the map set each plans with by default
-WORLDS = ("shape", "mujoco")
-WORLD_MAPS = {"shape": "articulated.json", "mujoco": "mujoco.json"}
+from snakectl.config import DEFAULT_WORLD, WORLD_MAP_FILES, WORLDS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,11 +48,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--start", metavar="X,Y,THETA_DEG", type=lambda s: _floats(s, 3, "--start"))
     p.add_argument("--goal", metavar="X,Y", type=lambda s: _floats(s, 2, "--goal"))
     p.add_argument("--maps", metavar="FILE", help="control-to-action maps for the planner and "
-                   "the tracker (default: the world's, maps/articulated.json for shape, "
-                   "maps/mujoco.json for mujoco)")
-    p.add_argument("--world", choices=WORLDS, default="shape",
-                   help="the world the simulated body moves in: shape (the articulated "
-                   "shape-centric model; default) or mujoco (rigid bodies, Coulomb contact)")
+                   "the tracker (default: the world's, maps/mujoco.json for mujoco, "
+                   "maps/articulated.json for shape)")
+    p.add_argument("--world", choices=WORLDS, default=DEFAULT_WORLD,
+                   help="the world the simulated body moves in: mujoco (rigid bodies, "
+                   "Coulomb contact; default) or shape (the articulated shape-centric model)")
     p.add_argument("--world-file", metavar="FILE.toml", help="--world mujoco: the world's "
                    "description (default config/world_mujoco.toml)")
     p.add_argument("--time-limit", type=float, metavar="S", help="simulated seconds "
@@ -95,12 +92,12 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, tuple, tuple,
 
     from planner.errors import OccupancyMapError
     from planner.pipeline import plan_route
-    from snakectl.config import REPO_ROOT, load_robot
+    from snakectl.config import load_robot
     from snakectl.mapfiles import load_gait_maps, load_occupancy_map, load_scenario
 
     robot = load_robot(args.robot)
-    world = getattr(args, "world", "shape")
-    maps = load_gait_maps(args.maps or REPO_ROOT / "maps" / WORLD_MAPS[world])
+    world = getattr(args, "world", DEFAULT_WORLD)
+    maps = load_gait_maps(args.maps or WORLD_MAP_FILES[world])
     if args.name and args.map:
         raise OccupancyMapError("NAME/--map", args.map, "give a scenario name or --map, not both")
     if args.name:
@@ -134,14 +131,14 @@ def _log_metadata(args: argparse.Namespace, start: tuple, goal: tuple, grid: Any
            "map_origin_mm": ",".join(f"{v:g}" for v in grid.origin_mm),
            "start": ",".join(f"{v:g}" for v in start), "goal": ",".join(f"{v:g}" for v in goal),
            "seed": str(args.seed), "faults": " ".join(args.fault),
-           "world": getattr(args, "world", "shape"),
+           "world": getattr(args, "world", DEFAULT_WORLD),
            "runner": "realtime" if args.realtime else "lockstep"}
     return tuple(out.items())
 
 
 def _world(args: argparse.Namespace) -> Any:
     """The rigid-body world of ``--world mujoco`` (None for the shape-centric one)."""
-    if getattr(args, "world", "shape") != "mujoco":
+    if getattr(args, "world", DEFAULT_WORLD) != "mujoco":
         return None
     from snakectl.commands._sim_common import load_world
 
@@ -184,11 +181,6 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if settings.record is not None:
         settings.record.parent.mkdir(parents=True, exist_ok=True)
-    if args.realtime and settings.world is not None:
-        print("snakectl scenario: --realtime does not pass --world mujoco to its robot process "
-              "yet (snakectl sim robot --world mujoco runs that body on its own); leave out "
-              "--world mujoco or --realtime", file=sys.stderr)
-        return 2
     if args.realtime:
         from snakectl.scenario_processes import run_realtime
 

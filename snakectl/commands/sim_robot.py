@@ -20,6 +20,8 @@ import json
 import signal
 from typing import Any
 
+from snakectl.config import DEFAULT_WORLD, WORLDS
+
 
 def add_parser(gaits: Any) -> None:
     from drivers.canbus import add_bus_arguments
@@ -48,9 +50,9 @@ def add_parser(gaits: Any) -> None:
                    help="trajectory samples a second (default 4)")
     p.add_argument("--trajectory", metavar="FILE.jsonl", help="write the true trajectory")
     p.add_argument("--duration", type=float, metavar="S")
-    p.add_argument("--world", choices=("shape", "mujoco"), default="shape",
-                   help="the world the body moves in: shape (the articulated shape-centric "
-                   "model; default) or mujoco (rigid bodies, Coulomb contact)")
+    p.add_argument("--world", choices=WORLDS, default=DEFAULT_WORLD,
+                   help="the world the body moves in: mujoco (rigid bodies, Coulomb contact; "
+                   "default) or shape (the articulated shape-centric model)")
     p.add_argument("--world-file", metavar="FILE.toml", help="--world mujoco: the world's "
                    "description (default config/world_mujoco.toml)")
     p.set_defaults(run=run)
