@@ -11,8 +11,10 @@ drift (x, y) at both signs, their mirror mismatch, and the smoothed command's pe
 differences at the control rate) against the limits.
 
 Rectilinear candidates: the hump's height, its share of the wavelength and the wavelength,
-each timed by the limits likewise (never faster than 0.4 Hz), at κ = 0, reporting the crawl
-speed; and the paper's shape at other frequencies (what the timing alone does).
+each timed by the limits likewise (never faster than 0.4 Hz), reporting the crawl speed at
+κ = 0, the turn rate at the curvature limit, and whether the body rolls over in random κ
+sequences (what the tracker asks; a tall wave on a 60 mm belly tips); and the chosen shape
+at other frequencies (what the timing alone does).
 
     .venv/bin/python bench/variants.py [--gait tip|rectilinear|both] [--cycles 5] [--quick]
 
@@ -120,15 +122,29 @@ def tip_rows(robot, world, cycles: int, names: list[str]) -> list[dict[str, Any]
     return rows
 
 
-#: Rectilinear candidates: name → RectilinearParams fields over the paper's shape
+#: Rectilinear candidates: name → RectilinearParams fields over the paper's shape. The
+#: whole-wave ones touch the ground only about their troughs (contact set: within 2 mm).
+_WHOLE = {"lift_fraction": 1.0, "contact_height_mm": rectilinear.CHAIN_CONTACT_HEIGHT_MM}
 RL_CANDIDATES: dict[str, dict[str, Any]] = {
-    "paper shape (60 mm over 2/3 of 390 mm)": {},
-    "60 mm over 0.8 of 390 mm": {"lift_fraction": 0.8},
-    "60 mm over 0.8 of 330 mm": {"lift_fraction": 0.8, "wavelength_mm": 330.0},
-    "60 mm over 2/3 of 450 mm": {"wavelength_mm": 450.0},
-    "80 mm over the whole 500 mm": {"amplitude_mm": 80.0, "lift_fraction": 1.0,
-                                    "wavelength_mm": 500.0},
+    "paper shape (60 mm over 2/3 of 390 mm)": {"lift_fraction": 2.0 / 3.0,
+                                               "amplitude_mm": 60.0, "wavelength_mm": 390.0},
+    "60 mm over 0.8 of 390 mm": {"lift_fraction": 0.8, "amplitude_mm": 60.0,
+                                 "wavelength_mm": 390.0},
+    "sine of amplitude 60 mm on 390 mm of ground (120 mm over 477 mm)": {
+        **_WHOLE, "amplitude_mm": 120.0, "wavelength_mm": 476.85},
+    "100 mm over the whole 390 mm": {**_WHOLE, "amplitude_mm": 100.0, "wavelength_mm": 390.0},
+    "90 mm over the whole 390 mm": {**_WHOLE, "amplitude_mm": 90.0, "wavelength_mm": 390.0},
+    "90 mm over the whole 370 mm": {**_WHOLE, "amplitude_mm": 90.0, "wavelength_mm": 370.0},
+    "80 mm over the whole 370 mm": {**_WHOLE, "amplitude_mm": 80.0, "wavelength_mm": 370.0},
+    "80 mm over the whole 340 mm (chosen)": {**_WHOLE, "amplitude_mm": 80.0,
+                                             "wavelength_mm": 340.0},
+    "70 mm over the whole 320 mm": {**_WHOLE, "amplitude_mm": 70.0, "wavelength_mm": 320.0},
 }
+#: the roll-over check: random κ sequences (each κ held 1.25–4 s, blended in over 1.25 s as
+#: the engine retunes), this long, this many seeds
+ROLL_SEQUENCE_S = 80.0
+ROLL_SEEDS = 4
+ROLL_KAPPAS = 7
 
 
 def rl_shape(fields: dict[str, Any]):
@@ -136,6 +152,17 @@ def rl_shape(fields: dict[str, Any]):
         return dataclasses.replace(rectilinear.RectilinearParams(
             value, body_length_mm=robot.body_length_mm), **fields)
     return shape
+
+
+def roll_check(robot, world, shape, period: float, seeds: int = ROLL_SEEDS,
+               duration_s: float = ROLL_SEQUENCE_S) -> dict[str, Any]:
+    """The largest side tilt per seed of random κ sequences (180: rolled over)."""
+    from sim.mujoco_runs import retune_tilt_deg
+
+    worst = [retune_tilt_deg(robot, world, shape, period, seed, duration_s, ROLL_KAPPAS)
+             for seed in range(seeds)]
+    return {"max_tilt_deg": worst, "rolled_over_seeds": [s for s, t in enumerate(worst)
+                                                         if t >= 180.0]}
 
 
 def rl_rows(robot, world, cycles: int, names: list[str] | None = None
@@ -147,16 +174,25 @@ def rl_rows(robot, world, cycles: int, names: list[str] | None = None
         shape = rl_shape(RL_CANDIDATES[name])
         tm = derive_timing(spec, shape, robot, paper)
         print(f"rectilinear: {name} at {tm.period_s:.2f} s", file=sys.stderr)
-        p = rectilinear.with_period(shape(0.0, robot), tm.period_s)
-        w = run_world(robot, world, p, spec, cycles, 1)
-        rows.append({"candidate": name, "fields": RL_CANDIDATES[name], "timing": tm.as_dict(),
-                     "speed_mm_s": w["xi"][0], "omega_deg_s": w["xi"][2],
-                     "command_peaks": w["command_peaks"], "lag_rad": w["lag_rad"]})
+        row: dict[str, Any] = {"candidate": name, "fields": RL_CANDIDATES[name],
+                               "timing": tm.as_dict()}
+        for k in (0.0, spec.limit):
+            p = rectilinear.with_period(shape(k, robot), tm.period_s)
+            w = run_world(robot, world, p, spec, cycles, 1)
+            key = "kappa_0" if k == 0.0 else "kappa_max"
+            row[key] = {"speed_mm_s": w["xi"][0], "omega_deg_s": w["xi"][2],
+                        "command_peaks": w["command_peaks"], "lag_rad": w["lag_rad"]}
+        row["speed_mm_s"] = row["kappa_0"]["speed_mm_s"]
+        row["omega_at_limit_deg_s"] = row["kappa_max"]["omega_deg_s"]
+        row["command_peaks"] = row["kappa_0"]["command_peaks"]
+        row["roll"] = roll_check(robot, world, shape, tm.period_s)
+        rows.append(row)
     return rows
 
 
 def rl_timing_rows(robot, world, cycles: int) -> list[dict[str, Any]]:
-    """The paper's shape at other frequencies (what the timing alone does)."""
+    """The robot's shape (the chain variant) at other frequencies (what the timing alone
+    does)."""
     spec = get_gait("rectilinear")
     tm = derive_timing(spec, spec.make_shape, robot, 1.0 / abs(rectilinear.PAPER_FREQUENCY_HZ))
     rows = []

@@ -443,6 +443,17 @@ class MujocoWorld:
         0 on its side, < 0 upside down — the body has rolled over."""
         return float(self.data.xmat[self._bodies, 8].min())
 
+    @property
+    def side_tilt_deg(self) -> float:
+        """The largest tilt now of any link's y axis (across the belly) out of the ground
+        plane, in degrees: how far the body leans over, 180 once a link is upside down.
+        (A link pitched up and yawed against it tilts its y axis too: the chain's own
+        geometry, a few degrees in the Rectilinear humps.)"""
+        if self.upright < 0.0:
+            return 180.0
+        y_up = np.abs(self.data.xmat[self._bodies, 7]).max()  # z component of each y axis
+        return math.degrees(math.asin(min(1.0, float(y_up))))
+
     def contact_forces(self) -> np.ndarray:
         """Ground force on each link now, world axes, N: (13, 3) — x, y friction, z normal."""
         mj = self._mj

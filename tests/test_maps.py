@@ -108,17 +108,21 @@ def test_bad_map_names_field(mutate, key):
 
 def test_the_default_maps_are_the_robots_own():
     """``snakectl plan`` without --maps plans with the maps of the world the simulated robot
-    runs in (the articulated model), measured at the robot's own gait timing."""
+    runs in by default (the rigid-body world, MuJoCo), and each world's maps are swept in
+    that world, at the robot's own gait timing."""
     from gaits.registry import get_gait
-    from snakectl.config import load_robot
+    from snakectl.config import DEFAULT_WORLD, WORLD_MAP_FILES, load_robot
 
     robot = load_robot()
-    maps = load_gait_maps()
-    assert DEFAULT_MAPS.name == "articulated.json"
-    for m in (maps.tip, maps.rectilinear):
-        assert m.model_parameters["body_model"] == "articulated"
-        spec = get_gait(m.gait)
-        assert m.period_s == pytest.approx(spec.period_s(spec.make_params(0.0, robot, True)))
+    assert DEFAULT_WORLD == "mujoco" and DEFAULT_MAPS == WORLD_MAP_FILES["mujoco"]
+    assert load_gait_maps().rectilinear.model_parameters["body_model"] == "mujoco"
+    for world, model in (("mujoco", "mujoco"), ("shape", "articulated")):
+        maps = load_gait_maps(WORLD_MAP_FILES[world])
+        for m in (maps.tip, maps.rectilinear):
+            assert m.model_parameters["body_model"] == model
+            spec = get_gait(m.gait)
+            assert m.period_s == pytest.approx(
+                spec.period_s(spec.make_params(0.0, robot, True)))
 
 
 def test_provisional_paper_map_has_the_paper_numbers():

@@ -78,3 +78,30 @@ def test_rectilinear_crawls_at_least_its_kinematic_speed(robot):
     assert vx >= kinematic
     assert vx >= 25.0
     assert abs(vy) < 0.1 * vx and abs(w) < 0.1  # straight on, at κ = 0
+
+
+def test_rectilinear_does_not_roll_over_when_kappa_changes(robot):
+    """The tracker changes κ every few seconds; the body, on a 60 mm belly, must stay on it.
+    The robot's wave tilts its links' y axes by at most 23–27° (40 s of random κ, two
+    seeds; about 7° of that is the chain's own yaw-in-pitch geometry); a taller one — the
+    120 mm sine the paper's 60 mm amplitude could also describe — rolls over in such a
+    sequence (seed 3), so the check can fail."""
+    import dataclasses
+
+    spec = get_gait("rectilinear")
+
+    def robot_shape(k, r):
+        return spec.make_shape(k, r)
+
+    for seed in (0, 1):
+        tilt = mujoco_runs.retune_tilt_deg(robot, mujoco_world.WorldConfig(), robot_shape,
+                                           spec.make_params(0.0, robot, True).period_s,
+                                           seed, 40.0)
+        assert tilt < 45.0, seed
+
+    def tall(k, r):
+        return dataclasses.replace(spec.make_shape(k, r), amplitude_mm=120.0,
+                                   wavelength_mm=476.85)
+
+    assert mujoco_runs.retune_tilt_deg(robot, mujoco_world.WorldConfig(), tall, 2.5, 3,
+                                       40.0) >= 180.0

@@ -9,11 +9,10 @@ import pytest
 import tests.test_scenario as legs
 from gaits.table import table_for
 from sim.mujoco_world import MujocoWorld, WorldConfig
-from snakectl.commands.scenario import WORLD_MAPS
-from snakectl.config import REPO_ROOT
+from snakectl.config import REPO_ROOT, WORLD_MAP_FILES
 from snakectl.mapfiles import load_gait_maps
 
-MAPS = REPO_ROOT / "maps" / WORLD_MAPS["mujoco"]
+MAPS = WORLD_MAP_FILES["mujoco"]
 
 
 @pytest.fixture(scope="module")
