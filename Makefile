@@ -27,7 +27,7 @@ demo: install
 	$(BIN)/snakectl gait tip --amplitude 100 --cycles 1 --rate 10 --plot $(OUT)/tip_gait.png > $(OUT)/tip_gait.txt
 	$(BIN)/snakectl gait rectilinear --curvature 1e-3 --cycles 1 --rate 10 --plot $(OUT)/rectilinear_gait.png > $(OUT)/rectilinear_gait.txt
 	@echo "gait pictures: $(OUT)/tip_gait.png $(OUT)/rectilinear_gait.png"
-	@echo "scenario 1 (rooms): planning, then the whole robot in simulation (about 1700 s simulated, about 3 minutes) ..."
+	@echo "scenario 1 (rooms): planning, then the whole robot in simulation (MuJoCo world, about 870 s simulated, about 2 minutes) ..."
 	@MPLBACKEND=Agg $(BIN)/snakectl scenario rooms --record $(OUT)/rooms.mcap --plot $(OUT)/rooms.png; \
 	  rc=$$?; test $$rc -le 1 || exit $$rc  # 1: ran, goal not reached (the summary says so)
 	@echo "picture: $(OUT)/rooms.png  log (MCAP, opens in Foxglove): $(OUT)/rooms.mcap"

@@ -7,7 +7,7 @@ minutes.
 
     python bench/scenario.py [--scenario NAME ...] [--time-limit S] [--out DIR]
                              [--can-interface lockstep|virtual] [--pose-session shared|own]
-                             [--compare]
+                             [--compare] [--world mujoco|shape]
 
 ``--compare`` runs each scenario twice, as before and after the lockstep bus: python-can's
 ``virtual`` bus with the robot's poses on a Zenoh session of its own (``before``), then the
@@ -15,7 +15,8 @@ defaults, ``lockstep`` bus and poses on the daemon's session (``after``); it pri
 side by side with the speed-up and whether the two runs are the same, bit for bit. The CPU
 time is the figure to compare on a shared machine (the wall time counts the others' load).
 ``--out`` also writes each run's JSON result and its picture (Figures 5 and 6) there.
-Full runs take minutes each (740–1240 s of planned motion).
+Full runs take a minute or two each in the default world (MuJoCo: 450–850 s of planned
+motion), several in the shape-centric one (1340–2050 s).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ sys.path.append(str(Path(_here).parent))
 from gaits.table import table_for  # noqa: E402
 from planner.pipeline import plan_route  # noqa: E402
 from planner.plan import encode_plan  # noqa: E402
-from snakectl.config import REPO_ROOT, load_robot  # noqa: E402
+from snakectl.config import DEFAULT_WORLD, REPO_ROOT, WORLD_MAP_FILES, WORLDS, load_robot  # noqa: E402
 from snakectl.mapfiles import load_gait_maps, load_scenario, scenario_names  # noqa: E402
 from snakectl.scenario import RunSettings, run_lockstep  # noqa: E402
 
@@ -47,12 +48,14 @@ AFTER = {"can_interface": "lockstep", "pose_session": "shared"}
 
 
 def run_one(robot: Any, grid: Any, plan: Any, goal: Any, tables: Any, maps: Any, limit: float,
-            setup: dict[str, str]) -> tuple[dict[str, Any], Any]:
-    """One lockstep run; its figures and its result."""
+            setup: dict[str, str], world: Any = None) -> tuple[dict[str, Any], Any]:
+    """One lockstep run (``world``: the MuJoCo world's settings, or None for the
+    shape-centric one); its figures and its result."""
     cpu0 = time.process_time()
     res = run_lockstep(robot, grid, plan, encode_plan(plan).encode(), goal, tables, maps,
                        REPO_ROOT / "config" / "snake_servo.eds",
-                       RunSettings(time_limit_s=limit, rate_hz=robot.control_rate_hz, **setup))
+                       RunSettings(time_limit_s=limit, rate_hz=robot.control_rate_hz,
+                                   world=world, **setup))
     cpu = time.process_time() - cpu0
     s = res.summary()
     cycles = max(round(res.sim_time_s * robot.control_rate_hz), 1)
@@ -83,14 +86,22 @@ def main() -> int:
     ap.add_argument("--pose-session", choices=("shared", "own"), default="shared")
     ap.add_argument("--compare", action="store_true",
                     help="run before (virtual bus, own pose session) and after (the defaults)")
+    ap.add_argument("--world", choices=WORLDS, default=DEFAULT_WORLD,
+                    help="the world the body moves in (default: the simulated robot's, mujoco)")
     ap.add_argument("--out", metavar="DIR")
     args = ap.parse_args()
     robot = load_robot()
-    maps = load_gait_maps(REPO_ROOT / "maps" / "articulated.json")
+    maps = load_gait_maps(WORLD_MAP_FILES[args.world])
+    world = None
+    if args.world == "mujoco":
+        from sim.mujoco_world import WorldConfig
+
+        world = WorldConfig()
     t0 = time.perf_counter()
     tables = {g: table_for(g, robot) for g in ("tip", "rectilinear")}
     out: dict[str, Any] = {"tables_s": round(time.perf_counter() - t0, 2),
-                           "rate_hz": robot.control_rate_hz, "scenarios": {}}
+                           "rate_hz": robot.control_rate_hz, "world": args.world,
+                           "scenarios": {}}
     setup = {"can_interface": args.can_interface, "pose_session": args.pose_session}
     for name in args.scenario or scenario_names():
         sc, grid = load_scenario(name)
@@ -98,15 +109,16 @@ def main() -> int:
                           datetime.now(UTC).isoformat(timespec="seconds")).plan
         limit = args.time_limit or 2.5 * plan.duration_s + 60.0
         if args.compare:
-            before, res_before = run_one(robot, grid, plan, sc.goal, tables, maps, limit, BEFORE)
-            after, res = run_one(robot, grid, plan, sc.goal, tables, maps, limit, AFTER)
+            before, res_before = run_one(robot, grid, plan, sc.goal, tables, maps, limit, BEFORE,
+                                         world)
+            after, res = run_one(robot, grid, plan, sc.goal, tables, maps, limit, AFTER, world)
             entry: dict[str, Any] = {
                 "before": before, "after": after,
                 "speedup_wall": round(before["wall_time_s"] / after["wall_time_s"], 2),
                 "speedup_cpu": round(before["cpu_time_s"] / after["cpu_time_s"], 2),
                 "same_run": _same_run(res_before, res)}
         else:
-            entry, res = run_one(robot, grid, plan, sc.goal, tables, maps, limit, setup)
+            entry, res = run_one(robot, grid, plan, sc.goal, tables, maps, limit, setup, world)
         out["scenarios"][name] = entry
         print(f"{name}: {json.dumps(entry)}", file=sys.stderr)
         if args.out:
