@@ -352,7 +352,11 @@ class Controller:
             self._was_enabled = True
 
         mode = self._choose(t_s)
-        if mode in RUNNING_MODES:
+        if mode in RUNNING_MODES or (mode is CycleMode.DONE and not self.engine.idle):
+            # a finished plan's gait runs on to its cycle boundary and blends to straight
+            # (GaitEngine.command(None)): its clock must run until then. Frozen, the engine
+            # would hand the smoother one mid-cycle target with the gait's velocity, and the
+            # joints would chase it for ever.
             self._gait_t += dt
         out = self.engine.update(self._gait_t)
         if out.phase < self._last_phase or out.gait is None:

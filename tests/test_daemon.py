@@ -128,6 +128,40 @@ def test_bring_up_plan_upload_motion_within_limits(rig, robot):
     check_limits(robot, recs + after)
 
 
+def test_a_finished_plan_stops_its_gait_and_the_joints_come_to_rest(rig, robot, maps):
+    """When the last waypoint is reached the running gait finishes its cycle, blends to the
+    straight body and stops (GaitEngine.command(None)); then every target stays where it is
+    and the drives stop. (The gait's clock once stood still at 'done': the engine handed the
+    smoother one mid-cycle target with the gait's velocity, the joints chased it for ever
+    and the robot crept on, the status still saying the gait ran.)"""
+    from gaits.registry import get_gait
+
+    v = float(maps.rectilinear.evaluate(0.0)[0])
+    wps = [{"t_s": t, "x_mm": v * t, "y_mm": 0.0, "theta_deg": 0.0, "gait": "RL",
+            "param": 0.0} for t in (0.0, 4.0, 8.0)]
+    payload = json.dumps({"version": "snakectl.plan/1", "robot": robot.name,
+                          "created": "2026-12-18T00:00:00+00:00", "map": "test",
+                          "waypoints": wps}).encode()
+    assert rig.upload(payload).accepted and rig.command("start").ok
+    recs = []
+    while not recs or recs[-1].mode is not CycleMode.DONE:
+        recs.append(rig.cycle())
+        assert len(recs) < 60 * RATE, "the plan never finished"
+    period = get_gait("rectilinear").period_s(get_gait("rectilinear").make_params(
+        0.0, robot, True))
+    after = run(rig, period + 0.5 + 4.0)  # the cycle's rest, the blend, then 4 s
+    assert all(r.mode is CycleMode.DONE for r in after)
+    settle = round((period + 0.5 + 0.5) * RATE)  # and half a second for the smoother
+    rest = after[settle:]
+    assert rest and all(r.gait is None for r in rest)
+    q = np.array([r.targets_rad for r in rest])
+    assert np.abs(np.diff(q, axis=0)).max() < 1e-9  # the targets stand still
+    np.testing.assert_allclose(q[-1], 0.0, atol=1e-9)  # the straight body
+    a = np.array([r.actual_rad for r in after[-round(RATE):]])
+    assert np.abs(a - a[-1]).max() < 2e-3  # the drives have stopped (within encoder steps)
+    check_limits(robot, recs + after)
+
+
 def test_malformed_uploads_and_commands_are_answered_with_reasons(rig, robot):
     assert not rig.command("gait", gait="tip", param=60.0).ok  # inactive: refused
     assert rig.command("start").ok
