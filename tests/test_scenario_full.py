@@ -7,8 +7,9 @@ Each must end within 150 mm of its goal with no link touching an obstacle — ch
 the result's ``links_xy_mm`` with the rectangle checker of tests/plan_checks.py (each link a
 61.5 × 60 mm rectangle, separating axes), independent of the runner's own distance
 transform. They run in the default world (MuJoCo), one to two minutes each (480–870 s
-simulated), at once, in their own processes, while this module waits. Marked ``e2e``: ``make test-e2e`` runs them,
-``make test`` does not (tests/test_scenario.py runs the first leg of each scenario there).
+simulated), at once, in their own processes, while this module waits. Marked ``e2e``:
+``make test-e2e`` runs them, ``make test`` does not (tests/test_scenario.py runs the first
+leg of each scenario there).
 """
 
 from __future__ import annotations
