@@ -87,3 +87,42 @@ def test_curvature_out_of_range_is_refused(bad):
 def test_impossible_hump_is_refused():
     with pytest.raises(GaitParameterError, match="hump slope"):
         rl.RectilinearParams(0.0, amplitude_mm=150.0)
+
+
+@pytest.mark.parametrize("power", [1, 2, 3])
+def test_hump_profile_slope_and_its_smoothness_at_the_feet(power):
+    """z = A·sin²ⁿ(πψ/d): the slope the projection integrates is dz/dσ (checked against a
+    finite difference of the lift), its largest value is what the steepness check bounds,
+    and for n ≥ 2 the curvature vanishes at the feet (no jump where the hump meets the
+    ground), for n = 1 it does not."""
+    p = rl.RectilinearParams(0.0, amplitude_mm=40.0, hump_power=power)
+    sigma = np.linspace(-300.0, 300.0, 6001)
+    z = rl.lift_mm(sigma, 0.0, p)
+    psi = np.mod(sigma / p.wavelength_mm, 1.0)
+    _, dz = rl._hump(psi, p)
+    fd = np.gradient(z, sigma)
+    inside = (psi > 0.01) & (psi < p.lift_fraction - 0.01)
+    inside[[0, -1]] = False  # one-sided differences there
+    np.testing.assert_allclose(dz[inside], fd[inside], atol=2e-4)
+    bound = 40.0 * math.pi / (p.lift_fraction * p.wavelength_mm) * rl._slope_factor(power)
+    assert np.abs(dz).max() == pytest.approx(bound, rel=1e-3)
+    h = 1e-4  # curvature d²z/dσ² just inside the foot, per mm of height
+    foot = np.array([h, 2 * h]) * p.wavelength_mm
+    curv = np.diff(rl.lift_mm(np.array([0.0, *foot]), 0.0, p), 2)[0] / (h * p.wavelength_mm) ** 2
+    if power >= 2:
+        assert abs(curv) < 1e-6
+    else:
+        assert curv > 1e-4
+
+
+def test_whole_wave_contact_set_is_the_troughs():
+    """With no flat part (lift fraction 1) the contact set is what lies within
+    contact_height_mm of the ground: a band about each trough, the same share everywhere."""
+    p = rl.RectilinearParams(0.0, amplitude_mm=80.0, lift_fraction=1.0, wavelength_mm=340.0,
+                             contact_height_mm=2.0)
+    sigma = np.linspace(0.0, 2.0 * p.wavelength_mm, 8000, endpoint=False)  # two waves
+    c = rl.contact_mask(sigma, 0.3, p)
+    z = rl.lift_mm(sigma, 0.3, p)
+    assert np.all(z[c] <= 2.0) and np.all(z[~c] > 2.0)
+    share = 2.0 * math.asin(math.sqrt(2.0 / 80.0)) / math.pi  # sin²(πψ) ≤ 2/80 about ψ = 0
+    assert c.mean() == pytest.approx(share, abs=0.002)
