@@ -5,10 +5,11 @@
 
 Coordinates in mm, heading in degrees. ``--maps`` takes a control-to-action map set (JSON with
 both gaits) or a directory with ``tip.json`` and ``rectilinear.json``; the default is the
-robot's own, the maps of the world it runs in (``--world``): ``maps/articulated.json``,
-regressed from the articulated model the simulated robot runs in by default, or
-``maps/mujoco.json`` for the rigid-body world — at the robot's gait timing (``make maps``,
-``make maps-mujoco``), so a plan uploaded by hand runs at the speed it was planned at. The
+robot's own, the maps of the world it runs in (``--world``): ``maps/mujoco.json``,
+regressed from the rigid-body world the simulated robot runs in by default, or
+``maps/articulated.json`` for the articulated shape-centric model — at the robot's gait
+timing (``make maps-mujoco``, ``make maps``), so a plan uploaded by hand runs at the speed
+it was planned at. The
 plan is timed by the maps' own gait periods.
 ``maps/paper_gazebo.json`` is the paper's Gazebo regression. Prints a summary (length,
 duration, gait switches, planning time per pass), or with ``--json`` one object

@@ -20,11 +20,11 @@ blocked cell), ``min_clearance_mm``, ``sim_time_s``, ``wall_time_s``, ``gait_swi
 and ``faults`` when faults were injected. Exit codes: 0 goal reached, 1 not reached, 2 user
 error.
 
-``--world`` is the world the simulated body moves in: ``shape`` (the articulated
-shape-centric model, the default) or ``mujoco`` (the rigid-body world of
-``config/world_mujoco.toml``, ``--world-file`` for another). The planner uses the
-control-to-action maps regressed from that world — ``maps/articulated.json`` or
-``maps/mujoco.json`` — unless ``--maps`` says otherwise.
+``--world`` is the world the simulated body moves in: ``mujoco`` (the rigid-body world of
+``config/world_mujoco.toml``, ``--world-file`` for another; the default) or ``shape`` (the
+articulated shape-centric model). The planner uses the control-to-action maps regressed
+from that world — ``maps/mujoco.json`` or ``maps/articulated.json`` — unless ``--maps``
+says otherwise; ``--realtime`` hands the world and the maps to its processes.
 """
 
 from __future__ import annotations
