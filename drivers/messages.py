@@ -125,7 +125,9 @@ class Pose(Message, kw_only=True):
 
 
 class JointState(Message, kw_only=True):
-    """The 12 commanded targets and the 12 measured positions; published on ``joints``."""
+    """The 12 commanded targets and the 12 measured positions; published on ``joints``. In a
+    cycle that commands nothing (mode ``holding``) the targets repeat the measured positions:
+    no target was sent."""
 
     t_s: Time_s
     target_rad: Joints_rad
