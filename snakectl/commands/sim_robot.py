@@ -6,8 +6,7 @@
 What stands where the robot would: the 12 simulated drives on the CAN bus (the daemon's
 master brings them up), the body moved by the positions the drives reach (the rigid-body
 world in MuJoCo by default, or the articulated shape-centric model with ``--world shape``),
-and
-the pose stream on ``snake/<robot>/pose`` (rate, latency and noise as motion capture). The
+and the pose stream on ``snake/<robot>/pose`` (rate, latency and noise as motion capture). The
 body starts at the scenario's start pose (or ``--start``). ``--trajectory`` writes one JSON
 line per sample (``t_s``, ``pose`` [x_mm, y_mm, theta_deg], ``links_xy_mm``), flushed as it
 goes. Runs until SIGINT/SIGTERM or ``--duration``; prints 'ready' when the drives are on the
