@@ -140,8 +140,8 @@ RL_CANDIDATES: dict[str, dict[str, Any]] = {
                                              "wavelength_mm": 340.0},
     "70 mm over the whole 320 mm": {**_WHOLE, "amplitude_mm": 70.0, "wavelength_mm": 320.0},
 }
-#: the roll-over check: random κ sequences (each κ held 1.25–4 s, blended in over 1.25 s as
-#: the engine retunes), this long, this many seeds
+#: the roll-over check: random κ sequences (each κ held 1.25–4 s, blended in over the
+#: engine's 1.25 s retune time), this long, this many seeds
 ROLL_SEQUENCE_S = 80.0
 ROLL_SEEDS = 4
 ROLL_KAPPAS = 7

@@ -56,14 +56,15 @@ def retune_tilt_deg(robot: Robot, world: WorldConfig, shape: Callable[[float, Ro
                     kappas: int = 7) -> float:
     """Drive the Rectilinear chain variant ``shape(κ, robot)`` through a random sequence of
     curvatures — each of ``kappas`` values over the gait's range, held 1.25–4 s, blended in
-    at the running phase over the gait's retune blend, as the engine does when the tracker
-    changes κ — and return the largest side tilt of any link (deg,
+    at the running phase over the gait's retune blend time (a raised-cosine blend of the two
+    fitted cycles; the engine blends its tables by a smoothstep over the same time), as
+    when the tracker changes κ — and return the largest side tilt of any link (deg,
     :attr:`MujocoWorld.side_tilt_deg`; 180 when the body rolled over)."""
     import math
 
     from gaits import rectilinear
     from gaits.registry import get_gait
-    from gaits.table import fit_cycle
+    from sim.runs import fitted_joints
     from sim.sources import sampled_joints
 
     spec = get_gait(rectilinear.NAME)
@@ -71,8 +72,7 @@ def retune_tilt_deg(robot: Robot, world: WorldConfig, shape: Callable[[float, Ro
     cycles = []
     for k in values:
         p = rectilinear.with_period(shape(float(k), robot), period_s)
-        q, _ = fit_cycle(spec, p, robot, 100)
-        cycles.append(sampled_joints(period_s * np.arange(100) / 100, q, period_s))
+        cycles.append(sampled_joints(*fitted_joints(spec.name, p, robot, 100), period_s))
     blend = spec.retune_blend_s or 1.25
     rng = np.random.default_rng(seed)
     starts, which, t = [], [], 0.0

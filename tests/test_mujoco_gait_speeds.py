@@ -89,12 +89,8 @@ def test_rectilinear_does_not_roll_over_when_kappa_changes(robot):
     import dataclasses
 
     spec = get_gait("rectilinear")
-
-    def robot_shape(k, r):
-        return spec.make_shape(k, r)
-
     for seed in (0, 1):
-        tilt = mujoco_runs.retune_tilt_deg(robot, mujoco_world.WorldConfig(), robot_shape,
+        tilt = mujoco_runs.retune_tilt_deg(robot, mujoco_world.WorldConfig(), spec.make_shape,
                                            spec.make_params(0.0, robot, True).period_s,
                                            seed, 40.0)
         assert tilt < 45.0, seed
