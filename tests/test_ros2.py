@@ -276,10 +276,13 @@ def test_the_daemon_publishes_what_it_hears_and_measures(robot):
         rig.publish_first_pose()
         recs = rig.run(0.2)
         want_joints = len(recs)
+        # every pose the daemon heard reaches the operator twice: as the robot sent it and
+        # as the daemon republished it; wait for all of both (they arrive in either order)
+        want_poses = rig.daemon.poses_received
         json_poses, ros_poses, ros_joints = [], [], []
         deadline = time.monotonic() + 10.0
-        while len(ros_joints) < want_joints or not json_poses or len(ros_poses) < len(
-                json_poses):
+        while (len(ros_joints) < want_joints or len(json_poses) < want_poses
+               or len(ros_poses) < want_poses):
             assert time.monotonic() < deadline, (len(ros_joints), len(json_poses),
                                                  len(ros_poses))
             try:
