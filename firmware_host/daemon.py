@@ -157,6 +157,7 @@ class Daemon:
         self._next_body = -math.inf
         self.last: CycleRecord | None = None
         self._declared: list[Any] = []
+        self._unanswered: list[Request[Any, Outcome]] = []  # see unanswered_requests
         self._logbox: Mailbox[tuple[str, int, Any]] = Mailbox(self.settings.log_capacity)
         self._replier: _Replier | None = None
         self.poses_received = 0
@@ -208,6 +209,15 @@ class Daemon:
     def waiting_requests(self) -> int:
         """Requests handed to the controller and not yet taken by a cycle."""
         return len(self.controller.requests)
+
+    @property
+    def unanswered_requests(self) -> int:
+        """Requests handed to the controller that the cycle has neither answered nor seen
+        withdrawn (a ``start`` stays here until its drives are enabled). Zero after a cycle
+        means every reply is on its way: the lockstep rig waits for it then, not before, so
+        the cycle a reply comes after is the same however loaded the machine is."""
+        return sum(1 for r in list(self._unanswered)
+                   if r.reply is None and not r.withdrawn)
 
     # ------------------------------------------------------------------ the cycle
     def step(self, t_s: float) -> CycleRecord:
@@ -372,6 +382,8 @@ class Daemon:
                                  "for the control loop; send it again")))
             return
         assert self._replier is not None
+        self._unanswered = [r for r in self._unanswered  # the answered ones pruned
+                            if r.reply is None and not r.withdrawn] + [req]
         self._replier.track(req, make, q)
 
     # ------------------------------------------------------------------ log

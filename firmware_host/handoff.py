@@ -126,5 +126,9 @@ class Request(Generic[T, R]):
             return self._state == "withdrawn"
 
     @property
+    def withdrawn(self) -> bool:
+        return self._state == "withdrawn"
+
+    @property
     def claimed(self) -> bool:
         return self._state in ("claimed", "answered")

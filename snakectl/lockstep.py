@@ -281,8 +281,11 @@ class LockstepRig:
             if call.done:
                 break
             self.cycle()
-            call.wait(0.002)  # the answer goes out on the daemon's reply thread
-        return call.result(type_)
+            if self.daemon.waiting_requests == 0 and self.daemon.unanswered_requests == 0:
+                # answered by this cycle: the reply is on the daemon's reply thread; waiting
+                # for it here (not a fixed slice of wall time) keeps the run the same
+                call.wait(self.settings.lockstep_timeout_s)
+        return call.result(type_, self.settings.lockstep_timeout_s)
 
     def command(self, cmd: m.CommandName, **kw: Any) -> m.CommandReply:
         return self.ask(self.keys.cmd, m.encode(m.Command(cmd=cmd, **kw)), m.CommandReply)
