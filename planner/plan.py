@@ -177,30 +177,45 @@ def _is_num(v: object) -> TypeGuard[float]:
 class PlanLimits:
     """What the gaits can do, with a margin: a plan asking more between two waypoints is
     refused. ``speed_mm_s`` and ``turn_deg_s`` are the fastest the maps give (any gait,
-    any parameter), times ``1 + margin``; ``slack_mm`` and ``slack_deg`` are allowed on
-    every step on top (rounding, pose noise in a replanned start). ``gaits`` are the gaits
-    the maps hold: a waypoint of any other gait is refused.
+    any parameter), times ``1 + margin``; ``by_gait`` holds the same per gait (gait,
+    speed, turn rate), and a step is held to its own gait's where it is listed (a
+    Turn-in-Place step crawling at the Rectilinear gait's speed is refused);
+    ``slack_mm`` and ``slack_deg`` are allowed on every step on top (rounding, pose noise
+    in a replanned start). ``gaits`` are the gaits the maps hold: a waypoint of any other
+    gait is refused.
 
     Built from the maps the daemon tracks with (:meth:`from_maps`): the planner plans
-    with the same maps, so its plans pass, and a plan asking 50 km in a second does not.
+    with the same maps and never asks more than they give at a step's own parameter
+    (:mod:`planner.refine`), so its plans pass. The margin (0.25) is what a plan may ask
+    beyond the maps before it is refused; the tracker closes the rest on the pose. It was
+    0.5 until the planner's own plans stopped asking up to 1.22 × the maps.
     """
 
     speed_mm_s: float
     turn_deg_s: float
-    margin: float = 0.5
+    margin: float = 0.25
     slack_mm: float = 50.0
     slack_deg: float = 5.0
     gaits: tuple[Gait, ...] = MAPPED_GAITS
+    by_gait: tuple[tuple[Gait, float, float], ...] = ()
 
     @classmethod
-    def from_maps(cls, maps: GaitMaps, margin: float = 0.5) -> PlanLimits:
-        v, w = 0.0, 0.0
+    def from_maps(cls, maps: GaitMaps, margin: float = 0.25) -> PlanLimits:
+        per = []
         for m in (maps.tip, maps.rectilinear):
             p = np.linspace(m.param_min, m.param_max, 201)
             x, y, om = m.evaluate(p)
-            v = max(v, float(np.max(np.hypot(x, y))))
-            w = max(w, float(np.max(np.abs(om))))
-        return cls(v * (1.0 + margin), w * (1.0 + margin), margin, gaits=maps.gaits)
+            per.append((m.gait, float(np.max(np.hypot(x, y))) * (1.0 + margin),
+                        float(np.max(np.abs(om))) * (1.0 + margin)))
+        return cls(max(v for _, v, _ in per), max(w for _, _, w in per), margin,
+                   gaits=maps.gaits, by_gait=tuple(per))
+
+    def caps(self, gait: Gait) -> tuple[float, float]:
+        """(speed mm/s, turn rate deg/s) a step of ``gait`` may ask, with the margin."""
+        for g, v, w in self.by_gait:
+            if g == gait:
+                return v, w
+        return self.speed_mm_s, self.turn_deg_s
 
 
 def _add(out: list[Problem], field: str, value: object, problem: str) -> None:
@@ -314,15 +329,17 @@ def check_feasible(plan: Plan, limits: PlanLimits) -> list[Problem]:
         dt = b.t_s - a.t_s
         d = math.hypot(b.x_mm - a.x_mm, b.y_mm - a.y_mm)
         turn = abs(b.theta_deg - a.theta_deg)
-        if d > limits.speed_mm_s * dt + limits.slack_mm:
+        v_cap, w_cap = limits.caps(b.gait)
+        gives = f"the maps give {b.gait}" if limits.by_gait else "the gaits make"
+        turns = f"the maps give {b.gait}" if limits.by_gait else "the gaits turn"
+        if d > v_cap * dt + limits.slack_mm:
             _add(out, f"waypoints[{i}]", f"{d:.1f} mm in {dt:g} s",
-                 f"asks {d / dt:.4g} mm/s from waypoint {i - 1}: the gaits make at most "
-                 f"{limits.speed_mm_s:.3g} mm/s (with margin) + {limits.slack_mm:g} mm a step")
-        if turn > limits.turn_deg_s * dt + limits.slack_deg:
+                 f"asks {d / dt:.4g} mm/s from waypoint {i - 1}: {gives} at most "
+                 f"{v_cap:.3g} mm/s (with margin) + {limits.slack_mm:g} mm a step")
+        if turn > w_cap * dt + limits.slack_deg:
             _add(out, f"waypoints[{i}]", f"{turn:.1f} deg in {dt:g} s",
-                 f"asks {turn / dt:.4g} deg/s from waypoint {i - 1}: the gaits turn at most "
-                 f"{limits.turn_deg_s:.3g} deg/s (with margin) + {limits.slack_deg:g} deg a "
-                 "step")
+                 f"asks {turn / dt:.4g} deg/s from waypoint {i - 1}: {turns} at most "
+                 f"{w_cap:.3g} deg/s (with margin) + {limits.slack_deg:g} deg a step")
     return out
 
 

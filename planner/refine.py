@@ -18,11 +18,18 @@ Where the paper is silent, and what this module does (each a named field of
 - ``min_turn_deg``: a turn smaller than this (default 1°) gets no Turn-in-Place block.
 - ``final_turn_at_goal``: the goal is a position, so a run ending at the last point gets no
   closing turn there (default False).
-- the number of Rectilinear cycles is rounded to the nearest whole cycle (at least one).
-- ``retime_rl``: a Rectilinear point keeps the unicycle's arc but is timed at the gait's own
-  speed Φ^RL_x: Δt = v^uni·T^intvl/Φ^RL_x and κ = (Φ^RL_ω)⁻¹(ω^uni·Φ^RL_x/v^uni) — the
-  paper's κ = (Φ^RL_ω)⁻¹(ω^uni) when v^uni = Φ^RL_x; otherwise the ε slack of pass 2 would
-  leave the robot running ahead of, or behind, its own plan.
+- the number of Rectilinear cycles is the fewest whole cycles (at least one) at which the
+  line asks no more than Φ^RL_x(0): rounding to the nearest would time a line of 1.49 cycles
+  at 1.49 × the crawl's speed.
+- ``retime_rl``: a Rectilinear point keeps the unicycle's arc (length L = v^uni·T^intvl, turn
+  Δθ = ω^uni·T^intvl) but is timed at what the gait gives at its own κ: κ is the curvature
+  the map turns at per mm, ω(κ)/|v(κ)| = Δθ/L (found by a fixed point from
+  κ = (Φ^RL_ω)⁻¹(ω^uni·Φ^RL_x(0)/v^uni), the paper's κ = (Φ^RL_ω)⁻¹(ω^uni) when
+  v^uni = Φ^RL_x(0)), and Δt = max(L/|v(κ)|, |Δθ|/|ω(κ)|). The crawl slows on a bend
+  (the maps give less than Φ^RL_x(0) at κ ≠ 0): timed at Φ^RL_x(0) it would ask up to a
+  sixth more than the gait makes; and the ε slack of pass 2 would leave the robot running
+  ahead of, or behind, its own plan. With ``retime_rl`` off (the paper's literal timing)
+  a step is timed at v^uni, which may ask up to ε more than the maps give.
 """
 
 from __future__ import annotations
@@ -143,7 +150,7 @@ def rl_line(x0: float, y0: float, x1: float, y1: float, theta: float, t0: float,
         return []
     period = rl_period_s(maps, cfg)
     v = float(maps.rectilinear.evaluate(0.0)[0])
-    n = max(1, round(d / (v * period)))
+    n = max(1, math.ceil(d / (v * period) - 1e-9))  # never faster than the crawl (module doc)
     return [Waypoint(t0 + (c + 1) * period, x0 + (x1 - x0) * (c + 1) / n,
                      y0 + (y1 - y0) * (c + 1) / n, theta, Gait.RECTILINEAR, 0.0) for c in range(n)]
 
@@ -182,6 +189,37 @@ def tip_rl_tip(a: Waypoint, x1: float, y1: float, theta1: float | None, maps: Ga
     return out
 
 
+def _arc_length(a: Waypoint, p: np.ndarray) -> float:
+    """Length (mm) of the constant-curvature arc from waypoint ``a`` to pose ``p`` (x, y, θ
+    deg; the arc whose chord bisects the two headings)."""
+    chord = math.hypot(float(p[0]) - a.x_mm, float(p[1]) - a.y_mm)
+    h = 0.5 * math.radians(a.theta_deg + _wrap(float(p[2]) - a.theta_deg) - a.theta_deg)
+    return chord if abs(h) < 1e-9 else chord * h / math.sin(h)
+
+
+def rl_step(length_mm: float, turn_deg: float, rl: ControlToActionMap,
+            iterations: int = 12) -> tuple[float, float]:
+    """(κ, duration s) of a Rectilinear step along an arc of ``length_mm`` turning by
+    ``turn_deg``, at what the map gives at that κ (``retime_rl`` in the module doc): the
+    step asks neither more speed than |v(κ)| nor more turn rate than |ω(κ)|."""
+    length_mm = max(length_mm, 1e-9)  # a step that does not move: a turn, saturated
+    x0, y0, _ = rl.evaluate(0.0)
+    speed = math.hypot(float(x0), float(y0))
+    kappa = 0.0
+    for _ in range(iterations):  # a contraction: the speed varies little with κ
+        kappa = rl.inverse_omega(turn_deg * speed / length_mm)
+        x, y, _ = rl.evaluate(kappa)
+        new = math.hypot(float(x), float(y))
+        if abs(new - speed) <= 1e-12 * speed:
+            break
+        speed = new
+    x, y, w = (float(c) for c in rl.evaluate(kappa))
+    step = length_mm / math.hypot(x, y)
+    if turn_deg and w:
+        step = max(step, abs(turn_deg / w))  # κ saturated, or not yet converged
+    return kappa, step
+
+
 #: builds the block replacing points j+1..k from waypoint ``a`` (at g_j); None if it cannot
 BlockBuilder = Callable[[Waypoint, int, int, "float | None"], "list[Waypoint] | None"]
 
@@ -199,7 +237,6 @@ def refine(traj: UnicycleTrajectory, maps: GaitMaps, cfg: RefineConfig = RefineC
     n = len(poses) - 1
     dt = float(traj.t_s[1] - traj.t_s[0]) if n else 0.0
     thr = cfg.rl_fraction * maps.rectilinear.omega_range()[1]
-    v_rl = float(maps.rectilinear.evaluate(0.0)[0])
     ok = np.abs(omega) <= thr  # ok[i-1] ↔ point i
     for i in forced:
         if 1 <= i <= n:
@@ -213,13 +250,16 @@ def refine(traj: UnicycleTrajectory, maps: GaitMaps, cfg: RefineConfig = RefineC
         if ok[i - 1]:
             last = wps[-1]
             th = last.theta_deg + _wrap(float(poses[i, 2]) - last.theta_deg)
-            w_i, step = float(omega[i - 1]), dt
-            if cfg.retime_rl and traj.inputs[i - 1, 0] > 0:
-                # keep the unicycle's arc (length v·dt, turn ω·dt) at the gait's own speed
-                scale = v_rl / float(traj.inputs[i - 1, 0])
-                w_i, step = w_i * scale, dt / scale
+            v_i, w_i = float(traj.inputs[i - 1, 0]), float(omega[i - 1])
+            if cfg.retime_rl and v_i > 0:
+                # the arc from the last waypoint (the unicycle's, v·dt long and turning ω·dt,
+                # unless a block before ended a little off its point) at what the gait gives
+                kappa, step = rl_step(_arc_length(last, poses[i]), th - last.theta_deg,
+                                      maps.rectilinear)
+            else:
+                kappa, step = maps.rectilinear.inverse_omega(w_i), dt
             wps.append(Waypoint(last.t_s + step, float(poses[i, 0]), float(poses[i, 1]), th,
-                                Gait.RECTILINEAR, maps.rectilinear.inverse_omega(w_i)))
+                                Gait.RECTILINEAR, kappa))
             anchor.append(i)
             i += 1
             continue

@@ -40,7 +40,8 @@ def test_sharp_corner_gets_tip_rl_tip_with_six_cycles_each():
     n_line = gaits[12:].index("tip")
     g5, g7 = traj.poses[5], traj.poses[7]
     d = math.hypot(*(g7[:2] - g5[:2]))
-    assert n_line == round(d / (36.0 * 2.5))  # RL cycles set by Φ^RL_x(0) and T^RL = 2.5 s
+    # RL cycles set by Φ^RL_x(0) and T^RL = 2.5 s: the fewest that ask no more than 36 mm/s
+    assert n_line == math.ceil(d / (36.0 * 2.5))
     assert gaits[12 + n_line: 18 + n_line] == ["tip"] * 6
     assert gaits[18 + n_line:] == ["rectilinear"] * 5
     th_jk = math.degrees(math.atan2(g7[1] - g5[1], g7[0] - g5[0]))

@@ -21,7 +21,7 @@ from planner.tracker import track
 from planner.world import OccupancyGrid
 from snakectl.mapfiles import load_gait_maps, load_scenario
 from tests.support import PAPER_MAPS
-from tests.support.plan_checks import RectangleChecker
+from tests.support.plan_checks import RectangleChecker, steps_beyond_maps
 
 CREATED = "2026-01-01T00:00:00+00:00"
 SCENARIOS = ("rooms", "corridor", "clutter")
@@ -45,9 +45,12 @@ def planned(robot, maps) -> dict[str, tuple]:
     return out
 
 
-def assert_sound(grid: OccupancyGrid, result: PlanResult, goal: tuple[float, float]) -> None:
+def assert_sound(grid: OccupancyGrid, result: PlanResult, goal: tuple[float, float],
+                 maps) -> None:
     rc = RectangleChecker(grid.blocked, grid.resolution_mm, grid.origin_mm, 800.0, 60.0)
     assert rc.plan_collisions(result.plan.waypoints) == []
+    # no step asks more than the maps give at its own gait and parameter
+    assert steps_beyond_maps(result.plan.waypoints, maps) == []
     last = result.plan.waypoints[-1]
     assert math.hypot(last.x_mm - goal[0], last.y_mm - goal[1]) <= 100.0
     # every crawl goes the way the body faces (the chord of an arc bisects its headings)
@@ -62,9 +65,9 @@ def assert_sound(grid: OccupancyGrid, result: PlanResult, goal: tuple[float, flo
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
-def test_scenario_plans_are_collision_free_and_reach_the_goal(planned, name):
+def test_scenario_plans_are_collision_free_and_reach_the_goal(planned, maps, name):
     sc, grid, result = planned[name]
-    assert_sound(grid, result, sc.goal)
+    assert_sound(grid, result, sc.goal, maps)
     p = result.plan
     assert p.waypoints[0].x_mm == sc.start[0] and p.waypoints[0].theta_deg == sc.start[2]
     assert {w.gait for w in p.waypoints[1:]} <= set(MAPPED_GAITS)
@@ -94,7 +97,7 @@ def test_random_maps(robot, maps, seed):
     except (GoalUnreachable, GoalInCollision):
         # a random map may wall the goal in; the lattice says so, and that is an answer
         pytest.skip("goal walled in on this random map")
-    assert_sound(grid, result, goal)
+    assert_sound(grid, result, goal, maps)
 
 
 def run_closed_loop(plan, maps, start, rc, rng, dt=0.5, bias=(0.92, 0.5, 0.15),

@@ -100,3 +100,25 @@ def chain_collisions(robot, grid, samples) -> list[str]:
             if chk.collides(mid[0], mid[1], math.degrees(math.atan2(d[1], d[0]))):
                 bad.append(f"t = {t_s:.2f} s, link {i + 1}")
     return bad
+
+
+def steps_beyond_maps(waypoints, maps, rel_tol: float = 1e-6) -> list[str]:
+    """Every step of a plan that asks more than the maps give at the step's own gait and
+    parameter: its chord over its time faster than |(Φ_x, Φ_y)(param)|, or its heading
+    change over its time faster than |Φ_ω(param)| (the chord of an arc is never longer
+    than the arc, so a step within these is one the gait can make)."""
+    out = []
+    for i in range(1, len(waypoints)):
+        a, b = waypoints[i - 1], waypoints[i]
+        dt = b.t_s - a.t_s
+        m = maps.tip if b.gait == "tip" else maps.rectilinear
+        x, y, w = (float(c) for c in m.evaluate(b.param))
+        v = math.hypot(b.x_mm - a.x_mm, b.y_mm - a.y_mm) / dt
+        turn = abs(b.theta_deg - a.theta_deg) / dt
+        if v > math.hypot(x, y) * (1 + rel_tol) + 1e-9:
+            out.append(f"waypoints[{i}] ({b.gait}, {b.param:.4g}) at t {a.t_s:.1f}-{b.t_s:.1f} s: "
+                       f"{v:.2f} mm/s, the maps give {math.hypot(x, y):.2f}")
+        if turn > abs(w) * (1 + rel_tol) + 1e-9:
+            out.append(f"waypoints[{i}] ({b.gait}, {b.param:.4g}) at t {a.t_s:.1f}-{b.t_s:.1f} s: "
+                       f"{turn:.3f} deg/s, the maps give {abs(w):.3f}")
+    return out
