@@ -11,6 +11,16 @@ One type per key of ``snake/<robot>/...`` (see :mod:`drivers.zenoh_bus`):
                           reply :class:`PlanReply`
 ========================  ==========================================================
 
+Versions side by side (docs/bus.md#versions): every payload carries ``schema``, the
+version of its type (:attr:`Message.SCHEMA`; 1 when absent, the payloads before the field).
+It counts the changes a tolerant reader cannot read (a field removed, renamed, made required,
+or its type, unit or meaning changed); adding an optional field does not bump it. What the
+daemon publishes (:class:`Status`, :class:`JointState`, the replies, and the parts they
+hold) is read tolerantly: an unknown field is ignored, a missing optional one takes its
+default, a ``schema`` newer than the reader's is refused naming both. What the daemon is
+sent (:class:`Command`, :class:`Pose`; plans in :mod:`planner.plan`) is read strictly: an
+unknown field is refused, and so is a newer ``schema``.
+
 Units are in the field names: ``_s`` seconds, ``_mm`` millimetres, ``_deg`` degrees,
 ``_rad`` radians, ``_ms`` milliseconds. Every float is finite and within a stated physical
 bound (a NaN or an infinity is refused on both sides: JSON cannot carry them).
@@ -27,7 +37,7 @@ from __future__ import annotations
 
 import math
 import re
-from typing import TYPE_CHECKING, Annotated, Any, Literal, TypeVar, cast, get_args
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, TypeVar, cast, get_args
 
 import msgspec
 
@@ -93,12 +103,36 @@ Name = Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
 Text = Annotated[str, msgspec.Meta(max_length=4096)]
 
 
-class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """Base of the wire types (frozen, unknown fields refused); :meth:`_rules` adds the
-    checks that span fields."""
+class Part(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Base of the wire types and of the structures they hold (frozen, unknown fields
+    refused); :meth:`_rules` adds the checks that span fields."""
 
     def _rules(self, robot: Robot | None = None) -> list[Problem]:
         return []
+
+
+class PublishedPart(Part, frozen=True, kw_only=True, forbid_unknown_fields=False):
+    """A structure of what the daemon publishes: read tolerantly (an unknown field, which a
+    newer daemon may add, is ignored)."""
+
+
+#: a payload's schema version: 1 is the first, and what a payload without the field is
+Schema = Annotated[int, msgspec.Meta(ge=1, le=1_000_000)]
+
+
+class Message(Part, frozen=True, kw_only=True):
+    """Base of the top-level wire types: strict (what the daemon is sent), carrying
+    ``schema``, the version of the type that wrote it. :func:`encode` writes the type's own
+    :attr:`SCHEMA`; :func:`decode` refuses a payload whose version is newer than the
+    reader's (a change a tolerant reader cannot read: the bump rule in the module doc)."""
+
+    #: the version of this type this code writes and reads
+    SCHEMA: ClassVar[int] = 1
+    schema: Schema = 1
+
+
+class Published(Message, frozen=True, kw_only=True, forbid_unknown_fields=False):
+    """Base of what the daemon publishes: read tolerantly (unknown fields ignored)."""
 
 
 class Problem(msgspec.Struct, frozen=True, kw_only=True):
@@ -136,7 +170,7 @@ class Pose(Message, frozen=True, kw_only=True):
     seq: Count
 
 
-class JointState(Message, frozen=True, kw_only=True):
+class JointState(Published, frozen=True, kw_only=True):
     """The commanded targets and the measured positions, one per joint; published on
     ``joints``. In a cycle that commands nothing (mode ``holding``) the targets repeat the
     measured positions: no target was sent."""
@@ -154,7 +188,7 @@ class JointState(Message, frozen=True, kw_only=True):
                                     ("actual_rad", self.actual_rad)) if len(value) != n]
 
 
-class LoopStats(Message, frozen=True, kw_only=True):
+class LoopStats(PublishedPart, frozen=True, kw_only=True):
     """Control-loop statistics since the daemon started (or since the last reset)."""
 
     period_ms_mean: Duration_ms
@@ -164,7 +198,7 @@ class LoopStats(Message, frozen=True, kw_only=True):
     cycles: Count
 
 
-class DriveStatus(Message, frozen=True, kw_only=True):
+class DriveStatus(PublishedPart, frozen=True, kw_only=True):
     """One drive as the bus reports it: its node id and CiA 402 state (``operation
     enabled``, ``switch on disabled``, ``fault``, …; ``unknown`` when it is lost)."""
 
@@ -173,7 +207,7 @@ class DriveStatus(Message, frozen=True, kw_only=True):
     lost: bool = False
 
 
-class ImuHealth(Message, frozen=True, kw_only=True):
+class ImuHealth(PublishedPart, frozen=True, kw_only=True):
     """The robot's IMU as the bus reports it: its node id, ``lost`` when it did not boot or
     stopped answering (named in ``problem``; not a fault: the joints go on), and the SYNC
     its last reading answered (``None`` before one)."""
@@ -190,7 +224,7 @@ Bound_mm = Annotated[float, msgspec.Meta(ge=0.0, le=1e9, description="mm, >= 0")
 Bound_deg = Annotated[float, msgspec.Meta(ge=0.0, le=1e9, description="degrees, >= 0")]
 
 
-class FixReport(Message, frozen=True, kw_only=True):
+class FixReport(PublishedPart, frozen=True, kw_only=True):
     """What the estimate did with the last absolute fix offered to it: ``accepted``; the
     innovation (fix − prediction at the fix's time; mm, mm, deg, heading wrapped) and its
     normalised squared size ``nis`` (χ² with 3 degrees of freedom for a consistent fix;
@@ -205,7 +239,7 @@ class FixReport(Message, frozen=True, kw_only=True):
     problem: Text | None = None
 
 
-class Estimate(Message, frozen=True, kw_only=True):
+class Estimate(PublishedPart, frozen=True, kw_only=True):
     """The robot's own pose estimate (the pose the daemon tracks plans on): in ``status``.
 
     ``x_mm``, ``y_mm``, ``theta_deg`` the mean; ``gyro_bias_deg_s`` the gyro's z bias it
@@ -239,7 +273,7 @@ class Estimate(Message, frozen=True, kw_only=True):
     uncertain_s: Time_s = 0.0
 
 
-class Status(Message, frozen=True, kw_only=True):
+class Status(Published, frozen=True, kw_only=True):
     """The daemon's state; published on ``status``.
 
     ``state`` is the lifecycle state name (the daemon defines them), ``mode`` what the
@@ -307,7 +341,7 @@ class Command(Message, frozen=True, kw_only=True):
         return out
 
 
-class CommandReply(Message, frozen=True, kw_only=True):
+class CommandReply(Published, frozen=True, kw_only=True):
     """The reply to a :class:`Command`: ``ok``, the state after it, and why not if refused
     (``error`` as text; ``reasons`` field by field when the command itself was malformed)."""
 
@@ -317,7 +351,7 @@ class CommandReply(Message, frozen=True, kw_only=True):
     reasons: Annotated[tuple[Problem, ...], msgspec.Meta(max_length=256)] = ()
 
 
-class PlanReply(Message, frozen=True, kw_only=True):
+class PlanReply(Published, frozen=True, kw_only=True):
     """The reply to a plan upload: accepted, or rejected with every reason."""
 
     accepted: bool
@@ -326,7 +360,7 @@ class PlanReply(Message, frozen=True, kw_only=True):
     reasons: Annotated[tuple[Problem, ...], msgspec.Meta(max_length=10000)] = ()
 
 
-class RejectedPayload(Message, frozen=True, kw_only=True):
+class RejectedPayload(Published, frozen=True, kw_only=True):
     """What the log keeps of a payload that was refused (``/plan/rejected``,
     ``/cmd/rejected``): its size, SHA-256 (empty when it was refused unread, over the
     size cap), its first bytes as text, and every problem. Never the payload itself: a
@@ -361,15 +395,29 @@ def encode(msg: Message, robot: Robot | None = None) -> bytes:
     Raises:
         MessageError: a field is out of its range, not finite, or a rule is broken.
     """
+    if msg.schema != msg.SCHEMA:  # a payload says the version of the code that wrote it
+        msg = msgspec.structs.replace(msg, schema=msg.SCHEMA)
     builtins = msgspec.to_builtins(msg)
     try:
         msgspec.convert(builtins, type(msg))
     except msgspec.ValidationError:
         raise MessageError(type(msg).__name__, _all_problems(builtins, type(msg))) from None
-    problems = msg._rules(robot)
+    problems = _check(msg, robot)
     if problems:
         raise MessageError(type(msg).__name__, problems)
     return _encoder.encode(msg)
+
+
+def _check(msg: Message, robot: Robot | None) -> list[Problem]:
+    """The checks beyond the fields' own: the schema version, then the type's rules."""
+    if msg.schema > msg.SCHEMA:
+        # a newer version changed the type in a way this one cannot read (the bump rule):
+        # reading it as this version would misread it
+        return [Problem(field="schema", value=msg.schema,
+                        problem=f"version {msg.schema} of {type(msg).__name__} is newer "
+                        f"than the {msg.SCHEMA} this side reads; upgrade it to read this "
+                        "payload")]
+    return msg._rules(robot)
 
 
 def decode(data: bytes | bytearray | memoryview | str, type_: type[M],
@@ -393,7 +441,7 @@ def decode(data: bytes | bytearray | memoryview | str, type_: type[M],
             raise MessageError(type_.__name__, [Problem(field="$", value=_preview(data),
                                                         problem=f"not JSON ({exc})")]) from None
         raise MessageError(type_.__name__, _all_problems(raw, type_)) from None
-    problems = msg._rules(robot)
+    problems = _check(msg, robot)
     if problems:
         raise MessageError(type_.__name__, problems)
     return msg
@@ -427,7 +475,7 @@ def decode_untrusted(data: bytes | bytearray | memoryview | str, type_: type[M],
         raise MessageError(type_.__name__, [Problem(field="$", value=None,
                                                     problem=f"{type(exc).__name__}: {exc}")]
                            ) from None
-    problems = msg._rules(robot)
+    problems = _check(msg, robot)
     if problems:
         raise MessageError(type_.__name__, problems)
     return msg
@@ -476,8 +524,9 @@ def _all_problems(raw: Any, type_: type[msgspec.Struct], prefix: str = "") -> li
     out: list[Problem] = []
     fields = msgspec.structs.fields(type_)
     known = {f.encode_name for f in fields}
+    strict = type_.__struct_config__.forbid_unknown_fields  # a published type ignores them
     for key in raw:
-        if key not in known:
+        if strict and key not in known:
             out.append(Problem(field=prefix + str(key), value=_preview(raw[key]),
                                problem=f"unknown field of {name}"))
     for f in fields:

@@ -9,7 +9,7 @@ The daemon runs a direct gait only while its operator is heard from (its
 ``operator_timeout_s``, 0.5 s by default), as a teleoperation deadman: this command keeps
 sending it every ``--keepalive`` seconds (0.1) until Ctrl-C or ``--duration S``, then
 sends ``stop``. ``--once`` sends it once (the robot then stops within the timeout).
-``--json`` prints the reply (``{"ok", "state", "error", "reasons"}``).
+``--json`` prints the reply (``{"schema", "ok", "state", "error", "reasons"}``).
 
 ``start`` is answered once every drive reports operation enabled (or with the nodes that
 did not), so its reply may take a moment: the default ``--timeout`` is 5 s.

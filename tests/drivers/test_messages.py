@@ -56,8 +56,8 @@ def test_round_trip_is_identity(msg):
 
 def test_pose_wire_fields_and_defaults():
     raw = json.loads(encode(Pose(t_s=0.0, x_mm=1.0, y_mm=2.0, theta_deg=3.0, seq=0)))
-    assert raw == {"t_s": 0.0, "x_mm": 1.0, "y_mm": 2.0, "theta_deg": 3.0, "frame": "world",
-                   "seq": 0}
+    assert raw == {"schema": 1, "t_s": 0.0, "x_mm": 1.0, "y_mm": 2.0, "theta_deg": 3.0,
+                   "frame": "world", "seq": 0}
 
 
 def test_every_problem_is_listed_with_field_and_value():
@@ -175,10 +175,11 @@ def test_messages_are_frozen():
 def test_json_schema_is_self_contained(name):
     schema = json_schema(MESSAGE_TYPES[name])
     assert schema["type"] == "object" and schema["title"] == name
-    text = json.dumps(schema)
     for ref in (v for k, v in _walk(schema) if k == "$ref"):
         assert ref == "#" or ref.split("/")[-1] in schema.get("$defs", {}), ref
-    assert "additionalProperties" in text
+    # what the daemon is sent refuses unknown fields; what it publishes admits them
+    assert (schema.get("additionalProperties") is False) == (name in ("Command", "Pose"))
+    assert "schema" in schema["properties"]
 
 
 def _walk(node):

@@ -175,8 +175,9 @@ def test_cmd_handler_failure_is_exit_3(capsys, daemon_with_services, endpoint):
 
 def test_cmd_json(capsys, daemon_with_services, endpoint):
     assert main(["cmd", "stop", *bus_args(endpoint), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out) == {"ok": True, "state": "inactive",
-                                                   "error": None, "reasons": []}
+    assert json.loads(capsys.readouterr().out) == {"schema": 1, "ok": True,
+                                                   "state": "inactive", "error": None,
+                                                   "reasons": []}
 
 
 @pytest.mark.parametrize("argv", [["gait"], ["gait", "--gait", "tip"],
