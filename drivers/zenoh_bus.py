@@ -54,6 +54,7 @@ __all__ = [
     "MessageSubscriber",
     "PendingQuery",
     "Service",
+    "alive_robots",
     "declare_alive",
     "declare_publisher",
     "is_alive",
@@ -268,6 +269,22 @@ def is_alive(session: zenoh.Session, robot: str, timeout_s: float = 1.0) -> bool
     """Whether a live token of ``robot``'s daemon is on the bus."""
     replies = session.liveliness().get(keys(robot).alive, timeout=timeout_s)
     return any(r.ok is not None for r in replies)
+
+
+#: every robot's liveliness token (``snake/<robot>/alive``)
+ALIVE_ALL = "snake/*/alive"
+
+
+def alive_robots(session: zenoh.Session, timeout_s: float = 1.0) -> tuple[str, ...]:
+    """The names of every robot whose daemon's token is on the bus now (sorted): those
+    ``snake/*/alive`` answers for within ``timeout_s``."""
+    names = set()
+    for reply in session.liveliness().get(ALIVE_ALL, timeout=timeout_s):
+        if reply.ok is not None:
+            parts = str(reply.ok.key_expr).split("/")
+            if len(parts) == 3 and parts[0] == "snake" and parts[2] == "alive":
+                names.add(parts[1])
+    return tuple(sorted(names))
 
 
 class PendingQuery:

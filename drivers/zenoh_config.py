@@ -27,6 +27,7 @@ from gaits.errors import ConfigError, SnakectlError
 __all__ = [
     "DEFAULT_ENDPOINT",
     "Keys",
+    "RouterConfig",
     "ZenohConfig",
     "ZenohError",
     "ZenohRemoteError",
@@ -34,7 +35,9 @@ __all__ = [
     "check_endpoint",
     "check_robot_name",
     "keys",
+    "open_router",
     "open_session",
+    "router_config",
 ]
 
 #: where the daemon listens by default, and where the command-line clients connect
@@ -206,6 +209,45 @@ class ZenohConfig:
         return text + (f", zenoh config {self.zenoh_config}" if self.zenoh_config else "")
 
 
+@dataclass(frozen=True)
+class RouterConfig:
+    """A router's session (``snakectl router``): the zenoh configuration file it starts
+    from (``path``; mode ``router``) and the endpoints it listens on (the file's, or
+    those given instead)."""
+
+    path: Path
+    listen: tuple[str, ...]
+    zenoh: zenoh.Config
+
+    def describe(self) -> str:
+        return f"router mode, listen {', '.join(self.listen) or '(none)'}, zenoh config {self.path}"
+
+
+def router_config(path: Path, listen: tuple[str, ...] = ()) -> RouterConfig:
+    """The router's configuration: the file at ``path`` (zenoh's JSON5), with ``listen`` in
+    place of its listen endpoints when given. Multicast scouting stays as the file says
+    (the project's file: off).
+
+    Raises:
+        ConfigError: the file cannot be read or zenoh refuses it, its mode is not
+            ``router``, an endpoint is not ``proto/address``, or it listens nowhere.
+    """
+    cfg = _load_file(path)
+    mode = json.loads(cfg.get_json("mode"))
+    if mode != "router":
+        raise ConfigError("mode", mode, f"must be 'router' in a router's file ({path})")
+    for ep in listen:
+        check_endpoint("--listen", ep)
+    if listen:
+        cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    got = json.loads(cfg.get_json("listen/endpoints"))
+    if isinstance(got, dict):  # zenoh's per-mode defaults: the file gave none
+        got = got.get("router", [])
+    if not got:
+        raise ConfigError("listen/endpoints", got, f"a router must listen somewhere ({path})")
+    return RouterConfig(Path(path), tuple(got), cfg)
+
+
 def _load_file(path: Path) -> zenoh.Config:
     """A zenoh configuration file, parsed and checked by zenoh itself.
 
@@ -284,6 +326,21 @@ def open_session(cfg: ZenohConfig) -> zenoh.Session:
         session = zenoh.open(cfg.to_zenoh())
     except zenoh.ZError as exc:
         raise ZenohError(f"cannot open a zenoh session ({cfg.describe()}): "
+                         f"{short_error(str(exc))}") from None
+    _WHERE[str(session.zid())] = cfg.describe()
+    return session
+
+
+def open_router(cfg: RouterConfig) -> zenoh.Session:
+    """Open the router's session (:func:`router_config`); the caller owns it.
+
+    Raises:
+        ZenohError: zenoh refused (a listen port in use, an endpoint it cannot bind).
+    """
+    try:
+        session = zenoh.open(cfg.zenoh)
+    except zenoh.ZError as exc:
+        raise ZenohError(f"cannot open the router's session ({cfg.describe()}): "
                          f"{short_error(str(exc))}") from None
     _WHERE[str(session.zid())] = cfg.describe()
     return session

@@ -23,6 +23,7 @@ SUBCOMMANDS: dict[str, str] = {
     "upload": "snakectl.commands.upload",
     "cmd": "snakectl.commands.cmd",
     "status": "snakectl.commands.status",
+    "router": "snakectl.commands.router",
     "plan": "snakectl.commands.plan",
     "run": "snakectl.commands.run",
     "sim": "snakectl.commands.sim",

@@ -84,7 +84,11 @@ class RigSettings:
     ``daemon.can_interface`` is ``lockstep`` (frames delivered before ``send`` returns) or
     ``virtual`` (python-can's queues and threads); ``pose_session`` ``shared`` publishes
     the poses on the daemon's own session (delivered before the put returns) or ``own``
-    on a session of its own over TCP loopback.
+    on a session of its own over TCP loopback. ``router``: a Zenoh router's endpoint
+    (``snakectl router``) that the daemon's session, the pose session and the operator
+    connect to as clients, as a fleet's robots do (peers that listen nowhere would not
+    reach each other through it: zenoh's peers mesh directly); None: the daemon's session
+    listens on a fresh loopback port and the others connect to it as peers.
     """
 
     robot: SimRobotConfig = field(default_factory=SimRobotConfig)
@@ -96,6 +100,7 @@ class RigSettings:
     #: the log's ``scenario`` metadata record (map, start, goal, seed, ...)
     log_metadata: tuple[tuple[str, str], ...] = ()
     lockstep_timeout_s: float = 5.0
+    router: str | None = None
 
     def __post_init__(self) -> None:
         if self.pose_session not in ("shared", "own"):
@@ -172,10 +177,16 @@ class LockstepRig:
         s, st, name = self.settings, self._stack, self.robot.name
         channel = f"lockstep-{os.getpid()}-{next(_channels)}"
         can_cfg = CanBusConfig(s.daemon.can_interface, channel)
-        endpoint = free_endpoint()
-        session = open_session(ZenohConfig(robot=name, listen=(endpoint,)))
+        if s.router is None:
+            endpoint = free_endpoint()
+            own = ZenohConfig(robot=name, listen=(endpoint,))
+        else:  # a fleet's robot: every session a client of the router (module doc)
+            endpoint = s.router
+            own = ZenohConfig(robot=name, mode="client", connect=(endpoint,), listen=())
+        session = open_session(own)
         st.callback(session.close)
-        client = ZenohConfig(robot=name, connect=(endpoint,), listen=())
+        client = ZenohConfig(robot=name, mode="peer" if s.router is None else "client",
+                             connect=(endpoint,), listen=())
         robot_session = open_session(client) if s.pose_session == "own" else None
         if robot_session is not None:
             st.callback(robot_session.close)

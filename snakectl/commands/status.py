@@ -5,8 +5,13 @@ comes, until ``--count`` messages, Ctrl-C, or ``--timeout`` seconds without one 
 4 — the daemon stopped publishing or is not there). ``--json`` prints one JSON object per
 line, as published.
 
-Exit codes: 0 ok, 2 user error, 4 no status within ``--timeout`` (or nothing listening at
-``--connect``).
+``--all``: every robot that is up on the bus (its daemon's ``snake/NAME/alive`` token: a
+router serves several), each with its latest status if one comes within ``--timeout``
+(sorted by name); with ``--json`` one object ``{"robots": [{"robot": NAME, "status":
+{...} or null}, ...]}``.
+
+Exit codes: 0 ok, 2 user error, 4 no status within ``--timeout`` (with ``--all``: no robot
+up), or nothing listening at ``--connect``.
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ from typing import TYPE_CHECKING
 from snakectl.commands import _bus
 
 if TYPE_CHECKING:
+    import zenoh
+
     from drivers.messages import Status
 
 
@@ -31,6 +38,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="keep printing messages as they come (Ctrl-C to stop)")
     p.add_argument("--count", type=int, metavar="N",
                    help="with --follow: stop after N messages")
+    p.add_argument("--all", action="store_true",
+                   help="list every robot that is up (its snake/NAME/alive token), each with "
+                   "its latest status; with --json one object {\"robots\": [...]}")
     _bus.add_bus_options(p, 5.0, "print each message as one JSON object per line")
     p.set_defaults(run=run)
 
@@ -43,6 +53,11 @@ def run(args: argparse.Namespace) -> int:
     from drivers.zenoh_config import keys
     from gaits.errors import check_range
 
+    if args.all:
+        if args.follow or args.count is not None:
+            _bus.fail(args, "--all lists the robots once: not with --follow or --count")
+            return 2
+        return run_all(args)
     name = _bus.robot_name(args)
     timeout_s = _bus.check_timeout(args)
     count = 1 if not args.follow else args.count
@@ -79,6 +94,69 @@ def run(args: argparse.Namespace) -> int:
         if sub.malformed:
             _bus.fail(args, f"{sub.malformed} malformed status message(s) ignored; last: "
                       f"{sub.last_error}")
+    return _bus.EXIT_OK
+
+
+def run_all(args: argparse.Namespace) -> int:
+    """``--all``: the robots whose token is up, with the latest status of each."""
+    import json
+    import threading
+    import time
+
+    import msgspec
+
+    from drivers.messages import MessageError, Status, decode
+    from drivers.zenoh_bus import alive_robots
+
+    timeout_s = _bus.check_timeout(args)
+    # the session's name only: no robot's keys are used but those of the wildcard
+    session = _bus.open_client(args, args.robot_name or "fleet")
+    if session is None:
+        return _bus.EXIT_TIMEOUT
+    latest: dict[str, Status] = {}
+    malformed: dict[str, int] = {}
+    lock = threading.Lock()
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr).split("/")
+        robot = key[1] if len(key) == 3 else str(sample.key_expr)
+        try:
+            msg = decode(sample.payload.to_bytes(), Status)
+        except MessageError:
+            with lock:
+                malformed[robot] = malformed.get(robot, 0) + 1
+            return
+        with lock:
+            latest[robot] = msg
+
+    deadline = time.monotonic() + timeout_s
+    sub = session.declare_subscriber("snake/*/status", on_sample)
+    try:
+        names = alive_robots(session, timeout_s)
+        while time.monotonic() < deadline:
+            with lock:
+                if all(n in latest for n in names):
+                    break
+            time.sleep(0.02)
+    finally:
+        sub.undeclare()
+        session.close()
+    with lock:
+        rows = [(n, latest.get(n)) for n in names]
+    if args.json:
+        doc = {"robots": [{"robot": n, "status": None if s is None else msgspec.to_builtins(s)}
+                          for n, s in rows]}
+        sys.stdout.write(json.dumps(doc) + "\n")
+    else:
+        for n, s in rows:
+            print(f"{n:<16} " + (format_status(s) if s is not None else
+                                 f"up, no status within {timeout_s:g} s"))
+    for n, count in sorted(malformed.items()):
+        _bus.fail(args, f"{count} malformed status message(s) of {n} ignored")
+    if not names:
+        _bus.fail(args, f"no robot is up on the bus (no snake/*/alive token within "
+                  f"{timeout_s:g} s, from {args.connect})" + _bus.refused_hint(args))
+        return _bus.EXIT_TIMEOUT
     return _bus.EXIT_OK
 
 
