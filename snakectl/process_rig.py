@@ -213,17 +213,29 @@ class ProcessRig:
             and, unless ``[bus]`` has ``zenoh_config``, the Zenoh endpoints.
         robot_file: the robot description every child reads (``--robot``); None: the
             default.
+        router: a Zenoh router's endpoint (``snakectl router``): the daemon joins it as a
+            client (listening nowhere) and :attr:`endpoint` is the router's, where the
+            simulated robot and the tools connect; None: the daemon listens on a fresh
+            port of its own. Not with a ``[bus]`` that names a zenoh configuration file.
     """
 
     def __init__(self, folder: Path, daemon: DaemonConfig, *,
-                 robot_file: str | os.PathLike[str] | None = None) -> None:
+                 robot_file: str | os.PathLike[str] | None = None,
+                 router: str | None = None) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.can_port, zport = free_ports(2)
         self.channel = f"ws://127.0.0.1:{self.can_port}/"
-        self.endpoint = f"tcp/127.0.0.1:{zport}"
-        bus = (dict(daemon.bus) if "zenoh_config" in daemon.bus
-               else {**daemon.bus, "listen": [self.endpoint], "connect": []})
+        self.endpoint = router or f"tcp/127.0.0.1:{zport}"
+        if "zenoh_config" in daemon.bus:
+            if router is not None:
+                raise ValueError("router: the daemon's [bus] names a zenoh configuration "
+                                 "file, which says where it connects")
+            bus = dict(daemon.bus)
+        elif router is not None:  # a fleet's robot: a client of the router
+            bus = {**daemon.bus, "mode": "client", "connect": [router], "listen": []}
+        else:
+            bus = {**daemon.bus, "listen": [self.endpoint], "connect": []}
         self.config = daemon.replace(can_interface="remote", can_channel=self.channel, bus=bus)
         self.config_file = self.folder / "daemon.toml"
         self.config_file.write_text(config_toml(self.config), encoding="utf-8")

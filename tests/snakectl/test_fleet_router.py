@@ -113,3 +113,44 @@ def test_the_router_file_must_be_a_routers(tmp_path):
     with pytest.raises(ConfigError, match="--listen"):
         router_config(REPO_ROOT / "config" / "zenoh" / "router.json5", ("127.0.0.1:7447",))
     assert keys("alpha").alive == "snake/alpha/alive"
+
+
+@pytest.mark.e2e  # a daemon, its drives and the CAN server in processes on the wall clock
+def test_a_daemon_process_joins_the_router_as_a_client(robot, router, tmp_path):
+    """``snakectl run`` of a robot named ``gamma`` (its own description file), a client of
+    the router: ``snakectl status --all`` and ``snakectl cmd`` reach it through the router."""
+    import os
+    import subprocess
+    import tomllib
+
+    import tomli_w
+
+    from firmware_host.config import default_config
+    from snakectl.config import DEFAULT_ROBOT_FILE
+    from snakectl.process_rig import ProcessRig
+
+    raw = tomllib.loads(DEFAULT_ROBOT_FILE.read_text(encoding="utf-8"))
+    raw["name"] = "gamma"
+    robot_file = tmp_path / "gamma.toml"
+    robot_file.write_text(tomli_w.dumps(raw), encoding="utf-8")
+    config = default_config(REPO_ROOT).replace(
+        rate_hz=100.0, realtime=False, heartbeat_period_s=0.2, heartbeat_timeout_s=0.6,
+        drive_consumer_timeout_s=0.5)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    with ProcessRig(tmp_path, config, robot_file=robot_file, router=router) as rig:
+        assert rig.endpoint == router and rig.config.bus["mode"] == "client"
+        rig.start_server()
+        rig.start_drives()
+        rig.start_daemon()
+        res = subprocess.run([*SNAKECTL, "status", "--all", "--connect", router, "--json"],
+                             capture_output=True, text=True, env=env, timeout=60)
+        assert res.returncode == 0, res.stdout + res.stderr
+        rows = json.loads(res.stdout)["robots"]
+        assert [r["robot"] for r in rows] == ["gamma"] and rows[0]["status"] is not None
+        res = subprocess.run([*SNAKECTL, "cmd", "start", "--robot", "gamma", "--connect",
+                              router, "--json"], capture_output=True, text=True, env=env,
+                             timeout=60)
+        assert res.returncode == 0, res.stdout + res.stderr
+        assert json.loads(res.stdout)["state"] == "active"
+        rc, summary = rig.stop_daemon(timeout_s=60.0)
+        assert rc == 0 and summary is not None and summary["state"] == "active"
