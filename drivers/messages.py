@@ -415,8 +415,9 @@ def _check(msg: Message, robot: Robot | None) -> list[Problem]:
         # reading it as this version would misread it
         return [Problem(field="schema", value=msg.schema,
                         problem=f"version {msg.schema} of {type(msg).__name__} is newer "
-                        f"than the {msg.SCHEMA} this side reads; upgrade it to read this "
-                        "payload")]
+                        f"than the {msg.SCHEMA} this side reads: the type changed in a way "
+                        f"version {msg.SCHEMA} cannot read (upgrade this side, or send "
+                        f"version {msg.SCHEMA})")]
     return msg._rules(robot)
 
 
