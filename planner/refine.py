@@ -21,8 +21,9 @@ Where the paper is silent, and what this module does (each a named field of
 - the number of Rectilinear cycles is the fewest whole cycles (at least one) at which the
   line asks no more than Φ^RL_x(0): rounding to the nearest would time a line of 1.49 cycles
   at 1.49 × the crawl's speed.
-- ``retime_rl``: a Rectilinear point keeps the unicycle's arc (length L = v^uni·T^intvl, turn
-  Δθ = ω^uni·T^intvl) but is timed at what the gait gives at its own κ: κ is the curvature
+- ``retime_rl``: a Rectilinear point keeps the unicycle's arc (from the waypoint before it:
+  length L = v^uni·T^intvl, turn Δθ = ω^uni·T^intvl, unless a block before it ended a little
+  off the unicycle's point) but is timed at what the gait gives at its own κ: κ is the curvature
   the map turns at per mm, ω(κ)/|v(κ)| = Δθ/L (found by a fixed point from
   κ = (Φ^RL_ω)⁻¹(ω^uni·Φ^RL_x(0)/v^uni), the paper's κ = (Φ^RL_ω)⁻¹(ω^uni) when
   v^uni = Φ^RL_x(0)), and Δt = max(L/|v(κ)|, |Δθ|/|ω(κ)|). The crawl slows on a bend
@@ -189,12 +190,10 @@ def tip_rl_tip(a: Waypoint, x1: float, y1: float, theta1: float | None, maps: Ga
     return out
 
 
-def _arc_length(a: Waypoint, p: np.ndarray) -> float:
-    """Length (mm) of the constant-curvature arc from waypoint ``a`` to pose ``p`` (x, y, θ
-    deg; the arc whose chord bisects the two headings)."""
-    chord = math.hypot(float(p[0]) - a.x_mm, float(p[1]) - a.y_mm)
-    h = 0.5 * math.radians(a.theta_deg + _wrap(float(p[2]) - a.theta_deg) - a.theta_deg)
-    return chord if abs(h) < 1e-9 else chord * h / math.sin(h)
+def _arc_length(chord_mm: float, turn_deg: float) -> float:
+    """Length (mm) of the constant-curvature arc of this chord turning by ``turn_deg``."""
+    h = 0.5 * math.radians(turn_deg)
+    return chord_mm if abs(h) < 1e-9 else chord_mm * h / math.sin(h)
 
 
 def rl_step(length_mm: float, turn_deg: float, rl: ControlToActionMap,
@@ -254,8 +253,10 @@ def refine(traj: UnicycleTrajectory, maps: GaitMaps, cfg: RefineConfig = RefineC
             if cfg.retime_rl and v_i > 0:
                 # the arc from the last waypoint (the unicycle's, v·dt long and turning ω·dt,
                 # unless a block before ended a little off its point) at what the gait gives
-                kappa, step = rl_step(_arc_length(last, poses[i]), th - last.theta_deg,
-                                      maps.rectilinear)
+                chord = math.hypot(float(poses[i, 0]) - last.x_mm,
+                                   float(poses[i, 1]) - last.y_mm)
+                turn = th - last.theta_deg
+                kappa, step = rl_step(_arc_length(chord, turn), turn, maps.rectilinear)
             else:
                 kappa, step = maps.rectilinear.inverse_omega(w_i), dt
             wps.append(Waypoint(last.t_s + step, float(poses[i, 0]), float(poses[i, 1]), th,
