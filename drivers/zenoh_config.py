@@ -255,6 +255,7 @@ class Keys:
     status: str
     joints: str
     alive: str
+    description: str  # queryable: the robot's description and maps (planning service)
 
 
 def keys(robot: str) -> Keys:
@@ -265,7 +266,8 @@ def keys(robot: str) -> Keys:
     """
     base = f"snake/{check_robot_name(robot)}"
     return Keys(pose=f"{base}/pose", plan=f"{base}/plan", cmd=f"{base}/cmd",
-                status=f"{base}/status", joints=f"{base}/joints", alive=f"{base}/alive")
+                status=f"{base}/status", joints=f"{base}/joints", alive=f"{base}/alive",
+                description=f"{base}/description")
 
 
 # where each open session talks, by zenoh id, for the timeout message of request()

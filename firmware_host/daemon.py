@@ -12,6 +12,10 @@ measured on the daemon's clock, by its arrival, not by the sender's stamp) and a
 - ``cmd`` queryable → size checked, decoded strictly → a request to the cycle, answered
   when the cycle has applied it (``start``: when every drive is enabled);
 - ``status`` (10 Hz) and ``joints`` (every cycle) publishers, and a liveliness token;
+- ``description`` queryable → the robot description, its control-to-action maps and the
+  intake's caps (:class:`drivers.fleet_messages.RobotDescription`), encoded once when the
+  daemon opens and answered with those bytes (the payload of the query is not read), so a
+  planning service plans with this robot's own description and maps;
 - with ``ros2_domain_id`` set, the same joints and each pose also for ROS 2
   (:class:`drivers.ros2_zenoh.Ros2Publishers`: CDR on rmw_zenoh's keys, never waiting).
 
@@ -36,6 +40,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from drivers import fleet_messages as fm
 from drivers import messages as m
 from drivers.ros2_zenoh import Ros2Publishers
 from drivers.zenoh_bus import (
@@ -51,6 +56,7 @@ from firmware_host.cycle import Command, CycleRecord, Outcome, StorePlan
 from firmware_host.handoff import Mailbox, Request
 from firmware_host.plan_intake import IntakeResult, PlanIntake
 from gaits.chain import Base, forward_kinematics
+from gaits.robot import robot_to_mapping
 
 if TYPE_CHECKING:
     import zenoh
@@ -163,6 +169,7 @@ class Daemon:
         self.poses_received = 0
         self.commands_malformed = 0
         self.plans_rejected = 0
+        self.descriptions_served = 0
         self.ros2: Ros2Publishers | None = None
 
     # ------------------------------------------------------------------ set-up
@@ -173,11 +180,13 @@ class Daemon:
                                    direct=self.settings.pose_direct)
         self._plan_srv = serve_deferred(s, k.plan, self._on_plan)
         self._cmd_srv = serve_deferred(s, k.cmd, self._on_cmd)
+        self._description = self.description()  # once: the callback only sends the bytes
+        self._description_srv = serve_deferred(s, k.description, self._on_description)
         self._status_pub = declare_publisher(s, k.status, m.Status)
         self._joints_pub = declare_publisher(s, k.joints, m.JointState, self.robot)
         self._alive = declare_alive(s, self.robot.name)
-        self._declared = [self._pose_sub, self._plan_srv, self._cmd_srv, self._status_pub,
-                          self._joints_pub]
+        self._declared = [self._pose_sub, self._plan_srv, self._cmd_srv,
+                          self._description_srv, self._status_pub, self._joints_pub]
         if self.settings.ros2_domain_id is not None:
             self.ros2 = Ros2Publishers(s, self.robot, self.settings.ros2_domain_id)
             self._declared.append(self.ros2)
@@ -280,7 +289,19 @@ class Daemon:
                                     if math.isfinite(c.pose_received_s) else None),
                         imu=imu, estimate=estimate_message(t_s, c))
 
+    def description(self) -> bytes:
+        """The encoded :class:`~drivers.fleet_messages.RobotDescription` of this daemon."""
+        limits = self.intake.settings
+        return m.encode(fm.RobotDescription(
+            robot=self.robot.name, description=robot_to_mapping(self.robot),
+            maps=self.controller.maps.to_mapping(), plan_max_bytes=limits.max_bytes,
+            plan_max_waypoints=limits.max_waypoints))
+
     # ------------------------------------------------------------------ handlers
+    def _on_description(self, q: PendingQuery) -> None:
+        self.descriptions_served += 1
+        q.reply(self._description)
+
     def _on_pose(self, pose: m.Pose) -> None:
         t = self.clock()
         self.controller.offer_pose((pose.x_mm, pose.y_mm, pose.theta_deg), t, pose.t_s)

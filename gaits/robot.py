@@ -295,6 +295,38 @@ def robot_from_mapping(data: Mapping[str, Any], source: str | None = None) -> Ro
     )
 
 
+def robot_to_mapping(robot: Robot) -> dict[str, Any]:
+    """The description as the mapping :func:`robot_from_mapping` reads (the TOML file's
+    tables: ``bus``, ``encoder``, ``joint_defaults``, one ``joints`` entry each with its own
+    ``limits``, ``imu``),
+    so that ``robot_from_mapping(robot_to_mapping(r)) == r``: what a daemon hands the planner
+    service on the bus."""
+
+    def limits(lim: JointLimits) -> dict[str, float]:
+        return {"position_limit_rad": lim.position_rad,
+                "velocity_limit_rad_s": lim.velocity_rad_s,
+                "acceleration_limit_rad_s2": lim.acceleration_rad_s2,
+                "jerk_limit_rad_s3": lim.jerk_rad_s3}
+
+    out: dict[str, Any] = {
+        "name": robot.name, "body_length_mm": robot.body_length_mm,
+        "body_width_mm": robot.body_width_mm, "link_count": robot.link_count,
+        "control_rate_hz": robot.control_rate_hz, "bus": {"bitrate": robot.bitrate},
+        "encoder": {"counts_per_rev": robot.counts_per_rev},
+        # required by the reader; every joint's own limits follow it
+        "joint_defaults": limits(robot.joints[0].limits),
+        "joints": [{"name": j.name, "node_id": j.node_id, "axis": j.axis,
+                    "zero_offset_counts": j.zero_offset_counts, "direction": j.direction,
+                    "limits": limits(j.limits)} for j in robot.joints],
+    }
+    if robot.imu is not None:
+        imu = {k: getattr(robot.imu, k) for k in _IMU_KEYS}
+        imu["position_mm"] = list(robot.imu.position_mm)
+        imu["axes"] = list(robot.imu.axes)
+        out["imu"] = imu
+    return out
+
+
 _IMU_KEYS = ("part", "link", "position_mm", "axes", "rate_hz", "node_id", "gyro_range_deg_s",
              "gyro_noise_density_deg_s_rthz", "gyro_bias_instability_deg_h",
              "gyro_rate_random_walk_deg_s_rts", "gyro_zero_rate_offset_deg_s", "accel_range_g",

@@ -24,6 +24,7 @@ SUBCOMMANDS: dict[str, str] = {
     "cmd": "snakectl.commands.cmd",
     "status": "snakectl.commands.status",
     "plan": "snakectl.commands.plan",
+    "planner": "snakectl.commands.planner",
     "run": "snakectl.commands.run",
     "sim": "snakectl.commands.sim",
     "sweep": "snakectl.commands.sweep",

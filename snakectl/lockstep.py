@@ -144,7 +144,7 @@ class LockstepRig:
 
     Attributes after entering: ``daemon``, ``controller``, ``master``, ``sim`` (the
     :class:`SimRobot`), ``drives``, ``clock``, ``loop``, ``operator`` (a client session),
-    ``keys``.
+    ``keys``, ``endpoint`` (the daemon's session listens there).
     """
 
     def __init__(self, robot: Robot, tables: Mapping[Gait, JointTable], maps: GaitMaps,
@@ -172,7 +172,7 @@ class LockstepRig:
         s, st, name = self.settings, self._stack, self.robot.name
         channel = f"lockstep-{os.getpid()}-{next(_channels)}"
         can_cfg = CanBusConfig(s.daemon.can_interface, channel)
-        endpoint = free_endpoint()
+        self.endpoint = endpoint = free_endpoint()  # where other sessions connect to the daemon
         session = open_session(ZenohConfig(robot=name, listen=(endpoint,)))
         st.callback(session.close)
         client = ZenohConfig(robot=name, connect=(endpoint,), listen=())
