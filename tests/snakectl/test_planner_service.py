@@ -309,3 +309,23 @@ def test_a_robot_that_dies_mid_plan_gets_no_upload(fleet, robot, maps):
 def test_the_service_settings_are_checked():
     with pytest.raises(Exception, match="workers"):
         ServiceSettings(workers=0)
+
+
+def test_the_request_command_prints_progress_and_the_answer(fleet, robot, capsys):
+    from snakectl.cli import main
+
+    *_, svc_ep = fleet
+    bus = ["--robot", robot.name, "--connect", svc_ep, "--timeout", "60"]
+    code = main(["planner", "request", *bus, "--goal", "1200", "0", "--no-upload", "--json",
+                 "--request-id", "cli-1"])
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert code == 0, lines
+    answer = lines[-1]
+    assert answer["accepted"] and answer["state"] == "done" and answer["plan_id"] is None
+    assert [p["state"] for p in lines[:-1]][:3] == ["queued", "planning", "checking"]
+    assert main(["planner", "request", *bus, "--goal", "1200", "0", "--request-id",
+                 "cli-1"]) == 3  # the id is taken
+    out = capsys.readouterr().out
+    assert "request_id = 'cli-1': already used" in out
+    assert main(["planner", "cancel", "cli-1", *bus]) == 3
+    assert "not cancelled (done)" in capsys.readouterr().out
