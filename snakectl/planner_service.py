@@ -44,6 +44,7 @@ import time
 import uuid
 from collections import OrderedDict
 from collections.abc import Callable, Mapping
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
@@ -87,6 +88,8 @@ class ServiceSettings:
     - ``pose_timeout_s`` 2 s: how long to wait for the robot's status (published at 10 Hz).
     - ``bus_timeout_s`` 3 s: how long its daemon may take to give its description.
     - ``upload_timeout_s`` 10 s: how long its daemon may take to answer the upload.
+    - ``plan_timeout_s`` 120 s: how long planning (or checking) may take; the rooms map
+      plans in about 5 s. A request past it fails; its worker finishes and is free again.
     - ``finished_kept`` 256: final outcomes remembered, for a late cancel's answer and so
       that a request id is not used twice.
     """
@@ -96,6 +99,7 @@ class ServiceSettings:
     pose_timeout_s: float = 2.0
     bus_timeout_s: float = 3.0
     upload_timeout_s: float = 10.0
+    plan_timeout_s: float = 120.0
     max_request_bytes: int = fm.MAX_REQUEST_BYTES
     finished_kept: int = 256
 
@@ -105,7 +109,7 @@ class ServiceSettings:
             v = getattr(self, name)
             if not isinstance(v, int) or not lo <= v <= hi:
                 raise ConfigError(name, v, f"must be an integer in [{lo}, {hi}]")
-        for name in ("pose_timeout_s", "bus_timeout_s", "upload_timeout_s"):
+        for name in ("pose_timeout_s", "bus_timeout_s", "upload_timeout_s", "plan_timeout_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and 0 < v <= 3600):
                 raise ConfigError(name, v, "must be in (0, 3600] s")
@@ -198,8 +202,7 @@ class PlannerService:
         """Start the workers (each imports the planner before this returns) and declare the
         service on the bus."""
         s = self.settings
-        self._pool = cf.ProcessPoolExecutor(s.workers, multiprocessing.get_context("spawn"),
-                                            initializer=_worker_init)
+        self._pool = self._new_pool()
         warm = [self._pool.submit(_warm) for _ in range(s.workers)]
         cf.wait(warm, warm_timeout_s)
         self._threads = cf.ThreadPoolExecutor(s.max_active, thread_name_prefix="plan-request")
@@ -419,20 +422,52 @@ class PlannerService:
     def _in_worker(self, r: _Request, state: fm.RequestState, fn: Callable[..., Any],
                    *args: Any) -> Any:
         """``fn(*args)`` in a worker process, as step ``state`` of ``r``."""
-        assert self._pool is not None
         with self._lock:
             if r.cancelled:
                 raise _Cancelled
-            r.future = fut = self._pool.submit(fn, *args)
+            pool = self._pool
+            assert pool is not None
+            try:
+                r.future = fut = pool.submit(fn, *args)
+            except BrokenProcessPool:
+                fut = None
+        if fut is None:
+            self._renew(pool)
+            raise RequestRefused(_reason("plan", None, "the planning workers had died; new "
+                                         "ones are started: send the request again"))
         if not self._step(r, state):
             raise _Cancelled
+        limit = self.settings.plan_timeout_s
         try:
-            out = fut.result()
+            out = fut.result(timeout=limit)
         except cf.CancelledError:
             raise _Cancelled from None
+        except cf.TimeoutError:
+            raise RequestRefused(_reason(
+                "plan", None, f"{state} took longer than {limit:g} s (plan_timeout_s); the "
+                "worker finishes it and its result is discarded")) from None
+        except BrokenProcessPool as exc:  # a worker was killed (out of memory, a signal)
+            self._renew(pool)
+            raise RequestRefused(_reason("plan", None, f"the worker process died while "
+                                         f"{state} ({exc}); new workers are started: send "
+                                         "the request again")) from None
         if r.cancelled:  # finished meanwhile: discarded
             raise _Cancelled
         return out
+
+    def _renew(self, broken: cf.ProcessPoolExecutor) -> None:
+        """Replace a pool one of whose processes died (every request on it has failed)."""
+        with self._lock:
+            if self._pool is not broken:
+                return  # renewed already
+            self._pool = self._new_pool()
+            self.counts["pool_restarts"] = self.counts.get("pool_restarts", 0) + 1
+        broken.shutdown(wait=False, cancel_futures=True)
+
+    def _new_pool(self) -> cf.ProcessPoolExecutor:
+        return cf.ProcessPoolExecutor(self.settings.workers,
+                                      multiprocessing.get_context("spawn"),
+                                      initializer=_worker_init)
 
     # ------------------------------------------------------------------ the steps' checks
     def _check_alive(self, robot: str, when: str = "") -> None:
@@ -462,7 +497,9 @@ class PlannerService:
             raise RequestRefused(_reason("robot", robot, f"its description could not be had "
                                          f"({exc})")) from None
         except m.MessageError as exc:
-            raise RequestRefused(*(_reason("description." + p.field, p.value, p.problem)
+            raise RequestRefused(*(_reason(p.field if p.field.startswith("description")
+                                           else "description." + p.field, p.value,
+                                           f"{p.problem} (in {key})")
                                    for p in exc.problems[:100])) from None
         if desc.robot != robot:
             raise RequestRefused(_reason("description.robot", desc.robot,

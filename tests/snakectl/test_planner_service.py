@@ -306,6 +306,17 @@ def test_a_robot_that_dies_mid_plan_gets_no_upload(fleet, robot, maps):
                for r in final.reasons), final.reasons
 
 
+def test_a_worker_that_dies_fails_its_request_and_the_next_is_served(fleet, robot):
+    _rig, svc, client, *_ = fleet
+    died = ask(client, {"request_id": "die-1", "robot": robot.name, "goal": GOAL,
+                        "options": {"upload": False}})
+    assert died.state == "failed"
+    assert any(r.field == "plan" and "worker process died" in r.problem for r in died.reasons)
+    after = ask(client, {"robot": robot.name, "goal": GOAL, "options": {"upload": False}})
+    assert after.accepted, after.reasons
+    assert svc.counts["pool_restarts"] == 1
+
+
 def test_the_service_settings_are_checked():
     with pytest.raises(Exception, match="workers"):
         ServiceSettings(workers=0)

@@ -4,7 +4,9 @@ The service's workers are spawned processes, so the gate is a file: a request wh
 starts with ``gated-`` waits (at most 60 s) until ``<GATE_DIR>/open-<request_id>`` exists,
 then plans as the service does (:func:`snakectl.planner_jobs.plan_job`) and leaves
 ``<GATE_DIR>/finished-<request_id>``. ``GATE_DIR`` comes from the environment the workers
-were spawned with (:data:`GATE_ENV`). Other requests plan at once.
+were spawned with (:data:`GATE_ENV`). A request whose id starts with ``die-`` ends its
+worker process at once, as a worker killed by the kernel would end. Other requests plan
+at once.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ GATE_ENV = "SNAKECTL_TEST_PLANNER_GATE"
 
 
 def gated_plan_job(job: PlanJob) -> JobResult:
+    if job.request_id.startswith("die-"):
+        os._exit(9)
     if not job.request_id.startswith("gated-"):
         return plan_job(job)
     gate = Path(os.environ[GATE_ENV])
