@@ -4,10 +4,12 @@ Zenoh configuration of each role (``snakectl security init DIR``).
 Roles and what the profile lets each do on ``snake/<robot>/...`` (the rules live in the
 templates ``config/zenoh/<role>.json5``, which this module fills in):
 
-- ``daemon`` — the only one that declares the ``plan``/``cmd`` queryables, answers them,
-  publishes ``status``/``joints`` and the ``alive`` token; it listens, with mutual TLS.
-- ``planner`` — may query ``plan``; reads ``status``.
-- ``operator`` — may query ``cmd`` and ``plan``; reads ``status``, ``joints``, ``pose``.
+- ``daemon`` — the only one that declares the ``plan``/``cmd``/``description`` queryables,
+  answers them, publishes ``status``/``joints`` and the ``alive`` token; it listens, with
+  mutual TLS.
+- ``planner`` — may query ``plan`` and ``description``; reads ``status``.
+- ``operator`` — may query ``cmd``, ``plan`` and ``description``; reads ``status``,
+  ``joints``, ``pose``.
 - ``pose`` — the pose source (motion capture, or ``snakectl sim robot``): may publish ``pose``.
 - ``monitor`` — may subscribe to ``pose``, ``status``, ``joints``; nothing else.
 

@@ -311,6 +311,30 @@ def test_the_planner_uploads_but_cannot_command(profile, daemon, tmp_path, capsy
     assert daemon.cmds == []
 
 
+def test_the_planner_reads_the_robot_s_description_and_the_monitor_does_not(profile,
+                                                                           daemon):
+    from drivers.zenoh_bus import request
+    from drivers.zenoh_config import ZenohTimeoutError
+
+    blob = b'{"robot": "securesnake"}'
+    srv = serve(daemon.session, K.description, lambda _payload: blob)
+    try:
+        planner = role_session(profile, "planner")
+        try:
+            assert request(planner, K.description, b"", 5.0) == blob
+        finally:
+            planner.close()
+        for config in (profile.configs["monitor"], hostile(profile, "monitor")):
+            monitor = open_session(ZenohConfig.from_file(config, robot=ROBOT))
+            try:
+                with pytest.raises(ZenohTimeoutError):
+                    request(monitor, K.description, b"", 1.0)
+            finally:
+                monitor.close()
+    finally:
+        srv.close()
+
+
 def test_the_operator_estops_and_uploads(profile, daemon, tmp_path, capsys):
     assert main(tool(profile, "operator", "cmd", "estop")) == 0
     reply = json.loads(capsys.readouterr().out)
