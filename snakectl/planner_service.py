@@ -128,6 +128,7 @@ class _Request:
         self.query = query
         self.future: cf.Future[Any] | None = None
         self.cancelled = False
+        self.wake = threading.Event()  # the worker finished, or the request was cancelled
         self.answer: fm.PlanAnswer | None = None
 
 
@@ -215,11 +216,12 @@ class PlannerService:
 
     def close(self) -> None:
         """Undeclare, cancel what is in hand (each answered ``cancelled``), stop the runner
-        threads and the workers. Every step runs even if one before it fails."""
+        threads and the workers (waiting for a plan a worker is making: a process pool
+        cannot stop one task). Every step runs even if one before it fails."""
         steps: list[Callable[[], object]] = [d.close for d in self._declared]
         steps.append(lambda: self._liveliness.undeclare())
         steps.append(self._cancel_all)
-        steps += [sub.close for sub in list(self._status_subs.values())]
+        steps += [sub.close for sub in list(self._status_subs.values()) if sub is not None]
         if self._threads is not None:
             steps.append(lambda: self._threads.shutdown(wait=True, cancel_futures=True)
                          if self._threads else None)
@@ -262,9 +264,13 @@ class PlannerService:
             else:
                 self._alive.discard(parts[1])
 
+    def _count(self, what: str) -> None:
+        with self._lock:
+            self.counts[what] = self.counts.get(what, 0) + 1
+
     def _on_request(self, q: PendingQuery) -> None:
         """The queryable's callback: the size, the room, then the runner's thread."""
-        self.counts["received"] += 1
+        self._count("received")
         limit = self.settings.max_request_bytes
         if q.size_bytes > limit:  # refused unread
             q.reply(m.encode(fm.PlanAnswer(state="failed", accepted=False, reasons=(
@@ -275,7 +281,7 @@ class PlannerService:
             if room:
                 self._runners += 1
         if not room:
-            self.counts["busy"] += 1
+            self._count("busy")
             q.reply(m.encode(fm.PlanAnswer(state="failed", accepted=False, reasons=(
                 _reason("$", None, f"busy: {self.settings.max_active} requests are in hand; "
                         "send it again later"),))))
@@ -310,6 +316,7 @@ class PlannerService:
                                                "the robot with snakectl cmd stop)"),))
             if r is not None:
                 r.cancelled = True
+                r.wake.set()  # its runner stops waiting for the worker
                 if r.future is not None:
                     r.future.cancel()  # never runs if not started
         if r is None:
@@ -357,7 +364,7 @@ class PlannerService:
             req = m.decode_untrusted(q.payload(), fm.PlanRequest,
                                      max_bytes=self.settings.max_request_bytes, max_depth=8)
         except m.MessageError as exc:
-            self.counts["failed"] += 1
+            self._count("failed")
             q.reply(m.encode(fm.PlanAnswer(state="failed", accepted=False,
                                            reasons=exc.problems[:1000])))
             return None
@@ -368,7 +375,7 @@ class PlannerService:
                 r = _Request(req, rid, q if req.options.wait else None)
                 self._active[rid] = r
         if taken:
-            self.counts["failed"] += 1
+            self._count("failed")
             q.reply(m.encode(fm.PlanAnswer(request_id=rid, robot=req.robot, state="failed",
                                            accepted=False, reasons=(_reason(
                                                "request_id", rid, "already used by another "
@@ -427,10 +434,15 @@ class PlannerService:
                 raise _Cancelled
             pool = self._pool
             assert pool is not None
+            fut: cf.Future[Any] | None = None
             try:
-                r.future = fut = pool.submit(fn, *args)
+                fut = pool.submit(fn, *args)
             except BrokenProcessPool:
-                fut = None
+                pass
+            if fut is not None:
+                r.future = fut
+                r.wake.clear()
+                fut.add_done_callback(lambda _f: r.wake.set())
         if fut is None:
             self._renew(pool)
             raise RequestRefused(_reason("plan", None, "the planning workers had died; new "
@@ -438,8 +450,11 @@ class PlannerService:
         if not self._step(r, state):
             raise _Cancelled
         limit = self.settings.plan_timeout_s
+        r.wake.wait(limit)  # the worker's result, or a cancel: nobody waits for a cancelled one
+        if r.cancelled:
+            raise _Cancelled
         try:
-            out = fut.result(timeout=limit)
+            out = fut.result(timeout=0)
         except cf.CancelledError:
             raise _Cancelled from None
         except cf.TimeoutError:
@@ -461,7 +476,7 @@ class PlannerService:
             if self._pool is not broken:
                 return  # renewed already
             self._pool = self._new_pool()
-            self.counts["pool_restarts"] = self.counts.get("pool_restarts", 0) + 1
+            self.counts["pool_restarts"] = self.counts.get("pool_restarts", 0) + 1  # locked
         broken.shutdown(wait=False, cancel_futures=True)
 
     def _new_pool(self) -> cf.ProcessPoolExecutor:

@@ -203,6 +203,8 @@ def test_a_cancelled_request_uploads_nothing_and_the_queryable_stays_prompt(flee
                                  m.encode(fm.CancelRequest(request_id=rid)), 5.0),
                          fm.CancelReply)
         assert reply.cancelled and reply.state == "cancelled"
+    # the cancelled requests hold no runner while a's worker is still held at its gate
+    wait_until(lambda: svc.active == 1, 10.0, "only b's runner left")
     for rid in ("gated-a", "gated-b", "gated-c"):
         (gate / f"open-{rid}").touch()
     wait_until(lambda: (gate / "finished-gated-a").exists(), 60.0, "a's worker to finish")
