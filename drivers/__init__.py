@@ -12,7 +12,8 @@
 - the Zenoh bus — :mod:`drivers.zenoh_config` (session configuration, key expressions
   ``snake/<robot>/...``, opening a session, the bus's errors), :mod:`drivers.zenoh_bus`
   (typed publish/subscribe, queryables answered at once or later, requests, liveliness) and
-  :mod:`drivers.messages` (the wire types, validated both ways);
+  :mod:`drivers.messages` (the wire types, validated both ways), with
+  :mod:`drivers.fleet_messages` (the planning service's and the daemon's description);
 - the log — :mod:`drivers.recorder` (the daemon's MCAP log, readable by Foxglove),
   :mod:`drivers.foxglove` (the Foxglove message types it uses, with Foxglove's schemas) and
   :mod:`drivers.foxglove_live` (the same channels live over the Foxglove WebSocket

@@ -9,7 +9,8 @@ themselves. :mod:`snakectl.cli` has one sub-command per job (``snakectl/commands
 upload over Zenoh, the daemon tracking against the simulated robot — in one process on a
 simulated clock (through the lockstep harness :mod:`snakectl.lockstep`, which steps the
 daemon's and the simulated robot's assemblies together) or in several on the wall clock;
-``snakectl/plots/`` and
+:mod:`snakectl.planner_service` is the planning service on the bus (its workers run
+:mod:`snakectl.planner_jobs`); ``snakectl/plots/`` and
 :mod:`snakectl.plan_plot` draw the pictures.
 """
 
