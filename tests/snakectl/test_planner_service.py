@@ -263,49 +263,81 @@ def test_each_bad_request_is_refused_naming_the_bad_value(fleet, robot, case):
         assert named[field] == value, (what, answer.reasons)
 
 
-def test_a_robot_that_dies_mid_plan_gets_no_upload(fleet, robot, maps):
-    """A daemon of robot "mayfly" (its token, description, status and a plan queryable, on
-    a session of its own) goes away while its plan is held at the gate."""
-    rig, _svc, client, gate, svc_ep = fleet
-    name = "mayfly"
-    s = open_session(ZenohConfig(robot=name, connect=(rig.endpoint, svc_ep), listen=()))
-    uploads: list[bytes] = []
-    try:
-        token = s.liveliness().declare_token(keys(name).alive)
-        desc = robot_to_mapping(robot) | {"name": name}
-        blob = m.encode(fm.RobotDescription(robot=name, description=desc,
-                                            maps=maps.to_mapping(), plan_max_bytes=10**6,
-                                            plan_max_waypoints=10**4))
-        serve(s, keys(name).description, lambda _p: blob)
-        serve(s, keys(name).plan, lambda p: uploads.append(p) or m.encode(
-            m.PlanReply(accepted=True, plan_id="1", waypoints=2)))
-        pub = declare_publisher(s, keys(name).status, m.Status)
+class StandIn:
+    """A daemon of robot ``name`` as the service sees one, on a session of its own: its
+    token, its description (the test robot's, renamed), a status at 10 Hz (with an estimate
+    at the origin, or none) and a plan queryable that accepts and keeps what it got."""
+
+    def __init__(self, connect: tuple[str, ...], name: str, robot, maps,
+                 estimate: bool = True) -> None:
+        self.session = open_session(ZenohConfig(robot=name, connect=connect, listen=()))
+        self.uploads: list[bytes] = []
+        self.token = self.session.liveliness().declare_token(keys(name).alive)
+        blob = m.encode(fm.RobotDescription(
+            robot=name, description=robot_to_mapping(robot) | {"name": name},
+            maps=maps.to_mapping(), plan_max_bytes=10**6, plan_max_waypoints=10**4))
+        serve(self.session, keys(name).description, lambda _p: blob)
+        serve(self.session, keys(name).plan, self._on_plan)
         est = m.Estimate(t_s=0.0, x_mm=0.0, y_mm=0.0, theta_deg=0.0, gyro_bias_deg_s=0.0,
                          cov=(1.0, 0, 0, 0, 1.0, 0, 0, 0, 1e-4), ellipse_semi_major_mm=2,
                          ellipse_semi_minor_mm=2, ellipse_angle_deg=0, position_2sigma_mm=2,
                          heading_2sigma_deg=1)
-        status = m.Status(t_s=0.0, state="inactive", estimate=est, loop=m.LoopStats(
-            period_ms_mean=10, period_ms_max=10, compute_ms_p99=1, overruns=0, cycles=1))
-        stop = threading.Event()
-        pumping = threading.Thread(target=lambda: [pub.put(status) or stop.wait(0.1)
-                                                   for _ in iter(stop.is_set, True)])
-        pumping.start()
+        self.status = m.Status(t_s=0.0, state="inactive", estimate=est if estimate else None,
+                               loop=m.LoopStats(period_ms_mean=10, period_ms_max=10,
+                                                compute_ms_p99=1, overruns=0, cycles=1))
+        self._pub = declare_publisher(self.session, keys(name).status, m.Status)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._pump, daemon=True)
+        self._thread.start()
+
+    def _on_plan(self, payload: bytes) -> bytes:
+        self.uploads.append(payload)
+        return m.encode(m.PlanReply(accepted=True, plan_id="1", waypoints=2))
+
+    def _pump(self) -> None:
+        while not self._stop.wait(0.1):
+            self._pub.put(self.status)
+
+    def close(self) -> None:
+        """The robot goes away: no status, no token, no session."""
+        self._stop.set()
+        self._thread.join(2.0)
+        self.token.undeclare()
+        self.session.close()
+
+
+def test_a_robot_that_dies_mid_plan_gets_no_upload(fleet, robot, maps):
+    """Robot "mayfly" goes away while its plan is held at the gate; asked for again, it is
+    named not alive."""
+    rig, _svc, client, gate, svc_ep = fleet
+    mayfly = StandIn((rig.endpoint, svc_ep), "mayfly", robot, maps)
+    try:
         watch = Progress(client, "gated-mayfly")
-        ack = ask(client, {"request_id": "gated-mayfly", "robot": name, "goal": GOAL,
+        ack = ask(client, {"request_id": "gated-mayfly", "robot": "mayfly", "goal": GOAL,
                            "options": {"wait": False}}, 10.0)
         assert ack.state == "queued"
         wait_until(lambda: watch.states[-1:] == ["planning"], 10.0, "mayfly planning")
-        stop.set()
-        pumping.join(2.0)
-        token.undeclare()
     finally:
-        s.close()  # the robot is gone
+        mayfly.close()
     (gate / "open-gated-mayfly").touch()
     wait_until(lambda: watch.states[-1:] == ["failed"], 60.0, "the request to fail")
-    final = watch.seen[-1]
-    assert uploads == []
-    assert any(r.field == "robot" and r.value == name and "not alive" in r.problem
-               for r in final.reasons), final.reasons
+    assert mayfly.uploads == []
+    assert any(r.field == "robot" and r.value == "mayfly" and "not alive" in r.problem
+               for r in watch.seen[-1].reasons), watch.seen[-1].reasons
+    again = ask(client, {"robot": "mayfly", "goal": GOAL}, 10.0)
+    assert [(r.field, r.value) for r in again.reasons] == [("robot", "mayfly")]
+    assert "went away" in again.reasons[0].problem
+
+
+def test_a_robot_without_a_pose_estimate_is_refused(fleet, robot, maps):
+    rig, _svc, client, _gate, svc_ep = fleet
+    lost = StandIn((rig.endpoint, svc_ep), "lost", robot, maps, estimate=False)
+    try:
+        answer = ask(client, {"robot": "lost", "goal": GOAL}, 10.0)
+    finally:
+        lost.close()
+    assert [(r.field, r.value) for r in answer.reasons] == [("pose", None)]
+    assert "no pose estimate" in answer.reasons[0].problem and lost.uploads == []
 
 
 def test_a_worker_that_dies_fails_its_request_and_the_next_is_served(fleet, robot):
