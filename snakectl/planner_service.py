@@ -169,14 +169,17 @@ class PlannerService:
 
     ``maps``: the occupancy grids it plans on, by name; ``default_map`` the one used when a
     request names none (default: the first). ``plan_fn`` and ``check_fn`` run in the
-    workers (picklable, module-level functions); ``clock`` stamps the progress (Unix s).
+    workers (picklable, module-level functions); ``clock`` stamps the progress (Unix s);
+    ``on_final(answer)`` is told each request's final answer (on the thread that made it
+    final: keep it short).
     """
 
     def __init__(self, session: zenoh.Session, maps: Mapping[str, OccupancyGrid],
                  default_map: str | None = None, settings: ServiceSettings | None = None, *,
                  plan_fn: Callable[[PlanJob], JobResult] = plan_job,
                  check_fn: Callable[..., list[Any]] = check_job,
-                 clock: Callable[[], float] = time.time) -> None:
+                 clock: Callable[[], float] = time.time,
+                 on_final: Callable[[fm.PlanAnswer], object] | None = None) -> None:
         self.session = session
         self.maps = dict(maps)
         if default_map is not None and default_map not in self.maps:
@@ -185,6 +188,7 @@ class PlannerService:
         self.default_map = default_map or next(iter(self.maps), None)
         self.settings = settings or ServiceSettings()
         self.plan_fn, self.check_fn, self.clock = plan_fn, check_fn, clock
+        self.on_final = on_final
         self._lock = threading.Lock()
         self._active: dict[str, _Request] = {}
         self._runners = 0
@@ -618,6 +622,11 @@ class PlannerService:
         self._progress(r)
         if query is not None:
             query.reply(m.encode(answer))
+        if self.on_final is not None:
+            try:
+                self.on_final(answer)
+            except Exception:
+                log.exception("on_final failed")
 
     def _progress(self, r: _Request) -> None:
         a = r.answer

@@ -132,8 +132,14 @@ def run_serve(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
+    def finished(a: Any) -> None:
+        why = "; ".join(f"{r.field} = {r.value!r}: {r.problem}" for r in a.reasons[:3])
+        print(f"{a.request_id} {a.robot}: {a.state}"
+              + (f", plan {a.plan_id}, {a.duration_s or 0:.1f} s" if a.accepted else "")
+              + (f" ({why})" if why else ""), flush=True)
+
     try:
-        with PlannerService(session, maps, settings=settings) as svc:
+        with PlannerService(session, maps, settings=settings, on_final=finished) as svc:
             print(f"planner service ready: {settings.workers} worker(s), maps "
                   f"{', '.join(maps) or '(none: requests carry theirs)'}; {cfg.describe()}",
                   flush=True)

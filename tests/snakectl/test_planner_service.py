@@ -269,8 +269,8 @@ class StandIn:
     at the origin, or none) and a plan queryable that accepts and keeps what it got."""
 
     def __init__(self, connect: tuple[str, ...], name: str, robot, maps,
-                 estimate: bool = True) -> None:
-        self.session = open_session(ZenohConfig(robot=name, connect=connect, listen=()))
+                 estimate: bool = True, listen: tuple[str, ...] = ()) -> None:
+        self.session = open_session(ZenohConfig(robot=name, connect=connect, listen=listen))
         self.uploads: list[bytes] = []
         self.token = self.session.liveliness().declare_token(keys(name).alive)
         blob = m.encode(fm.RobotDescription(
@@ -374,3 +374,48 @@ def test_the_request_command_prints_progress_and_the_answer(fleet, robot, capsys
     assert "request_id = 'cli-1': already used" in out
     assert main(["planner", "cancel", "cli-1", *bus]) == 3
     assert "not cancelled (done)" in capsys.readouterr().out
+
+
+@pytest.mark.processes
+@pytest.mark.e2e  # a spawned worker in a process of its own: 10-20 s on this machine
+def test_planner_serve_runs_until_sigterm_and_reports_each_request(robot, maps, tmp_path):
+    """``snakectl planner serve`` in a process of its own, joined to a stand-in daemon."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    ep, service_ep = free_endpoint(), free_endpoint()
+    standin = StandIn((), "solo", robot, maps, listen=(ep,))  # the daemon listens
+    host = open_session(ZenohConfig(robot="host", connect=(ep, service_ep), listen=()))
+    box = tmp_path / "box.yaml"
+    (tmp_path / "box.pgm").write_bytes(
+        b"P5 80 40 255\n" + bytes(255 if 0 < i % 80 < 79 and 80 <= i < 80 * 39 else 0
+                                  for i in range(80 * 40)))
+    box.write_text("image: box.pgm\nresolution: 0.05\norigin: [-1.5, -1.0, 0.0]\nnegate: 0\n"
+                   "occupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    proc = subprocess.Popen([sys.executable, "-m", "snakectl", "planner", "serve", "--map",
+                             str(box), "--workers", "1", "--connect", ep, "--listen",
+                             service_ep],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    try:
+        assert proc.stdout is not None
+        ready = proc.stdout.readline()
+        assert ready.startswith("planner service ready: 1 worker(s), maps box"), ready
+        answer = ask(host, {"request_id": "solo-1", "robot": "solo", "goal": GOAL}, 60.0)
+        assert answer.accepted, answer.reasons
+        assert len(standin.uploads) == 1
+        assert json.loads(standin.uploads[0])["robot"] == "solo"
+        line = proc.stdout.readline()
+        assert line.startswith("solo-1 solo: done, plan 1"), line
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0, err
+        assert "planner service stopping" in out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+        standin.close()
+        host.close()
