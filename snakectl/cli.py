@@ -25,6 +25,7 @@ SUBCOMMANDS: dict[str, str] = {
     "status": "snakectl.commands.status",
     "router": "snakectl.commands.router",
     "plan": "snakectl.commands.plan",
+    "planner": "snakectl.commands.planner",
     "run": "snakectl.commands.run",
     "sim": "snakectl.commands.sim",
     "sweep": "snakectl.commands.sweep",

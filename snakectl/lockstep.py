@@ -149,7 +149,7 @@ class LockstepRig:
 
     Attributes after entering: ``daemon``, ``controller``, ``master``, ``sim`` (the
     :class:`SimRobot`), ``drives``, ``clock``, ``loop``, ``operator`` (a client session),
-    ``keys``.
+    ``keys``, ``endpoint`` (the daemon's session listens there).
     """
 
     def __init__(self, robot: Robot, tables: Mapping[Gait, JointTable], maps: GaitMaps,
@@ -183,6 +183,7 @@ class LockstepRig:
         else:  # a fleet's robot: every session a client of the router (module doc)
             endpoint = s.router
             own = ZenohConfig(robot=name, mode="client", connect=(endpoint,), listen=())
+        self.endpoint = endpoint  # where other sessions connect to the daemon
         session = open_session(own)
         st.callback(session.close)
         client = ZenohConfig(robot=name, mode="peer" if s.router is None else "client",
