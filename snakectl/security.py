@@ -51,10 +51,13 @@ __all__ = [
     "Issued",
     "SecuritySetup",
     "common_name",
+    "endpoint_hosts",
+    "general_name",
     "init_security",
     "issue_certificate",
     "make_ca",
     "render_role_config",
+    "write_file",
 ]
 
 #: roles, in the order ``security init`` writes them, with what each is for
@@ -172,13 +175,18 @@ def issue_certificate(ca: Issued, cn: str, *, server_names: Sequence[str] = (),
     if server_names:
         usages.append(ExtendedKeyUsageOID.SERVER_AUTH)
         b = b.add_extension(x509.SubjectAlternativeName(
-            [_general_name(n) for n in server_names]), critical=False)
+            [general_name(n) for n in server_names]), critical=False)
     b = b.add_extension(x509.ExtendedKeyUsage(usages), critical=False)
     cert = b.sign(ca_key, hashes.SHA256())
     return Issued(_key_pem(key), cert.public_bytes(serialization.Encoding.PEM))
 
 
-def _general_name(name: str) -> x509.GeneralName:
+def general_name(name: str) -> x509.GeneralName:
+    """``name`` as a subject alternative name: an IP address or a DNS name.
+
+    Raises:
+        ConfigError: neither.
+    """
     from cryptography import x509
 
     try:
@@ -239,7 +247,9 @@ class SecuritySetup:
                           for r in self.certs}}
 
 
-def _write(path: Path, data: bytes, mode: int) -> None:
+def write_file(path: Path, data: bytes, mode: int) -> None:
+    """Write ``data`` to ``path`` created with ``mode`` (a key is never readable by others,
+    not even for a moment)."""
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode)
     with os.fdopen(fd, "wb") as f:
         f.write(data)
@@ -268,9 +278,9 @@ def init_security(directory: Path, *, robot: str, endpoint: str = DEFAULT_TLS_EN
     gid = _group_id(daemon_group) if daemon_group is not None else None
     connect = connect or endpoint
     hosts = list(dict.fromkeys(["localhost", "127.0.0.1", *hosts,
-                                *_endpoint_host(endpoint), *_endpoint_host(connect)]))
+                                *endpoint_hosts(endpoint), *endpoint_hosts(connect)]))
     for h in hosts:
-        _general_name(h)
+        general_name(h)
     # every configuration first: nothing is written if one cannot be made
     configs = {r: render_role_config(r, directory=directory, robot=robot,
                                      endpoint=endpoint if r == "daemon" else connect,
@@ -286,17 +296,17 @@ def init_security(directory: Path, *, robot: str, endpoint: str = DEFAULT_TLS_EN
     except OSError as exc:
         raise ConfigError("DIR", str(directory), f"cannot be made ({exc.strerror})") from None
     ca = make_ca(days=max(days, 3650))
-    _write(ca_dir / "ca.key", ca.key_pem, 0o600)
-    _write(ca_dir / "ca.pem", ca.cert_pem, 0o644)
+    write_file(ca_dir / "ca.key", ca.key_pem, 0o600)
+    write_file(ca_dir / "ca.pem", ca.cert_pem, 0o644)
     certs, keys_, paths = {}, {}, {}
     for role in ROLES:
         issued = issue_certificate(ca, common_name(role), days=days,
                                    server_names=hosts if role == "daemon" else ())
         d = directory / role
         d.mkdir(mode=0o700, exist_ok=True)
-        _write(d / "key.pem", issued.key_pem, 0o600)
-        _write(d / "cert.pem", issued.cert_pem, 0o644)
-        _write(directory / f"{role}.json5", configs[role].encode("utf-8"), 0o644)
+        write_file(d / "key.pem", issued.key_pem, 0o600)
+        write_file(d / "cert.pem", issued.cert_pem, 0o644)
+        write_file(directory / f"{role}.json5", configs[role].encode("utf-8"), 0o644)
         certs[role], keys_[role], paths[role] = d / "cert.pem", d / "key.pem", \
             directory / f"{role}.json5"
     if gid is not None:  # the daemon's service user reads its own files and the CA's cert
@@ -317,7 +327,7 @@ def _group_id(name: str) -> int:
                           "first: useradd --system snakectl)") from None
 
 
-def _endpoint_host(endpoint: str) -> list[str]:
+def endpoint_hosts(endpoint: str) -> list[str]:
     """The host of ``tls/HOST:PORT`` (to be named in the daemon's certificate)."""
     addr = endpoint.split("/", 1)[1].split("#", 1)[0]
     host = addr.rsplit(":", 1)[0].strip("[]")
