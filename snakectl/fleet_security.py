@@ -213,7 +213,7 @@ def _render(header: str, doc: dict[str, object]) -> str:
 def router_config(directory: Path, identities: Sequence[Identity], endpoint: str) -> str:
     """The router's zenoh configuration (JSON5): listening on ``endpoint`` with mutual TLS
     and holding the rules of every identity, keyed by its certificate's common name."""
-    doc = {
+    doc: dict[str, object] = {
         "mode": "router",
         "listen": {"endpoints": [endpoint]},
         "connect": {"endpoints": []},
@@ -237,7 +237,7 @@ def client_config(directory: Path, who: Identity, connect: str) -> str:
     its egress), with the router's certificate the only subject."""
     flip = {"ingress": "egress", "egress": "ingress"}
     mine = [Rule(flip[r.flow], r.messages, r.key_exprs) for r in rules_of(who)]
-    doc = {
+    doc: dict[str, object] = {
         "mode": "client",
         "connect": {"endpoints": [connect]},
         "listen": {"endpoints": []},

@@ -6,6 +6,12 @@ control by certificate common name; :mod:`snakectl.security` says what each role
 Then: the daemon runs with ``[bus] zenoh_config = "DIR/daemon.json5"`` (the robot's
 ``config/daemon.toml`` points at ``/etc/snakectl/security/daemon.json5``), and every client
 tool with ``--zenoh-config DIR/<role>.json5`` (or ``SNAKECTL_ZENOH_CONFIG``).
+
+``--fleet --robots alpha,beta``: the set-up of a fleet under one router instead
+(:mod:`snakectl.fleet_security`): the router runs with ``snakectl router --config
+DIR/router.json5``, which holds every rule; each robot's daemon with ``DIR/daemon-<robot>.json5``,
+its pose source with ``DIR/pose-<robot>.json5``, and the planner, operator and monitor with
+``DIR/<role>.json5``.
 """
 
 from __future__ import annotations
@@ -45,6 +51,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    "configuration become readable by it, nothing else does")
     i.add_argument("--force", action="store_true",
                    help="replace a set-up already in DIR (every certificate is made anew)")
+    i.add_argument("--fleet", action="store_true",
+                   help="the set-up of a fleet under one router (snakectl router --config "
+                   "DIR/router.json5 holds the rules): a certificate per robot's daemon and "
+                   "pose source, the planner, operator, monitor and router; needs --robots")
+    i.add_argument("--robots", metavar="A,B,...",
+                   help="with --fleet: the robots' names, comma-separated")
     i.add_argument("--json", action="store_true", help="print what was written as JSON")
     p.set_defaults(run=run)
 
@@ -55,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
     from snakectl.commands._bus import robot_name
     from snakectl.security import DEFAULT_TLS_ENDPOINT, ROLES, common_name, init_security
 
+    if args.fleet or args.robots is not None:
+        return run_fleet(args)
     name = robot_name(args)
     setup = init_security(Path(args.directory), robot=name,
                           endpoint=args.endpoint or DEFAULT_TLS_ENDPOINT, connect=args.connect,
@@ -76,4 +90,47 @@ def run(args: argparse.Namespace) -> int:
     print(f"  planner:  snakectl upload PLAN.json --zenoh-config {setup.configs['planner']}")
     print(f"  monitor:  snakectl status --follow --zenoh-config {setup.configs['monitor']}")
     print(f"  pose:     snakectl sim robot ... --zenoh-config {setup.configs['pose']}")
+    return 0
+
+
+def run_fleet(args: argparse.Namespace) -> int:
+    """``--fleet``: the router's configuration and every identity's."""
+    from pathlib import Path
+
+    from gaits.errors import ConfigError
+    from snakectl.fleet_security import FLEET_ROLES, init_fleet_security
+    from snakectl.security import DEFAULT_TLS_ENDPOINT
+
+    if not args.fleet:
+        raise ConfigError("--robots", args.robots, "is for a fleet: give --fleet too")
+    if args.robots is None:
+        raise ConfigError("--fleet", True, "name the robots: --robots alpha,beta")
+    for option in ("robot_name", "daemon_group"):
+        if getattr(args, option) is not None:
+            flag = "--" + option.replace("_", "-")
+            raise ConfigError(flag, getattr(args, option), "is for one robot, not with --fleet "
+                              "(name the robots with --robots)")
+    robots = [r.strip() for r in args.robots.split(",")]
+    setup = init_fleet_security(Path(args.directory), robots=robots,
+                                endpoint=args.endpoint or DEFAULT_TLS_ENDPOINT,
+                                connect=args.connect, hosts=args.host, days=args.days,
+                                force=args.force)
+    if args.json:
+        print(json.dumps(setup.to_mapping()))
+        return 0
+    c = setup.configs
+    print(f"secure profile of a fleet ({', '.join(setup.robots)}) in {setup.directory}")
+    print(f"  CA            {setup.ca_cert}  (its key {setup.ca_key}: keep it offline)")
+    print(f"  router        {c['router']}  (holds every rule)")
+    for i in setup.identities:
+        print(f"  {i.name:<13} {c[i.name]}  (CN {i.common_name}: {FLEET_ROLES[i.role]})")
+    first = setup.robots[0]
+    print("next:")
+    print(f"  router:   snakectl router --config {c['router']}")
+    print(f"  daemon:   [bus] zenoh_config = \"{c['daemon-' + first]}\" in robot {first}'s "
+          "TOML (each robot its own)")
+    print(f"  pose:     snakectl sim robot ... --zenoh-config {c['pose-' + first]}")
+    print(f"  planner:  snakectl planner serve --zenoh-config {c['planner']}")
+    print(f"  operator: snakectl cmd start --robot {first} --zenoh-config {c['operator']}")
+    print(f"  monitor:  snakectl status --all --zenoh-config {c['monitor']}")
     return 0
