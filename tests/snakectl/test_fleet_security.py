@@ -19,7 +19,7 @@ import pytest
 from drivers import messages as m
 from drivers.loopback import free_ports
 from drivers.zenoh_bus import declare_alive, declare_publisher, request, serve, subscribe
-from drivers.zenoh_config import ZenohConfig, keys, open_session
+from drivers.zenoh_config import ZenohConfig, ZenohTimeoutError, keys, open_session
 from gaits.errors import ConfigError
 from snakectl import fleet_security as fs
 from snakectl.cli import main
@@ -327,3 +327,52 @@ def test_the_operator_commands_every_robot(fleet, capsys):
         assert main(tool(setup.configs["operator"], "cmd", "pause", robot=r)) == 0
         assert json.loads(capsys.readouterr().out)["state"] == r
         assert json.loads(daemons[r].cmds[-1])["cmd"] == "pause"
+
+
+@pytest.mark.processes
+def test_the_planning_service_is_asked_by_the_operator_and_watched_by_the_monitor(fleet):
+    """The planner's identity serves ``snake/planner/request`` and publishes progress; the
+    operator's request is answered, the monitor reads the progress, and neither the
+    monitor nor a daemon (its rules dropped) can ask, or serve the service's key."""
+    from drivers import fleet_messages as fm
+
+    setup, _ = fleet
+    asked: list[bytes] = []
+    service = session_of(setup.configs["planner"])
+    impostor = session_of(hostile(setup, "daemon-alpha"))
+    sessions = [service, impostor]
+    try:
+        progress = declare_publisher(service, fm.progress_key("r1"), fm.PlanProgress)
+
+        def on_request(payload: bytes) -> bytes:
+            asked.append(payload)
+            return b'{"who": "service"}'
+
+        decl = [serve(service, fm.PLANNER_REQUEST, on_request),
+                serve(impostor, fm.PLANNER_REQUEST, lambda _p: b'{"who": "impostor"}')]
+        operator = session_of(setup.configs["operator"])
+        monitor = session_of(setup.configs["monitor"])
+        sessions += [operator, monitor]
+        for _ in range(5):
+            assert json.loads(request(operator, fm.PLANNER_REQUEST, b"{}", 5.0)) == \
+                {"who": "service"}
+        heard: list[bytes] = []
+        sub = monitor.declare_subscriber(fm.PLANNER_PROGRESS + "/**",
+                                         lambda s: heard.append(s.payload.to_bytes()))
+        wait_until(lambda: progress.put(fm.PlanProgress(request_id="r1", robot="alpha",
+                                                        state="planning", t_s=0.0))
+                   or heard, 5.0, "the service's progress at the monitor", poll_s=0.05)
+        sub.undeclare()
+        # (the impostor's own session would be answered by its own queryable: another one)
+        for asker in (monitor, session_of(hostile(setup, "monitor")),
+                      session_of(hostile(setup, "daemon-beta"))):
+            sessions.append(asker)
+            with pytest.raises(ZenohTimeoutError):
+                request(asker, fm.PLANNER_REQUEST, b"{}", 1.0)
+        assert len(asked) == 5
+        for d in decl:
+            d.close()
+        progress.close()
+    finally:
+        for s in reversed(sessions):
+            s.close()
