@@ -55,6 +55,7 @@ nav:
       - Zenoh bus and log: bus.md
       - Planner: planner.md
       - Daemon and deployment: daemon.md
+      - Fleet: fleet.md
       - Scenarios: scenarios.md
   - Results:
       - Validation: validation.md

@@ -10,7 +10,8 @@ upload over Zenoh, the daemon tracking against the simulated robot — in one pr
 simulated clock (through the lockstep harness :mod:`snakectl.lockstep`, which steps the
 daemon's and the simulated robot's assemblies together) or in several on the wall clock;
 :mod:`snakectl.planner_service` is the planning service on the bus (its workers run
-:mod:`snakectl.planner_jobs`); ``snakectl/plots/`` and
+:mod:`snakectl.planner_jobs`); :mod:`snakectl.security` makes the secure profile of one
+robot and :mod:`snakectl.fleet_security` that of a fleet under a router; ``snakectl/plots/`` and
 :mod:`snakectl.plan_plot` draw the pictures.
 """
 
