@@ -376,3 +376,77 @@ def test_the_planning_service_is_asked_by_the_operator_and_watched_by_the_monito
     finally:
         for s in reversed(sessions):
             s.close()
+
+
+@pytest.mark.processes
+@pytest.mark.e2e  # a daemon, its drives and the CAN server in processes on the wall clock
+def test_a_daemon_process_on_its_fleet_file_beside_a_stand_in(tmp_path, monkeypatch):
+    """``snakectl run`` of a robot ``gamma`` on ``[bus] zenoh_config = DIR/daemon-gamma.json5``
+    (a set-up of its own, router included, with alpha's stand-in beside it): the real
+    daemon's declarations pass the router's rules — the monitor lists both robots, the
+    operator starts gamma, the planner uploads to it, the monitor's command is unanswered."""
+    import os
+    import subprocess
+    import time
+    import tomllib
+
+    import tomli_w
+
+    from firmware_host.config import default_config
+    from snakectl.config import DEFAULT_ROBOT_FILE, REPO_ROOT
+    from snakectl.process_rig import ProcessRig
+    from tests.firmware_host.test_daemon import plan_json
+
+    endpoint = f"tls/127.0.0.1:{free_ports(1)[0]}"
+    setup = fs.init_fleet_security(tmp_path / "sec", robots=["alpha", "gamma"],
+                                   endpoint=endpoint)
+    raw = tomllib.loads(DEFAULT_ROBOT_FILE.read_text(encoding="utf-8"))
+    raw["name"] = "gamma"
+    robot_file = tmp_path / "gamma.toml"
+    robot_file.write_text(tomli_w.dumps(raw), encoding="utf-8")
+    config = default_config(REPO_ROOT).replace(
+        rate_hz=100.0, realtime=False, heartbeat_period_s=0.2, heartbeat_timeout_s=0.6,
+        drive_consumer_timeout_s=0.5, bus={"zenoh_config": str(setup.configs["daemon-gamma"])})
+    monkeypatch.delenv("SNAKECTL_ZENOH_CONFIG", raising=False)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    plan = tmp_path / "plan.json"
+    plan.write_bytes(plan_json("gamma"))
+
+    def tool(name: str, *argv: str, timeout: str = "10") -> tuple[int, str]:
+        r = subprocess.run([*SNAKECTL, *argv, "--timeout", timeout, "--json",
+                            "--zenoh-config", str(setup.configs[name])],
+                           capture_output=True, text=True, env=env, timeout=60)
+        return r.returncode, r.stdout + r.stderr
+
+    router = Child("router", [*SNAKECTL, "router", "--config", str(setup.configs["router"])])
+    alpha: StandIn | None = None
+    try:
+        router.wait_line("out", r"^snakectl router: listening on " + re.escape(endpoint), 30.0)
+        alpha = StandIn(setup.configs["daemon-alpha"], "alpha")
+        with ProcessRig(tmp_path / "rig", config, robot_file=robot_file) as rig:
+            rig.start_server()
+            rig.start_drives()
+            daemon = rig.start_daemon(wait=None)
+            deadline = time.monotonic() + 240.0  # the joint tables take a while on a busy host
+            while True:
+                code, out = tool("monitor", "status", "--all", timeout="2")
+                rows = json.loads(out)["robots"] if code == 0 else []
+                if len(rows) == 2:
+                    break
+                assert daemon.alive(), daemon.tail()
+                assert time.monotonic() < deadline, "gamma never came up: " + daemon.tail()
+            assert [r["robot"] for r in rows] == ["alpha", "gamma"]
+            assert rows[1]["status"]["state"] == "inactive", out
+            assert tool("monitor", "cmd", "start", "--robot", "gamma", timeout="2")[0] == 4
+            code, out = tool("operator", "cmd", "start", "--robot", "gamma")
+            assert code == 0 and json.loads(out)["state"] == "active", out
+            code, out = tool("planner", "upload", str(plan), "--robot", "gamma")
+            assert code == 0 and json.loads(out)["accepted"], out
+            assert tool("planner", "cmd", "stop", "--robot", "gamma", timeout="2")[0] == 4
+            rc, summary = rig.stop_daemon(timeout_s=60.0)
+            assert rc == 0 and summary is not None, daemon.tail()
+            assert summary["state"] == "active"
+    finally:
+        if alpha is not None:
+            alpha.close()
+        assert router.stop(10.0) == 0, router.tail()
