@@ -450,3 +450,44 @@ def test_a_daemon_process_on_its_fleet_file_beside_a_stand_in(tmp_path, monkeypa
         if alpha is not None:
             alpha.close()
         assert router.stop(10.0) == 0, router.tail()
+
+
+def test_a_router_with_another_name_is_not_heard(tmp_path, capsys):
+    """Something listens where the clients connect with a server certificate of the same CA
+    but not the router's (a leaked one, or one issued for another site), its own rules off,
+    and a daemon of alpha's behind it: the operator's and the monitor's own rules refuse
+    everything it passes on, though TLS lets them in."""
+    from drivers.zenoh_config import open_router, router_config
+    from snakectl.security import Issued, issue_certificate
+
+    endpoint = f"tls/127.0.0.1:{free_ports(1)[0]}"
+    setup = fs.init_fleet_security(tmp_path / "sec", robots=["alpha"], endpoint=endpoint)
+    ca = Issued(setup.ca_key.read_bytes(), setup.ca_cert.read_bytes())
+    other = issue_certificate(ca, "snakectl-router-2", server_names=["127.0.0.1"])
+    (setup.directory / "router-2").mkdir()
+    (setup.directory / "router-2" / "cert.pem").write_bytes(other.cert_pem)
+    (setup.directory / "router-2" / "key.pem").write_bytes(other.key_pem)
+    text = setup.configs["router"].read_text().replace(
+        f"{setup.directory}/router/", f"{setup.directory}/router-2/")
+    doc = json.loads("\n".join(ln for ln in text.splitlines() if not ln.startswith("//")))
+    doc["access_control"]["enabled"] = False
+    impostor_file = tmp_path / "router-2.json5"
+    impostor_file.write_text(json.dumps(doc))
+    router = open_router(router_config(impostor_file))
+    daemon = None
+    try:
+        daemon = StandIn(hostile(setup, "daemon-alpha"), "alpha")
+        # TLS passes: the impostor's certificate is the CA's
+        open_session(ZenohConfig.from_file(setup.configs["operator"], robot="alpha")).close()
+        assert main(tool(setup.configs["operator"], "cmd", "estop", timeout="1")) == 4
+        assert "connected to 1 peer(s)/router(s)" in capsys.readouterr().err
+        assert main(tool(setup.configs["monitor"], "status", timeout="1")) == 4
+        assert main(tool(setup.configs["monitor"], "status", "--all", timeout="1")) == 4
+        assert "alpha" not in capsys.readouterr().out
+        # the same daemon, the operator's rules dropped: answered (what the rules refused)
+        assert main(tool(hostile(setup, "operator"), "cmd", "estop", timeout="5")) == 0
+        assert json.loads(capsys.readouterr().out)["state"] == "alpha"
+    finally:
+        if daemon is not None:
+            daemon.close()
+        router.close()
