@@ -30,7 +30,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         description="Make DIR (0700) with ca/ca.pem and ca/ca.key, ROLE/cert.pem and "
         "ROLE/key.pem (0600) and ROLE.json5 for the roles daemon, planner, operator, pose, "
         "monitor. Move DIR/ca/ca.key off the robot once the certificates are made; copy to "
-        "each machine only its role's files and ca/ca.pem.")
+        "each machine only its role's files and ca/ca.pem. With --fleet --robots A,B: the "
+        "set-up of a fleet under one router instead (router.json5 holds the rules; "
+        "daemon-A.json5, pose-A.json5 per robot; planner, operator, monitor).")
     i.add_argument("directory", metavar="DIR", help="where to write (made if missing)")
     i.add_argument("--robot-name", "--robot", dest="robot_name", metavar="NAME",
                    help="robot whose keys snake/NAME/... the rules name (default: the name in "
