@@ -38,12 +38,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="robot whose keys snake/NAME/... the rules name (default: the name in "
                    "the robot description)")
     i.add_argument("--endpoint", metavar="ENDPOINT", default=None,
-                   help="where the daemon listens (default tls/127.0.0.1:7447)")
+                   help="where the daemon listens (with --fleet: the router; default "
+                   "tls/127.0.0.1:7447)")
     i.add_argument("--connect", metavar="ENDPOINT",
                    help="where the other roles connect (default: --endpoint); its host is "
-                   "named in the daemon's certificate")
+                   "named in the daemon's (with --fleet: the router's) certificate")
     i.add_argument("--host", metavar="NAME", action="append", default=[],
-                   help="another host name or IP address clients may reach the daemon at "
+                   help="another host name or IP address clients may reach the daemon (with "
+                   "--fleet: the router) at "
                    "(repeatable; localhost and 127.0.0.1 are always named)")
     i.add_argument("--days", type=int, default=825, metavar="N",
                    help="validity of the role certificates (default 825 days; the CA: at "
