@@ -144,7 +144,8 @@ def rules_of(who: Identity) -> tuple[Rule, ...]:
                 Rule("ingress", ("declare_subscriber",), ks(r, "pose")),
                 Rule("egress", ("query",), served),
                 Rule("egress", ("put",), ks(r, "pose")),
-                # that someone reads its status (a subscriber of snake/*/status included)
+                # that someone reads its status (snake/*/status included): without the
+                # subscriber's declaration a client's publisher sends nothing to the router
                 Rule("egress", ("declare_subscriber",),
                      (*ks(r, "status", "joints"), *ks("*", "status", "joints"))))
     if who.role == "pose":
