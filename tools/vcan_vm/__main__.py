@@ -29,8 +29,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--accel", choices=("auto", "kvm", "tcg"), default="auto",
                    help="auto: KVM only where the CPU has vmx/svm and a boot under it works, "
                    "else QEMU's software CPU (TCG) (default: auto)")
-    p.add_argument("--share", type=Path, default=Path.cwd(),
-                   help="directory the guest may write, at the same path (default: current)")
+    p.add_argument("--share", type=Path, default=None,
+                   help="directory the guest may write, at the same path (default: current; "
+                   "none with --systemd)")
+    p.add_argument("--kvaser", type=int, default=0, metavar="N",
+                   help="N emulated Kvaser PCI CAN controllers (SJA1000, the kernel's own "
+                   "driver) on one emulated CAN bus: can0 ... (default: 0)")
+    p.add_argument("--systemd", action="store_true",
+                   help="boot systemd as PID 1 and run the command as its service: nothing of "
+                   "the host writable but the run directory (at /vmrun), the guest's own /tmp")
     p.add_argument("--cache", type=Path, default=image.default_cache_dir(),
                    help="where the extracted kernel and the initramfs are kept "
                    "(default: %(default)s)")
@@ -44,15 +51,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("command", nargs=argparse.REMAINDER, help="-- CMD [ARG...]")
     args = p.parse_args(argv)
     cmd = args.command[1:] if args.command[:1] == ["--"] else args.command
-    if args.share.resolve() == Path("/"):
+    if args.systemd and args.share is not None:
+        p.error("--share with --systemd: a systemd guest shares nothing read-write but its run "
+                "directory (systemd empties /tmp and /var/tmp at boot)")
+    share = None if args.systemd else (args.share or Path.cwd())
+    if share is not None and share.resolve() == Path("/"):
         p.error("--share /: the host's root is already in the guest (read-only); share a "
                 "directory below it")
-    if args.timeout <= 0 or args.memory < 256 or (args.cpus is not None and args.cpus < 1):
+    if args.timeout <= 0 or args.memory < 256 or (args.cpus is not None and args.cpus < 1) \
+            or not 0 <= args.kvaser <= 4:
         p.error(f"--timeout {args.timeout:g} must be > 0, --memory {args.memory} >= 256, "
-                f"--cpus {args.cpus} >= 1")
+                f"--cpus {args.cpus} >= 1, --kvaser {args.kvaser} 0 to 4")
     opts = Options(timeout_s=args.timeout, memory_mib=args.memory, accel=args.accel,
-                   cache=args.cache, share=args.share, install=not args.no_install,
-                   verbose=args.verbose, kernel_format="bzimage" if args.bzimage else "vmlinux")
+                   cache=args.cache, share=share, install=not args.no_install,
+                   verbose=args.verbose, kernel_format="bzimage" if args.bzimage else "vmlinux",
+                   kvaser=args.kvaser, systemd=args.systemd)
     if args.cpus is not None:
         opts.cpus = args.cpus
     return run(cmd, opts)

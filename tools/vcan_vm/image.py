@@ -27,9 +27,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-#: modules the guest loads, in order (their dependencies come first, from modules.dep)
+#: modules the guest loads, in order (their dependencies come first, from modules.dep):
+#: the 9p shares and the overlay, SocketCAN and vcan, and the SJA1000 driver of QEMU's
+#: emulated Kvaser PCI controllers (``--kvaser``: can0, can1 on one emulated bus)
 MODULES = ("virtio_pci", "virtio-rng", "9pnet_virtio", "9p", "overlay",
-           "can", "can-raw", "vcan")
+           "can", "can-raw", "vcan", "can-dev", "sja1000", "kvaser_pci")
 INIT_SCRIPT = Path(__file__).with_name("init.sh")
 _BUSYBOX = ("/bin/busybox", "/usr/bin/busybox")
 

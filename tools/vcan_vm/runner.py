@@ -13,6 +13,16 @@ Exit codes of :func:`run` (and ``python -m tools.vcan_vm``): the command's own, 
 boot or did not finish the command: the boot log's tail is printed), :data:`TIMEOUT`,
 ``128 + n`` after signal ``n``. The run directory is removed and QEMU is killed however the
 run ends.
+
+Two options make it the robot's computer rather than a bare kernel: ``kvaser`` puts that many
+emulated Kvaser PCI controllers (the kernel's own SJA1000 driver: ``can0``, ``can1`` ...) on
+one emulated CAN bus, and ``systemd`` boots systemd as PID 1 in the overlay root and runs the
+command as a service of it (``vmcmd.service`` of ``vmcmd.target``, the boot's only goal), so
+the command may install and start units. A systemd guest shares nothing read-write but the
+run directory, at ``/vmrun`` (never under ``/tmp`` or ``/var/tmp``: systemd empties those at
+boot), has its own tmpfs ``/tmp``, and boots with the host's timers, gettys, fstab and
+``systemd-tmpfiles-setup`` (which walked the whole shared root for minutes under TCG) left
+out (:file:`init.sh`).
 """
 
 from __future__ import annotations
@@ -64,7 +74,8 @@ class Options:
     cpus: int = field(default_factory=lambda: min(2, os.cpu_count() or 1))
     accel: str = "auto"
     cache: Path = field(default_factory=image.default_cache_dir)
-    share: Path = field(default_factory=Path.cwd)
+    #: shared read-write at its own path; None: nothing but the run directory (systemd)
+    share: Path | None = field(default_factory=Path.cwd)
     install: bool = True
     verbose: bool = False
     #: ``vmlinux`` (extracted once: saves the guest decompressing itself under TCG) or
@@ -76,6 +87,10 @@ class Options:
     #: can hang unpacking the kernel (then the run is repeated on TCG)
     boot_timeout_s: float = 300.0
     kvm_boot_timeout_s: float = 30.0
+    #: emulated Kvaser PCI controllers (SJA1000) on one emulated CAN bus: can0, can1 ...
+    kvaser: int = 0
+    #: boot systemd as PID 1 and run the command as its service (see the module doc)
+    systemd: bool = False
 
 
 def kvm_usable() -> tuple[bool, str]:
@@ -153,17 +168,33 @@ def command_script(argv: Sequence[str], cwd: str, env: dict[str, str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def qemu_command(kernel: Path, initramfs: Path, run_dir: Path, share: Path, accel: str,
-                 opts: Options) -> list[str]:
-    """QEMU's command line: no devices but two serial ports and three 9p shares."""
+#: the kernel command line's part for a systemd guest: the boot's goal, no fstab, no
+#: partition discovery, no colours in the boot log
+SYSTEMD_CMDLINE = ("systemd.unit=vmcmd.target fstab=no systemd.gpt_auto=no "
+                   "systemd.log_color=no systemd.show_status=auto")
+
+
+def qemu_command(kernel: Path, initramfs: Path, run_dir: Path, share: Path | None,
+                 accel: str, opts: Options) -> list[str]:
+    """QEMU's command line: two serial ports, the 9p shares (the host's root, the run
+    directory, the shared directory if any), ``opts.kvaser`` CAN controllers."""
     for p in (run_dir, share):
-        if re.search(r"[\s,\"]", str(p)):
+        if p is not None and re.search(r"[\s,\"]", str(p)):
             raise Skip(f"path {str(p)!r}: contains a space, comma or quote, which the "
                        "kernel command line and QEMU's options cannot carry")
     accel_opt = "kvm" if accel == "kvm" else "tcg,thread=multi"
     cmdline = (f"console=ttyS0 panic=-1 rdinit=/init loglevel=4 "
-               f"VCANVM_RUN={run_dir} VCANVM_SHARE={share}")
+               f"VCANVM_RUN={run_dir} VCANVM_SHARE={share or ''} "
+               f"VCANVM_SYSTEMD={int(opts.systemd)}")
+    if opts.systemd:
+        cmdline += " " + SYSTEMD_CMDLINE
     fs = "security_model=none,multidevs=remap"
+    can: list[str] = []
+    if opts.kvaser:
+        can = ["-object", "can-bus,id=canbus0"]
+        for _ in range(opts.kvaser):
+            can += ["-device", "kvaser_pci,canbus=canbus0"]
+    shared = [] if share is None else ["-virtfs", f"local,path={share},mount_tag=share,{fs}"]
     return [
         opts.qemu, "-nodefaults", "-no-user-config", "-no-reboot", "-display", "none",
         "-accel", accel_opt, "-cpu", "host" if accel == "kvm" else "max",
@@ -173,8 +204,9 @@ def qemu_command(kernel: Path, initramfs: Path, run_dir: Path, share: Path, acce
         "-chardev", "stdio,id=out,signal=off", "-serial", "chardev:out",
         "-device", "virtio-rng-pci",
         "-virtfs", f"local,path=/,mount_tag=hostroot,readonly=on,{fs}",
-        "-virtfs", f"local,path={share},mount_tag=share,{fs}",
+        *shared,
         "-virtfs", f"local,path={run_dir},mount_tag=run,{fs}",
+        *can,
     ]
 
 
@@ -322,7 +354,7 @@ def boot(argv: Sequence[str], opts: Options, kernel: Path, initramfs: Path, acce
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM,
                                                        signal.SIGHUP)}
     try:
-        share = opts.share.resolve()
+        share = None if opts.share is None else opts.share.resolve()
         (run_dir / "cmd.sh").write_text(command_script(argv, os.getcwd(), dict(os.environ)))
         if _is_tty(out):
             (run_dir / "tty").touch()
