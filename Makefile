@@ -7,6 +7,9 @@
 #   make test-all — make test, then make test-e2e
 #   make test-vcan — the socketcan tests in a small QEMU VM whose kernel has vcan (tools/vcan_vm);
 #                   skipped, with the reason, where no VM can start
+#   make test-deploy — the systemd unit as shipped, rehearsed in that VM with systemd as PID 1
+#                   and two emulated Kvaser PCI CAN controllers (tests/deploy; minutes); skipped
+#                   as test-vcan is
 #   make lint     — ruff, then mypy (strict on every package)
 #   make validate — the paper's validation table: every body model beside the paper's points
 #   make turns    — the turning gaits compared in the MuJoCo world (docs/turning.md; minutes)
@@ -17,7 +20,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 OUT := out
 
-.PHONY: install demo test test-e2e test-all test-vcan lint docs bench maps maps-mujoco validate turns examples clean
+.PHONY: install demo test test-e2e test-all test-vcan test-deploy lint docs bench maps maps-mujoco validate turns examples clean
 
 $(STAMP): pyproject.toml
 	@$(PY) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "snakectl needs Python >= 3.11, found " + sys.version.split()[0])'
@@ -59,6 +62,18 @@ test-vcan: install
 	@$(BIN)/python -m tools.vcan_vm -v --timeout 900 -- env MPLBACKEND=Agg SNAKECTL_REQUIRE_VCAN=1 \
 	  $(BIN)/python -m pytest -p no:cacheprovider -p no:hypothesispytest -rs --durations=5 $(VCAN_TESTS); \
 	  rc=$$?; if [ $$rc -eq 77 ]; then echo "make test-vcan: SKIPPED (reason above)"; exit 0; fi; \
+	  exit $$rc
+
+# The robot's deployment rehearsed (tests/deploy/test_deploy.py): systemd as PID 1 in the VM
+# (--systemd: nothing of the host writable but the run's own directory), two emulated Kvaser
+# PCI controllers on one CAN bus (--kvaser 2: the daemon on can0, the simulated drives on can1)
+DEPLOY_TESTS := tests/deploy/test_deploy.py
+DEPLOY_ARGS ?=  # more pytest options (-x: stop at the first failure)
+test-deploy: install
+	@$(BIN)/python -m tools.vcan_vm -v --systemd --kvaser 2 --memory 3072 --timeout 1800 -- \
+	  env MPLBACKEND=Agg SNAKECTL_DEPLOY_VM=1 PYTHONDONTWRITEBYTECODE=1 \
+	  $(BIN)/python -m pytest -p no:cacheprovider -p no:hypothesispytest -rs -s -v $(DEPLOY_ARGS) $(DEPLOY_TESTS); \
+	  rc=$$?; if [ $$rc -eq 77 ]; then echo "make test-deploy: SKIPPED (reason above)"; exit 0; fi; \
 	  exit $$rc
 
 lint: install  # ruff, then mypy strict on every package ([tool.mypy] in pyproject.toml)

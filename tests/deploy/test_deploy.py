@@ -1,0 +1,486 @@
+"""The robot's deployment, rehearsed: the shipped unit ``config/snakectl-daemon.service``
+under systemd as PID 1, on the kernel's own SJA1000 driver (two emulated Kvaser PCI
+controllers on one emulated CAN bus: the daemon on ``can0``, the simulated drives on
+``can1``, their own unit).
+
+``make test-deploy`` runs this module in a QEMU guest (``python -m tools.vcan_vm --systemd
+--kvaser 2``); anywhere else it skips. The project is installed as docs/daemon.md's secure
+deployment says — the ``snakectl`` user, ``snakectl security init``, the unit copied as
+shipped, ``systemctl enable --now`` — with the host's checkout and its virtual environment
+read-only at the unit's ``/opt/snakectl``. What a simulation must change is one drop-in,
+:data:`SIM_DROPIN`, and the configuration it names (:func:`sim_config`). The sandbox is
+probed from inside the unit itself, by a test-only runtime drop-in ``ExecStartPost=``
+(tests/deploy/sandbox_probe.py).
+
+The tests share one deployment and run in order (start, sandbox, operator, link, watchdog,
+score, stop); each says what it found when it fails. Times are measured and printed (``-s``
+or the summary at the end), never asserted but where systemd itself enforces them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+import tomllib
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+OPT = Path("/opt/snakectl")
+SNAKECTL = str(OPT / ".venv/bin/snakectl")
+SEC = Path("/etc/snakectl/security")
+UNIT = "snakectl-daemon.service"
+DRIVES_UNIT = "snakectl-sim-drives.service"
+PROBE_OUT = "/var/log/snakectl/sandbox-probe.json"
+
+#: the control rate the emulated CPU keeps. Under QEMU's software CPU (TCG) Python runs about
+#: 20x slower than on the host, and the guest shares two host cores with the simulated drives
+#: and the tools: a 100 Hz cycle (13 frames out, 12 in, the tracker) does not fit in 10 ms
+#: there; 10 Hz is the shipped rate slowed by the same factor as the CPU, with room to spare.
+RATE_HZ = 10
+#: the txqueuelen the unit's ExecStartPre gives can0 (the SJA1000 driver's default is 10,
+#: below the 13 frames the master writes back to back each cycle)
+UNIT_TXQUEUELEN = 128
+#: the protocol's times stretched with the rate (the shipped ones are 10 and 25 and 20 cycles
+#: of 10 ms; here 5, 15 and 10 cycles of 100 ms): a Python stall of a few hundred ms, common
+#: on the emulated CPU, must not read as a silent drive or a silent master
+CAN_TIMES = {"heartbeat_period_s": 0.5, "heartbeat_timeout_s": 1.5,
+             "drive_consumer_timeout_s": 1.0, "boot_timeout_s": 30.0,
+             "enable_timeout_s": 20.0}
+
+SIM_DROPIN = """\
+# The rehearsal's robot: simulated drives on can1 of the same emulated CAN bus, a CPU that is
+# emulated (tests/deploy/test_deploy.py says why each line).
+[Service]
+ExecStart=
+ExecStart=/opt/snakectl/.venv/bin/snakectl run --config /etc/snakectl/daemon-sim.toml
+# measured under TCG: the drives' process (imports alone) took 110 s to 'ready', the daemon's
+# ExecStartPre to READY=1 {ready}; the shipped 60 s is for a real CPU (about 3 s there)
+TimeoutStartSec=900
+"""
+
+DRIVES = f"""\
+[Unit]
+Description=simulated CiA 402 drives of the rehearsal on can1
+BindsTo=sys-subsystem-net-devices-can1.device
+After=sys-subsystem-net-devices-can1.device
+
+[Service]
+Environment=PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1
+ExecStartPre=-/sbin/ip link set can1 down
+ExecStartPre=/sbin/ip link set can1 type can bitrate 1000000 restart-ms 100
+ExecStartPre=/sbin/ip link set can1 txqueuelen 100
+ExecStartPre=/sbin/ip link set can1 up
+ExecStart={SNAKECTL} can sim-drives -i socketcan -c can1
+"""
+
+PROBE_DROPIN = f"""\
+[Service]
+ExecStartPost=/opt/snakectl/.venv/bin/python -I -S \\
+    /opt/snakectl/tests/deploy/sandbox_probe.py {PROBE_OUT}
+"""
+
+pytestmark = pytest.mark.skipif(
+    os.environ.get("SNAKECTL_DEPLOY_VM") != "1" or not Path("/run/systemd/system").is_dir(),
+    reason="the deployment rehearsal runs in its VM with systemd as PID 1 (make test-deploy)")
+
+TIMES: dict[str, float] = {}
+
+
+def sh(*argv: str, check: bool = True, timeout: float = 600.0,
+       cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout, cwd=cwd)
+    if check and r.returncode != 0:
+        raise AssertionError(f"{' '.join(argv)}: exit {r.returncode}\n{r.stdout}{r.stderr}")
+    return r
+
+
+def show(unit: str, *props: str) -> dict[str, str]:
+    out = sh("systemctl", "show", unit, "-p", ",".join(props)).stdout
+    return dict(line.split("=", 1) for line in out.splitlines() if "=" in line)
+
+
+def mono_s(usec: str) -> float:
+    return int(usec) / 1e6
+
+
+def journal(unit: str, since_usec: int = 0) -> list[dict[str, Any]]:
+    out = sh("journalctl", "-u", unit, "-o", "json", "--no-pager", "-b").stdout
+    entries = [json.loads(x) for x in out.splitlines() if x.strip()]
+    return [e for e in entries if int(e["__MONOTONIC_TIMESTAMP"]) >= since_usec]
+
+
+def messages(unit: str, since_usec: int = 0) -> list[str]:
+    return [e["MESSAGE"] if isinstance(e["MESSAGE"], str) else bytes(e["MESSAGE"]).decode()
+            for e in journal(unit, since_usec)]
+
+
+def journal_tail(unit: str, n: int = 40) -> str:
+    return sh("journalctl", "-u", unit, "-n", str(n), "--no-pager", "-b", check=False).stdout
+
+
+def wait_for(what: str, pred: Any, timeout_s: float, why: Any = "") -> Any:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        got = pred()
+        if got:
+            return got
+        time.sleep(0.5)
+    raise AssertionError(f"{what}: not within {timeout_s:g} s\n{why() if callable(why) else why}")
+
+
+def tool(role: str, *argv: str, timeout: str = "30") -> tuple[int, str]:
+    """A ``snakectl`` client tool as the role (its certificate: mutual TLS), from a shell."""
+    r = subprocess.run([SNAKECTL, *argv, "--timeout", timeout, "--json", "--zenoh-config",
+                        str(SEC / f"{role}.json5")], capture_output=True, text=True,
+                       timeout=300)
+    return r.returncode, r.stdout + r.stderr
+
+
+def status() -> dict[str, Any]:
+    code, out = tool("monitor", "status")
+    assert code == 0, f"snakectl status as the monitor: exit {code}\n{out}"
+    return json.loads(out.splitlines()[0])
+
+
+def sim_config() -> str:
+    """config/daemon.toml with what the rehearsal changes (each reason in a comment)."""
+    import tomli_w
+
+    cfg = tomllib.loads((REPO / "config/daemon.toml").read_text())
+    cfg["daemon"]["maps"] = str(OPT / "maps/paper_gazebo.json")
+    cfg["daemon"]["rate_hz"] = RATE_HZ
+    cfg["daemon"]["enable_timeout_s"] = CAN_TIMES["enable_timeout_s"]
+    cfg["can"]["eds"] = str(OPT / "config/snake_servo.eds")
+    for k in ("heartbeat_period_s", "heartbeat_timeout_s", "drive_consumer_timeout_s",
+              "boot_timeout_s"):
+        cfg["can"][k] = CAN_TIMES[k]
+    head = ("# config/daemon.toml for the deployment rehearsal (tests/deploy/test_deploy.py):\n"
+            f"# paths made absolute, rate_hz = {RATE_HZ} and the CAN times stretched for the "
+            "emulated CPU\n")
+    return head + tomli_w.dumps(cfg)
+
+
+class CanWatch:
+    """Every frame on ``can0`` with its arrival time (monotonic), from a raw socket."""
+
+    def __init__(self, ifname: str = "can0") -> None:
+        self.sock = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+        self.sock.bind((ifname,))
+        self.sock.settimeout(0.2)
+        self.frames: list[tuple[float, int, bytes]] = []
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self.stop.is_set():
+            try:
+                raw = self.sock.recv(16)
+            except TimeoutError:
+                continue
+            except OSError:
+                time.sleep(0.1)
+                continue
+            can_id, dlc = struct.unpack_from("=IB", raw)
+            self.frames.append((time.monotonic(), can_id & 0x1FFFFFFF, raw[8:8 + dlc]))
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(2.0)
+        self.sock.close()
+
+
+def txqueue_burst(cycles: int = 50, frames: int = 13) -> dict[int, dict[str, int]]:
+    """can0 set up as the unit's ExecStartPre does, at the driver's default txqueuelen and at
+    the unit's: ``cycles`` bursts of ``frames`` 8-byte frames back to back (the master's SYNC
+    and 12 RPDOs), on an identifier no drive listens to; the sends refused (ENOBUFS) each."""
+    sh("ip", "link", "set", "can0", "down")
+    sh("ip", "link", "set", "can0", "type", "can", "bitrate", "1000000", "restart-ms", "100")
+    out = {}
+    for qlen in (None, 32, UNIT_TXQUEUELEN):
+        if qlen is not None:
+            sh("ip", "link", "set", "can0", "down")
+            sh("ip", "link", "set", "can0", "txqueuelen", str(qlen))
+        sh("ip", "link", "set", "can0", "up")
+        q = json.loads(sh("ip", "-json", "link", "show", "can0").stdout)[0]["txqlen"]
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+        s.bind(("can0",))
+        frame = struct.pack("=IB3x8s", 0x555, 8, bytes(8))
+        refused = sent = 0
+        for _ in range(cycles):
+            for _ in range(frames):
+                try:
+                    s.send(frame)
+                    sent += 1
+                except OSError:
+                    refused += 1
+            time.sleep(0.01)
+        s.close()
+        out[q] = {"sent": sent, "refused": refused}
+        TIMES[f"txqueuelen {q}: sends refused of {cycles}x{frames}"] = float(refused)
+    sh("ip", "link", "set", "can0", "down")
+    return out
+
+
+@pytest.fixture(scope="module")
+def deployed() -> Iterator[dict[str, Any]]:
+    """The project installed as the secure deployment says, the drives up, the daemon
+    started with ``systemctl enable --now``; stopped at the end if a test left it running."""
+    venv = Path(sys.prefix)
+    OPT.mkdir(parents=True, exist_ok=True)
+    if not (REPO / ".venv").exists():  # a worktree using another checkout's environment
+        (REPO / ".venv").mkdir()  # in the guest's overlay only
+    sh("mount", "--bind", "-o", "ro", str(REPO), str(OPT))
+    if (OPT / ".venv").resolve() != venv.resolve():
+        sh("mount", "--bind", "-o", "ro", str(venv), str(OPT / ".venv"))
+    # docs/daemon.md#secure-deployment, as written
+    sh("useradd", "--system", "--no-create-home", "--shell", "/usr/sbin/nologin", "snakectl")
+    sh(SNAKECTL, "security", "init", str(SEC), "--daemon-group", "snakectl")
+    sh("sh", "-c", "cp config/snakectl-daemon.service /etc/systemd/system/ "
+       "&& systemctl daemon-reload", cwd=OPT)
+    # what the simulation changes
+    (SEC.parent / "daemon-sim.toml").write_text(sim_config())
+    dropin = Path("/etc/systemd/system/snakectl-daemon.service.d")
+    dropin.mkdir(parents=True, exist_ok=True)
+    extra = ""
+    if venv.resolve() != (REPO / ".venv").resolve():  # another checkout's editable install
+        extra = "# this checkout's code, not the one the environment was installed from\n" \
+                "Environment=PYTHONPATH=/opt/snakectl\n"
+    drives = DRIVES.replace("[Service]\n", "[Service]\n" + extra.replace("# this", "# the"))
+    base = Path(sys.base_prefix).resolve()
+    if base.is_relative_to("/root") or base.is_relative_to("/home"):
+        # the host's interpreter, which the environment links to, is in a home directory
+        # (pyenv): ProtectHome=yes hides it (status 203/EXEC). A robot makes its environment
+        # from the system's python3 (docs/daemon.md); here the one directory is let in.
+        extra += ("# the interpreter the environment links to is in a home directory\n"
+                  f"ProtectHome=tmpfs\nBindReadOnlyPaths={base}\n")
+    (dropin / "simulation.conf").write_text(SIM_DROPIN.format(ready="(printed)") + extra)
+    Path(f"/etc/systemd/system/{DRIVES_UNIT}").write_text(drives)
+    # the test's own probe, at run time only (/run): not part of the deployment
+    probe = Path("/run/systemd/system/snakectl-daemon.service.d")
+    probe.mkdir(parents=True, exist_ok=True)
+    (probe / "probe.conf").write_text(PROBE_DROPIN)
+    sh("systemctl", "daemon-reload")
+    t0 = time.monotonic()
+    sh("systemctl", "start", DRIVES_UNIT)
+    wait_for("the simulated drives' 'ready'",
+             lambda: any("ready" in m for m in messages(DRIVES_UNIT)), 300.0,
+             lambda: journal_tail(DRIVES_UNIT))
+    TIMES["drives: start to ready"] = time.monotonic() - t0
+    state0 = {"txq": txqueue_burst()}
+    t0 = time.monotonic()
+    r = sh("systemctl", "enable", "--now", UNIT, check=False, timeout=900)
+    TIMES["systemctl enable --now (to active, probe included)"] = time.monotonic() - t0
+    state = {"enable_rc": r.returncode, "enable_out": r.stdout + r.stderr, **state0}
+    try:
+        yield state
+    finally:
+        if show(UNIT, "ActiveState")["ActiveState"] in ("active", "activating", "reloading"):
+            sh("systemctl", "stop", UNIT, check=False, timeout=120)
+        sh("systemctl", "stop", DRIVES_UNIT, check=False, timeout=60)
+        print("\nmeasured (s, the emulated CPU):")
+        for k, v in TIMES.items():
+            print(f"  {k}: {v:.2f}")
+
+
+def test_start_reaches_active_through_ready_and_sets_the_bit_rate(deployed):
+    p = show(UNIT, "ActiveState", "SubState", "Type", "Result", "MainPID",
+             "InactiveExitTimestampMonotonic", "ActiveEnterTimestampMonotonic",
+             "ExecMainStartTimestampMonotonic", "TimeoutStartUSec", "WatchdogUSec")
+    assert deployed["enable_rc"] == 0 and p["ActiveState"] == "active", (
+        f"systemctl enable --now: exit {deployed['enable_rc']}, {p}\n{deployed['enable_out']}"
+        f"\n{journal_tail(UNIT)}")
+    assert p["Type"] == "notify"  # active only once the daemon sent READY=1
+    assert show(UNIT, "NRestarts")["NRestarts"] == "0", f"restarted:\n{journal_tail(UNIT)}"
+    begin = int(p["InactiveExitTimestampMonotonic"])
+    running = [e for e in journal(UNIT, begin) if "snakectl run: running:" in str(e["MESSAGE"])]
+    assert running, f"no 'running:' line before READY in the journal\n{journal_tail(UNIT)}"
+    ready = (int(running[0]["__MONOTONIC_TIMESTAMP"]) - begin) / 1e6
+    TIMES["start to READY=1 (ExecStartPre to the line before it)"] = ready
+    TIMES["ExecMainStart to READY=1"] = \
+        ready - (int(p["ExecMainStartTimestampMonotonic"]) - begin) / 1e6
+    print(f"start to READY {ready:.1f} s (TimeoutStartSec {p['TimeoutStartUSec']})")
+    link = json.loads(sh("ip", "-details", "-json", "link", "show", "can0").stdout)[0]
+    data = link["linkinfo"]["info_data"]
+    assert data["bittiming"]["bitrate"] == 1000000, f"ExecStartPre's bit rate not set: {data}"
+    assert data["restart_ms"] == 100 and data["state"] == "ERROR-ACTIVE", data
+    assert link["operstate"] in ("UP", "UNKNOWN") and "UP" in link["flags"], link
+    assert link["txqlen"] == UNIT_TXQUEUELEN, f"the unit's txqueuelen not set: {link}"
+
+
+def probe() -> dict[str, Any]:
+    p = Path(PROBE_OUT)
+    assert p.exists(), f"the sandbox probe wrote nothing\n{journal_tail(UNIT)}"
+    got = json.loads(p.read_text())
+    assert "probe_error" not in got, got
+    return got
+
+
+def test_the_sandbox_lets_the_daemon_work_its_can_socket_and_its_log(deployed):
+    got = probe()
+    assert got["uid"] != 0, f"the probe ran as root: not in the unit's sandbox ({got})"
+    assert got["can_socket"] == "ok", f"a CAN socket on can0 inside the unit: {got}"
+    assert got["write_log_dir"] == "ok", f"writing /var/log/snakectl: {got['write_log_dir']}"
+    cap_sys_nice = 1 << 23
+    assert got["caps"]["CapEff"] == cap_sys_nice and got["caps"]["CapBnd"] == cap_sys_nice, \
+        f"capabilities other than CAP_SYS_NICE: {got['caps']}"
+    assert got["no_new_privs"] == "1"
+    mcap = Path("/var/log/snakectl/daemon.mcap")
+    assert mcap.exists() and mcap.stat().st_size > 0, "no MCAP log under /var/log/snakectl"
+
+
+def test_the_sandbox_refuses_writes_elsewhere_and_the_link(deployed):
+    got = probe()
+    allowed = {d: e for d, e in got["write_elsewhere"].items() if e == "ok"}
+    assert not allowed, f"writes outside the log directory succeeded: {allowed}"
+    link = got["ip_link_down"]
+    assert link["rc"] != 0 and "Operation not permitted" in link["stderr"], \
+        f"ip link set can0 down from inside the unit: {link}"
+    assert "UP" in json.loads(sh("ip", "-json", "link", "show", "can0").stdout)[0]["flags"]
+
+
+def _policies(pid: int) -> dict[str, int]:
+    """Each thread's scheduling policy (field 41 of /proc/PID/task/TID/stat)."""
+    out = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        stat = (task / "stat").read_text()
+        fields = stat[stat.rindex(")") + 2:].split()
+        comm = (task / "comm").read_text().strip()
+        out[f"{task.name} {comm}"] = int(fields[38])  # field 41: policy (1 = SCHED_FIFO)
+    return out
+
+
+def test_the_loop_runs_sched_fifo(deployed):
+    pid = int(show(UNIT, "MainPID")["MainPID"])
+    pol = _policies(pid)
+    assert pol.get(f"{pid} snakectl") == 1 or pol.get(f"{pid} python3") == 1 or \
+        any(k.startswith(f"{pid} ") and v == 1 for k, v in pol.items()), \
+        f"the main thread (the loop) is not SCHED_FIFO: {pol}\n{journal_tail(UNIT)}"
+    fifo = sorted(k for k, v in pol.items() if v == 1)
+    assert len(fifo) < len(pol), f"every thread real-time (CPUSchedulingPolicy=?): {pol}"
+    print(f"SCHED_FIFO threads: {fifo}")
+
+
+def test_the_operator_and_the_planner_over_mutual_tls(deployed):
+    from snakectl.config import load_robot
+    from tests.firmware_host.test_daemon import plan_json
+
+    code, out = tool("operator", "cmd", "start")
+    assert code == 0 and json.loads(out)["state"] == "active", f"cmd start: {out}"
+    plan = Path("/run/plan.json")
+    plan.write_bytes(plan_json(load_robot().name))
+    code, out = tool("planner", "upload", str(plan))
+    assert code == 0 and json.loads(out)["accepted"], f"upload as the planner: {out}"
+    code, out = tool("operator", "cmd", "estop")
+    assert code == 0 and json.loads(out)["state"] == "estop", f"cmd estop: {out}"
+    code, out = tool("monitor", "cmd", "start", timeout="5")
+    assert code == 4, f"the monitor's start was answered: {out}"
+    code, out = tool("operator", "cmd", "reset")
+    assert code == 0, f"cmd reset: {out}"
+
+
+def test_the_link_taken_down_is_a_fault_naming_the_bus_and_reset_recovers(deployed):
+    sh("ip", "link", "set", "can0", "down")
+    try:
+        st = wait_for("a fault after ip link set can0 down",
+                      lambda: (s := status()).get("faults") and s, 120.0,
+                      lambda: journal_tail(UNIT))
+    finally:
+        sh("ip", "link", "set", "can0", "up")
+    text = json.dumps(st["faults"])
+    assert "can0" in text or "bus" in text.lower(), f"the fault does not name the bus: {st}"
+    assert st["state"] == "fault", st
+    assert show(UNIT, "ActiveState")["ActiveState"] == "active", "the unit stopped"
+    time.sleep(2.0)
+    code, out = tool("operator", "cmd", "reset")
+    assert code == 0, f"reset after the link came back: {out}\n{journal_tail(UNIT)}"
+    st = wait_for("inactive after reset", lambda: (s := status())["state"] == "inactive" and s,
+                  60.0)
+    assert not st["faults"], st
+
+
+def test_the_watchdog_restarts_a_stopped_daemon_after_the_drives_quick_stop(deployed):
+    code, out = tool("operator", "cmd", "start")
+    assert code == 0 and json.loads(out)["state"] == "active", f"cmd start: {out}"
+    p = show(UNIT, "MainPID", "NRestarts", "WatchdogUSec")
+    pid, restarts = int(p["MainPID"]), int(p["NRestarts"])
+    watch = CanWatch("can0")
+    try:
+        time.sleep(1.0)
+        t_stop = time.monotonic()
+        os.kill(pid, signal.SIGSTOP)
+        new = wait_for("systemd restarting the stopped daemon",
+                       lambda: (q := show(UNIT, "MainPID", "NRestarts", "ActiveState",
+                                          "ActiveEnterTimestampMonotonic"))
+                       ["NRestarts"] != str(restarts) and q["ActiveState"] == "active" and q,
+                       600.0, lambda: journal_tail(UNIT))
+        t_active = time.monotonic()
+    finally:
+        watch.close()
+    frames = watch.frames
+    master_hb = [t for t, i, _ in frames if i == 0x77F and t < t_stop + 5]
+    emcy = {i - 0x80: t for t, i, d in frames if 0x81 <= i <= 0xFF and d[:2] == b"\x30\x81"
+            and t > t_stop}
+    msgs = journal(UNIT, int(t_stop * 1e6))
+    dog = [e for e in msgs if "Watchdog timeout" in str(e["MESSAGE"])]
+    assert dog, f"no watchdog timeout in the journal\n{journal_tail(UNIT)}"
+    t_dog = int(dog[0]["__MONOTONIC_TIMESTAMP"]) / 1e6
+    assert len(emcy) == 12, f"EMCY 0x8130 (master lost) from {sorted(emcy)} only"
+    TIMES["SIGSTOP to the drives' quick stop (first EMCY 0x8130)"] = min(emcy.values()) - t_stop
+    TIMES["SIGSTOP to the last drive's EMCY 0x8130"] = max(emcy.values()) - t_stop
+    TIMES["SIGSTOP to systemd's watchdog timeout"] = t_dog - t_stop
+    TIMES["SIGSTOP to the restarted daemon active"] = t_active - t_stop
+    if master_hb:
+        TIMES["last master heartbeat to first EMCY"] = min(emcy.values()) - max(master_hb)
+    assert max(emcy.values()) < t_dog, (
+        f"a drive quick-stopped after systemd's watchdog fired ({emcy}, watchdog {t_dog})")
+    assert int(new["MainPID"]) != pid
+    st = status()
+    assert st["state"] == "inactive", f"the restarted daemon is {st['state']}, not inactive"
+    time.sleep(3.0)
+    st2 = status()
+    enabled = {n: s for n, s in (st2.get("drives") or {}).items() if "enabled" in str(s)
+               and "switch" not in str(s)}
+    assert st2["state"] == "inactive" and not enabled, \
+        f"the restarted daemon moved without an order: {st2}"
+
+
+def test_systemd_analyze_security_of_the_running_unit(deployed):
+    r = sh("systemd-analyze", "security", UNIT, "--no-pager", check=False)
+    line = [x for x in r.stdout.splitlines() if "Overall exposure level" in x]
+    assert line, r.stdout + r.stderr
+    score = float(line[0].split(":")[1].split()[0])
+    print(line[0])
+    assert score <= 3.0, line[0]
+
+
+def test_systemctl_stop_exits_zero_writes_the_summaries(deployed):
+    p = show(UNIT, "MainPID", "TimeoutStopUSec")
+    t0 = time.monotonic()
+    since = int(time.clock_gettime(time.CLOCK_MONOTONIC) * 1e6)
+    sh("systemctl", "stop", UNIT, timeout=300)
+    TIMES["systemctl stop"] = time.monotonic() - t0
+    q = show(UNIT, "ActiveState", "Result", "ExecMainStatus", "ExecMainCode")
+    assert q["Result"] == "success" and q["ExecMainStatus"] == "0", \
+        f"stop: {q} (TimeoutStopSec {p['TimeoutStopUSec']})\n{journal_tail(UNIT)}"
+    lines = [m for m in messages(UNIT, since) if m.startswith("{")]
+    assert lines, f"no JSON summary line in the journal\n{journal_tail(UNIT)}"
+    summary = json.loads(lines[-1])
+    assert summary["cycles"] > 0, summary
+    from mcap.reader import make_reader
+
+    with open("/var/log/snakectl/daemon.mcap", "rb") as f:
+        summ = make_reader(f).get_summary()
+    assert summ is not None and summ.statistics is not None, "the MCAP log has no summary"
+    assert summ.statistics.message_count > 0, summ.statistics
