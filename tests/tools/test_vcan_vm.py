@@ -286,3 +286,30 @@ def test_the_real_vm_runs_a_command_with_vcan_up(tmp_path, monkeypatch):
     # only the command's output: the kernel's and the init's lines stay in the boot log
     assert out.getvalue().decode() == f"it's here\n{tmp_path}\n280\n280\n"  # ARPHRD_CAN
     assert (tmp_path / "made-in-guest").read_text() == "written\n"
+
+
+FS = "security_model=none,multidevs=remap"
+
+
+def test_a_systemd_guest_shares_only_its_run_directory_and_gets_the_can_controllers(tmp_path):
+    opts = runner.Options(share=None, systemd=True, kvaser=2, cpus=1)
+    cmd = runner.qemu_command(Path("/k"), Path("/i"), tmp_path, None, "tcg", opts)
+    shares = [a for a in cmd if a.startswith("local,path=")]
+    assert shares == [f"local,path=/,mount_tag=hostroot,readonly=on,{FS}",
+                      f"local,path={tmp_path},mount_tag=run,{FS}"]
+    assert cmd.count("kvaser_pci,canbus=canbus0") == 2
+    assert cmd[cmd.index("-object") + 1] == "can-bus,id=canbus0"
+    append = cmd[cmd.index("-append") + 1]
+    assert "VCANVM_SYSTEMD=1" in append and "systemd.unit=vmcmd.target" in append
+    plain = runner.qemu_command(Path("/k"), Path("/i"), tmp_path, tmp_path, "tcg",
+                                runner.Options(cpus=1))
+    assert "kvaser_pci,canbus=canbus0" not in plain and "systemd.unit" not in " ".join(plain)
+
+
+def test_the_cli_refuses_a_read_write_share_into_a_systemd_guest(capsys):
+    from tools.vcan_vm.__main__ import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--systemd", "--share", "/work", "--", "true"])
+    assert exc.value.code == 2
+    assert "systemd empties /tmp" in capsys.readouterr().err
