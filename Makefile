@@ -70,7 +70,7 @@ test-vcan: install
 DEPLOY_TESTS := tests/deploy/test_deploy.py
 DEPLOY_ARGS ?=  # more pytest options (-x: stop at the first failure)
 test-deploy: install
-	@$(BIN)/python -m tools.vcan_vm -v --systemd --kvaser 2 --memory 3072 --timeout 1800 -- \
+	@$(BIN)/python -m tools.vcan_vm -v --systemd --kvaser 2 --memory 3072 --timeout 5400 -- \
 	  env MPLBACKEND=Agg SNAKECTL_DEPLOY_VM=1 PYTHONDONTWRITEBYTECODE=1 \
 	  $(BIN)/python -m pytest -p no:cacheprovider -p no:hypothesispytest -rs -s -v $(DEPLOY_ARGS) $(DEPLOY_TESTS); \
 	  rc=$$?; if [ $$rc -eq 77 ]; then echo "make test-deploy: SKIPPED (reason above)"; exit 0; fi; \

@@ -64,9 +64,10 @@ SIM_DROPIN = """\
 [Service]
 ExecStart=
 ExecStart=/opt/snakectl/.venv/bin/snakectl run --config /etc/snakectl/daemon-sim.toml
-# measured under TCG: the drives' process (imports alone) took 110 s to 'ready', the daemon's
-# ExecStartPre to READY=1 {ready}; the shipped 60 s is for a real CPU (about 3 s there)
-TimeoutStartSec=900
+# the start builds the gaits' joint tables before READY=1: 80 s on the host, about 20 times
+# that under TCG (the shipped 300 s is for a real CPU); the drives' process alone took
+# 110 to 230 s to 'ready' here
+TimeoutStartSec=2400
 """
 
 DRIVES = f"""\
@@ -265,13 +266,16 @@ def deployed() -> Iterator[dict[str, Any]]:
         # from the system's python3 (docs/daemon.md); here the one directory is let in.
         extra += ("# the interpreter the environment links to is in a home directory\n"
                   f"ProtectHome=tmpfs\nBindReadOnlyPaths={base}\n")
-    (dropin / "simulation.conf").write_text(SIM_DROPIN.format(ready="(printed)") + extra)
+    (dropin / "simulation.conf").write_text(SIM_DROPIN + extra)
     Path(f"/etc/systemd/system/{DRIVES_UNIT}").write_text(drives)
     # the test's own probe, at run time only (/run): not part of the deployment
     probe = Path("/run/systemd/system/snakectl-daemon.service.d")
     probe.mkdir(parents=True, exist_ok=True)
     (probe / "probe.conf").write_text(PROBE_DROPIN)
     sh("systemctl", "daemon-reload")
+    # both units' journals, as they come, on this run's output
+    follow = subprocess.Popen(["journalctl", "-f", "-n", "0", "-o", "short-monotonic",
+                               "-u", UNIT, "-u", DRIVES_UNIT], stdin=subprocess.DEVNULL)
     t0 = time.monotonic()
     sh("systemctl", "start", DRIVES_UNIT)
     wait_for("the simulated drives' 'ready'",
@@ -280,12 +284,23 @@ def deployed() -> Iterator[dict[str, Any]]:
     TIMES["drives: start to ready"] = time.monotonic() - t0
     state0 = {"txq": txqueue_burst()}
     t0 = time.monotonic()
-    r = sh("systemctl", "enable", "--now", UNIT, check=False, timeout=900)
+    r = sh("systemctl", "enable", "--now", "--no-block", UNIT, check=False)
+    deadline = t0 + 2500.0
+    while time.monotonic() < deadline:
+        a = show(UNIT, "ActiveState", "SubState", "MainPID")
+        if a["ActiveState"] in ("active", "failed") or a["SubState"] == "auto-restart":
+            break
+        time.sleep(2.0)
+        if int(time.monotonic() - t0) % 120 < 2 and a["MainPID"] != "0":
+            print(f"[{time.monotonic() - t0:.0f} s] {a}: {threads(int(a['MainPID']))}",
+                  flush=True)
     TIMES["systemctl enable --now (to active, probe included)"] = time.monotonic() - t0
-    state = {"enable_rc": r.returncode, "enable_out": r.stdout + r.stderr, **state0}
+    ok = show(UNIT, "ActiveState")["ActiveState"] == "active"
+    state = {"enable_rc": 0 if ok else 1, "enable_out": r.stdout + r.stderr, **state0}
     try:
         yield state
     finally:
+        follow.terminate()
         if show(UNIT, "ActiveState")["ActiveState"] in ("active", "activating", "reloading"):
             sh("systemctl", "stop", UNIT, check=False, timeout=120)
         sh("systemctl", "stop", DRIVES_UNIT, check=False, timeout=60)
@@ -348,6 +363,20 @@ def test_the_sandbox_refuses_writes_elsewhere_and_the_link(deployed):
     assert link["rc"] != 0 and "Operation not permitted" in link["stderr"], \
         f"ip link set can0 down from inside the unit: {link}"
     assert "UP" in json.loads(sh("ip", "-json", "link", "show", "can0").stdout)[0]["flags"]
+
+
+def threads(pid: int) -> list[str]:
+    """Each thread's name, state and kernel wait channel (what a stuck start waits on)."""
+    out = []
+    for task in sorted(Path(f"/proc/{pid}/task").glob("*")):
+        try:
+            comm = (task / "comm").read_text().strip()
+            st = (task / "stat").read_text()
+            wchan = (task / "wchan").read_text().strip()
+        except OSError:
+            continue
+        out.append(f"{comm}:{st[st.rindex(')') + 2]}:{wchan}")
+    return out
 
 
 def _policies(pid: int) -> dict[str, int]:
