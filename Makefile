@@ -8,8 +8,9 @@
 #   make test-vcan — the socketcan tests in a small QEMU VM whose kernel has vcan (tools/vcan_vm);
 #                   skipped, with the reason, where no VM can start
 #   make test-deploy — the systemd unit as shipped, rehearsed in that VM with systemd as PID 1
-#                   and two emulated Kvaser PCI CAN controllers (tests/deploy; minutes); skipped
-#                   as test-vcan is
+#                   and two emulated Kvaser PCI CAN controllers (tests/deploy); skipped as
+#                   test-vcan is. Not in CI yet: under TCG the daemon's start (the joint
+#                   tables) takes tens of minutes (docs/daemon.md#the-deployment-rehearsed-make-test-deploy)
 #   make lint     — ruff, then mypy (strict on every package)
 #   make validate — the paper's validation table: every body model beside the paper's points
 #   make turns    — the turning gaits compared in the MuJoCo world (docs/turning.md; minutes)
