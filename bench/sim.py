@@ -19,7 +19,7 @@ for the first 60 s of the corridor scenario in each world (the aims: body alone 
 the whole stack ≥ 8× real time).
 
 The sweep is the one ``snakectl sweep tip`` runs: 31 amplitudes × 20 cycles (100 s of
-gait each), on all cores (amplitudes in lockstep batches per process), with the default
+gait each), on all cores (a process pool; amplitudes in lockstep batches of four a task), with the default
 discretisation. The machine is shared, so the
 wall times are what they were at the time of the run, not a property of the code alone;
 ``cpu_s`` (this process and its workers) is the steadier figure.
@@ -40,6 +40,7 @@ from pathlib import Path
 _HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 
+from sim.execution import Engine, ExecutionSettings, open_runner  # noqa: E402
 from sim.runs import RunConfig, default_values, run_gait  # noqa: E402
 from sim.world import ROBOT_WORLDS, World  # noqa: E402
 from snakectl.commands.sweep import sweep  # noqa: E402
@@ -132,7 +133,9 @@ def main() -> int:
     for model in World:
         values = default_values("tip")
         c0, t0 = _cpu_s(), time.perf_counter()
-        sweep("tip", values, robot, model, 20, 2, cfg, cores)
+        # a pool per model, shut down (and its processes' CPU time counted) before the reading
+        with open_runner(ExecutionSettings(Engine.PROCESSES, cores)) as runner:
+            sweep("tip", values, robot, model, 20, 2, cfg, runner)
         out["sweep"][model] = {"runs": len(values), "cycles": 20,
                                "wall_s": round(time.perf_counter() - t0, 2),
                                "cpu_s": round(_cpu_s() - c0, 2)}

@@ -32,14 +32,17 @@ limits already) in steps of ``period/steps_per_cycle`` and measures:
 - the joints' peak velocity, acceleration and jerk of the targets at that setting, with
   the limits.
 
-Pure apart from the MuJoCo runs: no files, no clock; ``progress`` hears a line per run.
+Every run is one task (:mod:`sim.execution`: in this process, a process pool or a Dask
+cluster), its result depending only on its setting and seed; the grids of all the gaits go
+out as one map, the seeded runs at the bests as a second. Pure apart from the MuJoCo runs:
+no files, no clock of its own; ``progress`` hears every run.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -50,6 +53,7 @@ from gaits.registry import GaitSpec, get_gait
 from gaits.robot import Robot
 from gaits.timing import LIMIT_FRACTION, period_for, phase_peaks
 from sim.errors import SimulationError
+from sim.execution import Engine, ExecutionSettings, Progress, ProgressFn, Runner, SerialRunner
 from sim.mujoco_world import MujocoWorld, WorldConfig
 from sim.runs import RunConfig, chain_joints
 
@@ -272,33 +276,65 @@ def pareto_front(runs: Sequence[TurnRun]) -> tuple[TurnRun, ...]:
     return tuple(sorted((r for r in done if not beaten(r)), key=lambda r: abs(r.deg_per_s)))
 
 
-def compare_gait(gait: str, robot: Robot, cfg: ComparisonSettings,
-                 progress: Callable[[str], None] = lambda _: None) -> GaitComparison:
-    """Grid, best setting, seeds for one gait (module doc)."""
-    spec = get_gait(gait)
-    grid = []
-    for s in settings_grid(spec, robot, cfg):
-        r = run_turn(s, 0, robot, cfg)
-        grid.append(r)
-        progress(f"{spec.name} {spec.parameter} = {s.value:.4g}, T = {s.period_s:g} s: "
-                 f"{r.deg_per_s:+.2f} deg/s over {r.cycles} cycles")
+def best_setting(grid: Sequence[TurnRun], robot: Robot) -> Setting:
+    """The fastest-turning grid point within the limits (module doc, step 2).
+
+    Raises:
+        SimulationError: no grid point keeps the joints within the limits.
+    """
     ok = [r for r in grid if r.setting.within(robot)]
     if not ok:
-        raise SimulationError(f"{spec.name}: no grid point keeps the joints within the limits")
-    best = max(ok, key=lambda r: abs(r.deg_per_s)).setting
-    runs = []
-    for seed in range(cfg.seeds):
-        r = run_turn(best, seed, robot, cfg)
-        runs.append(r)
-        progress(f"{spec.name} best, seed {seed}: {r.deg_per_s:+.2f} deg/s, drift "
-                 f"{r.drift_mm_per_cycle:.0f} mm/cycle")
-    return GaitComparison(spec.name, tuple(grid), best, tuple(runs), pareto_front(grid))
+        raise SimulationError(f"{grid[0].setting.gait if grid else '?'}: no grid point "
+                              "keeps the joints within the limits")
+    return max(ok, key=lambda r: abs(r.deg_per_s)).setting
 
 
-def compare_turns(robot: Robot, cfg: ComparisonSettings,
-                  progress: Callable[[str], None] = lambda _: None) -> list[GaitComparison]:
-    """Every gait of ``cfg.gaits``, in order."""
-    return [compare_gait(g, robot, cfg, progress) for g in cfg.gaits]
+def describe(r: TurnRun) -> str:
+    """One line of a run, for progress."""
+    spec = get_gait(r.setting.gait)
+    return (f"{spec.name} {spec.parameter} = {r.setting.value:.4g}, T = "
+            f"{r.setting.period_s:g} s, seed {r.seed}: {r.deg_per_s:+.2f} deg/s over "
+            f"{r.cycles} cycles, drift {r.drift_mm_per_cycle:.0f} mm/cycle")
+
+
+def compare_turns(robot: Robot, cfg: ComparisonSettings, runner: Runner | None = None,
+                  progress: ProgressFn | None = None) -> list[GaitComparison]:
+    """Every gait of ``cfg.gaits``, in order: every gait's grid as one map of
+    :func:`run_turn` tasks on ``runner`` (default: this process), then every gait's seeded
+    runs at its best as another. Each run is a task of its own and the results come back
+    in task order, so the comparison is the same on every engine. ``progress`` hears every
+    run, counted over the whole comparison (grid first, then the seeds)."""
+    specs = [get_gait(g) for g in cfg.gaits]
+    grids = [settings_grid(spec, robot, cfg) for spec in specs]
+    calls = [(s, 0, robot, cfg) for grid in grids for s in grid]
+    total = len(calls) + len(specs) * cfg.seeds
+    own = runner is None
+    runner = runner or SerialRunner(ExecutionSettings(Engine.SERIAL))
+    before_runs, before_s, last_s = 0, 0.0, 0.0  # the runs and wall time of the first map
+
+    def counted(p: Progress) -> None:
+        nonlocal last_s
+        last_s = p.elapsed_s
+        if progress is not None:
+            progress(replace(p, done=p.done + before_runs, total=total,
+                             elapsed_s=p.elapsed_s + before_s, index=p.index + before_runs))
+
+    try:
+        ran = runner.map(run_turn, calls, counted)
+        before_runs, before_s = len(calls), last_s
+        by_gait: list[list[TurnRun]] = []
+        for grid in grids:
+            by_gait.append(ran[:len(grid)])
+            ran = ran[len(grid):]
+        bests = [best_setting(g, robot) for g in by_gait]
+        seeded = runner.map(run_turn, [(b, seed, robot, cfg) for b in bests
+                                       for seed in range(cfg.seeds)], counted)
+    finally:
+        if own:
+            runner.close()
+    return [GaitComparison(spec.name, tuple(g), b,
+                           tuple(seeded[k * cfg.seeds:(k + 1) * cfg.seeds]), pareto_front(g))
+            for k, (spec, g, b) in enumerate(zip(specs, by_gait, bests, strict=True))]
 
 
 def _stat(values: Sequence[float | None]) -> tuple[float | None, float | None]:

@@ -1,7 +1,9 @@
-"""Options and helpers shared by ``snakectl sim`` and ``snakectl sweep``.
+"""Options and helpers shared by ``snakectl sim``, ``sweep``, ``validate`` and ``compare``.
 
-Runs in parallel use a spawn-safe :class:`concurrent.futures.ProcessPoolExecutor` with
-progress on stderr; ``--jobs 1`` runs in this process.
+Many runs go through one runner (:mod:`sim.execution`) chosen by ``--engine
+serial|processes|dask``, ``--workers N`` and ``--scheduler ADDRESS``, with progress on
+stderr (done/total, rate, ETA); ``--jobs N`` is the old spelling of ``--engine processes
+--workers N``.
 """
 
 from __future__ import annotations
@@ -99,8 +101,72 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
                    help="articulated model: which samples carry friction — a height band "
                    "(default, the maps'), only those on the ground, or those on the ground "
                    "in proportion to their normal load (sim/contact_weighting.py)")
+    add_execution_options(p)
+
+
+def add_execution_options(p: argparse.ArgumentParser) -> None:
+    """``--engine``, ``--workers``, ``--scheduler`` and the old ``--jobs``."""
+    from sim.execution import Engine
+
+    p.add_argument("--engine", choices=[e.value for e in Engine], default=None,
+                   help="where the runs go: this process (serial), a process pool here "
+                   "(processes, the default), or dask.distributed (dask: a local cluster of "
+                   "worker processes, or --scheduler's)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes of the pool or of the local Dask cluster "
+                   "(default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="--engine dask: an existing Dask scheduler (tcp://host:8786) instead "
+                   "of a local cluster (implies --engine dask)")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
-                   help="worker processes (default: all cores)")
+                   help="the old spelling of --workers N (still taken, with a warning)")
+
+
+def execution_settings(args: argparse.Namespace) -> Any:
+    """The :class:`sim.execution.ExecutionSettings` of the options (a warning on stderr for
+    ``--jobs``, which ``--workers`` replaces).
+
+    Raises:
+        SimulationError: a bad combination (named).
+    """
+    from sim.errors import SimulationError
+    from sim.execution import Engine, ExecutionSettings
+
+    workers = getattr(args, "workers", None)
+    old = getattr(args, "jobs", None)
+    if old is not None:
+        print("snakectl: warning: --jobs is deprecated; use --workers", file=sys.stderr)
+        if workers is not None and workers != old:
+            raise SimulationError(f"--jobs {old} and --workers {workers} disagree; give "
+                                  "--workers only")
+        workers = old
+    scheduler = getattr(args, "scheduler", None)
+    name = getattr(args, "engine", None)
+    engine = Engine(name) if name else Engine.DASK if scheduler else Engine.PROCESSES
+    return ExecutionSettings(engine, workers, scheduler)
+
+
+def open_runner(args: argparse.Namespace) -> Any:
+    """The :class:`sim.execution.Runner` of the options; a context manager."""
+    from sim.execution import open_runner as open_
+
+    return open_(execution_settings(args))
+
+
+def print_progress(label: Callable[[int, Any], str] = lambda i, r: f"task {i}"
+                   ) -> Callable[[Any], None]:
+    """A progress hook printing ``  [done/total] rate, ETA: label`` lines on stderr."""
+    def show(p: Any) -> None:
+        eta = "—" if p.eta_s == float("inf") else _duration(p.eta_s)
+        print(f"  [{p.done}/{p.total}] {p.rate_per_s:.2f}/s, ETA {eta}: "
+              f"{label(p.index, p.result)}", file=sys.stderr, flush=True)
+    return show
+
+
+def _duration(s: float) -> str:
+    s = round(s)
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else (
+        f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s")
 
 
 def run_config(args: argparse.Namespace, gait: str) -> Any:
@@ -152,32 +218,6 @@ def load_world(path: str | os.PathLike[str] | None = None) -> Any:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("--world-file", str(f), f"is not TOML: {exc}") from None
     return world_from_mapping(data, str(f))
-
-
-def jobs(args: argparse.Namespace) -> int:
-    return max(1, args.jobs or os.cpu_count() or 1)
-
-
-def parallel_map(fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]], n_jobs: int,
-                 label: Callable[[int, Any], str]) -> list[Any]:
-    """``[fn(*c) for c in calls]`` on ``n_jobs`` processes, in order, with progress."""
-    out: list[Any] = [None] * len(calls)
-    if n_jobs <= 1 or len(calls) <= 1:
-        for i, c in enumerate(calls):
-            out[i] = fn(*c)
-            print(f"  [{i + 1}/{len(calls)}] {label(i, out[i])}", file=sys.stderr)
-        return out
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(n_jobs, len(calls)), mp_context=ctx) as pool:
-        futures = {pool.submit(fn, *c): i for i, c in enumerate(calls)}
-        for done, fut in enumerate(as_completed(futures), 1):
-            i = futures[fut]
-            out[i] = fut.result()
-            print(f"  [{done}/{len(calls)}] {label(i, out[i])}", file=sys.stderr)
-    return out
 
 
 def read_paper_points(path: str | os.PathLike[str] | None = None

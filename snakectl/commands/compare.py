@@ -1,8 +1,10 @@
 """``snakectl compare turns``: the turning gaits side by side in the MuJoCo world.
 
 Runs its own MuJoCo runs (:mod:`sim.turn_comparison`: a grid of amplitudes × periods per
-gait, the best setting within the servo limits, several seeded starts there); progress on
-stderr, one line a run.
+gait, the best setting within the servo limits, several seeded starts there), one task a
+run on ``--engine serial|processes|dask`` (default processes, ``--workers`` of them;
+``--scheduler ADDRESS`` for an existing Dask cluster; the output is the same on every
+engine); progress on stderr, one line a run (done/total, rate, ETA).
 
 Output contract (``--json``): one JSON object
 
@@ -29,6 +31,8 @@ import argparse
 import json
 import sys
 from typing import Any
+
+from snakectl.commands._sim_common import add_execution_options
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -61,6 +65,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     t.add_argument("--quick", action="store_true", help="a small grid for tests")
     t.add_argument("--world-file", metavar="FILE", help="the MuJoCo world (default "
                    "config/world_mujoco.toml)")
+    add_execution_options(t)
     t.add_argument("--json", action="store_true", help="print one JSON object")
     t.add_argument("--plot", metavar="FILE.png", help="the swept regions side by side and "
                    "turn rate against swept area")
@@ -89,16 +94,16 @@ def _settings(args: argparse.Namespace) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     from sim.mujoco_runs import world_parameters
-    from sim.turn_comparison import compare_turns, row
+    from sim.turn_comparison import compare_turns, describe, row
+    from snakectl.commands._sim_common import open_runner, print_progress
     from snakectl.config import load_robot
 
     robot = load_robot(args.robot)
     cfg = _settings(args)
-
-    def progress(line: str) -> None:
-        print(f"  {line}", file=sys.stderr, flush=True)
-
-    results = compare_turns(robot, cfg, progress)
+    with open_runner(args) as runner:
+        print(f"compare turns: {len(cfg.gaits)} gaits on {runner.engine.value} "
+              f"({runner.workers} worker(s))", file=sys.stderr)
+        results = compare_turns(robot, cfg, runner, print_progress(lambda i, r: describe(r)))
     rows = [row(c, robot) for c in results]
     runs = sum(len(c.grid) + len(c.runs) for c in results)
     out = {"settings": {"amplitudes": cfg.amplitudes, "period_factors": list(cfg.period_factors),

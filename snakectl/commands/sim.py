@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     from gaits.registry import get_gait
     from sim.errors import SimulationError
     from sim.runs import model_parameters
-    from snakectl.commands._sim_common import jobs, parallel_map, run_config
+    from snakectl.commands._sim_common import open_runner, print_progress, run_config
     from snakectl.config import load_robot
 
     robot = load_robot(args.robot)
@@ -110,9 +110,12 @@ def run(args: argparse.Namespace) -> int:
     values = list(np.linspace(-120.0, 120.0, 13)) if fan else [
         args.curvature if spec.name is Gait.RECTILINEAR else args.amplitude]
     calls = [(spec.name, float(v), robot, args.model, cycles, cfg) for v in values]
-    results = parallel_map(_one, calls, jobs(args) if fan else 1,
-                           lambda i, r: f"{spec.parameter} = {r.param:g}: "
-                           f"dθ = {r.net[2]:.2f}°") if fan else [_one(*calls[0])]
+    if fan:
+        with open_runner(args) as runner:
+            results = runner.map(_one, calls, print_progress(
+                lambda i, r: f"{spec.parameter} = {r.param:g}: dθ = {r.net[2]:.2f}°"))
+    else:
+        results = [_one(*calls[0])]
     summaries = [_summary(r, spec.parameter, params) for r in results]
     if args.plot:
         from snakectl.plots.sim import plot_fan, plot_trajectory

@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 
     from gaits.arrays import FloatArray
     from gaits.robot import Robot
+    from sim.execution import Runner
     from sim.runs import RunConfig
 
 
@@ -55,18 +56,32 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         g.set_defaults(run=run)
 
 
-def sweep(gait: str, values: Sequence[float] | FloatArray, robot: Robot, body_model: str,
-          cycles: int, warmup: int, cfg: RunConfig, n_jobs: int) -> list[dict[str, float]]:
-    """All sweep points, in the order of ``values``: the values dealt round-robin into
-    chunks (a few per process, so progress shows), each chunk integrated in lockstep."""
-    from sim.runs import sweep_chunk
-    from snakectl.commands._sim_common import parallel_map
+#: values integrated in lockstep per task (the shape-centric models); a MuJoCo run is a task
+VALUES_PER_TASK = 4
 
-    n_chunks = min(len(values), 2 * n_jobs if n_jobs > 1 else 1)
-    chunks = [[float(v) for v in values[i::n_chunks]] for i in range(n_chunks)]
+
+def sweep_tasks(values: Sequence[float] | FloatArray, body_model: str) -> list[list[float]]:
+    """The values dealt round-robin into tasks: one value a task in the MuJoCo world (one
+    world per value), else :data:`VALUES_PER_TASK` a task. The split depends on the values
+    alone, never on the engine or its workers: a lockstep batch's padding can move the last
+    bit of a result, so the same tasks everywhere give the same numbers everywhere."""
+    per = 1 if body_model == "mujoco" else VALUES_PER_TASK
+    n = max(1, -(-len(values) // per))
+    return [[float(v) for v in values[i::n]] for i in range(min(n, len(values)))]
+
+
+def sweep(gait: str, values: Sequence[float] | FloatArray, robot: Robot, body_model: str,
+          cycles: int, warmup: int, cfg: RunConfig, runner: Runner
+          ) -> list[dict[str, float]]:
+    """All sweep points, in the order of ``values`` (:func:`sweep_tasks` on ``runner``,
+    progress on stderr)."""
+    from sim.runs import sweep_chunk
+    from snakectl.commands._sim_common import print_progress
+
+    chunks = sweep_tasks(values, body_model)
     calls = [(gait, c, robot, body_model, cycles, warmup, cfg) for c in chunks]
-    done = parallel_map(sweep_chunk, calls, n_jobs,
-                        lambda i, pts: f"{len(pts)} values from {chunks[i][0]:g}")
+    done = runner.map(sweep_chunk, calls, print_progress(
+        lambda i, pts: f"{len(pts)} value(s) from {chunks[i][0]:g}"))
     return sorted((p for pts in done for p in pts), key=lambda p: p["param"])
 
 
@@ -77,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     from gaits.registry import get_gait
     from sim.maps import map_document
     from sim.runs import default_values, model_parameters
-    from snakectl.commands._sim_common import jobs, read_paper_points, run_config
+    from snakectl.commands._sim_common import open_runner, read_paper_points, run_config
     from snakectl.config import load_robot
 
     robot = load_robot(args.robot)
@@ -86,10 +101,11 @@ def run(args: argparse.Namespace) -> int:
     warmup = int(check_range("--warmup", args.warmup, 0, cycles - 1, "cycles"))
     cfg = run_config(args, spec.name)
     values = default_values(spec.name)
-    n_jobs = jobs(args)
-    print(f"sweep {spec.name} ({args.model}): {len(values)} values × {cycles} cycles on "
-          f"{n_jobs} process(es)", file=sys.stderr)
-    points = sweep(spec.name, values, robot, args.model, cycles, warmup, cfg, n_jobs)
+    with open_runner(args) as runner:
+        print(f"sweep {spec.name} ({args.model}): {len(values)} values × {cycles} cycles, "
+              f"{len(sweep_tasks(values, args.model))} tasks on {runner.engine.value} "
+              f"({runner.workers} worker(s))", file=sys.stderr)
+        points = sweep(spec.name, values, robot, args.model, cycles, warmup, cfg, runner)
     doc = map_document(spec.name, points, args.model,
                        model_parameters(spec.name, robot, args.model, cfg, cycles, warmup))
     out = Path(args.out or f"maps/{spec.name}_{args.model}.json")

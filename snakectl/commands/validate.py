@@ -24,6 +24,7 @@ from typing import Any
 
 from gaits.names import Gait
 from sim.world import RENAMED, World
+from snakectl.commands._sim_common import add_execution_options
 
 MODELS = tuple(w.value for w in World)
 
@@ -43,8 +44,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--paper-points", metavar="FILE.csv",
                    help="the paper's Figure 4 points (default: the copy shipped with "
                    "snakectl)")
-    p.add_argument("--jobs", type=int, default=None, metavar="N",
-                   help="worker processes (default: all cores)")
+    add_execution_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="FILE.png", help="draw the validation figure")
     p.set_defaults(run=run)
@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         rectilinear_rows,
         tip_rows,
     )
-    from snakectl.commands._sim_common import jobs, load_world, read_paper_points
+    from snakectl.commands._sim_common import load_world, open_runner, read_paper_points
     from snakectl.commands.sweep import sweep
     from snakectl.config import load_robot
 
@@ -92,17 +92,17 @@ def run(args: argparse.Namespace) -> int:
     cycles = int(check_range("--cycles", args.cycles, 2, 10_000, "cycles"))
     warmup = int(check_range("--warmup", args.warmup, 0, cycles - 1, "cycles"))
     world = load_world(args.world_file) if "mujoco" in models else None
-    n_jobs = jobs(args)
     tip_pts: dict[str, Any] = {}
     rl_pts: dict[str, Any] = {}
-    for m in models:
-        cfg = model_config(m, world, smoother)
-        print(f"validate: {m}, Turn-in-Place and Rectilinear, {cycles} cycles",
-              file=sys.stderr)
-        tip_pts[m] = sweep(Gait.TIP, list(TIP_AMPLITUDES_MM), robot, m, cycles, warmup, cfg,
-                           n_jobs)
-        rl_pts[m] = sweep(Gait.RECTILINEAR, list(RL_CURVATURES_PER_MM), robot, m, cycles,
-                          warmup, cfg, n_jobs)
+    with open_runner(args) as runner:  # one pool or cluster for every sweep
+        for m in models:
+            cfg = model_config(m, world, smoother)
+            print(f"validate: {m}, Turn-in-Place and Rectilinear, {cycles} cycles, on "
+                  f"{runner.engine.value}", file=sys.stderr)
+            tip_pts[m] = sweep(Gait.TIP, list(TIP_AMPLITUDES_MM), robot, m, cycles, warmup,
+                               cfg, runner)
+            rl_pts[m] = sweep(Gait.RECTILINEAR, list(RL_CURVATURES_PER_MM), robot, m,
+                              cycles, warmup, cfg, runner)
     paper = read_paper_points(args.paper_points)
     tip = tip_rows(tip_pts, paper)
     rl = rectilinear_rows(rl_pts)

@@ -211,7 +211,7 @@ def test_sim_rejects_amplitude_past_the_limit(capsys) -> None:
 def test_sweep_writes_a_map_file(tmp_path, capsys) -> None:
     out = tmp_path / "m.json"
     rc = main(["sweep", "rectilinear", "--cycles", "2", "--warmup", "1", "--steps-per-cycle",
-               "60", "--jobs", "1", "--quasi-static", "--out", str(out),
+               "60", "--engine", "serial", "--quasi-static", "--out", str(out),
                "--plot", str(tmp_path / "m.png")])
     assert rc == 0
     doc = json.loads(out.read_text())

@@ -23,7 +23,7 @@ def table(tmp_path_factory) -> dict:
     buf = io.StringIO()
     with redirect_stdout(buf):
         rc = main(["validate", "--models", "continuous,mujoco", "--cycles", "2", "--warmup",
-                   "1", "--jobs", "1", "--paper-points", str(POINTS), "--json", "--plot",
+                   "1", "--engine", "serial", "--paper-points", str(POINTS), "--json", "--plot",
                    str(out)])
     assert rc == 0
     assert out.stat().st_size > 10_000
