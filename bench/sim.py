@@ -19,10 +19,10 @@ for the first 60 s of the corridor scenario in each world (the aims: body alone 
 the whole stack ≥ 8× real time).
 
 The sweep is the one ``snakectl sweep tip`` runs: 31 amplitudes × 20 cycles (100 s of
-gait each), on all cores (a process pool; amplitudes in lockstep batches of four a task), with the default
-discretisation. The machine is shared, so the
-wall times are what they were at the time of the run, not a property of the code alone;
-``cpu_s`` (this process and its workers) is the steadier figure.
+gait each), on all cores (a process pool; amplitudes in lockstep batches of four a
+task), with the default discretisation. The machine is shared, so the wall times are
+what they were at the time of the run, not a property of the code alone; ``cpu_s`` (this
+process and its workers) is the steadier figure.
 
 Run: ``.venv/bin/python bench/sim.py`` (or ``make bench``).
 """

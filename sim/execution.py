@@ -245,7 +245,9 @@ class DaskRunner(Runner):
                 self._client = distributed.Client(self._cluster)
             else:
                 self._client = distributed.Client(address, timeout=self.CONNECT_TIMEOUT_S)
-        except (OSError, TimeoutError, ValueError) as exc:
+        except (OSError, TimeoutError, ValueError, RuntimeError) as exc:
+            # RuntimeError: a worker that did not start (e.g. a script without a
+            # ``if __name__ == "__main__"`` guard, which every spawned process re-runs)
             self.close()
             where = f"the Dask scheduler at {address}" if address else "a local Dask cluster"
             raise SimulationError(f"cannot reach {where}: {exc}") from None
