@@ -2,7 +2,7 @@
 a process pool and on a local Dask cluster; what each engine costs per task; and the whole
 turning comparison (``snakectl compare turns``, its full default grid) on Dask.
 
-    nice .venv/bin/python bench/sweep_engines.py [--workers N] [--cycles N] [--skip-compare]
+    nice .venv/bin/python bench/sweep_engines.py [--workers N] [--cycles N] [--parts P,P]
 
 Prints one JSON object (progress on stderr):
 
@@ -158,15 +158,19 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--cycles", type=int, default=4, help="cycles per sweep run (default 4)")
-    ap.add_argument("--skip-compare", action="store_true",
-                    help="leave out the whole turning comparison (minutes)")
+    ap.add_argument("--parts", default="empty_tasks,sweep,compare_turns", metavar="P,P",
+                    help="which parts (default all three; compare_turns takes minutes)")
     args = ap.parse_args()
+    parts = {"empty_tasks": lambda: _empty_tasks(args.workers),
+             "sweep": lambda: _sweep(args.workers, args.cycles),
+             "compare_turns": lambda: _compare(args.workers)}
+    chosen = [p.strip() for p in args.parts.split(",") if p.strip()]
+    if not chosen or set(chosen) - set(parts):
+        ap.error(f"--parts: choose from {', '.join(parts)}")
     load0 = os.getloadavg()[0]
     out: dict[str, Any] = {"cores": os.cpu_count(), "workers": args.workers}
-    out["empty_tasks"] = _empty_tasks(args.workers)
-    out["sweep"] = _sweep(args.workers, args.cycles)
-    if not args.skip_compare:
-        out["compare_turns"] = _compare(args.workers)
+    for name in chosen:
+        out[name] = parts[name]()
     out["load_average_1min"] = [round(load0, 2), round(os.getloadavg()[0], 2)]
     json.dump(out, sys.stdout, indent=1)
     sys.stdout.write("\n")

@@ -261,9 +261,9 @@ class DaskRunner(Runner):
         # pure=False: two equal calls are two tasks (each is counted and reported)
         futures = [client.submit(fn, *c, pure=False) for c in calls]
         index = {f.key: i for i, f in enumerate(futures)}
-        try:
-            for fut in as_completed(futures):
-                yield index[fut.key], fut.result()
+        try:  # with_results: the results come in batches, not one round trip each
+            for fut, result in as_completed(futures, with_results=True):
+                yield index[fut.key], result
         finally:
             client.cancel(futures)
 

@@ -1,6 +1,7 @@
 """The same sweep on every engine gives the same JSON, byte for byte: ``snakectl sweep`` on
 a Dask cluster (a local one the command starts, and an existing one reached by
-``--scheduler``) and on the old ``--jobs`` spelling against ``--engine serial``;
+``--scheduler``, where a task's error comes back as raised) and on the old ``--jobs``
+spelling against ``--engine serial``;
 ``snakectl compare turns`` on Dask against serial (with the long runs). No worker process
 outlives its command."""
 
@@ -14,7 +15,10 @@ from pathlib import Path
 import psutil
 import pytest
 
+from sim.errors import SimulationError
+from sim.execution import Engine, ExecutionSettings, open_runner
 from snakectl.cli import main
+from tests.support.tasks import refuse
 
 # the quasi-static Rectilinear sweep: 13 values, 4 tasks, about a second on one core
 SWEEP = ["sweep", "rectilinear", "--cycles", "2", "--warmup", "1", "--steps-per-cycle", "60",
@@ -62,6 +66,10 @@ def test_a_sweep_on_an_existing_scheduler_is_the_serial_sweep(tmp_path: Path) ->
         # the command closed its connection, not the cluster it did not start
         with Client(cluster) as client:
             assert len(client.scheduler_info()["workers"]) == 1
+        # a task's error on a worker is raised here, as it was raised there
+        with open_runner(ExecutionSettings(Engine.DASK, scheduler=cluster.scheduler_address)
+                         ) as runner, pytest.raises(SimulationError, match="x = 3: refused"):
+            runner.map(refuse, [(x,) for x in range(6)])
     assert dask == serial
     assert "on dask (1 worker(s))" in err
 
