@@ -28,9 +28,10 @@ Prints one JSON object (progress on stderr):
   second, whatever the cluster's size).
 - ``compare_turns``: the full comparison (5 gaits × 4 amplitudes × 2 periods, 3 seeds at
   each best) on Dask and serially, the rows compared exactly; ``grid_setup_s`` is the
-  grids' timing fits in this process, the longest runs are from the serial pass, and
-  ``critical_path_s`` (set-up + longest grid run + longest seeded run) is what no number
-  of workers shortens.
+  grids' timing and fits, measured here in this process (the comparison runs them as a
+  task per amplitude, so ``critical_path_s`` takes the slowest gait's share), the longest
+  runs are from the serial pass, and ``critical_path_s`` (set-up + longest grid run +
+  longest seeded run) is what no number of workers shortens.
 
 The machine is shared: wall times depend on the others' load at the time (the load
 average is printed); ``cpu_s`` counts this process and every worker it started and reaped.
@@ -122,9 +123,15 @@ def _compare(workers: int) -> dict[str, Any]:
 
     robot = load_robot()
     cfg = ComparisonSettings(world=load_world())  # as the command: the world file
-    t0 = time.perf_counter()
-    n_grid = sum(len(settings_grid(get_gait(g), robot, cfg)) for g in cfg.gaits)
-    out: dict[str, Any] = {"grid_setup_s": round(time.perf_counter() - t0, 2)}
+    per_gait = []
+    for g in cfg.gaits:
+        t0 = time.perf_counter()
+        per_gait.append((len(settings_grid(get_gait(g), robot, cfg)),
+                         (time.perf_counter() - t0) / cfg.amplitudes))
+    n_grid = sum(n for n, _ in per_gait)
+    out: dict[str, Any] = {"grid_setup_s": round(sum(t for _, t in per_gait)
+                                                 * cfg.amplitudes, 2)}
+    longest_setup_s = max(t for _, t in per_gait)  # one amplitude's task
     rows: dict[str, Any] = {}
     for engine in (Engine.DASK, Engine.SERIAL):
         print(f"compare turns on {engine.value}", file=sys.stderr)
@@ -148,7 +155,7 @@ def _compare(workers: int) -> dict[str, Any]:
     out["longest_seed_run_s"] = round(max(steps[n_grid:]), 2)
     # what no number of workers shortens: the grid's set-up, its longest run, then the
     # longest seeded run (the seeds wait for the whole grid: their setting is its best)
-    out["critical_path_s"] = round(out["grid_setup_s"] + out["longest_grid_run_s"]
+    out["critical_path_s"] = round(longest_setup_s + out["longest_grid_run_s"]
                                    + out["longest_seed_run_s"], 2)
     out["runs_per_hour_here"] = int(3600 / out["dask"]["wall_s"] * out["runs"])
     return out

@@ -214,6 +214,12 @@ class DaskRunner(Runner):
     engine = Engine.DASK
     #: how long to wait for an existing scheduler to answer
     CONNECT_TIMEOUT_S = 10.0
+    #: the local cluster's settings: no statistical profiler (it samples every worker's
+    #: stack every 10 ms) and its event loops' watchdog ticking every second, not every
+    #: 20 ms — both run even when idle; a 2-worker cluster sitting idle took 13 % of a core
+    #: of this machine, 4 % without them (bench/sweep_engines.py's machine, 2026-12-22)
+    LOCAL_CONFIG: ClassVar[dict[str, object]] = {
+        "distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s"}
 
     def __init__(self, settings: ExecutionSettings,
                  clock: Callable[[], float] = time.monotonic) -> None:
@@ -239,9 +245,12 @@ class DaskRunner(Runner):
         address = self.settings.scheduler
         try:
             if address is None:
-                self._cluster = distributed.LocalCluster(
-                    n_workers=self.settings.local_workers, threads_per_worker=1,
-                    processes=True, dashboard_address=None)
+                import dask
+
+                with dask.config.set(self.LOCAL_CONFIG):  # the workers get it as they start
+                    self._cluster = distributed.LocalCluster(
+                        n_workers=self.settings.local_workers, threads_per_worker=1,
+                        processes=True, dashboard_address=None)
                 self._client = distributed.Client(self._cluster)
             else:
                 self._client = distributed.Client(address, timeout=self.CONNECT_TIMEOUT_S)

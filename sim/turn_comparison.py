@@ -154,22 +154,31 @@ def _limits(robot: Robot) -> tuple[float, float, float]:
 
 def settings_grid(spec: GaitSpec, robot: Robot, cfg: ComparisonSettings) -> list[Setting]:
     """The grid of one gait (module doc, step 1)."""
+    return [s for k in range(1, cfg.amplitudes + 1)
+            for s in amplitude_settings(spec.name, k, robot, cfg)]
+
+
+def amplitude_settings(gait: str, k: int, robot: Robot, cfg: ComparisonSettings
+                       ) -> list[Setting]:
+    """The grid points of a gait's ``k``-th amplitude (of ``cfg.amplitudes``), one per period
+    factor: its timing and its fit to the joints, a second of work or so (a task of its
+    own in :func:`compare_turns`)."""
+    spec = get_gait(gait)
+    value = spec.limit * k / cfg.amplitudes
+    shape = spec.make_shape(value, robot)
+    cycle = phase_peaks(spec, shape, robot)  # rad per cycle^k, any period
+    t_need, _ = period_for(cycle, robot, LIMIT_FRACTION)
+    q, _ = fit_cycle(spec, shape, robot, 100)
+    peak_q = float(np.abs(q).max())
+    saturated = bool(np.any(np.abs(q) >= robot.position_limits_rad - 1e-12))
     out = []
-    for k in range(1, cfg.amplitudes + 1):
-        value = spec.limit * k / cfg.amplitudes
-        shape = spec.make_shape(value, robot)
-        cycle = phase_peaks(spec, shape, robot)  # rad per cycle^k, any period
-        t_need, _ = period_for(cycle, robot, LIMIT_FRACTION)
-        q, _ = fit_cycle(spec, shape, robot, 100)
-        peak_q = float(np.abs(q).max())
-        saturated = bool(np.any(np.abs(q) >= robot.position_limits_rad - 1e-12))
-        for f in cfg.period_factors:
-            ticks = math.ceil(max(t_need, spec.paper_period_s) * f * robot.control_rate_hz - 1e-9)
-            period = ticks / robot.control_rate_hz
-            mx = cycle.max(axis=1)
-            out.append(Setting(spec.name, value, period, peak_q,
-                               (float(mx[0] / period), float(mx[1] / period ** 2),
-                                float(mx[2] / period ** 3)), saturated))
+    for f in cfg.period_factors:
+        ticks = math.ceil(max(t_need, spec.paper_period_s) * f * robot.control_rate_hz - 1e-9)
+        period = ticks / robot.control_rate_hz
+        mx = cycle.max(axis=1)
+        out.append(Setting(spec.name, value, period, peak_q,
+                           (float(mx[0] / period), float(mx[1] / period ** 2),
+                            float(mx[2] / period ** 3)), saturated))
     return out
 
 
@@ -299,17 +308,31 @@ def describe(r: TurnRun) -> str:
 
 def compare_turns(robot: Robot, cfg: ComparisonSettings, runner: Runner | None = None,
                   progress: ProgressFn | None = None) -> list[GaitComparison]:
-    """Every gait of ``cfg.gaits``, in order: every gait's grid as one map of
-    :func:`run_turn` tasks on ``runner`` (default: this process), then every gait's seeded
-    runs at its best as another. Each run is a task of its own and the results come back
-    in task order, so the comparison is the same on every engine. ``progress`` hears every
+    """Every gait of ``cfg.gaits``, in order: the grids' settings (a map of
+    :func:`amplitude_settings` tasks on ``runner``, default this process), every gait's grid
+    as one map of :func:`run_turn` tasks, then every gait's seeded runs at its best as
+    another. Each run is a task of its own and the results come back in task order, so the
+    comparison is the same on every engine. ``progress`` hears every
     run, counted over the whole comparison (grid first, then the seeds)."""
     specs = [get_gait(g) for g in cfg.gaits]
-    grids = [settings_grid(spec, robot, cfg) for spec in specs]
+    own = runner is None
+    run_on = runner or SerialRunner(ExecutionSettings(Engine.SERIAL))
+    try:
+        return _compare_on(run_on, specs, robot, cfg, progress)
+    finally:
+        if own:
+            run_on.close()
+
+
+def _compare_on(runner: Runner, specs: Sequence[GaitSpec], robot: Robot,
+                cfg: ComparisonSettings, progress: ProgressFn | None) -> list[GaitComparison]:
+    # the grids' timing and fits, a task per amplitude (not counted as runs)
+    points = runner.map(amplitude_settings, [(spec.name, k, robot, cfg) for spec in specs
+                                             for k in range(1, cfg.amplitudes + 1)])
+    grids = [[s for p in points[i * cfg.amplitudes:(i + 1) * cfg.amplitudes] for s in p]
+             for i in range(len(specs))]
     calls = [(s, 0, robot, cfg) for grid in grids for s in grid]
     total = len(calls) + len(specs) * cfg.seeds
-    own = runner is None
-    runner = runner or SerialRunner(ExecutionSettings(Engine.SERIAL))
     before_runs, before_s, last_s = 0, 0.0, 0.0  # the runs and wall time of the first map
 
     def counted(p: Progress) -> None:
@@ -319,19 +342,15 @@ def compare_turns(robot: Robot, cfg: ComparisonSettings, runner: Runner | None =
             progress(replace(p, done=p.done + before_runs, total=total,
                              elapsed_s=p.elapsed_s + before_s, index=p.index + before_runs))
 
-    try:
-        ran = runner.map(run_turn, calls, counted)
-        before_runs, before_s = len(calls), last_s
-        by_gait: list[list[TurnRun]] = []
-        for grid in grids:
-            by_gait.append(ran[:len(grid)])
-            ran = ran[len(grid):]
-        bests = [best_setting(g, robot) for g in by_gait]
-        seeded = runner.map(run_turn, [(b, seed, robot, cfg) for b in bests
-                                       for seed in range(cfg.seeds)], counted)
-    finally:
-        if own:
-            runner.close()
+    ran = runner.map(run_turn, calls, counted)
+    before_runs, before_s = len(calls), last_s
+    by_gait: list[list[TurnRun]] = []
+    for grid in grids:
+        by_gait.append(ran[:len(grid)])
+        ran = ran[len(grid):]
+    bests = [best_setting(g, robot) for g in by_gait]
+    seeded = runner.map(run_turn, [(b, seed, robot, cfg) for b in bests
+                                   for seed in range(cfg.seeds)], counted)
     return [GaitComparison(spec.name, tuple(g), b,
                            tuple(seeded[k * cfg.seeds:(k + 1) * cfg.seeds]), pareto_front(g))
             for k, (spec, g, b) in enumerate(zip(specs, by_gait, bests, strict=True))]
