@@ -205,10 +205,14 @@ def run_gait(gait: str, value: float, robot: Robot, body_model: str = "continuou
 
 def default_values(gait: str) -> np.ndarray:
     """The sweep grid: Ā from −150 to 150 mm by 10 (paper Fig. 4), κ over the robot's
-    ±1.5e−3 1/mm by 2.5e−4."""
-    if get_gait(gait).name is Gait.TIP:
+    ±1.5e−3 1/mm by 2.5e−4, a turning gait's amplitude over ± its limit in eighths (its
+    parameters refuse a wider one: the limit keeps the joints inside ±80°)."""
+    spec = get_gait(gait)
+    if spec.name is Gait.TIP:
         return np.linspace(-150.0, 150.0, 31)
-    return np.linspace(-1.5e-3, 1.5e-3, 13)
+    if spec.name is Gait.RECTILINEAR:
+        return np.linspace(-1.5e-3, 1.5e-3, 13)
+    return np.linspace(-spec.limit, spec.limit, 17)
 
 
 def sweep_point(gait: str, value: float, robot: Robot, body_model: str, cycles: int,

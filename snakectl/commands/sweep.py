@@ -1,7 +1,9 @@
-"""``snakectl sweep tip|rectilinear``: the control-to-action map of a gait from the dynamics.
+"""``snakectl sweep GAIT``: the control-to-action map of a gait from the dynamics.
 
 Runs the gait at every parameter value of the grid (Turn-in-Place: Ā = −150 … 150 mm by 10;
-Rectilinear: κ = −1.5e−3 … 1.5e−3 1/mm by 2.5e−4) for ``--cycles`` cycles (default 20),
+Rectilinear: κ = −1.5e−3 … 1.5e−3 1/mm by 2.5e−4; the other turning gaits of
+:mod:`gaits.turning`: their amplitude a over ± its limit in eighths, on the chain models
+only) for ``--cycles`` cycles (default 20),
 averages the body velocity after ``--warmup`` cycles (default 2), fits the map
 (:mod:`sim.maps`) and writes the map file (JSON, schema ``snakectl.control_to_action_map/1``)
 to ``--out`` (default ``maps/<gait>_<model>.json``). ``--plot FILE`` draws the paper's
@@ -35,8 +37,15 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "steady body velocity, fit and write the control-to-action map.",
     )
     gaits = p.add_subparsers(dest="gait", metavar="GAIT", required=True)
+    from gaits.names import TURNING_GAITS
+    from gaits.registry import get_gait
+
+    turning = tuple((g, f"{get_gait(g).title} over a = ± its limit "
+                        f"({get_gait(g).limit:g} rad) in eighths (a chain model only)")
+                    for g in TURNING_GAITS if g is not Gait.TIP)
     for name, hlp in ((Gait.TIP, "Turn-in-Place over Ā = -150 … 150 mm by 10"),
-                      (Gait.RECTILINEAR, "Rectilinear over κ = -1.5e-3 … 1.5e-3 1/mm")):
+                      (Gait.RECTILINEAR, "Rectilinear over κ = -1.5e-3 … 1.5e-3 1/mm"),
+                      *turning):
         g = gaits.add_parser(name, help=hlp, description=hlp)
         g.add_argument("--cycles", type=int, default=20, metavar="N",
                        help="gait cycles per value (default 20)")
@@ -104,9 +113,11 @@ def run(args: argparse.Namespace) -> int:
             maps[f"{other['model']}"] = other
         if spec.name is Gait.TIP:
             paper = read_paper_points(args.paper_points)
-        else:
+        elif spec.name is Gait.RECTILINEAR:
             paper = {"paper: Gazebo map": paper_rectilinear_map(values)}
-        label = "Ā (mm)" if spec.name is Gait.TIP else "κ (1/mm)"
+        else:
+            paper = {}  # the paper has no map of the gaits it compares itself with
+        label = {Gait.TIP: "Ā (mm)", Gait.RECTILINEAR: "κ (1/mm)"}.get(spec.name, "a (rad)")
         plot_maps(spec.name, maps, paper, args.plot, label)
     if args.json:
         json.dump(doc, sys.stdout)
