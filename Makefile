@@ -81,9 +81,11 @@ maps: install  # the articulated sweeps the simulated robot plans with (about a 
 	$(BIN)/snakectl sweep rectilinear --model articulated --out maps/rectilinear_articulated.json --plot docs/img/rectilinear_map.png --compare maps/rectilinear_continuous.json
 	$(BIN)/python maps/build_set.py articulated maps
 
-maps-mujoco: install  # the MuJoCo world's sweeps: what --world mujoco plans with (minutes)
+maps-mujoco: install  # the MuJoCo world's sweeps, the turning gaits' too: what --world mujoco plans with (minutes)
 	$(BIN)/snakectl sweep tip --model mujoco --out maps/tip_mujoco.json
 	$(BIN)/snakectl sweep rectilinear --model mujoco --out maps/rectilinear_mujoco.json
+	@for g in omega cmu-turn conical-sidewinding frequency-turning; do \
+	  $(BIN)/snakectl sweep $$g --model mujoco --out maps/$${g}_mujoco.json || exit 1; done
 	$(BIN)/python maps/build_set.py mujoco maps
 
 validate: install  # the validation table and its figure (a minute or two)

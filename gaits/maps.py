@@ -29,7 +29,7 @@ from numpy.polynomial import polynomial as P
 
 from gaits.arrays import FloatArray
 from gaits.errors import ConfigError
-from gaits.names import GAITS, MAPPED_GAITS, Gait
+from gaits.names import GAITS, MAPPED_GAITS, TURNING_GAITS, Gait
 from gaits.registry import SPECS, get_gait
 
 SCHEMA = "snakectl.control_to_action_map/1"
@@ -42,6 +42,8 @@ PARAMETERS: dict[Gait, tuple[str, float, float]] = {
 #: parity of each component's polynomial (mirror symmetry: p → −p mirrors the motion)
 PARITY = {"x": "even", "y": "odd", "omega": "odd"}
 DEFAULT_DEGREES = {"x": 2, "y": 1, "omega": 1}
+#: the turning gaits a map set may hold beyond Turn-in-Place
+OTHER_TURNING_GAITS: tuple[Gait, ...] = tuple(g for g in TURNING_GAITS if g not in MAPPED_GAITS)
 _MAX_POINTS = 10_000
 _MAX_DEGREE = 9
 
@@ -274,38 +276,59 @@ class ControlToActionMap:
 
 @dataclass(frozen=True)
 class GaitMaps:
-    """The planner's pair of maps: Φ^TiP and Φ^RL."""
+    """The planner's maps: Φ^TiP and Φ^RL, and those of any other turning gait
+    (:data:`gaits.names.TURNING_GAITS`) the set holds (``turning``, in the order of
+    :data:`~gaits.names.GAITS`; a set without them plans as before)."""
 
     tip: ControlToActionMap
     rectilinear: ControlToActionMap
+    turning: tuple[ControlToActionMap, ...] = ()
 
     @classmethod
     def from_mapping(cls, data: Any, source: str | None = None) -> GaitMaps:
-        """Read ``{"schema": SET_SCHEMA, "tip": {...}, "rectilinear": {...}}``."""
+        """Read ``{"schema": SET_SCHEMA, "tip": {...}, "rectilinear": {...}}`` and the
+        optional maps of the other turning gaits under their names (``"omega": {...}``)."""
         if not isinstance(data, Mapping) or data.get("schema") != SET_SCHEMA:
             got = data.get("schema") if isinstance(data, Mapping) else type(data).__name__
             raise _err("schema", got, f"must be {SET_SCHEMA!r}", source)
+        known = {"schema", *map(str, MAPPED_GAITS), *map(str, OTHER_TURNING_GAITS)}
+        unknown = sorted(set(map(str, data)) - known)
+        if unknown:
+            raise _err(unknown[0], "…", "is not a gait with a map; known: "
+                       + ", ".join(sorted(known - {"schema"})), source)
         tip = ControlToActionMap.from_mapping(data.get(Gait.TIP), source)
         rl = ControlToActionMap.from_mapping(data.get(Gait.RECTILINEAR), source)
-        return cls.of(tip, rl, source)
+        turning = tuple(ControlToActionMap.from_mapping(data[g], source)
+                        for g in OTHER_TURNING_GAITS if g in data)
+        return cls.of(tip, rl, source, turning)
 
     @classmethod
     def of(cls, tip: ControlToActionMap, rectilinear: ControlToActionMap,
-           source: str | None = None) -> GaitMaps:
-        """Pair two maps, checking each is of the right gait."""
+           source: str | None = None, turning: Sequence[ControlToActionMap] = ()) -> GaitMaps:
+        """Pair two maps (and any other turning gaits'), checking each is of its gait."""
         for m, want in ((tip, Gait.TIP), (rectilinear, Gait.RECTILINEAR)):
             if m.gait != want:
                 raise _err(f"{want}.gait", m.gait, f"must be {str(want)!r}", source)
-        return cls(tip, rectilinear)
+        by_gait = {m.gait: m for m in turning}
+        for m in turning:
+            if m.gait not in OTHER_TURNING_GAITS:
+                raise _err(f"{m.gait}.gait", m.gait, "must be one of "
+                           + ", ".join(map(str, OTHER_TURNING_GAITS)), source)
+        if len(by_gait) != len(turning):
+            raise _err("turning", [str(m.gait) for m in turning], "one map per gait", source)
+        return cls(tip, rectilinear, tuple(by_gait[g] for g in OTHER_TURNING_GAITS
+                                           if g in by_gait))
 
     def to_mapping(self) -> dict[str, Any]:
         return {"schema": SET_SCHEMA, str(Gait.TIP): self.tip.to_mapping(),
-                str(Gait.RECTILINEAR): self.rectilinear.to_mapping()}
+                str(Gait.RECTILINEAR): self.rectilinear.to_mapping(),
+                **{str(m.gait): m.to_mapping() for m in self.turning}}
 
     @property
     def gaits(self) -> tuple[Gait, ...]:
-        """The gaits these maps hold a map for (:data:`gaits.names.MAPPED_GAITS`)."""
-        return MAPPED_GAITS
+        """The gaits these maps hold a map for: :data:`gaits.names.MAPPED_GAITS`, then the
+        other turning gaits of the set."""
+        return MAPPED_GAITS + tuple(m.gait for m in self.turning)
 
     def for_gait(self, gait: str) -> ControlToActionMap:
         """The map of a gait (:func:`gaits.registry.get_gait`'s names).
@@ -319,6 +342,9 @@ class GaitMaps:
             return self.tip
         if name is Gait.RECTILINEAR:
             return self.rectilinear
+        for m in self.turning:
+            if m.gait is name:
+                return m
         raise _err("gait", str(name), "has no control-to-action map; maps are held for "
                    + ", ".join(map(str, self.gaits)), None)
 

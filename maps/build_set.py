@@ -5,7 +5,10 @@ It is the two sweeps of one body model put into one map set: ``maps/tip_MODEL.js
 (the same joints, the joint smoother's steady command, what the drives are asked to reach).
 ``articulated``: the 13-link shape-centric chain (``make maps``); ``mujoco``: 13 rigid links
 with Coulomb contact (``make maps-mujoco``; ``snakectl scenario --world mujoco`` plans with
-it by default).
+it by default). The maps of the other turning gaits (``maps/omega_MODEL.json``, …, made by
+``snakectl sweep omega --model MODEL`` and so on) join the set where they exist: the
+planner turns with them when the robot's gaits name them (``make maps-mujoco`` sweeps them
+all in the MuJoCo world).
 
     python maps/build_set.py MODEL [MAPS_DIR]
 """
@@ -16,7 +19,7 @@ import json
 import sys
 from pathlib import Path
 
-from gaits.maps import SET_SCHEMA, GaitMaps
+from gaits.maps import OTHER_TURNING_GAITS, SET_SCHEMA, GaitMaps
 from gaits.names import MAPPED_GAITS
 
 
@@ -24,6 +27,10 @@ def build(folder: Path, model: str) -> dict:
     doc = {"schema": SET_SCHEMA}
     for gait in MAPPED_GAITS:
         doc[gait] = json.loads((folder / f"{gait}_{model}.json").read_text(encoding="utf-8"))
+    for gait in OTHER_TURNING_GAITS:
+        path = folder / f"{gait}_{model}.json"
+        if path.exists():
+            doc[gait] = json.loads(path.read_text(encoding="utf-8"))
     GaitMaps.from_mapping(doc, f"{model} map set")  # it must load as the planner loads it
     return doc
 

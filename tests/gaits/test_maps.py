@@ -199,3 +199,44 @@ def test_inverse_is_the_saturated_inverse(slope, cubic, sign, target):
         assert m.omega(p) == pytest.approx(target, abs=1e-6)
     else:
         assert p == (120.0 if (target > hi) == (sign > 0) else -120.0)
+
+
+def test_mujoco_set_holds_every_turning_gait_each_turning_the_way_its_sign_says():
+    """maps/mujoco.json carries the sweeps of the other turning gaits: each map's ω has the
+    sign of its amplitude (positive a turns counter-clockwise, as the gaits' docs say) and its
+    points lie inside the gait's limits; Turn-in-Place and Rectilinear are the sweeps' own."""
+    from gaits.maps import OTHER_TURNING_GAITS
+    from gaits.registry import get_gait
+    from snakectl.config import REPO_ROOT
+
+    maps = load_gait_maps(REPO_ROOT / "maps" / "mujoco.json")
+    assert maps.gaits[:2] == ("tip", "rectilinear")
+    assert set(maps.gaits[2:]) == set(OTHER_TURNING_GAITS)
+    for g in OTHER_TURNING_GAITS:
+        m = maps.for_gait(g)
+        lim = get_gait(g).limit
+        assert (m.param_min, m.param_max) == (-lim, lim)
+        assert max(abs(p[0]) for p in m.points) == pytest.approx(lim)
+        assert m.omega(lim) > 0 > m.omega(-lim)
+        m.check_omega_monotone()
+        sweep = json.loads((REPO_ROOT / "maps" / f"{g}_mujoco.json").read_text("utf-8"))
+        assert ControlToActionMap.from_mapping(sweep) == m
+
+
+def test_map_set_round_trips_its_turning_maps_and_refuses_a_stranger():
+    base = linear_maps()
+    omega = ControlToActionMap.from_points(
+        "omega", [-0.4, 0.0, 0.4], [[1.0, -2.0, -1.0], [0.0, 0.0, 0.0], [1.0, 2.0, 1.0]],
+        "test")
+    maps = GaitMaps.of(base.tip, base.rectilinear, turning=[omega])
+    back = GaitMaps.from_mapping(json.loads(json.dumps(maps.to_mapping())))
+    assert back == maps and back.for_gait("omega").omega(0.4) == pytest.approx(1.0)
+    assert GaitMaps.from_mapping(base.to_mapping()).gaits == ("tip", "rectilinear")
+    with pytest.raises(ControlToActionMapError, match="no control-to-action map"):
+        base.for_gait("omega")
+    doc = maps.to_mapping()
+    doc["omegaa"] = doc.pop("omega")
+    with pytest.raises(ControlToActionMapError, match="omegaa"):
+        GaitMaps.from_mapping(doc)
+    with pytest.raises(ControlToActionMapError, match="must be one of"):
+        GaitMaps.of(base.tip, base.rectilinear, turning=[base.rectilinear])
