@@ -12,6 +12,11 @@ Units: lengths in mm, angles in rad, rates in Hz. Joints are ordered tail to hea
 An optional ``[imu]`` table describes the robot's inertial sensor (:class:`ImuSpec`): which
 link carries it, where and how it is turned in that link, its CAN node, and its noise as the
 part's data sheet gives it (units in the key names, as the data sheet states them).
+
+An optional ``gaits`` array names the gaits the robot runs (:class:`~gaits.names.Gait`
+spellings): the planner plans with those, the daemon builds their joint tables. The
+default is the paper's pair, ``["tip", "rectilinear"]``; e.g. ``["rectilinear",
+"cmu-turn"]`` turns with CMU's turn-in-place instead of Turn-in-Place.
 """
 
 from __future__ import annotations
@@ -27,6 +32,10 @@ import numpy.typing as npt
 
 from gaits.arrays import FloatArray, IntArray
 from gaits.errors import ConfigError
+from gaits.names import GAITS, Gait
+
+#: the gaits a robot runs unless its description says (the paper's two)
+DEFAULT_GAITS: tuple[Gait, ...] = (Gait.TIP, Gait.RECTILINEAR)
 
 Axis = Literal["yaw", "pitch"]
 _AXES: tuple[Axis, ...] = ("yaw", "pitch")
@@ -125,6 +134,8 @@ class Robot:
     counts_per_rev: int
     joints: tuple[Joint, ...]
     imu: ImuSpec | None = None  # the robot's IMU, if it has one ([imu])
+    #: the gaits it runs (``gaits``): what the planner may name and the daemon tabulates
+    gaits: tuple[Gait, ...] = DEFAULT_GAITS
 
     @property
     def joint_count(self) -> int:
@@ -282,6 +293,7 @@ def robot_from_mapping(data: Mapping[str, Any], source: str | None = None) -> Ro
             raise ConfigError("imu", data["imu"], "must be a table ([imu])", source)
         imu = _imu(_Reader(data["imu"], source, prefix="imu."), n_links, length / n_links,
                    width, rate, ids, source)
+    gaits = _gaits(data.get("gaits", list(DEFAULT_GAITS)), source)
     return Robot(
         name=name,
         body_length_mm=length,
@@ -292,7 +304,24 @@ def robot_from_mapping(data: Mapping[str, Any], source: str | None = None) -> Ro
         counts_per_rev=cpr,
         joints=tuple(joints),
         imu=imu,
+        gaits=gaits,
     )
+
+
+def _gaits(raw: object, source: str | None) -> tuple[Gait, ...]:
+    """The ``gaits`` array: distinct gait names."""
+    known = ", ".join(GAITS)
+    if not isinstance(raw, list) or not raw:
+        raise ConfigError("gaits", raw, f"must be a non-empty array of gait names ({known})",
+                          source)
+    out: list[Gait] = []
+    for i, g in enumerate(raw):
+        if not isinstance(g, str) or g not in GAITS:
+            raise ConfigError(f"gaits[{i}]", g, f"must be one of {known}", source)
+        if Gait(g) in out:
+            raise ConfigError(f"gaits[{i}]", g, "is named twice", source)
+        out.append(Gait(g))
+    return tuple(out)
 
 
 _IMU_KEYS = ("part", "link", "position_mm", "axes", "rate_hz", "node_id", "gyro_range_deg_s",

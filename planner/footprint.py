@@ -100,6 +100,17 @@ class BodyChecker:
             pts.append(np.stack([-c, -s], 1))
         return np.concatenate(pts)
 
+    def clearance_mm(self, x: float, y: float) -> float:
+        """The radius of the free circle about (x, y), mm: no blocked cell inside it
+        (``dt(c) − res·√2``, conservative as the test; 0 off the map or on a blocked cell)."""
+        g = self.grid
+        ix = math.floor((x - g.origin_mm[0]) / g.resolution_mm)
+        iy = math.floor((y - g.origin_mm[1]) / g.resolution_mm)
+        h, w = self.distance_mm.shape
+        if not (0 <= ix < w and 0 <= iy < h):
+            return 0.0
+        return max(0.0, float(self.distance_mm[iy, ix]) - g.resolution_mm * math.sqrt(2.0))
+
     # ------------------------------------------------------------------ tests
     def body_free(self, x: float, y: float, theta_deg: float) -> bool:
         o = self.axis_offsets(theta_deg)

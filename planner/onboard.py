@@ -74,7 +74,6 @@ import numpy as np
 from gaits.arrays import FloatArray
 from gaits.errors import ConfigError
 from gaits.maps import ControlToActionMap, GaitMaps
-from gaits.names import MAPPED_GAITS
 from gaits.odometry import (
     Increment,
     KinematicOdometry,
@@ -376,7 +375,7 @@ class OnboardEstimator:
 
     def _map_of(self, gait: str) -> ControlToActionMap | None:
         """The gait's map, when the maps have one and the odometry is the maps'."""
-        if self.config.odometry != "maps" or gait not in MAPPED_GAITS:
+        if self.config.odometry != "maps" or gait not in self.maps.gaits:
             return None
         return self.maps.for_gait(gait)
 

@@ -10,18 +10,25 @@ the straight line is not clear; ``method = "refined+repair"``). The plan built f
 (line-of-sight simplified) seed path itself with the same Turn-in-Place/Rectilinear blocks is
 also checked, and returned instead (``method = "seed"``) when it is faster. A plan that fails
 its own check is never returned.
+
+The robot's gaits (:attr:`PlannerConfig.gaits`; the paper's Turn-in-Place and Rectilinear
+unless told) are the gaits a plan may name: Rectilinear crawls, and every turn in place is
+made by one of the turning gaits of the set, chosen at its spot by the free circle there
+(:meth:`BodyChecker.clearance_mm`) against each gait's swept circle
+(:class:`planner.refine.TurnChoice`). The seed's turn cost and the MPC's turn-rate bounds
+are those of the fastest turning gait of the set.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from gaits.maps import GaitMaps
-from gaits.names import Gait
+from gaits.maps import ControlToActionMap, GaitMaps
+from gaits.names import TURNING_GAITS, Gait
 from gaits.robot import Robot
 from planner.errors import PlanningError
 from planner.footprint import BodyChecker, Footprint
@@ -35,14 +42,17 @@ from planner.mpc import (
 )
 from planner.plan import Plan, Waypoint
 from planner.refine import (
+    SWEPT_RADIUS_MM,
     BlockBuilder,
     RefineConfig,
     Refined,
+    TurnChoice,
     from_polyline,
     refine,
     rl_period_s,
     tip_block,
     tip_rl_tip,
+    turn_rate_max,
 )
 from planner.seed import SeedCosts, SeedPath, plan_seed, shortcut
 from planner.world import OccupancyGrid
@@ -72,6 +82,43 @@ class PlannerConfig:
     #: clearance beyond the collision test's own that the MPC's soft obstacle term asks for
     mpc_clearance_mm: float = 50.0
     mpc_weights: MPCWeights = field(default_factory=MPCWeights)
+    #: the robot's gaits, which a plan may name: Rectilinear and at least one turning gait
+    #: of :data:`gaits.names.TURNING_GAITS`, each with its map (the robot description's
+    #: ``gaits``; the paper's pair unless told)
+    gaits: tuple[Gait, ...] = (Gait.TIP, Gait.RECTILINEAR)
+    #: each turning gait's swept circle, mm (the radius of the smallest circle holding
+    #: what a turn sweeps): the comparison's measurements (:data:`~planner.refine.
+    #: SWEPT_RADIUS_MM`) for a gait not named here
+    swept_radius_mm: tuple[tuple[Gait, float], ...] = ()
+
+    @property
+    def turning_gaits(self) -> tuple[Gait, ...]:
+        """The turning gaits of :attr:`gaits`, in the order of :data:`TURNING_GAITS`."""
+        return tuple(g for g in TURNING_GAITS if g in self.gaits)
+
+    def turn_choice(self, maps: GaitMaps, clearance: Callable[[float, float], float] | None
+                    ) -> TurnChoice:
+        """How pass 3 picks a turning gait (see :class:`planner.refine.TurnChoice`).
+
+        Raises:
+            PlanningError: no Rectilinear or no turning gait in :attr:`gaits`, a gait that
+                is neither, or one without a map.
+        """
+        odd = [str(g) for g in self.gaits if g is not Gait.RECTILINEAR
+               and g not in TURNING_GAITS]
+        if odd or Gait.RECTILINEAR not in self.gaits or not self.turning_gaits:
+            raise PlanningError(
+                f"gaits {[str(g) for g in self.gaits]}: the planner needs rectilinear and at "
+                "least one turning gait (" + ", ".join(map(str, TURNING_GAITS)) + ")"
+                + (f"; {', '.join(odd)} is neither" if odd else ""))
+        missing = [str(g) for g in self.gaits if g not in maps.gaits]
+        if missing:
+            raise PlanningError(f"gaits {', '.join(missing)}: no control-to-action map in the "
+                                f"maps ({maps.tip.model}); they hold "
+                                + ", ".join(map(str, maps.gaits)))
+        radii = {**SWEPT_RADIUS_MM, **dict(self.swept_radius_mm)}
+        gaits = self.turning_gaits
+        return TurnChoice(gaits, tuple(radii[g] for g in gaits), clearance)
 
     def interval_s(self, maps: GaitMaps) -> float:
         """T^intvl = N̄^RL · T^RL, the Rectilinear period the plan is timed by
@@ -255,9 +302,11 @@ def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
     ta = tick()
     if margin_mm == 0 and config.tracking_margin_mm > 0:
         times["retry_s"] = ta - t0  # the attempt with the tracking margin that found nothing
-    v_rl = _rectilinear_speed(maps)
-    w_lo, w_hi = maps.tip.omega_range()
     checker = BodyChecker(grid, Footprint.from_robot(robot), extra_clearance_mm=margin_mm)
+    config = replace(config, refine=replace(
+        config.refine, turning=config.turn_choice(maps, checker.clearance_mm)))
+    v_rl = _rectilinear_speed(maps, config)
+    w_lo, w_hi = _turn_map(maps, config).omega_range()
     seed = plan_seed(checker, start, goal,
                      SeedCosts(v_rl, min(abs(w_lo), abs(w_hi)), config.turn_penalty_s),
                      goal_radius_mm=0.5 * config.goal_tolerance_mm)
@@ -282,14 +331,23 @@ def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
                       tuple(problems), times, margin_mm)
 
 
-def _rectilinear_speed(maps: GaitMaps) -> float:
-    """Φ^RL_x(0), the crawl speed the passes plan with, once both maps are known usable.
+def _turn_map(maps: GaitMaps, config: PlannerConfig) -> ControlToActionMap:
+    """The map of the fastest turning gait of the robot's (Turn-in-Place's by default): the
+    seed's turn cost and the MPC's turn-rate bounds."""
+    gaits = config.refine.turning.gaits
+    return maps.for_gait(max(gaits, key=lambda g: turn_rate_max(maps, g)))
+
+
+def _rectilinear_speed(maps: GaitMaps, config: PlannerConfig) -> float:
+    """Φ^RL_x(0), the crawl speed the passes plan with, once the maps of the robot's gaits
+    are known usable.
 
     Raises:
         ControlToActionMapError: a map whose ω cannot be inverted.
         PlanningError: the Rectilinear map does not crawl forward at κ = 0.
     """
-    maps.tip.check_omega_monotone()
+    for g in config.refine.turning.gaits:
+        maps.for_gait(g).check_omega_monotone()
     maps.rectilinear.check_omega_monotone()
     v_rl = float(maps.rectilinear.evaluate(0.0)[0])
     if not v_rl > 0:
@@ -307,7 +365,7 @@ def _unicycle(grid: OccupancyGrid, robot: Robot, maps: GaitMaps, config: Planner
     eps = config.speed_slack_fraction * v_rl
     ref = seed_reference(vertices, start, v_rl * config.interval_s(maps),
                          (v_rl - eps) * config.interval_s(maps))
-    w_lo, w_hi = maps.tip.omega_range()
+    w_lo, w_hi = _turn_map(maps, config).omega_range()
     w_soft = config.refine.rl_fraction * maps.rectilinear.omega_range()[1]
     mpc = UnicycleMPC(config.interval_s(maps), v_rl - eps, v_rl + eps, w_lo, w_hi,
                       config.mpc_weights, omega_soft_deg_s=0.95 * w_soft)

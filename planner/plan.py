@@ -195,7 +195,7 @@ class PlanLimits:
     @classmethod
     def from_maps(cls, maps: GaitMaps, margin: float = 0.5) -> PlanLimits:
         v, w = 0.0, 0.0
-        for m in (maps.tip, maps.rectilinear):
+        for m in map(maps.for_gait, maps.gaits):
             p = np.linspace(m.param_min, m.param_max, 201)
             x, y, om = m.evaluate(p)
             v = max(v, float(np.max(np.hypot(x, y))))

@@ -23,6 +23,16 @@ Where the paper is silent, and what this module does (each a named field of
   speed Φ^RL_x: Δt = v^uni·T^intvl/Φ^RL_x and κ = (Φ^RL_ω)⁻¹(ω^uni·Φ^RL_x/v^uni) — the
   paper's κ = (Φ^RL_ω)⁻¹(ω^uni) when v^uni = Φ^RL_x; otherwise the ε slack of pass 2 would
   leave the robot running ahead of, or behind, its own plan.
+
+Turning gaits (``turning``, a :class:`TurnChoice`): the paper's blocks turn with
+Turn-in-Place; a robot with other turning gaits (:data:`gaits.names.TURNING_GAITS`, each
+with its map) makes each turn with the one :meth:`TurnChoice.choose` picks at the turn's
+spot: of the gaits whose swept circle (the radius of the smallest circle holding what the
+body sweeps in a turn, ``docs/turning.md``) fits inside the free circle there, the
+fastest; where none fits, the fastest of all. Turn-in-Place keeps the paper's six cycles
+(``tip_cycles``); the others, whose maps are far from linear at small amplitudes (the
+Omega Turn turns the other way below a = 0.2 rad), turn in the fewest whole cycles at up
+to their saturated rate. The default, Turn-in-Place alone, is the paper's pass 3.
 """
 
 from __future__ import annotations
@@ -37,10 +47,66 @@ from gaits.maps import ControlToActionMap, GaitMaps
 from gaits.names import Gait
 from gaits.rectilinear import PAPER_FREQUENCY_HZ
 from gaits.tip import PAPER_PERIOD_S
+from gaits.turning import SOURCE_PERIOD_S
 from planner.errors import PlanningError
 from planner.kinematic import step_pose
 from planner.mpc import UnicycleTrajectory
 from planner.plan import Waypoint
+
+#: the radius of the smallest circle holding the region each turning gait sweeps in a 90°
+#: turn at its best setting, mm: the MuJoCo world's, measured by ``snakectl compare turns``
+#: (docs/turning.md, the mean of 3 seeds; the body's own half length is 400 mm)
+SWEPT_RADIUS_MM: dict[Gait, float] = {
+    Gait.TIP: 407.0, Gait.OMEGA: 516.0, Gait.CMU_TURN: 393.0,
+    Gait.CONICAL_SIDEWINDING: 858.0, Gait.FREQUENCY_TURNING: 491.0}
+
+#: (x mm, y mm) → the radius of the free circle about that point, mm
+Clearance = Callable[[float, float], float]
+
+
+@dataclass(frozen=True)
+class TurnChoice:
+    """Which turning gait makes a turn in place (see the module doc).
+
+    ``gaits``: the robot's turning gaits (each must have a map); ``swept_radius_mm``: each
+    one's swept circle, in the order of ``gaits`` (empty: :data:`SWEPT_RADIUS_MM`);
+    ``clearance``: the free circle about a point (None: every turn fits).
+    """
+
+    gaits: tuple[Gait, ...] = (Gait.TIP,)
+    swept_radius_mm: tuple[float, ...] = ()
+    clearance: Clearance | None = None
+
+    def __post_init__(self) -> None:
+        if not self.gaits:
+            raise ValueError("TurnChoice.gaits: a robot that plans turns needs a turning gait")
+        if self.swept_radius_mm and len(self.swept_radius_mm) != len(self.gaits):
+            raise ValueError(f"TurnChoice.swept_radius_mm: {len(self.swept_radius_mm)} radii "
+                             f"for {len(self.gaits)} gaits")
+
+    def radius_mm(self, gait: Gait) -> float:
+        """The swept circle of one of the gaits, mm."""
+        if self.swept_radius_mm:
+            return self.swept_radius_mm[self.gaits.index(gait)]
+        return SWEPT_RADIUS_MM[gait]
+
+    def choose(self, x_mm: float, y_mm: float, maps: GaitMaps) -> Gait:
+        """The gait to turn with at (x, y): the fastest (the maps' saturated |ω|) of those
+        whose swept circle fits the free circle there, else the fastest."""
+        if len(self.gaits) == 1:
+            return self.gaits[0]
+        fastest = sorted(self.gaits, key=lambda g: -turn_rate_max(maps, g))
+        if self.clearance is None:
+            return fastest[0]
+        free = self.clearance(x_mm, y_mm)
+        return next((g for g in fastest if self.radius_mm(g) <= free), fastest[0])
+
+
+def turn_rate_max(maps: GaitMaps, gait: Gait) -> float:
+    """The fastest a gait turns either way by its map, deg/s (the smaller of |ω| at the
+    parameter's two limits)."""
+    w_lo, w_hi = maps.for_gait(gait).omega_range()
+    return min(abs(w_lo), abs(w_hi))
 
 
 @dataclass(frozen=True)
@@ -57,6 +123,8 @@ class RefineConfig:
     min_turn_deg: float = 1.0
     final_turn_at_goal: bool = False
     retime_rl: bool = True
+    #: the gaits that turn in place and how one is chosen (default: Turn-in-Place alone)
+    turning: TurnChoice = TurnChoice()
 
 
 @dataclass(frozen=True)
@@ -81,6 +149,15 @@ def tip_period_s(maps: GaitMaps, cfg: RefineConfig) -> float:
     return _period(maps.tip, cfg.tip_frequency_hz, PAPER_PERIOD_S)
 
 
+def turn_period_s(maps: GaitMaps, cfg: RefineConfig, gait: Gait = Gait.TIP) -> float:
+    """The period a turning gait's cycles are timed by: Turn-in-Place's
+    (:func:`tip_period_s`), the others' that of their map (their sources' 2.51 s if the
+    map does not say)."""
+    if gait is Gait.TIP:
+        return tip_period_s(maps, cfg)
+    return _period(maps.for_gait(gait), None, SOURCE_PERIOD_S)
+
+
 def rl_period_s(maps: GaitMaps, cfg: RefineConfig) -> float:
     """The Rectilinear period the plan is timed by (see :class:`RefineConfig`)."""
     return _period(maps.rectilinear, cfg.rl_frequency_hz, 1.0 / abs(PAPER_FREQUENCY_HZ))
@@ -90,27 +167,31 @@ def _wrap(a: float) -> float:
     return (a + 180.0) % 360.0 - 180.0
 
 
-def _tip_cycles(dtheta: float, maps: GaitMaps, cfg: RefineConfig) -> tuple[int, float]:
-    """(number of cycles, Ā) of a Turn-in-Place block turning by ``dtheta`` deg."""
-    w_lo, w_hi = maps.tip.omega_range()
-    w_max = min(abs(w_lo), abs(w_hi))
-    f = 1.0 / tip_period_s(maps, cfg)
-    n = max(cfg.tip_cycles, math.ceil(abs(dtheta) * f / w_max - 1e-9))
-    return n, maps.tip.inverse_omega(dtheta * f / n)
+def _tip_cycles(dtheta: float, maps: GaitMaps, cfg: RefineConfig,
+                gait: Gait = Gait.TIP) -> tuple[int, float]:
+    """(number of cycles, parameter) of a block of ``gait`` turning by ``dtheta`` deg."""
+    w_max = turn_rate_max(maps, gait)
+    f = 1.0 / turn_period_s(maps, cfg, gait)
+    least = cfg.tip_cycles if gait is Gait.TIP else 1
+    n = max(least, math.ceil(abs(dtheta) * f / w_max - 1e-9))
+    return n, maps.for_gait(gait).inverse_omega(dtheta * f / n)
 
 
 def tip_poses(x: float, y: float, theta0: float, dtheta: float, maps: GaitMaps,
-              cfg: RefineConfig) -> tuple[float, list[tuple[float, float, float]]]:
-    """Ā and the pose after each cycle of a block turning by ``dtheta``.
+              cfg: RefineConfig, gait: Gait | None = None
+              ) -> tuple[float, list[tuple[float, float, float]]]:
+    """The parameter and the pose after each cycle of a block turning by ``dtheta`` with
+    ``gait`` (None: the one ``cfg.turning`` chooses at (x, y)).
 
     Positions follow the map's own translation during the turn (Φ^TiP_x, Φ^TiP_y — 5.3 mm/s
     forward in the paper's Gazebo map), so the plan's poses are those the maps predict.
     """
     if abs(dtheta) < cfg.min_turn_deg:
         return 0.0, []
-    n, a = _tip_cycles(dtheta, maps, cfg)
-    vx, vy, _ = maps.tip.evaluate(a)
-    period = tip_period_s(maps, cfg)
+    g = cfg.turning.choose(x, y, maps) if gait is None else gait
+    n, a = _tip_cycles(dtheta, maps, cfg, g)
+    vx, vy, _ = maps.for_gait(g).evaluate(a)
+    period = turn_period_s(maps, cfg, g)
     w = dtheta / n / period  # = Φ^TiP_ω(Ā) unless saturated; the plan's heading is exact
     out, pose = [], (x, y, theta0)
     for _ in range(n):
@@ -119,19 +200,23 @@ def tip_poses(x: float, y: float, theta0: float, dtheta: float, maps: GaitMaps,
     return a, out
 
 
-def tip_drift(theta0: float, dtheta: float, maps: GaitMaps, cfg: RefineConfig
-              ) -> tuple[float, float]:
-    """Translation (mm) of a Turn-in-Place block turning by ``dtheta`` from ``theta0``."""
-    _, poses = tip_poses(0.0, 0.0, theta0, dtheta, maps, cfg)
+def tip_drift(theta0: float, dtheta: float, maps: GaitMaps, cfg: RefineConfig,
+              at: tuple[float, float] = (0.0, 0.0)) -> tuple[float, float]:
+    """Translation (mm) of a turning block turning by ``dtheta`` from ``theta0`` at ``at``
+    (where the turning gait is chosen)."""
+    g = cfg.turning.choose(at[0], at[1], maps)
+    _, poses = tip_poses(0.0, 0.0, theta0, dtheta, maps, cfg, g)
     return (poses[-1][0], poses[-1][1]) if poses else (0.0, 0.0)
 
 
 def tip_block(x: float, y: float, theta0: float, dtheta: float, t0: float, maps: GaitMaps,
               cfg: RefineConfig) -> list[Waypoint]:
-    """Turn-in-Place cycles from (x, y, θ0) turning by ``dtheta`` deg, one waypoint per cycle."""
-    a, poses = tip_poses(x, y, theta0, dtheta, maps, cfg)
-    period = tip_period_s(maps, cfg)
-    return [Waypoint(t0 + (c + 1) * period, p[0], p[1], p[2], Gait.TIP, a)
+    """Turning cycles from (x, y, θ0) turning by ``dtheta`` deg, one waypoint per cycle, with
+    the turning gait ``cfg.turning`` chooses there (Turn-in-Place unless told)."""
+    g = cfg.turning.choose(x, y, maps)
+    a, poses = tip_poses(x, y, theta0, dtheta, maps, cfg, g)
+    period = turn_period_s(maps, cfg, g)
+    return [Waypoint(t0 + (c + 1) * period, p[0], p[1], p[2], g, a)
             for c, p in enumerate(poses)]
 
 
@@ -161,10 +246,11 @@ def tip_rl_tip(a: Waypoint, x1: float, y1: float, theta1: float | None, maps: Ga
     th_line = a.theta_deg
     for _ in range(4):
         th_line = a.theta_deg + _wrap(math.degrees(math.atan2(qy - py, qx - px)) - a.theta_deg)
-        dx1, dy1 = tip_drift(a.theta_deg, th_line - a.theta_deg, maps, cfg)
+        dx1, dy1 = tip_drift(a.theta_deg, th_line - a.theta_deg, maps, cfg,
+                             (a.x_mm, a.y_mm))
         px, py = a.x_mm + dx1, a.y_mm + dy1
         if theta1 is not None:
-            dx2, dy2 = tip_drift(th_line, _wrap(theta1 - th_line), maps, cfg)
+            dx2, dy2 = tip_drift(th_line, _wrap(theta1 - th_line), maps, cfg, (qx, qy))
             qx, qy = x1 - dx2, y1 - dy2
     out = tip_block(a.x_mm, a.y_mm, a.theta_deg, th_line - a.theta_deg, a.t_s, maps, cfg)
     last = out[-1] if out else a
@@ -276,7 +362,7 @@ def from_polyline(start: tuple[float, float, float], vertices: np.ndarray, maps:
         if i + 1 < len(pts):
             th_in = math.degrees(math.atan2(v[1] - pts[i - 1][1], v[0] - pts[i - 1][0]))
             th_out = math.degrees(math.atan2(pts[i + 1][1] - v[1], pts[i + 1][0] - v[0]))
-            dx, dy = tip_drift(th_in, _wrap(th_out - th_in), maps, cfg)
+            dx, dy = tip_drift(th_in, _wrap(th_out - th_in), maps, cfg, (tx, ty))
             tx, ty = tx - dx, ty - dy
         wps += tip_rl_tip(cur, tx, ty, None, maps, cfg)
     return tuple(wps)

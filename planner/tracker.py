@@ -5,11 +5,13 @@ robot's pose and the time. With g_err = g⁻¹·g_i (waypoint i in the robot's f
 (x_err, y_err, θ_err) its parts::
 
     ω_fb = k_θ^RL·θ_err + k_y^RL·y_err      (waypoint gait rectilinear)
-    ω_fb = k_θ^TiP·θ_err                    (waypoint gait tip)
+    ω_fb = k_θ^TiP·θ_err                    (waypoint gait tip, or another turning gait)
     κ   = (Φ^RL_ω)⁻¹(Φ^RL_ω(κ_i) + ω_fb),  Ā = (Φ^TiP_ω)⁻¹(Φ^TiP_ω(Ā_i) + ω_fb)  (saturated)
 
 The waypoint index advances once the waypoint's time has come and the forward error
-x_err ≤ d̄_err; while x_err > d̄_err the robot keeps tracking the same waypoint. One addition
+x_err ≤ d̄_err (a turn in place: once its time has come); while x_err > d̄_err the robot
+keeps tracking the same waypoint. A turning gait other than Turn-in-Place is tracked as
+Turn-in-Place is, through its own map. One addition
 to the paper: a Rectilinear waypoint the robot has already passed (x_err ≤ 0) is left at once,
 because the gait has one speed and cannot wait for the schedule — otherwise the robot would
 overshoot the next Turn-in-Place spot. Tracking
@@ -164,7 +166,7 @@ def track(plan: Plan, index: int, pose: tuple[float, float, float], t_s: float,
         w = wps[i]
         ex, ey, eth = pose_error(pose, w.x_mm, w.y_mm, w.theta_deg)
         # the forward-error hold applies to crawls; a turn in place cannot close it
-        due = t_s >= w.t_s and (w.gait == Gait.TIP or ex <= gains.forward_error_mm)
+        due = t_s >= w.t_s and (w.gait != Gait.RECTILINEAR or ex <= gains.forward_error_mm)
         passed = w.gait == Gait.RECTILINEAR and ex <= 0.0  # a crawl cannot wait: go on
         if i < last and (due or passed):
             i += 1
@@ -176,8 +178,8 @@ def track(plan: Plan, index: int, pose: tuple[float, float, float], t_s: float,
     if w.gait == Gait.RECTILINEAR:
         m = maps.rectilinear
         w_fb = gains.k_theta_rl * eth + gains.k_y_rl * ey
-    else:
-        m = maps.tip
+    else:  # Turn-in-Place, or another turning gait of the robot's, by its own map
+        m = maps.for_gait(w.gait)
         w_fb = gains.k_theta_tip * eth
     param = m.inverse_omega(m.omega(w.param) + w_fb)
     return TrackCommand(i, w.gait, param, w_fb, ex, ey, eth, done)

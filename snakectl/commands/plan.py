@@ -14,6 +14,12 @@ plan is timed by the maps' own gait periods.
 ``maps/paper_gazebo.json`` is the paper's Gazebo regression. Prints a summary (length,
 duration, gait switches, planning time per pass), or with ``--json`` one object
 ``{"summary": …, "plan": …}``.
+
+The plan names only the robot's gaits: the robot description's ``gaits`` (the paper's
+``tip`` and ``rectilinear`` unless it says), or Rectilinear and the turning gaits named by
+``--turning-gait NAME`` (repeatable; each needs its map in ``--maps``, as
+``maps/mujoco.json`` holds for every turning gait). Where a turn must fit a space, it is
+made by the fastest of the turning gaits whose swept circle fits (docs/turning.md).
 """
 
 from __future__ import annotations
@@ -40,6 +46,26 @@ def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
     return vals
 
 
+def add_gait_options(p: argparse.ArgumentParser) -> None:
+    """``--turning-gait NAME``: the turning gaits the planner may use (``snakectl plan``,
+    ``snakectl scenario``)."""
+    from gaits.names import TURNING_GAITS
+
+    p.add_argument("--turning-gait", action="append", default=[], metavar="NAME",
+                   choices=[str(g) for g in TURNING_GAITS],
+                   help="plan with Rectilinear and this turning gait (repeatable: the "
+                   "planner picks, per turn, the fastest whose swept circle fits; one of "
+                   + ", ".join(TURNING_GAITS) + "); default: the robot description's gaits")
+
+
+def robot_gaits(args: argparse.Namespace, robot: Any) -> tuple[Gait, ...]:
+    """The gaits the plan may name: ``--turning-gait`` with Rectilinear, else the robot's."""
+    names = getattr(args, "turning_gait", None) or []
+    if names:
+        return (Gait.RECTILINEAR, *dict.fromkeys(Gait(n) for n in names))
+    return tuple(robot.gaits)
+
+
 def register(sub: Any) -> None:
     p = sub.add_parser("plan", help="plan a multi-gait route (seed, unicycle MPC, refinement)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -61,6 +87,7 @@ def register(sub: Any) -> None:
                    "(the rigid-body world the simulated robot runs in by default) or "
                    "articulated (the shape-centric model of the 13-link chain; 'shape', its "
                    "old name, is still taken)")
+    add_gait_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", metavar="PLAN.json", help="write the plan (snakectl.plan/1)")
     p.add_argument("--plot", metavar="PLAN.png", help="draw map, seed, MPC and plan")
@@ -80,6 +107,8 @@ def summary(result: Any) -> dict[str, Any]:
         "duration_s": round(plan.duration_s, 2),
         "gait_switches": plan.gait_switches,
         "tip_spots": tip_spots,
+        "turn_gaits": sorted({str(w.gait) for w in plan.waypoints[1:]
+                              if w.gait != Gait.RECTILINEAR}),
         "method": result.method,
         "sharp_runs": len(result.sharp_runs),
         "planning_time_s": round(result.pass_times_s["total_s"], 3),
@@ -93,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     from datetime import UTC, datetime
 
     from planner.errors import OccupancyMapError
-    from planner.pipeline import plan_route
+    from planner.pipeline import PlannerConfig, plan_route
     from planner.plan import encode_plan
     from snakectl.config import load_robot
     from snakectl.mapfiles import load_gait_maps, load_occupancy_map, load_scenario
@@ -109,8 +138,9 @@ def run(args: argparse.Namespace) -> int:
         grid = load_occupancy_map(args.map)
         start, goal = args.start, args.goal
     created = datetime.now(UTC).isoformat(timespec="seconds")
+    config = PlannerConfig(gaits=robot_gaits(args, robot))
     result = plan_route(grid, robot, maps, start, goal, created,  # tuples: theirs or _floats
-                        clock=time.perf_counter)
+                        config, clock=time.perf_counter)
     summ = summary(result)
     if args.out:
         with open(args.out, "w", encoding="utf-8") as f:

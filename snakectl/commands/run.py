@@ -75,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
     from firmware_host.loop import WallLoop, apply_realtime, end_realtime, raise_threads
     from firmware_host.sdnotify import SdNotify
     from gaits.errors import ConfigError
+    from gaits.names import MAPPED_GAITS
     from gaits.table import tables_for
     from snakectl.config import load_robot
     from snakectl.logmeta import log_metadata
@@ -100,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"snakectl run: {msg}", file=sys.stderr, flush=True)
 
     say(f"robot {robot.name}, {rate:g} Hz; building joint tables")
-    tables = tables_for(robot)
+    tables = tables_for(robot, dict.fromkeys((*MAPPED_GAITS, *robot.gaits)))  # its gaits'
     can_cfg = CanBusConfig(cfg.can_interface, cfg.can_channel, cfg.can_bitrate)
     record = Path(args.record) if args.record else cfg.record
     loop = WallLoop(rate)

@@ -53,7 +53,7 @@ from typing import Any
 from sim.world import DEFAULT_WORLD
 from snakectl.commands._pose_source import add_pose_source_options
 from snakectl.commands._sim_common import add_world_options
-from snakectl.commands.plan import _floats
+from snakectl.commands.plan import _floats, add_gait_options, robot_gaits
 from snakectl.config import WORLD_MAP_FILES
 
 
@@ -71,6 +71,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     add_world_options(p, "the world the simulated body moves in: mujoco (rigid bodies, "
                       "Coulomb contact; default) or articulated (the shape-centric model of "
                       "the 13-link chain)")
+    add_gait_options(p)
     p.add_argument("--time-limit", type=float, metavar="S", help="simulated seconds "
                    "(default: 2.5 × the plan's duration + 60 s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the pose source: noise, "
@@ -106,7 +107,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, tuple[float, 
     from datetime import UTC, datetime
 
     from planner.errors import OccupancyMapError
-    from planner.pipeline import plan_route
+    from planner.pipeline import PlannerConfig, plan_route
     from snakectl.config import load_robot
     from snakectl.mapfiles import load_gait_maps, load_occupancy_map, load_scenario
 
@@ -126,7 +127,9 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, tuple[float, 
     else:
         raise OccupancyMapError("NAME", None, "give a scenario name or --map FILE")
     created = datetime.now(UTC).isoformat(timespec="seconds")
-    result = plan_route(grid, robot, maps, start, goal, created)  # tuples: theirs or _floats
+    config = PlannerConfig(gaits=robot_gaits(args, robot))
+    result = plan_route(grid, robot, maps, start, goal, created,  # tuples: theirs or _floats
+                        config)
     return robot, maps, grid, result, start, goal, created
 
 
@@ -207,11 +210,14 @@ def run(args: argparse.Namespace) -> int:
         result = run_realtime(robot, grid, plan, payload, goal, settings,
                               robot_file=args.robot)
     else:
+        from gaits.names import MAPPED_GAITS
         from gaits.table import tables_for
         from snakectl.config import REPO_ROOT
         from snakectl.scenario import run_lockstep
 
-        tables = tables_for(robot)
+        # the robot's gaits and any the plan names (--turning-gait)
+        tables = tables_for(robot, dict.fromkeys(
+            (*MAPPED_GAITS, *robot.gaits, *(w.gait for w in plan.waypoints))))
 
         def progress(t_s: float, limit_s: float, to_goal_mm: float) -> None:
             wall = time.perf_counter() - wall0
