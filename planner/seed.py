@@ -58,7 +58,8 @@ class SeedPath:
         return float(np.sum(np.abs((d + 180.0) % 360.0 - 180.0)))
 
     def vertices(self) -> np.ndarray:
-        """The polyline's corners (m, 2): start, every place the direction changes, end."""
+        """The polyline's corners (m, 2): start, every place the direction changes (a
+        reversal too), end."""
         p = self.poses[:, :2]
         keep = [0]
         for i in range(1, len(p) - 1):
@@ -66,7 +67,9 @@ class SeedPath:
             if np.hypot(*b) < 1e-9:
                 continue
             cross = abs(a[0] * b[1] - a[1] * b[0])
-            if np.hypot(*a) > 1e-9 and cross > 1e-6 * np.hypot(*a) * np.hypot(*b):
+            # a turn, or a reversal on the same line (a turn round in a dead end)
+            if np.hypot(*a) > 1e-9 and (cross > 1e-6 * np.hypot(*a) * np.hypot(*b)
+                                        or float(a @ b) < 0.0):
                 keep.append(i)
         keep.append(len(p) - 1)
         return p[keep]

@@ -1,4 +1,4 @@
-"""Draw the three scenario maps (ROS map_server PGM + YAML) and their scenario files.
+"""Draw the four scenario maps (ROS map_server PGM + YAML) and their scenario files.
 
 Run from the repository root: ``python scenarios/make_scenarios.py``. The maps are drawn in
 mm on a 25 mm grid (walls 100 mm thick); free is 254, occupied 0, as map_server writes them.
@@ -111,7 +111,32 @@ def clutter() -> None:
              "lengths away")
 
 
+def alcove() -> None:
+    """A dead-end alcove 1000 mm wide and 1500 mm deep at the end of an 800 mm corridor from
+    a room; the robot has crawled in (its body wholly inside, facing the dead end, 400 mm
+    short of it) and must turn round in the alcove and crawl back to the room.
+
+    Neither the corridor (800 mm) nor the alcove's mouth is wide enough to turn round in
+    (the straight body turning in place needs about 950 mm: L plus the collision test's
+    margins); the alcove's free circle, about 465 mm by the planner's conservative test,
+    holds the swept circle of Turn-in-Place (407 mm) and of CMU's turn-in-place (393 mm),
+    not that of frequency turning (491 mm), the Omega Turn (516 mm) or conical sidewinding
+    (858 mm) (docs/turning.md)."""
+    c = Canvas(7500, 3000)
+    c.box(2900, 100, 4700, 2900)      # the block the corridor runs through
+    c.clear(2900, 1100, 4700, 1900)   # the 800 mm corridor, room → alcove
+    c.box(4700, 100, 7400, 1000)      # the alcove's side walls: 1000 mm wide (y 1000..2000)
+    c.box(4700, 2000, 7400, 2900)
+    c.box(6200, 100, 7400, 2900)      # the dead end: 1500 mm deep (x 4700..6200)
+    c.save("alcove")
+    scenario("alcove", "alcove", (5400, 1500, 0), (1200, 1500),
+             "a dead-end alcove 1000 mm wide and 1500 mm deep off an 800 mm corridor: the "
+             "robot, inside and facing the dead end, must turn round there and crawl back to "
+             "the room")
+
+
 if __name__ == "__main__":
     rooms()
     corridor()
     clutter()
+    alcove()

@@ -61,7 +61,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("scenario", help="plan, upload and run a route on the simulated robot",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", nargs="?", metavar="NAME", help="scenario in scenarios/ "
-                   "(rooms, corridor, clutter) or a .scenario.yaml path")
+                   "(rooms, corridor, clutter, alcove) or a .scenario.yaml path")
     p.add_argument("--map", metavar="FILE.yaml", help="ROS map_server map (with --start, --goal)")
     p.add_argument("--start", metavar="X,Y,THETA_DEG", type=lambda s: _floats(s, 3, "--start"))
     p.add_argument("--goal", metavar="X,Y", type=lambda s: _floats(s, 2, "--goal"))

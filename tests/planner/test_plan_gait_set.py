@@ -77,7 +77,7 @@ def test_swept_circle_preference_picks_the_gait_that_fits(world_maps):
 @pytest.mark.parametrize("turning", [Gait.OMEGA, Gait.CMU_TURN, Gait.CONICAL_SIDEWINDING,
                                      Gait.FREQUENCY_TURNING])
 def test_a_plan_names_only_the_gaits_of_the_set(robot, world_maps, turning):
-    """In an open 8 m room with the goal behind the start, the plan turns round with the one
+    """In an open 8 m room with the goal to the left, the plan turns there with the one
     turning gait it has (the Omega Turn crawls 28 mm/s forward as it turns at 1–2 °/s, and
     finds no plan in the scenarios' rooms: it needs the space)."""
     grid = square_room(8000.0, 8400.0)
