@@ -98,6 +98,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    "docs/foxglove_layout.json")
     p.add_argument("--plot", metavar="RUN.png", help="Figures 5 and 6 of the paper")
     p.add_argument("--plan-out", metavar="PLAN.json", help="write the plan")
+    p.add_argument("--plan", metavar="PLAN.json", help="run this plan file (snakectl.plan/1) "
+                   "instead of planning: the body starts at its first waypoint; the goal is "
+                   "the scenario's or --goal")
     p.set_defaults(run=run)
 
 
@@ -131,6 +134,34 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, tuple[float, 
     result = plan_route(grid, robot, maps, start, goal, created,  # tuples: theirs or _floats
                         config)
     return robot, maps, grid, result, start, goal, created
+
+
+def _given_plan(args: argparse.Namespace) -> tuple[Any, Any, Any, Any,
+                                                   tuple[float, float, float],
+                                                   tuple[float, float]]:
+    """Robot, maps, grid, the plan of ``--plan``, its start and the goal.
+
+    Raises:
+        PlanValidationError: the file is no plan for this robot.
+        OccupancyMapError: no map, or no goal.
+    """
+    from planner.errors import OccupancyMapError
+    from planner.plan import decode_plan
+    from snakectl.config import load_robot
+    from snakectl.mapfiles import load_gait_maps, load_occupancy_map, load_scenario
+
+    robot = load_robot(args.robot)
+    maps = load_gait_maps(args.maps or WORLD_MAP_FILES[getattr(args, "world", DEFAULT_WORLD)])
+    plan = decode_plan(Path(args.plan).read_bytes(), robot=robot.name)
+    if args.name:
+        sc, grid = load_scenario(args.name)
+        goal = args.goal or sc.goal
+    elif args.map and args.goal:
+        grid, goal = load_occupancy_map(args.map), args.goal
+    else:
+        raise OccupancyMapError("--plan", args.plan, "needs a scenario NAME, or --map and --goal")
+    first = plan.waypoints[0]
+    return robot, maps, grid, plan, (first.x_mm, first.y_mm, first.theta_deg), goal
 
 
 def _log_metadata(args: argparse.Namespace, start: tuple[float, float, float],
@@ -178,8 +209,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"snakectl scenario: {exc}", file=sys.stderr)
         return 2
     pose = pose_stream_config(args, args.seed)  # refused before the planning
-    robot, maps, grid, planned, start, goal, _ = prepare(args)
-    plan = planned.plan
+    if args.plan:
+        robot, maps, grid, plan, start, goal = _given_plan(args)
+    else:
+        robot, maps, grid, planned, start, goal, _ = prepare(args)
+        plan = planned.plan
     payload = encode_plan(plan).encode()
     if args.plan_out:
         Path(args.plan_out).write_text(encode_plan(plan, indent=1) + "\n", encoding="utf-8")

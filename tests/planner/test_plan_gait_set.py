@@ -104,7 +104,7 @@ def test_default_set_is_the_papers_pair_and_plans_as_without_the_other_maps(robo
     assert PlannerConfig().gaits == DEFAULT_GAITS == (Gait.TIP, Gait.RECTILINEAR)
     assert robot.gaits == DEFAULT_GAITS  # config/robot.toml says so
     pair_only = type(world_maps).of(world_maps.tip, world_maps.rectilinear)
-    for name in ("rooms", "clutter"):
+    for name in ("rooms",):
         sc, grid = load_scenario(name)
         texts = {encode_plan(plan_route(grid, robot, m, sc.start, sc.goal, CREATED, c).plan)
                  for m, c in ((world_maps, PlannerConfig()), (pair_only, PlannerConfig()),

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from planner.plan import decode_plan
 from snakectl.cli import main
 
@@ -61,3 +63,31 @@ def test_the_default_maps_follow_the_world_and_time_the_plan(tmp_path, capsys):
     for world in ("articulated", "mujoco"):
         assert [w.t_s for w in plans[world, False]] == [w.t_s for w in plans[world, True]]
     assert [w.t_s for w in plans["articulated", False]] != [w.t_s for w in plans["mujoco", False]]
+
+
+def test_plan_with_a_turning_gait_names_only_it_and_rectilinear(tmp_path, capsys):
+    out = tmp_path / "plan.json"
+    assert main(["plan", "--scenario", "alcove", "--turning-gait", "cmu-turn", "--json",
+                 "--out", str(out)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["summary"]["turn_gaits"] == ["cmu-turn"] and doc["summary"]["tip_spots"] == 0
+    assert {w.gait for w in decode_plan(out.read_text()).waypoints} == {"rectilinear",
+                                                                        "cmu-turn"}
+    # the Omega Turn drifts metres as it turns: no collision-free turn round in the alcove
+    assert main(["plan", "--scenario", "alcove", "--turning-gait", "omega"]) == 2
+    assert "no collision-free plan" in capsys.readouterr().err
+
+
+@pytest.mark.e2e  # a scenario run in the MuJoCo world (2 s simulated; the tables: seconds)
+def test_scenario_runs_a_given_plan_file_from_its_first_waypoint(tmp_path, capsys):
+    out = tmp_path / "plan.json"
+    assert main(["plan", "--scenario", "alcove", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["scenario", "alcove", "--plan", str(out), "--time-limit", "2",
+                 "--json"]) == 1  # 2 s in the MuJoCo world: not there yet
+    doc = json.loads(capsys.readouterr().out)
+    first = decode_plan(out.read_text()).waypoints[0]
+    assert doc["trajectory"][0]["pose"][:2] == [first.x_mm, first.y_mm]
+    assert doc["sim_time_s"] <= 2.0 + 1e-9
+    assert main(["scenario", "--plan", str(out)]) == 2
+    assert "needs a scenario NAME" in capsys.readouterr().err
