@@ -45,3 +45,20 @@ def test_sim_cmu_turn_in_mujoco_turns_with_the_sign_of_a(sign, capsys):
     turn = out["dtheta_deg"] * sign
     assert turn > 30.0  # two cycles: well over a degree a cycle
     assert abs(out["xi_mean"][2]) == pytest.approx(turn / out["duration_s"], rel=0.05)
+
+
+@pytest.mark.parametrize("gait", ["omega", "cmu-turn", "conical-sidewinding",
+                                  "frequency-turning"])
+def test_sweep_grid_of_each_turning_gait_spans_its_limits_in_eighths(gait):
+    import numpy as np
+
+    from gaits.registry import get_gait
+    from sim.runs import default_values
+
+    lim = get_gait(gait).limit
+    np.testing.assert_allclose(default_values(gait), lim * np.arange(-8, 9) / 8, atol=1e-12)
+
+
+def test_sweep_of_a_turning_gait_refuses_the_continuous_model(capsys):
+    assert main(["sweep", "omega", "--model", "continuous", "--jobs", "1"]) == 2
+    assert "no continuous body curve" in capsys.readouterr().err
