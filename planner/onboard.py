@@ -374,7 +374,9 @@ class OnboardEstimator:
         self._rest_bias_f = tuple(float(v) for v in self._rest_bias)
 
     def _map_of(self, gait: str) -> ControlToActionMap | None:
-        """The gait's map, when the maps have one and the odometry is the maps'."""
+        """The gait's map, when the maps have one and the odometry is the maps' (a turning
+        gait's too: in the alcove, CMU's turn-in-place on its map ran clear, on its joints'
+        increments it touched the wall)."""
         if self.config.odometry != "maps" or gait not in self.maps.gaits:
             return None
         return self.maps.for_gait(gait)
