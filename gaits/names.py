@@ -27,9 +27,11 @@ class Gait(StrEnum):
 
 #: every gait, in a fixed order (a plan's waypoint table stores the index: new gaits go last)
 GAITS: tuple[Gait, ...] = tuple(Gait)
-#: the gaits with control-to-action maps (gaits.maps.GaitMaps holds one for each): the
-#: planner plans with them, the daemon tracks plans with them and builds their joint tables
-#: (gaits.table.tables_for); a plan naming another gait is refused where the maps are needed
+#: the gaits every map set has a control-to-action map for (gaits.maps.GaitMaps holds one
+#: for each, and may hold the other turning gaits' too: GaitMaps.gaits): the paper's pair, the
+#: robot's gaits unless its description says (gaits.robot.DEFAULT_GAITS), whose joint tables
+#: the daemon builds (gaits.table.tables_for); a plan naming a gait the maps do not hold is
+#: refused where the maps are needed
 MAPPED_GAITS: tuple[Gait, ...] = (Gait.TIP, Gait.RECTILINEAR)
 #: the gaits that turn the body in place, compared side by side (sim.turn_comparison)
 TURNING_GAITS: tuple[Gait, ...] = (Gait.TIP, Gait.OMEGA, Gait.CMU_TURN,
