@@ -74,7 +74,6 @@ import numpy as np
 from gaits.arrays import FloatArray
 from gaits.errors import ConfigError
 from gaits.maps import ControlToActionMap, GaitMaps
-from gaits.names import MAPPED_GAITS
 from gaits.odometry import (
     Increment,
     KinematicOdometry,
@@ -375,8 +374,10 @@ class OnboardEstimator:
         self._rest_bias_f = tuple(float(v) for v in self._rest_bias)
 
     def _map_of(self, gait: str) -> ControlToActionMap | None:
-        """The gait's map, when the maps have one and the odometry is the maps'."""
-        if self.config.odometry != "maps" or gait not in MAPPED_GAITS:
+        """The gait's map, when the maps have one and the odometry is the maps' (a turning
+        gait's too: in the alcove, CMU's turn-in-place on its map ran clear, on its joints'
+        increments it touched the wall)."""
+        if self.config.odometry != "maps" or gait not in self.maps.gaits:
             return None
         return self.maps.for_gait(gait)
 

@@ -202,7 +202,7 @@ class PlanLimits:
     @classmethod
     def from_maps(cls, maps: GaitMaps, margin: float = 0.25) -> PlanLimits:
         per = []
-        for m in (maps.tip, maps.rectilinear):
+        for m in map(maps.for_gait, maps.gaits):
             p = np.linspace(m.param_min, m.param_max, 201)
             x, y, om = m.evaluate(p)
             per.append((m.gait, float(np.max(np.hypot(x, y))) * (1.0 + margin),

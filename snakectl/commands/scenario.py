@@ -53,7 +53,7 @@ from typing import Any
 from sim.world import DEFAULT_WORLD
 from snakectl.commands._pose_source import add_pose_source_options
 from snakectl.commands._sim_common import add_world_options
-from snakectl.commands.plan import _floats
+from snakectl.commands.plan import _floats, add_gait_options, robot_gaits
 from snakectl.config import WORLD_MAP_FILES
 
 
@@ -61,7 +61,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("scenario", help="plan, upload and run a route on the simulated robot",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", nargs="?", metavar="NAME", help="scenario in scenarios/ "
-                   "(rooms, corridor, clutter) or a .scenario.yaml path")
+                   "(rooms, corridor, clutter, alcove) or a .scenario.yaml path")
     p.add_argument("--map", metavar="FILE.yaml", help="ROS map_server map (with --start, --goal)")
     p.add_argument("--start", metavar="X,Y,THETA_DEG", type=lambda s: _floats(s, 3, "--start"))
     p.add_argument("--goal", metavar="X,Y", type=lambda s: _floats(s, 2, "--goal"))
@@ -71,6 +71,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     add_world_options(p, "the world the simulated body moves in: mujoco (rigid bodies, "
                       "Coulomb contact; default) or articulated (the shape-centric model of "
                       "the 13-link chain)")
+    add_gait_options(p)
     p.add_argument("--time-limit", type=float, metavar="S", help="simulated seconds "
                    "(default: 2.5 × the plan's duration + 60 s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the pose source: noise, "
@@ -97,6 +98,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    "docs/foxglove_layout.json")
     p.add_argument("--plot", metavar="RUN.png", help="Figures 5 and 6 of the paper")
     p.add_argument("--plan-out", metavar="PLAN.json", help="write the plan")
+    p.add_argument("--plan", metavar="PLAN.json", help="run this plan file (snakectl.plan/1) "
+                   "instead of planning: the body starts at its first waypoint; the goal is "
+                   "the scenario's or --goal")
     p.set_defaults(run=run)
 
 
@@ -106,7 +110,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, tuple[float, 
     from datetime import UTC, datetime
 
     from planner.errors import OccupancyMapError
-    from planner.pipeline import plan_route
+    from planner.pipeline import PlannerConfig, plan_route
     from snakectl.config import load_robot
     from snakectl.mapfiles import load_gait_maps, load_occupancy_map, load_scenario
 
@@ -126,8 +130,38 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, tuple[float, 
     else:
         raise OccupancyMapError("NAME", None, "give a scenario name or --map FILE")
     created = datetime.now(UTC).isoformat(timespec="seconds")
-    result = plan_route(grid, robot, maps, start, goal, created)  # tuples: theirs or _floats
+    config = PlannerConfig(gaits=robot_gaits(args, robot))
+    result = plan_route(grid, robot, maps, start, goal, created,  # tuples: theirs or _floats
+                        config)
     return robot, maps, grid, result, start, goal, created
+
+
+def _given_plan(args: argparse.Namespace) -> tuple[Any, Any, Any, Any,
+                                                   tuple[float, float, float],
+                                                   tuple[float, float]]:
+    """Robot, maps, grid, the plan of ``--plan``, its start and the goal.
+
+    Raises:
+        PlanValidationError: the file is no plan for this robot.
+        OccupancyMapError: no map, or no goal.
+    """
+    from planner.errors import OccupancyMapError
+    from planner.plan import decode_plan
+    from snakectl.config import load_robot
+    from snakectl.mapfiles import load_gait_maps, load_occupancy_map, load_scenario
+
+    robot = load_robot(args.robot)
+    maps = load_gait_maps(args.maps or WORLD_MAP_FILES[getattr(args, "world", DEFAULT_WORLD)])
+    plan = decode_plan(Path(args.plan).read_bytes(), robot=robot.name)
+    if args.name:
+        sc, grid = load_scenario(args.name)
+        goal = args.goal or sc.goal
+    elif args.map and args.goal:
+        grid, goal = load_occupancy_map(args.map), args.goal
+    else:
+        raise OccupancyMapError("--plan", args.plan, "needs a scenario NAME, or --map and --goal")
+    first = plan.waypoints[0]
+    return robot, maps, grid, plan, (first.x_mm, first.y_mm, first.theta_deg), goal
 
 
 def _log_metadata(args: argparse.Namespace, start: tuple[float, float, float],
@@ -175,8 +209,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"snakectl scenario: {exc}", file=sys.stderr)
         return 2
     pose = pose_stream_config(args, args.seed)  # refused before the planning
-    robot, maps, grid, planned, start, goal, _ = prepare(args)
-    plan = planned.plan
+    if args.plan:
+        robot, maps, grid, plan, start, goal = _given_plan(args)
+    else:
+        robot, maps, grid, planned, start, goal, _ = prepare(args)
+        plan = planned.plan
     payload = encode_plan(plan).encode()
     if args.plan_out:
         Path(args.plan_out).write_text(encode_plan(plan, indent=1) + "\n", encoding="utf-8")
@@ -207,11 +244,14 @@ def run(args: argparse.Namespace) -> int:
         result = run_realtime(robot, grid, plan, payload, goal, settings,
                               robot_file=args.robot)
     else:
+        from gaits.names import MAPPED_GAITS
         from gaits.table import tables_for
         from snakectl.config import REPO_ROOT
         from snakectl.scenario import run_lockstep
 
-        tables = tables_for(robot)
+        # the robot's gaits and any the plan names (--turning-gait)
+        tables = tables_for(robot, dict.fromkeys(
+            (*MAPPED_GAITS, *robot.gaits, *(w.gait for w in plan.waypoints))))
 
         def progress(t_s: float, limit_s: float, to_goal_mm: float) -> None:
             wall = time.perf_counter() - wall0
