@@ -11,6 +11,13 @@ by the velocity limit, the acceleration limit and the braking distance ``v²/2a`
 are clamped to the software position limits (0x607D) and the clamp shows in statusword
 bit 11 (internal limit active). A following error above 0x6065 for longer than 0x6066
 faults the drive (EMCY 0x8611).
+
+Where the joint is a servo of its own that may lag or stall (the rigid-body world's
+geared servo, :mod:`sim.geared_servo`), :attr:`DriveCore.position` is the drive's
+*demand*, what the joint is asked to reach, and the world hands back what the joint's
+encoder read (:attr:`DriveCore.measured`): the position actual value (0x6064,
+:attr:`DriveCore.actual`) on the bus and the following error are then the joint's, as on
+a real drive; without it the joint is where the demand is.
 """
 
 from __future__ import annotations
@@ -81,6 +88,9 @@ class DriveCore:
     target: float = 0.0
     emcy_out: list[tuple[int, int, bytes]] = field(default_factory=list)
     clamped_targets: int = 0  # counted by the bus glue, once per received frame
+    #: what the joint's encoder reads (counts) where the joint lags its demand; None: the
+    #: joint is at :attr:`position`
+    measured: float | None = None
     _last_cw: int = 0
     _fe_time: float = 0.0
     _limit_active: bool = False
@@ -89,6 +99,12 @@ class DriveCore:
     #: a strict drive's check before operation enabled: the reason it refuses, or None
     refuse_enable: Callable[[], str | None] | None = None
     refusal: str | None = None  # the reason of the last refused enable
+
+    @property
+    def actual(self) -> float:
+        """Position actual value (0x6064), counts: the encoder's reading, or the demand
+        where the joint follows it exactly."""
+        return self.position if self.measured is None else self.measured
 
     def power_on(self) -> None:
         """Transition 1: not ready to switch on → switch on disabled, after self-test."""
@@ -104,7 +120,7 @@ class DriveCore:
         if self._fe_flag:
             sw |= 1 << 13
         if (self.state is DriveState.OPERATION_ENABLED
-                and abs(self.target - self.position) <= 2.0 and self.velocity == 0.0):
+                and abs(self.target - self.actual) <= 2.0 and self.velocity == 0.0):
             sw |= 1 << 10
         return sw
 
@@ -157,6 +173,7 @@ class DriveCore:
                     self.emcy_out.append((EMCY_PARAMETER, ERR_GENERIC,
                                           b"\x00" * 5))
         if new is DriveState.OPERATION_ENABLED and s is not DriveState.OPERATION_ENABLED:
+            self.position = self.actual  # the demand starts where the joint is
             self.target = self.position  # no jump on enable
             self._prev_target = None
             self._fe_time = 0.0
@@ -217,12 +234,12 @@ class DriveCore:
             v_fb = math.copysign(min(abs(e) / p.tau_s, math.sqrt(2.0 * p.a_max * abs(e))), e)
             v_des = min(max(v_ff + v_fb, -p.v_max), p.v_max)
             self._accelerate(v_des, p.a_max, dt, e)
-            if abs(self.target - self.position) > p.fe_window:
+            if abs(self.target - self.actual) > p.fe_window:
                 self._fe_time += dt
                 if self._fe_time > p.fe_timeout_s + 1e-12:
                     self._fe_flag = True
                     self.raise_fault(EMCY_FOLLOWING_ERROR, ERR_GENERIC | ERR_PROFILE,
-                                     int(self.target - self.position).to_bytes(
+                                     int(self.target - self.actual).to_bytes(
                                          4, "little", signed=True))
             else:
                 self._fe_time = 0.0

@@ -146,7 +146,7 @@ class SimDrive:
         if index == 0x6041:
             return c.statusword
         if index == 0x6064:
-            return round(c.position)
+            return round(c.actual)
         if index == 0x6061:
             return c.mode
         if index == 0x603F:
@@ -291,7 +291,7 @@ class SimDrive:
             if index == 0x6041:
                 v = c.statusword
             elif index == 0x6064:
-                v = round(c.position)
+                v = round(c.actual)
             elif index == 0x2001:
                 v = self.sync_counter
             else:

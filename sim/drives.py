@@ -186,9 +186,22 @@ class SimDriveSet:
 
     # ------------------------------------------------------------------ what the robot sees
     def positions_counts(self) -> np.ndarray:
-        """Position actual of every simulated drive, joint order (float counts)."""
+        """Position demand of every simulated drive, joint order (float counts): where the
+        joint is asked to be; its position actual too unless the world hands the joints'
+        readings back (:meth:`set_reached_rad`)."""
         with self._lock:
             return np.array([d.core.position for d in self.drives.values()])
+
+    def set_reached_rad(self, q_rad: np.ndarray) -> None:
+        """What the joints' encoders read (rad, joint order), from a world whose joints
+        may lag or stall: each drive's position actual (0x6064) and following error from
+        now on (:attr:`sim.cia402.DriveCore.measured`)."""
+        counts = self.robot.rad_to_counts(q_rad)
+        with self._lock:
+            for j in self.robot.joints:
+                d = self.drives.get(j.node_id)
+                if d is not None:
+                    d.core.measured = float(counts[j.index - 1])
 
     def positions_rad(self) -> np.ndarray:
         """Joint angles the drives actually reached (rad), through the robot description.
@@ -216,7 +229,7 @@ class SimDriveSet:
                 "nodes": {
                     n: {"state": d.core.state.name.lower(), "nmt": d.nmt,
                         "strict": d.strict, "enable_refused": d.core.refusal,
-                        "position_counts": round(d.core.position),
+                        "position_counts": round(d.core.actual),
                         "clamped_targets": d.core.clamped_targets, **dict(d.counts)}
                     for n, d in self.drives.items()
                 },

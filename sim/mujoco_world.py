@@ -19,7 +19,16 @@ The body (:func:`build_mjcf`, from the robot description and a :class:`WorldConf
   difference is not modelled (the world file says so by having one axial coefficient).
 - Each joint is driven by a position servo (``kp``, ``kv``, the servo's reflected rotor
   inertia as joint armature), whose set point is what the simulated drives *reached*,
-  interpolated linearly across each step the caller makes.
+  interpolated linearly across each step the caller makes. With ``servo_model = "geared"``
+  the joint is a real geared servo instead (:mod:`sim.geared_servo`: stall torque and
+  torque–speed line, position loop, backlash, encoder counts), its set point what the
+  drive demands, and :meth:`MujocoWorld.joints_reached_rad` what its encoder reads, for
+  the drive to report (a stalled or lagging joint shows on the bus).
+- With ``patch_size_mm > 0`` the floor's friction varies over seeded patches
+  (:mod:`sim.floor_patches`, which says how the pairs carry it).
+
+The world file's profiles (``[profiles.NAME]``, :func:`world_from_mapping`): ``default``
+is its own sections, today's world; ``varied`` adds the patches and the geared servo.
 
 :class:`MujocoWorld` implements :class:`sim.world.BodyWorld`, as
 :class:`sim.robot_physics.RobotPhysics` does (``step``, ``pose``, ``pose_mm_deg``, ``xi``,
@@ -36,7 +45,7 @@ noise and bias (:class:`sim.imu.ImuErrors`, seeded by ``imu_seed``): :attr:`Mujo
 is the last reading, :attr:`MujocoWorld.imu_true` the perfect sensor's.
 
 Deterministic: MuJoCo is deterministic for the same model and inputs; the only noise is the
-IMU's, from its seed.
+IMU's, from its seed, and the floor's patches are drawn from theirs.
 """
 
 from __future__ import annotations
@@ -51,6 +60,15 @@ import numpy as np
 from gaits.errors import ConfigError, GaitParameterError, check_range
 from gaits.robot import Robot
 from sim.errors import SimulationError
+from sim.floor_patches import FrictionPatches, PatchField
+from sim.geared_servo import (
+    XM430_BACKLASH_DEG,
+    XM430_COUNTS_PER_REV,
+    XM430_P_GAIN,
+    XM430_W350_NO_LOAD_RAD_S,
+    XM430_W350_STALL_NM,
+    GearedServo,
+)
 from sim.imu import ImuErrors, ImuSample
 
 MM = 1e-3  # m per mm
@@ -87,6 +105,16 @@ class WorldConfig:
     noslip_iterations: int = 0
     contact_timeconst_s: float = 0.0125
     gravity_m_s2: float = 9.81
+    patch_size_mm: float = 0.0
+    patch_spread: float = 0.3
+    patch_seed: int = 0
+    patch_period_m: float = 20.0
+    servo_model: str = "position"
+    stall_torque_nm: float = XM430_W350_STALL_NM
+    no_load_speed_rad_s: float = XM430_W350_NO_LOAD_RAD_S
+    encoder_counts_per_rev: int = XM430_COUNTS_PER_REV
+    backlash_deg: float = XM430_BACKLASH_DEG
+    position_p_gain: float = XM430_P_GAIN
 
     def __post_init__(self) -> None:
         check_range("mass_kg", self.mass_kg, 1e-3, 1e3, "kg")
@@ -115,6 +143,29 @@ class WorldConfig:
         check_range("noslip_iterations", self.noslip_iterations, 0, 1000, "")
         if self.solver not in ("Newton", "CG", "PGS"):
             raise ConfigError("solver", self.solver, "must be Newton, CG or PGS")
+        for key in ("patch_seed", "encoder_counts_per_rev"):
+            if not isinstance(getattr(self, key), int):
+                raise ConfigError(key, getattr(self, key), "must be an integer")
+        check_range("patch_size_mm", self.patch_size_mm, 0.0, 10_000.0, "mm (0: none)")
+        _ = self.patches, self.geared_servo  # each checks its own settings
+        if self.servo_model not in SERVO_MODELS:
+            raise ConfigError("servo_model", self.servo_model,
+                              f"must be one of {', '.join(SERVO_MODELS)}")
+
+    @property
+    def patches(self) -> FrictionPatches | None:
+        """The floor's friction patches (None: one coefficient everywhere)."""
+        if self.patch_size_mm == 0.0:
+            return None
+        return FrictionPatches(self.patch_size_mm, self.patch_spread, self.patch_seed,
+                               self.patch_period_m)
+
+    @property
+    def geared_servo(self) -> GearedServo:
+        """The geared servo's model (used where ``servo_model == "geared"``)."""
+        return GearedServo(self.stall_torque_nm, self.no_load_speed_rad_s,
+                           self.encoder_counts_per_rev, self.backlash_deg,
+                           self.position_p_gain)
 
     def replace(self, **changes: Any) -> WorldConfig:
         import dataclasses
@@ -125,24 +176,62 @@ class WorldConfig:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+#: the joints' servo models: MuJoCo's ideal position servo (kp, kv), or a real geared one
+SERVO_MODELS = ("position", "geared")
+
 #: the sections of the world file and the fields they hold
 _SECTIONS = {
     "body": ("mass_kg", "link_height_mm", "rail_radius_mm"),
     "friction": ("mu_axial", "mu_lateral"),
-    "servo": ("kp_nm_per_rad", "kv_nm_s_per_rad", "armature_kg_m2"),
+    "patches": ("patch_size_mm", "patch_spread", "patch_seed", "patch_period_m"),
+    "servo": ("servo_model", "kp_nm_per_rad", "kv_nm_s_per_rad", "armature_kg_m2",
+              "stall_torque_nm", "no_load_speed_rad_s", "encoder_counts_per_rev",
+              "backlash_deg", "position_p_gain"),
     "solver": ("timestep_s", "cone", "solver", "iterations", "tolerance", "impratio",
                "jacobian", "ls_iterations", "noslip_iterations", "contact_timeconst_s",
                "gravity_m_s2"),
 }
 
 
-def world_from_mapping(data: Mapping[str, Any], source: str | None = None) -> WorldConfig:
+#: the profile that is the world file's own sections, unchanged
+DEFAULT_PROFILE = "default"
+
+
+def profile_names(data: Mapping[str, Any]) -> list[str]:
+    """The world file's profiles: ``default`` and those under ``[profiles.NAME]``."""
+    extra = data.get("profiles", {})
+    return [DEFAULT_PROFILE] + [n for n in extra if n != DEFAULT_PROFILE] \
+        if isinstance(extra, Mapping) else [DEFAULT_PROFILE]
+
+
+def world_from_mapping(data: Mapping[str, Any], source: str | None = None,
+                       profile: str = DEFAULT_PROFILE) -> WorldConfig:
     """A :class:`WorldConfig` from the world file's content (sections body, friction,
-    servo, solver; anything left out keeps its default).
+    patches, servo, solver; anything left out keeps its default), in ``profile``: the
+    file's own sections (``default``), or with ``[profiles.NAME.SECTION]`` tables over
+    them (a profile changes only the keys it names).
 
     Raises:
-        ConfigError: an unknown section or key, or a value out of range (named).
+        ConfigError: an unknown profile, section or key, or a value out of range (named).
     """
+    data = dict(data)
+    profiles = data.pop("profiles", {})
+    if not isinstance(profiles, Mapping):
+        raise ConfigError("[profiles]", profiles, "must be a table of profiles", source)
+    if profile != DEFAULT_PROFILE:
+        if profile not in profiles or not isinstance(profiles[profile], Mapping):
+            raise ConfigError("--world-profile", profile, "not a profile of the world file; "
+                              f"known: {', '.join(profile_names({'profiles': profiles}))}",
+                              source)
+        merged = {k: dict(v) if isinstance(v, Mapping) else v for k, v in data.items()}
+        for section, table in profiles[profile].items():
+            if not isinstance(table, Mapping):
+                raise ConfigError(f"[profiles.{profile}.{section}]", table,
+                                  "must be a table", source)
+            base = merged.setdefault(section, {})
+            if isinstance(base, dict):
+                base.update(table)
+        data = merged
     kw: dict[str, Any] = {}
     for section, table in data.items():
         if section not in _SECTIONS or not isinstance(table, Mapping):
@@ -245,9 +334,15 @@ def build_mjcf(robot: Robot, world: WorldConfig) -> str:
         f'<pair geom1="link{i}_{s}" geom2="floor" condim="3" '
         f'friction="{_f(fr.mu_axial)} {_f(fr.mu_lateral)} 0 0 0"/>'
         for i in range(n) for s in ("l", "r"))
-    acts = "".join(
-        f'<position name="{jt.name}" joint="{jt.name}" kp="{_f(fr.kp_nm_per_rad)}" '
-        f'kv="{_f(fr.kv_nm_s_per_rad)}"/>' for jt in robot.joints)
+    if world.servo_model == "geared":  # the torque is the servo model's (MujocoWorld)
+        ts = world.stall_torque_nm
+        acts = "".join(
+            f'<motor name="{jt.name}" joint="{jt.name}" gear="1" ctrllimited="true" '
+            f'ctrlrange="{_f(-ts)} {_f(ts)}"/>' for jt in robot.joints)
+    else:
+        acts = "".join(
+            f'<position name="{jt.name}" joint="{jt.name}" kp="{_f(fr.kp_nm_per_rad)}" '
+            f'kv="{_f(fr.kv_nm_s_per_rad)}"/>' for jt in robot.joints)
     tc = world.contact_timeconst_s
     return (
         f'<mujoco model="{robot.name}"><compiler angle="radian"/>'
@@ -347,11 +442,20 @@ class MujocoWorld:
                            for i in range(n) for s in ("l", "r")}
         self._half = 0.5 * robot.link_length_mm * MM
         q = np.zeros(robot.joint_count) if q0_rad is None else np.asarray(q0_rad, float)
+        #: the geared servo's model, or None (MuJoCo's position servos follow the set point)
+        self.servo: GearedServo | None = (self.world.geared_servo
+                                          if self.world.servo_model == "geared" else None)
+        patches = self.world.patches
+        #: the floor's friction patches, or None (one coefficient everywhere)
+        self.patches: PatchField | None = PatchField(patches) if patches else None
+        floor = self._floor_id  # the pairs' capsules, in pair order (either side of a pair)
+        g1, g2 = self.model.pair_geom1, self.model.pair_geom2
+        self._capsules = np.where(g1 == floor, g2, g1)
         self._place(q, np.asarray(pose0, dtype=float))
         self.q_cmd = q.copy()
         self.data.ctrl[:] = q
         for _ in range(round(settle_s / self.model.opt.timestep)):
-            self._substep()
+            self._substep(q)
         self.t_s = 0.0
         self.pose = self._frame()
         self.xi = np.zeros(3)
@@ -412,8 +516,22 @@ class MujocoWorld:
         return float(d.geom_xpos[gi][2]) - abs(float(axis[2])) * half - r
 
     # ------------------------------------------------------------------ stepping
-    def _substep(self) -> None:
+    def _substep(self, q_set: np.ndarray) -> None:
+        self._set_inputs(q_set)
         self._mj.mj_step(self.model, self.data)
+
+    def _set_inputs(self, q_set: np.ndarray) -> None:
+        """The actuators' input for the servos' set point ``q_set``, and the patches'
+        friction under each capsule, for the next substep."""
+        d = self.data
+        if self.servo is None:
+            d.ctrl[:] = q_set
+        else:
+            d.ctrl[:] = self.servo.torque_nm(q_set, d.qpos[self._qadr], d.qvel[self._vadr])
+        if self.patches is not None:
+            fa, fl = self.patches.at(d.geom_xpos[self._capsules, :2])
+            self.model.pair_friction[:, 0] = self.world.mu_axial * fa
+            self.model.pair_friction[:, 1] = self.world.mu_lateral * fl
 
     def step(self, dt_s: float, q_rad: np.ndarray) -> np.ndarray:
         """Advance by ``dt_s`` with the servos' set point moving linearly to ``q_rad`` (the
@@ -433,8 +551,12 @@ class MujocoWorld:
         imu = self._imu_errors is not None
         sensed = np.zeros(6)
         vadr, h, work = self._vadr, dt_s / k, 0.0
+        plain = self.servo is None and self.patches is None
         for i in range(k):
-            d.ctrl[:] = ramp[i]
+            if plain:
+                d.ctrl[:] = ramp[i]
+            else:
+                self._set_inputs(ramp[i])
             step(model, d)
             niter = max(niter, int(d.solver_niter[0]))
             work += float(np.abs(d.actuator_force * d.qvel[vadr]).sum())
@@ -478,6 +600,12 @@ class MujocoWorld:
     def q_rad(self) -> np.ndarray:
         """The joint angles the body has (not the set point)."""
         return np.array(self.data.qpos[self._qadr], dtype=np.float64)  # a copy
+
+    def joints_reached_rad(self) -> np.ndarray | None:
+        """What the joints' encoders read now (the geared servo: the joint angles to the
+        nearest count), for the drives to report; None with ideal position servos (the
+        joints are where the drives put them)."""
+        return None if self.servo is None else self.servo.quantise(self.q_rad)
 
     @property
     def pose_mm_deg(self) -> tuple[float, float, float]:

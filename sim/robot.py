@@ -230,6 +230,7 @@ class SimRobot:
         self.t_s = 0.0
         self.published = 0
         self._stop = threading.Event()
+        self._hand_joints()  # where the joints settled at the start
 
     # ------------------------------------------------------------------ lockstep
     def wait_answered(self, sync_count: int, answered: Callable[[int], Iterable[int]],
@@ -280,9 +281,17 @@ class SimRobot:
         if self._cycles % self.body_every == 0:  # the body steps every body_every cycles
             self.physics.step(self._body_dt, self.drives.positions_rad())
             self._body_dt = 0.0
+            self._hand_joints()
             self._hand_imu()
         self.t_s = t_s + dt_s
         return self.publish_due()
+
+    def _hand_joints(self) -> None:
+        """What the joints reached in the step just made, to the drives (a world whose
+        joints may lag their demand: the drives report it on the bus)."""
+        reached = self.physics.joints_reached_rad()
+        if reached is not None:
+            self.drives.set_reached_rad(reached)
 
     def _hand_imu(self) -> None:
         """The world's IMU reading of the step just made, to the IMU node."""
@@ -313,6 +322,7 @@ class SimRobot:
             if left > 0:
                 time.sleep(left)
             self.physics.step(period_s, self.drives.positions_rad())
+            self._hand_joints()
             self._hand_imu()
             if self.imu is not None:
                 self.imu[0].tick(time.monotonic())  # the drives' clock on the wall

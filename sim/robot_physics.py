@@ -79,6 +79,10 @@ class RobotPhysics:
         """The pose as the pose stream carries it: x_mm, y_mm, θ in degrees."""
         return float(self.pose[0]), float(self.pose[1]), math.degrees(float(self.pose[2]))
 
+    def joints_reached_rad(self) -> np.ndarray | None:
+        """None: the joints are where the drives put them (ideal servos)."""
+        return None
+
     def links_xy_mm(self) -> np.ndarray:
         """The 14 chain points (tail end, 12 joints, head end) in the world, ground plane."""
         gc = ground_chain(self.q_rad, self.robot)

@@ -100,3 +100,9 @@ class BodyWorld(Protocol):
     def links_xy_mm(self) -> np.ndarray:
         """The 14 chain points (tail end, 12 joints, head end) in the ground plane, mm."""
         ...
+
+    def joints_reached_rad(self) -> np.ndarray | None:
+        """What the joints' encoders read after the last step, where the joints have a
+        servo of their own that may lag or stall (the drives then report it); None where
+        the joints are wherever the drives put them."""
+        ...

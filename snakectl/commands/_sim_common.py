@@ -42,8 +42,19 @@ def add_world_options(p: argparse.ArgumentParser, help_: str) -> None:
     p.add_argument("--world", type=world_arg("--world", ROBOT_WORLDS),
                    default=DEFAULT_WORLD, metavar=names, help=help_ + " ('shape', the old "
                    "name of articulated, is still taken)")
-    p.add_argument("--world-file", metavar="FILE.toml", help="--world mujoco: the world's "
-                   "description (default config/world_mujoco.toml)")
+    add_world_file_options(p, "--world mujoco: the world's description (default "
+                           "config/world_mujoco.toml)")
+
+
+def add_world_file_options(p: argparse.ArgumentParser, help_: str) -> None:
+    """``--world-file`` (the MuJoCo world's description) and ``--world-profile`` (one of
+    its profiles: ``default``, today's world, or ``varied``: friction patches and geared
+    servos), as every command that builds the MuJoCo world takes them."""
+    p.add_argument("--world-file", metavar="FILE.toml", help=help_)
+    p.add_argument("--world-profile", metavar="NAME", default="default",
+                   help="the MuJoCo world's profile in its file: default (one friction "
+                   "everywhere, ideal position servos) or varied (seeded friction patches "
+                   "±30 %%, Dynamixel XM430-W350 servos); default: default")
 
 
 def world_settings(args: argparse.Namespace) -> Any:
@@ -52,7 +63,7 @@ def world_settings(args: argparse.Namespace) -> Any:
 
     kind = getattr(args, "world", DEFAULT_WORLD)
     if kind is World.MUJOCO:
-        return WorldSettings(kind, mujoco=load_world(getattr(args, "world_file", None)))
+        return WorldSettings(kind, mujoco=load_world_of(args))
     return WorldSettings(kind)
 
 
@@ -67,9 +78,8 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
                    help="body model: the gait's continuous curve (default), the 13-link "
                    "chain driven by the fitted joint angles (articulated), or the same joints "
                    "driving 13 rigid links with Coulomb contact in MuJoCo (mujoco)")
-    p.add_argument("--world-file", metavar="FILE.toml",
-                   help="mujoco model: the rigid-body world's description (default "
-                   "config/world_mujoco.toml)")
+    add_world_file_options(p, "mujoco model: the rigid-body world's description (default "
+                           "config/world_mujoco.toml)")
     p.add_argument("--mu-axial", type=float, default=None, metavar="MU",
                    help="mujoco model: Coulomb friction along the links (default: the world "
                    "file's)")
@@ -125,18 +135,26 @@ def run_config(args: argparse.Namespace, gait: str) -> Any:
 def load_world_args(args: argparse.Namespace) -> Any:
     """The rigid-body world of ``--world-file`` (default config/world_mujoco.toml) with
     ``--mu-axial`` / ``--mu-lateral`` over it."""
-    world = load_world(getattr(args, "world_file", None))
+    world = load_world_of(args)
     changes = {k: v for k, v in (("mu_axial", getattr(args, "mu_axial", None)),
                                  ("mu_lateral", getattr(args, "mu_lateral", None)))
                if v is not None}
     return world.replace(**changes) if changes else world  # replace checks the values
 
 
-def load_world(path: str | os.PathLike[str] | None = None) -> Any:
-    """Read a world description file (TOML) into a :class:`sim.mujoco_world.WorldConfig`.
+def load_world_of(args: argparse.Namespace) -> Any:
+    """The MuJoCo world of ``--world-file`` and ``--world-profile``."""
+    return load_world(getattr(args, "world_file", None),
+                      getattr(args, "world_profile", None) or "default")
+
+
+def load_world(path: str | os.PathLike[str] | None = None, profile: str = "default") -> Any:
+    """Read a world description file (TOML) into a :class:`sim.mujoco_world.WorldConfig`,
+    in one of its profiles (``default``: its own sections).
 
     Raises:
-        ConfigError: the file is missing, not TOML, or breaks a rule (named).
+        ConfigError: the file is missing, not TOML, has no such profile, or breaks a rule
+            (named).
     """
     import tomllib
     from pathlib import Path
@@ -151,7 +169,7 @@ def load_world(path: str | os.PathLike[str] | None = None) -> Any:
         raise ConfigError("--world-file", str(f), f"cannot be read: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("--world-file", str(f), f"is not TOML: {exc}") from None
-    return world_from_mapping(data, str(f))
+    return world_from_mapping(data, str(f), profile)
 
 
 def jobs(args: argparse.Namespace) -> int:

@@ -29,6 +29,8 @@ MODELS = tuple(w.value for w in World)
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    from snakectl.commands._sim_common import add_world_file_options
+
     p = sub.add_parser("validate", help="the paper's validation table: every body model next "
                        "to the paper's points", description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -38,8 +40,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="gait cycles per run (default 10)")
     p.add_argument("--warmup", type=int, default=2, metavar="N",
                    help="cycles left out of the average (default 2)")
-    p.add_argument("--world-file", metavar="FILE.toml",
-                   help="the MuJoCo world (default config/world_mujoco.toml)")
+    add_world_file_options(p, "the MuJoCo world (default config/world_mujoco.toml)")
     p.add_argument("--paper-points", metavar="FILE.csv",
                    help="the paper's Figure 4 points (default: the copy shipped with "
                    "snakectl)")
@@ -76,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
         rectilinear_rows,
         tip_rows,
     )
-    from snakectl.commands._sim_common import jobs, load_world, read_paper_points
+    from snakectl.commands._sim_common import jobs, load_world_of, read_paper_points
     from snakectl.commands.sweep import sweep
     from snakectl.config import load_robot
 
@@ -91,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     models = [world_arg("--models")(m) for m in names]
     cycles = int(check_range("--cycles", args.cycles, 2, 10_000, "cycles"))
     warmup = int(check_range("--warmup", args.warmup, 0, cycles - 1, "cycles"))
-    world = load_world(args.world_file) if "mujoco" in models else None
+    world = load_world_of(args) if "mujoco" in models else None
     n_jobs = jobs(args)
     tip_pts: dict[str, Any] = {}
     rl_pts: dict[str, Any] = {}
@@ -113,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
             s: omega_slope(rl, s) for s in dict.fromkeys(r["source"] for r in rl)}},
         "settings": {"models": models, "cycles": cycles, "warmup_cycles": warmup,
                      "servo": "smoother", "world": world.as_mapping() if world else None,
+                     "world_profile": args.world_profile,
                      "paper_points": bool(paper)},
     }
     if args.plot:

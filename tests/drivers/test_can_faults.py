@@ -186,6 +186,36 @@ def test_following_error_emcy_is_decoded_and_fault_reset_recovers(rig):
     np.testing.assert_allclose(st.positions_rad, 0.2, atol=2 * math.tau / 4096)
 
 
+def test_a_stalled_joint_shows_on_the_bus_and_its_following_error_halts_the_master(rig):
+    """A world whose joints lag their drives hands back what the encoders read
+    (SimDriveSet.set_reached_rad): the master sees the stalled joint's reading, not the
+    demand, and the drive's following error past 0x6065 for 0x6066 faults it (EMCY
+    0x8611), which halts the master as any drive fault does."""
+    rig.up()
+    rig.drives.set_reached_rad(rig.drives.positions_rad())  # the joints where they start
+    seen = []
+    st = None
+    for k in range(1, 80):  # ramp to 0.5 rad over 0.4 s: easy to follow, for a free joint
+        q = np.full(12, min(0.5, 0.5 * k / 40))
+        st = rig.cycle(q)
+        reached = rig.drives.positions_rad()
+        reached[2] = 0.0  # joint 3 stalled where it started
+        rig.drives.set_reached_rad(reached)
+        seen.append(st.positions_rad[2])
+        if st.master_state is MasterState.HALTED:
+            break
+    assert st is not None and st.master_state is MasterState.HALTED
+    assert max(abs(p) for p in seen) < 1e-9  # the bus showed the stalled joint all along
+    assert "node 3 (j03)" in st.fault and "following error" in st.fault
+    emcy = [e for e in rig.master.events if e.kind == "emcy" and "0x8611" in e.message]
+    assert [e.node_id for e in emcy] == [3]
+    # the error the drive reported: past the window (200 counts), by no more than the
+    # ramp covers in the 0x6066 time-out (50 ms) and two cycles more
+    fe = int(emcy[0].message.split("(following error ")[1].split()[0])
+    per_cycle = 0.5 / 40 * 4096 / (2 * math.pi)  # counts
+    assert 200 < fe <= 200 + 7 * per_cycle, fe
+
+
 def test_bad_frames_reaching_the_master_are_counted_and_change_nothing(rig):
     rig.up()
     inj = rig.bus()

@@ -1,0 +1,92 @@
+"""The varied world (config/world_mujoco.toml profile ``varied``) in MuJoCo: the geared
+servo's physics (stall, speed line, what the encoder reports), the floor's patches in the
+contacts, and the same seed giving the same run bit for bit."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.mujoco_world import MujocoWorld
+from sim.runs import RunConfig, run_gait
+from snakectl.commands._sim_common import load_world
+from snakectl.config import load_robot
+
+pytestmark = pytest.mark.mujoco
+
+ROBOT = load_robot()
+VARIED = load_world(profile="varied")
+SERVO_ONLY = VARIED.replace(patch_size_mm=0.0)
+J = 4  # j05: a yaw joint near the middle (index 4)
+
+
+def _hold_against(load_nm: float, target_rad: float, seconds: float = 1.0) -> np.ndarray:
+    """The joint angle over time when its servo aims at ``target_rad`` with an outside
+    torque ``load_nm`` against it (friction off: the load is all there is)."""
+    w = MujocoWorld(ROBOT, SERVO_ONLY.replace(mu_axial=0.0, mu_lateral=0.0))
+    dof = w._vadr[J]
+    w.data.qfrc_applied[dof] = -math.copysign(load_nm, target_rad)
+    q = np.zeros(12)
+    q[J] = target_rad
+    out = []
+    for _ in range(round(seconds / 0.01)):
+        w.step(0.01, q)
+        out.append(w.q_rad[J])
+    return np.array(out)
+
+
+def test_a_load_above_stall_torque_keeps_the_joint_from_its_target() -> None:
+    stalled = _hold_against(5.0, 0.3)  # 5 N·m against a 4.1 N·m servo
+    held = _hold_against(2.0, 0.3)  # 2 N·m: within its strength
+    assert stalled.max() < 0.05  # it never gets there (it is pushed back)
+    # below stall the loop holds it short by load / stiffness (18.9 N·m/rad) and backlash
+    assert held[-1] == pytest.approx(0.3 - 2.0 / 18.88 - math.radians(0.125), abs=0.01)
+
+
+def test_an_unloaded_joint_moves_no_faster_than_the_no_load_speed() -> None:
+    w = MujocoWorld(ROBOT, SERVO_ONLY.replace(mu_axial=0.0, mu_lateral=0.0))
+    q = np.zeros(12)
+    q[J] = 1.2  # a step: the servo at full duty
+    speeds = []
+    for _ in range(60):
+        w.step(0.005, q)
+        speeds.append(abs(w.joint_velocities_rad_s()[J]))
+    w0 = 46.0 * 2 * math.pi / 60
+    assert max(speeds) <= w0 * 1.01
+    assert max(speeds) > 0.8 * w0  # and it does run up the line
+
+
+def test_the_encoder_reports_whole_counts_of_what_the_joint_reached() -> None:
+    w = MujocoWorld(ROBOT, SERVO_ONLY)
+    q = np.zeros(12)
+    q[::2] = 0.4
+    w.step(0.02, q)  # far from reached in 20 ms
+    r = w.joints_reached_rad()
+    assert r is not None
+    step = 2 * math.pi / 4096
+    assert np.allclose(r / step, np.round(r / step), atol=1e-9)
+    assert np.abs(r - w.q_rad).max() <= 0.5 * step + 1e-12
+    assert (r[::2] < 0.3).all()  # it lags: the drive will see it
+    assert MujocoWorld(ROBOT).joints_reached_rad() is None  # ideal servos: nothing to hand
+
+
+def test_the_patches_set_each_capsules_friction_within_the_spread() -> None:
+    w = MujocoWorld(ROBOT, VARIED, pose0=(350.0, 1230.0, 0.4))
+    w.step(0.02, np.zeros(12))
+    fa = w.model.pair_friction[:, 0] / VARIED.mu_axial
+    fl = w.model.pair_friction[:, 1] / VARIED.mu_lateral
+    assert ((fa >= 0.7) & (fa <= 1.3)).all() and ((fl >= 0.7) & (fl <= 1.3)).all()
+    assert np.ptp(fa) > 0.05 and np.ptp(fl) > 0.05  # an 800 mm body spans several patches
+
+
+def test_the_same_seed_gives_the_same_run_bit_for_bit() -> None:
+    def run(world: object) -> np.ndarray:
+        cfg = RunConfig(world=world, steps_per_cycle=100)
+        return run_gait("tip", 120.0, ROBOT, "mujoco", 1, cfg).trajectory.pose
+
+    a, b = run(VARIED), run(VARIED)
+    assert np.array_equal(a, b)
+    other = run(VARIED.replace(patch_seed=7))
+    assert np.abs(other[-1, :2] - a[-1, :2]).max() > 0.05  # another floor, another path
