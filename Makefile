@@ -9,6 +9,7 @@
 #                   skipped, with the reason, where no VM can start
 #   make lint     — ruff, then mypy (strict on every package)
 #   make validate — the paper's validation table: every body model beside the paper's points
+#                   (make validate-varied: the MuJoCo rows in the varied world)
 #   make turns    — the turning gaits compared in the MuJoCo world (docs/turning.md; minutes)
 #   make docs     — the docs site (mkdocs, strict: a broken link or docstring fails) in site/
 PY ?= $(shell command -v python3.11 || command -v python3)
@@ -17,7 +18,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 OUT := out
 
-.PHONY: install demo test test-e2e test-all test-vcan lint docs bench maps maps-mujoco validate turns examples clean
+.PHONY: install demo test test-e2e test-all test-vcan lint docs bench maps maps-mujoco maps-mujoco-varied validate validate-varied turns examples clean
 
 $(STAMP): pyproject.toml
 	@$(PY) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "snakectl needs Python >= 3.11, found " + sys.version.split()[0])'
@@ -86,8 +87,16 @@ maps-mujoco: install  # the MuJoCo world's sweeps: what --world mujoco plans wit
 	$(BIN)/snakectl sweep rectilinear --model mujoco --out maps/rectilinear_mujoco.json
 	$(BIN)/python maps/build_set.py mujoco maps
 
+maps-mujoco-varied: install  # the same in the varied world (--world-profile varied; minutes)
+	$(BIN)/snakectl sweep tip --model mujoco --world-profile varied --out maps/tip_mujoco_varied.json
+	$(BIN)/snakectl sweep rectilinear --model mujoco --world-profile varied --out maps/rectilinear_mujoco_varied.json
+	$(BIN)/python maps/build_set.py mujoco_varied maps
+
 validate: install  # the validation table and its figure (a minute or two)
 	MPLBACKEND=Agg $(BIN)/snakectl validate --plot docs/img/validation.png
+
+validate-varied: install  # the MuJoCo rows of the table in the varied world (a few minutes)
+	$(BIN)/snakectl validate --models mujoco --world-profile varied
 
 turns: install  # the turning gaits' table and figure of docs/turning.md (a few minutes)
 	MPLBACKEND=Agg $(BIN)/snakectl compare turns --json --plot docs/img/turning.png > docs/data/turning.json

@@ -20,6 +20,11 @@ share of those links that bore any.
 joints (median, p99).
 
     python bench/odometry.py [--quick] [--seeds N] [--metres M] [--turns T]
+                             [--world-profile NAME] [--maps FILE]
+
+``--world-profile varied``: the same in the varied world (friction patches, geared servos;
+config/world_mujoco.toml), planning and dead-reckoning with the maps regressed there
+(maps/mujoco_varied.json where it exists, else ``--maps``); the scenario too.
 
 Measured 2026-12-22 (full mode: 3 seeds, 5 m at κ = 0, 5e−4, −1e−3 1/mm; one turn at
 Ā = ±120, 80 mm; no fix after the start; mean / worst over the runs; the fused estimates are
@@ -71,7 +76,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from gaits.odometry import KinematicOdometry
 from gaits.registry import get_gait
 from gaits.timing import chain_params
-from sim.mujoco_world import WorldConfig
 from sim.odometry_runs import (
     BEST_CONTACT,
     CONTACTS,
@@ -82,7 +86,8 @@ from sim.odometry_runs import (
     schedule_contact,
 )
 from sim.world import World
-from snakectl.config import WORLD_MAP_FILES, load_robot
+from snakectl.commands._sim_common import load_world
+from snakectl.config import load_robot, world_map_file
 from snakectl.mapfiles import load_gait_maps
 
 ESTIMATES = ("maps", "kinematic", "kinematic_gyro", "maps_gyro")
@@ -115,14 +120,21 @@ def main() -> None:
                     help="also run scenario NAME on the daemon's estimate with a fix every "
                     "10 s (0.2 s late, 5 %% outliers) and report its error against the truth "
                     "(default: corridor in full mode, none with --quick; 'none': skip)")
+    ap.add_argument("--world-profile", default="default", metavar="NAME",
+                    help="the MuJoCo world's profile (config/world_mujoco.toml): default or "
+                    "varied")
+    ap.add_argument("--maps", default=None, metavar="FILE",
+                    help="the maps the estimates integrate (default: the profile's, "
+                    "maps/mujoco_<profile>.json where it exists, else maps/mujoco.json)")
     args = ap.parse_args()
     values = QUICK if args.quick else FULL
     seeds = 1 if args.quick else args.seeds
     metres = 0.5 if args.quick else args.metres
     turns = 0.25 if args.quick else args.turns
     robot = load_robot()
-    maps = load_gait_maps(WORLD_MAP_FILES[World.MUJOCO])
-    world = WorldConfig()
+    maps_file = args.maps or world_map_file(World.MUJOCO, args.world_profile)
+    maps = load_gait_maps(maps_file)
+    world = load_world(profile=args.world_profile)
     dt = 1.0 / robot.control_rate_hz
     runs: list[dict[str, Any]] = []
     slips: dict[str, list[tuple[float, float]]] = {"tip": [], "rectilinear": []}
@@ -188,6 +200,7 @@ def main() -> None:
             "counted_links_bearing_force": round(statistics.fmean(
                 r["counted_links_bearing_force"] for r in rows), 3)}
     out = {"mode": "quick" if args.quick else "full", "seeds": seeds,
+           "world_profile": args.world_profile, "maps": str(maps_file),
            "rectilinear_metres": metres, "tip_turns": turns,
            "imu": robot.imu.part if robot.imu else None,
            "imu_link": robot.imu.link if robot.imu else None,
@@ -195,13 +208,14 @@ def main() -> None:
            "summary": summary, "cost": _cost_us(robot, np.asarray(q_all)), "runs": runs}
     scenario = args.scenario or (None if args.quick else "corridor")
     if scenario and scenario != "none":
-        out["scenario"] = _scenario(scenario)
+        out["scenario"] = _scenario(scenario, args.world_profile, args.maps)
     out["wall_s"] = round(time.perf_counter() - t_start, 1)
     json.dump(out, sys.stdout, indent=1)
     sys.stdout.write("\n")
 
 
-def _scenario(name: str) -> dict[str, Any]:
+def _scenario(name: str, profile: str = "default", maps: str | None = None
+              ) -> dict[str, Any]:
     """``snakectl scenario NAME`` with sparse, late, outlying fixes, in this process: the
     estimate's error against the truth, the seconds paused on it, what became of the fixes."""
     import contextlib
@@ -213,7 +227,8 @@ def _scenario(name: str) -> dict[str, Any]:
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         cli(["scenario", name, "--fix-every", "10", "--fix-latency", "0.2",
-             "--fix-outliers", "0.05", "--json"])
+             "--fix-outliers", "0.05", "--world-profile", profile, "--json"]
+            + (["--maps", maps] if maps else []))
     doc = json.loads(buf.getvalue())
     keys = ("reached", "final_error_mm", "collisions", "min_clearance_mm", "sim_time_s",
             "estimate_error_mm", "paused_uncertain_s", "estimate_fixes", "fixes")

@@ -22,6 +22,17 @@ WORLD_MAP_FILES = {World.MUJOCO: REPO_ROOT / "maps" / "mujoco.json",
                    World.ARTICULATED: REPO_ROOT / "maps" / "articulated.json"}
 #: the rigid-body world's description file (``--world-file`` overrides it)
 WORLD_FILE = REPO_ROOT / "config" / "world_mujoco.toml"
+
+
+def world_map_file(world: World, profile: str = "default") -> Path:
+    """The maps the planner uses in ``world`` under the world file's ``profile``: those
+    regressed in that profile, ``maps/mujoco_<profile>.json`` (``make maps-mujoco-varied``),
+    where the profile is not ``default`` and they exist; else the world's own."""
+    if world is World.MUJOCO and profile != "default":
+        own = REPO_ROOT / "maps" / f"mujoco_{profile}.json"
+        if own.is_file():
+            return own
+    return WORLD_MAP_FILES[world]
 ROBOT_ENV = "SNAKECTL_ROBOT"
 
 

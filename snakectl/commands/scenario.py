@@ -54,7 +54,7 @@ from sim.world import DEFAULT_WORLD
 from snakectl.commands._pose_source import add_pose_source_options
 from snakectl.commands._sim_common import add_world_options
 from snakectl.commands.plan import _floats
-from snakectl.config import WORLD_MAP_FILES
+from snakectl.config import world_map_file
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -67,7 +67,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--goal", metavar="X,Y", type=lambda s: _floats(s, 2, "--goal"))
     p.add_argument("--maps", metavar="FILE", help="control-to-action maps for the planner and "
                    "the tracker (default: the world's, maps/mujoco.json for mujoco, "
-                   "maps/articulated.json for articulated)")
+                   "maps/articulated.json for articulated; with --world-profile NAME "
+                   "maps/mujoco_NAME.json where it exists)")
     add_world_options(p, "the world the simulated body moves in: mujoco (rigid bodies, "
                       "Coulomb contact; default) or articulated (the shape-centric model of "
                       "the 13-link chain)")
@@ -112,7 +113,8 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, tuple[float, 
 
     robot = load_robot(args.robot)
     world = getattr(args, "world", DEFAULT_WORLD)
-    maps = load_gait_maps(args.maps or WORLD_MAP_FILES[world])
+    maps = load_gait_maps(args.maps or world_map_file(
+        world, getattr(args, "world_profile", "default")))
     if args.name and args.map:
         raise OccupancyMapError("NAME/--map", args.map, "give a scenario name or --map, not both")
     if args.name:
@@ -188,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"snakectl scenario: --body-rate: {exc}", file=sys.stderr)
         return 2
     record = Path(args.record) if args.record else None
-    maps_file = Path(args.maps or WORLD_MAP_FILES[args.world]).resolve()
+    maps_file = Path(args.maps or world_map_file(args.world, args.world_profile)).resolve()
     # the daemon is told its pose source's latency, as a robot's configuration is
     daemon = rig_daemon_config().replace(rate_hz=rate, can_interface=args.can_interface,
                                          record=record, maps=maps_file,
