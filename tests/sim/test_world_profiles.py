@@ -166,3 +166,21 @@ def test_enable_starts_the_demand_where_the_joint_is() -> None:
     c.measured = 37.0  # the joint sagged while disabled
     c.controlword(0x0F)
     assert c.position == c.target == 37.0
+
+
+def test_a_profiles_world_written_out_reads_back_the_same() -> None:
+    """What ``snakectl scenario --realtime`` hands its simulated robot's process."""
+    from sim.mujoco_world import world_tables
+
+    varied = load_world(profile="varied")
+    assert world_from_mapping(world_tables(varied)) == varied
+
+
+def test_a_profile_plans_with_the_maps_regressed_in_it() -> None:
+    from sim.world import World
+    from snakectl.config import REPO_ROOT, WORLD_MAP_FILES, world_map_file
+
+    assert world_map_file(World.MUJOCO) == WORLD_MAP_FILES[World.MUJOCO]
+    assert world_map_file(World.MUJOCO, "varied") == REPO_ROOT / "maps" / "mujoco_varied.json"
+    assert world_map_file(World.ARTICULATED, "varied") == WORLD_MAP_FILES[World.ARTICULATED]
+    assert world_map_file(World.MUJOCO, "nowhere") == WORLD_MAP_FILES[World.MUJOCO]

@@ -32,16 +32,20 @@ SCENARIOS = ("corridor", "clutter", "rooms")
 WAIT_S = 3600.0
 
 
-@pytest.fixture(scope="module")
-def results(tmp_path_factory):
-    out = tmp_path_factory.mktemp("scenarios")
+#: the varied world (friction patches, geared servos) on the daemon's estimate with sparse
+#: fixes: one every 10 s, 0.2 s late, 5 % outliers (docs/estimation.md's scenario table)
+VARIED_SPARSE = ("--world-profile", "varied", "--fix-every", "10", "--fix-latency", "0.2",
+                 "--fix-outliers", "0.05")
+
+
+def _run_all(out, extra=()):
     env = dict(os.environ, MPLBACKEND="Agg")
     procs = {}
     for name in SCENARIOS:
         f = open(out / f"{name}.json", "w", encoding="utf-8")  # closed below
         procs[name] = (subprocess.Popen(
             [sys.executable, "-m", "snakectl", "scenario", name, "--json",
-             "--plot", str(out / f"{name}.png")],
+             "--plot", str(out / f"{name}.png"), *extra],
             stdout=f, stderr=subprocess.PIPE, text=True, env=env), f)
     docs = {}
     for name, (p, f) in procs.items():
@@ -53,6 +57,16 @@ def results(tmp_path_factory):
         assert p.returncode in (0, 1), f"{name}: exit {p.returncode}\n{err[-3000:]}"
         docs[name] = json.loads((out / f"{name}.json").read_text(encoding="utf-8"))
     return docs
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    return _run_all(tmp_path_factory.mktemp("scenarios"))
+
+
+@pytest.fixture(scope="module")
+def varied_results(tmp_path_factory):
+    return _run_all(tmp_path_factory.mktemp("scenarios_varied"), VARIED_SPARSE)
 
 
 def link_collisions(robot, name, doc) -> list[str]:
@@ -76,3 +90,18 @@ def test_scenario_reaches_its_goal_without_a_link_collision(robot, results, name
     # it went the whole way from the scenario's start
     first = doc["trajectory"][0]["pose"]
     assert math.hypot(first[0] - sc.start[0], first[1] - sc.start[1]) < 50.0
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_scenario_reaches_its_goal_in_the_varied_world_on_sparse_fixes(robot, varied_results,
+                                                                      name):
+    """The robot still works where the floor's friction varies and the joints are real
+    servos, tracking on its own estimate between fixes 10 s apart."""
+    doc = varied_results[name]
+    sc, _ = load_scenario(name)
+    last = doc["trajectory"][-1]["pose"]
+    error = math.hypot(last[0] - sc.goal[0], last[1] - sc.goal[1])
+    assert doc["reached"] and error <= 150.0, f"{name}: {error:.0f} mm from the goal"
+    bad = link_collisions(robot, name, doc)
+    assert bad == [], f"{name}: {len(bad)} link collisions, first {bad[:3]}"
+    assert doc["collisions"] == 0 and doc["min_clearance_mm"] > 0
