@@ -10,6 +10,11 @@ transform. They run in the default world (MuJoCo), one to two minutes each (480â
 simulated), at once, in their own processes, while this module waits. Marked ``e2e``:
 ``make test-e2e`` runs them, ``make test`` does not (tests/snakectl/test_scenario.py runs the first
 leg of each scenario there).
+
+The same three in the varied world (``--world-profile varied``: friction patches, geared
+servos) on the daemon's estimate with a fix every 10 s, each planned with the maps
+regressed there where the planner finds a plan with them (corridor, clutter) and with
+the default world's where it does not (rooms; docs/estimation.md says what that costs).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import sys
 import numpy as np
 import pytest
 
+from snakectl.config import REPO_ROOT
 from snakectl.mapfiles import load_scenario
 from tests.support.plan_checks import chain_collisions
 
@@ -36,16 +42,18 @@ WAIT_S = 3600.0
 #: fixes: one every 10 s, 0.2 s late, 5 % outliers (docs/estimation.md's scenario table)
 VARIED_SPARSE = ("--world-profile", "varied", "--fix-every", "10", "--fix-latency", "0.2",
                  "--fix-outliers", "0.05")
+#: the planner finds no collision-free plan through rooms on the varied world's maps
+VARIED_MAPS = {"rooms": ("--maps", str(REPO_ROOT / "maps" / "mujoco.json"))}
 
 
-def _run_all(out, extra=()):
+def _run_all(out, extra=(), own=None):
     env = dict(os.environ, MPLBACKEND="Agg")
     procs = {}
     for name in SCENARIOS:
         f = open(out / f"{name}.json", "w", encoding="utf-8")  # closed below
         procs[name] = (subprocess.Popen(
             [sys.executable, "-m", "snakectl", "scenario", name, "--json",
-             "--plot", str(out / f"{name}.png"), *extra],
+             "--plot", str(out / f"{name}.png"), *extra, *(own or {}).get(name, ())],
             stdout=f, stderr=subprocess.PIPE, text=True, env=env), f)
     docs = {}
     for name, (p, f) in procs.items():
@@ -66,7 +74,7 @@ def results(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def varied_results(tmp_path_factory):
-    return _run_all(tmp_path_factory.mktemp("scenarios_varied"), VARIED_SPARSE)
+    return _run_all(tmp_path_factory.mktemp("scenarios_varied"), VARIED_SPARSE, VARIED_MAPS)
 
 
 def link_collisions(robot, name, doc) -> list[str]:
