@@ -25,9 +25,11 @@ error.
 ``--world`` is the world the simulated body moves in: ``mujoco`` (the rigid-body world of
 ``config/world_mujoco.toml``, ``--world-file`` for another; the default) or ``articulated``
 (the shape-centric model of the 13-link chain; ``shape``, its old name, is still taken).
-The planner uses the control-to-action maps regressed from that world —
-``maps/mujoco.json`` or ``maps/articulated.json`` — unless ``--maps`` says otherwise;
-``--realtime`` hands the world and the maps to its processes.
+``--world-profile varied`` makes the MuJoCo world a harder one (friction patches, real
+geared servos; docs/validation.md). The planner uses the control-to-action maps regressed
+from that world — ``maps/mujoco.json``, ``maps/mujoco_<profile>.json`` for a profile that
+has them, or ``maps/articulated.json`` — unless ``--maps`` says otherwise; ``--realtime``
+hands the world and the maps to its processes.
 
 The pose source is motion capture unless told (50 Hz, 10 ms late, 1 mm noise); the
 ``--fix-*`` options make the same source a sparse, late, unreliable absolute fix:

@@ -4,7 +4,8 @@ joint angles, on the chain only: ``--model articulated`` or ``mujoco``).
 
 ``--model`` chooses the body: the shape-centric dynamics with the gait's continuous curve
 (the default) or the articulated 13-link chain, or the rigid-body MuJoCo world
-(``mujoco``, with ``--world-file`` and its Coulomb friction options).
+(``mujoco``, with ``--world-file``, ``--world-profile`` — ``varied``: friction patches and
+geared servos — and its Coulomb friction options).
 
 Output contract (``--json``): one JSON object
 
