@@ -83,7 +83,12 @@ class WorldConfig:
     has no torsional or rolling friction. Servos: stiffness, damping, rotor
     inertia reflected through the gear. Solver: time step, cone, solver, iterations,
     tolerance, ``impratio`` (friction-to-normal impedance ratio: > 1 makes sticking harder),
-    contact ``solref`` time constant (must be ≥ 2 steps).
+    contact ``solref`` time constant (must be ≥ 2 steps). Patches (``patch_size_mm`` 0:
+    none): side, spread, seed and repeat period of the floor's friction patches
+    (:class:`sim.floor_patches.FrictionPatches`). Servo model: ``position`` (MuJoCo's
+    position servo of ``kp``, ``kv``) or ``geared`` (:class:`sim.geared_servo.GearedServo`
+    of the stall torque, no-load speed, encoder counts, backlash and P gain; defaults the
+    XM430-W350's).
     """
 
     mass_kg: float = 2.4
