@@ -90,3 +90,30 @@ def test_the_same_seed_gives_the_same_run_bit_for_bit() -> None:
     assert np.array_equal(a, b)
     other = run(VARIED.replace(patch_seed=7))
     assert np.abs(other[-1, :2] - a[-1, :2]).max() > 0.05  # another floor, another path
+
+
+def test_the_simulated_robot_hands_its_drives_what_the_joints_reached() -> None:
+    """In the varied world the drives' position actual is the encoders' reading from the
+    start (the body settles on its servos); in the default world it is their own demand."""
+    import can
+
+    from sim.assembly import SimRobotAssembly, SimRobotConfig, WorldSettings
+    from sim.world import World
+    from tests.support import EDS
+
+    for world, handed in ((VARIED, True), (load_world(), False)):
+        bus = can.Bus(interface="virtual", channel=f"varied-assembly-{handed}",
+                      receive_own_messages=False)
+        try:
+            cfg = SimRobotConfig(world=WorldSettings(World.MUJOCO, mujoco=world))
+            asm = SimRobotAssembly(ROBOT, bus, EDS, lambda _: None, cfg, clock=lambda: 0.0)
+            cores = [d.core for d in asm.drives.drives.values()]
+            assert all((c.measured is not None) is handed for c in cores)
+            if handed:
+                reached = asm.physics.joints_reached_rad()
+                assert reached is not None
+                np.testing.assert_array_equal([c.actual for c in cores],
+                                              ROBOT.rad_to_counts(reached))
+            asm.close()
+        finally:
+            bus.shutdown()
