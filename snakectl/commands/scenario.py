@@ -25,9 +25,11 @@ error.
 ``--world`` is the world the simulated body moves in: ``mujoco`` (the rigid-body world of
 ``config/world_mujoco.toml``, ``--world-file`` for another; the default) or ``articulated``
 (the shape-centric model of the 13-link chain; ``shape``, its old name, is still taken).
-The planner uses the control-to-action maps regressed from that world —
-``maps/mujoco.json`` or ``maps/articulated.json`` — unless ``--maps`` says otherwise;
-``--realtime`` hands the world and the maps to its processes.
+``--world-profile varied`` makes the MuJoCo world a harder one (friction patches, real
+geared servos; docs/validation.md). The planner uses the control-to-action maps regressed
+from that world — ``maps/mujoco.json``, ``maps/mujoco_<profile>.json`` for a profile that
+has them, or ``maps/articulated.json`` — unless ``--maps`` says otherwise; ``--realtime``
+hands the world and the maps to its processes.
 
 The pose source is motion capture unless told (50 Hz, 10 ms late, 1 mm noise); the
 ``--fix-*`` options make the same source a sparse, late, unreliable absolute fix:
@@ -54,7 +56,7 @@ from sim.world import DEFAULT_WORLD
 from snakectl.commands._pose_source import add_pose_source_options
 from snakectl.commands._sim_common import add_world_options
 from snakectl.commands.plan import _floats, add_gait_options, robot_gaits
-from snakectl.config import WORLD_MAP_FILES
+from snakectl.config import world_map_file
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -67,7 +69,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--goal", metavar="X,Y", type=lambda s: _floats(s, 2, "--goal"))
     p.add_argument("--maps", metavar="FILE", help="control-to-action maps for the planner and "
                    "the tracker (default: the world's, maps/mujoco.json for mujoco, "
-                   "maps/articulated.json for articulated)")
+                   "maps/articulated.json for articulated; with --world-profile NAME "
+                   "maps/mujoco_NAME.json where it exists)")
     add_world_options(p, "the world the simulated body moves in: mujoco (rigid bodies, "
                       "Coulomb contact; default) or articulated (the shape-centric model of "
                       "the 13-link chain)")
@@ -116,7 +119,8 @@ def prepare(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, tuple[float, 
 
     robot = load_robot(args.robot)
     world = getattr(args, "world", DEFAULT_WORLD)
-    maps = load_gait_maps(args.maps or WORLD_MAP_FILES[world])
+    maps = load_gait_maps(args.maps or world_map_file(
+        world, getattr(args, "world_profile", "default")))
     if args.name and args.map:
         raise OccupancyMapError("NAME/--map", args.map, "give a scenario name or --map, not both")
     if args.name:
@@ -151,7 +155,8 @@ def _given_plan(args: argparse.Namespace) -> tuple[Any, Any, Any, Any,
     from snakectl.mapfiles import load_gait_maps, load_occupancy_map, load_scenario
 
     robot = load_robot(args.robot)
-    maps = load_gait_maps(args.maps or WORLD_MAP_FILES[getattr(args, "world", DEFAULT_WORLD)])
+    maps = load_gait_maps(args.maps or world_map_file(
+        getattr(args, "world", DEFAULT_WORLD), getattr(args, "world_profile", "default")))
     plan = decode_plan(Path(args.plan).read_bytes(), robot=robot.name)
     if args.name:
         sc, grid = load_scenario(args.name)
@@ -225,7 +230,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"snakectl scenario: --body-rate: {exc}", file=sys.stderr)
         return 2
     record = Path(args.record) if args.record else None
-    maps_file = Path(args.maps or WORLD_MAP_FILES[args.world]).resolve()
+    maps_file = Path(args.maps or world_map_file(args.world, args.world_profile)).resolve()
     # the daemon is told its pose source's latency, as a robot's configuration is
     daemon = rig_daemon_config().replace(rate_hz=rate, can_interface=args.can_interface,
                                          record=record, maps=maps_file,
