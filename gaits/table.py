@@ -10,7 +10,9 @@ C¹ in both, periodic with the gait period by construction, and a whole engine s
 costs a few tens of microseconds. Tests bound its deviation from the direct fit.
 
 Building a table is pure computation (a few seconds for a gait: about 3 s Turn-in-Place,
-5 s Rectilinear); the daemon builds its tables while inactive, before motion is allowed.
+5 s Rectilinear, far longer on a slow or loaded CPU); the daemon builds its tables while
+inactive, before motion is allowed, or loads them from a cache folder where they were built
+once (:mod:`gaits.table_store`; ``[daemon] table_cache``, ``snakectl tables build``).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import functools
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -110,12 +113,18 @@ def _catmull_rom_d2(x: float) -> np.ndarray:
     return np.array([-3.0 * x + 2.0, 9.0 * x - 5.0, -9.0 * x + 4.0, 3.0 * x - 1.0])
 
 
-def build_table(spec: GaitSpec, robot: Robot, param_step: float | None = None,
-                phases: int = 100) -> JointTable:
-    """Fit ``spec`` on its whole parameter range (``limit`` / 12 steps by default)."""
+def table_grid(spec: GaitSpec, param_step: float | None = None) -> np.ndarray:
+    """The parameter grid of a table: ``spec``'s whole range in steps of about
+    ``param_step`` (``limit`` / 12 by default)."""
     step = param_step if param_step is not None else spec.limit / 12.0
     n = round(2.0 * spec.limit / step)
-    grid = np.linspace(-spec.limit, spec.limit, n + 1)
+    return np.linspace(-spec.limit, spec.limit, n + 1)
+
+
+def build_table(spec: GaitSpec, robot: Robot, param_step: float | None = None,
+                phases: int = 100) -> JointTable:
+    """Fit ``spec`` on its whole parameter range (:func:`table_grid`)."""
+    grid = table_grid(spec, param_step)
     q = np.empty((grid.size, phases, robot.joint_count))
     err = np.empty((grid.size, phases))
     for a, value in enumerate(grid):
@@ -124,14 +133,22 @@ def build_table(spec: GaitSpec, robot: Robot, param_step: float | None = None,
 
 
 @functools.cache
-def table_for(gait: str, robot: Robot) -> JointTable:
-    """The default table of a gait for a robot, built once per process."""
-    return build_table(get_gait(gait), robot)
+def table_for(gait: str, robot: Robot, cache: Path | None = None) -> JointTable:
+    """The default table of a gait for a robot, built once per process; with a ``cache``
+    folder, loaded from it when a matching file is there, else built and stored there
+    (:mod:`gaits.table_store`)."""
+    if cache is None:
+        return build_table(get_gait(gait), robot)
+    from gaits.table_store import cached_table  # it imports this module
+
+    return cached_table(get_gait(gait), robot, cache)[0]
 
 
-def tables_for(robot: Robot, gaits: Iterable[Gait] = MAPPED_GAITS) -> dict[Gait, JointTable]:
+def tables_for(robot: Robot, gaits: Iterable[Gait] = MAPPED_GAITS,
+               cache: Path | None = None) -> dict[Gait, JointTable]:
     """The default tables of ``gaits`` for a robot (:func:`table_for`, so built once per
     process): what a gait engine is given. By default the gaits with maps, the ones the
     daemon tracks plans with (:data:`gaits.names.MAPPED_GAITS`; each table takes a few
-    seconds); pass :data:`gaits.names.GAITS` for every gait."""
-    return {g: table_for(g, robot) for g in gaits}
+    seconds); pass :data:`gaits.names.GAITS` for every gait. ``cache``: a folder the tables
+    are kept in across processes (None: built in this one)."""
+    return {g: table_for(g, robot, cache) for g in gaits}

@@ -1,0 +1,175 @@
+"""Joint tables kept on disk: built once, loaded on every later start.
+
+A table (:func:`gaits.table.build_table`) is a pure function of its inputs, so a file is
+named and checked by a hash of all of them (:func:`table_key`): the robot description (every
+field value), the gait's spec (its parameters and the names of its functions), the grid
+(``param_step``, ``phases``), the source of every ``.py`` file of the :mod:`gaits` package
+(any change to the fitting code gives every table a new key), the numpy and scipy versions
+the fit ran on, and :data:`FORMAT_VERSION`.
+
+A file is ``<gait>-<key[:16]>.npz`` in the cache folder, written to a temporary file in the
+same folder (``.<gait>-<key[:16]>.<random>.tmp``) and renamed over the final name: a reader
+sees a whole file or none. Loading (``allow_pickle=False``) checks the full key stored in
+the file, the grid, every array's shape and dtype and that every value is finite; a file
+that fails any check, or cannot be read, is rebuilt and written again, with a warning on
+stderr naming the file and why. A cache folder that cannot be written is a warning too: the
+built table is used, never a file that does not match.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import os
+import sys
+import tempfile
+import zipfile
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gaits.registry import GaitSpec
+from gaits.robot import Robot
+from gaits.table import JointTable, build_table, table_grid
+
+#: the layout of a stored table; a new layout gives every table a new key
+FORMAT_VERSION = 1
+
+
+@functools.cache
+def code_digest() -> str:
+    """SHA-256 of the :mod:`gaits` package's ``.py`` files (names and contents, sorted)."""
+    h = hashlib.sha256()
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(path.name.encode())
+        h.update(b"\0")
+        h.update(path.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def _plain(value: Any) -> Any:
+    """A value as JSON can write it exactly (floats by repr, callables by qualified name)."""
+    if isinstance(value, Enum):
+        return _plain(value.value)
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, float):
+        return repr(value)  # every bit of the value; JSON has no nan or inf
+    if value is None or isinstance(value, (bool, int, str)):
+        return value
+    if callable(value):
+        return f"{getattr(value, '__module__', '?')}.{getattr(value, '__qualname__', repr(value))}"
+    raise TypeError(f"cannot key a {type(value).__name__}")
+
+
+def _spec_fields(spec: GaitSpec) -> dict[str, Any]:
+    return {f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)}
+
+
+def table_key(spec: GaitSpec, robot: Robot, param_step: float | None, phases: int) -> str:
+    """The hex SHA-256 of every input of ``build_table(spec, robot, param_step, phases)``."""
+    import scipy
+
+    inputs = {
+        "format": FORMAT_VERSION,
+        "robot": dataclasses.asdict(robot),
+        "gait": _spec_fields(spec),
+        "param_step": param_step,
+        "phases": phases,
+        "code": code_digest(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+    }
+    text = json.dumps(_plain(inputs), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def table_path(cache: Path, gait: str, key: str) -> Path:
+    """The file of a table in the cache folder."""
+    return cache / f"{gait}-{key[:16]}.npz"
+
+
+def _warn(path: Path, why: str) -> None:
+    print(f"snakectl: joint table {path}: {why}", file=sys.stderr, flush=True)
+
+
+def load_table(path: Path, key: str, spec: GaitSpec, robot: Robot,
+               param_step: float | None, phases: int) -> tuple[JointTable | None, str]:
+    """The table stored at ``path`` if it is whole and matches, else None and the reason
+    (``"absent"`` when there is no file)."""
+    if not path.exists():
+        return None, "absent"
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {name: f[name] for name in ("key", "gait", "params", "q_rad",
+                                                 "fit_error_mm")}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        return None, f"unreadable ({type(exc).__name__}: {exc})"
+    stored_key = arrays["key"]
+    if stored_key.shape != () or stored_key.dtype.kind != "U" or str(stored_key) != key:
+        return None, "its key does not match the inputs"
+    if arrays["gait"].shape != () or str(arrays["gait"]) != spec.name:
+        return None, "it is another gait's table"
+    grid = table_grid(spec, param_step)
+    shapes = {"params": grid.shape, "q_rad": (grid.size, phases, robot.joint_count),
+              "fit_error_mm": (grid.size, phases)}
+    for name, shape in shapes.items():
+        a = arrays[name]
+        if a.dtype != np.float64 or a.shape != shape:
+            return None, f"{name} is {a.dtype} {a.shape}, not float64 {shape}"
+        if not np.all(np.isfinite(a)):
+            return None, f"{name} has values that are not finite"
+    if not np.array_equal(arrays["params"], grid):
+        return None, "its parameter grid is not the gait's"
+    return JointTable(spec.name, arrays["params"], arrays["q_rad"],
+                      arrays["fit_error_mm"]), "loaded"
+
+
+def save_table(path: Path, table: JointTable, key: str) -> None:
+    """Write ``table`` at ``path`` atomically (a temporary file in the same folder, renamed).
+
+    Raises:
+        OSError: the folder cannot be made or written (no file is left under either name).
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as out:
+            np.savez(out, key=np.array(key), gait=np.array(table.gait), params=table.params,
+                     q_rad=table.q_rad, fit_error_mm=table.fit_error_mm)
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def cached_table(spec: GaitSpec, robot: Robot, cache: Path, param_step: float | None = None,
+                 phases: int = 100) -> tuple[JointTable, str]:
+    """The table of ``spec`` from the cache folder, or built and stored there.
+
+    Returns the table and what was done: ``"loaded"``, ``"built"`` (no file) or
+    ``"rebuilt"`` (a file that did not match or could not be read: warned on stderr).
+    A file that cannot be written is warned about; the built table is returned all the same.
+    """
+    key = table_key(spec, robot, param_step, phases)
+    path = table_path(cache, spec.name, key)
+    table, why = load_table(path, key, spec, robot, param_step, phases)
+    if table is not None:
+        return table, "loaded"
+    if why != "absent":
+        _warn(path, f"{why}; rebuilding it")
+    table = build_table(spec, robot, param_step, phases)
+    try:
+        save_table(path, table, key)
+    except OSError as exc:
+        _warn(path, f"cannot be written ({exc.strerror or exc}); the table is used unsaved")
+    return table, "built" if why == "absent" else "rebuilt"
