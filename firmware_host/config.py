@@ -15,7 +15,9 @@ Tables and keys (defaults in brackets)::
               realtime [true], cpu [none], duration_s [none: until SIGTERM],
               operator_timeout_s [0.5], enable_timeout_s [3],
               max_plan_bytes [2000000], max_plan_waypoints [20000],
-              plan_check ["process"; "thread" checks plans on a thread of the daemon];
+              plan_check ["process"; "thread" checks plans on a thread of the daemon],
+              table_cache [none; "" is none too]: a folder the gaits' joint tables are
+              kept in, built once (gaits.table_store; ``snakectl tables build``);
               pose_timeout_s is no longer used (the gait pauses on the estimate's
               uncertainty, [estimator]): still read, with a DeprecationWarning
     [estimator] the onboard pose estimate (planner.onboard, firmware_host.cycle):
@@ -55,7 +57,8 @@ _TABLES: dict[str, dict[str, tuple[type, ...]] | None] = {
                "maps": (str,), "record": (str,), "auto_start": (bool,), "realtime": (bool,),
                "cpu": (int,), "duration_s": (int, float),
                "operator_timeout_s": (int, float), "enable_timeout_s": (int, float),
-               "max_plan_bytes": (int,), "max_plan_waypoints": (int,), "plan_check": (str,)},
+               "max_plan_bytes": (int,), "max_plan_waypoints": (int,), "plan_check": (str,),
+               "table_cache": (str,)},
     "can": {"interface": (str,), "channel": (str,), "bitrate": (int,), "eds": (str,),
             "boot_timeout_s": (int, float), "heartbeat_timeout_s": (int, float),
             "drive_consumer_timeout_s": (int, float), "heartbeat_period_s": (int, float),
@@ -94,6 +97,8 @@ class DaemonConfig:
     max_plan_waypoints: int = DEFAULT_MAX_WAYPOINTS
     sync_counter_overflow: int = 0
     plan_check: str = "process"
+    #: folder of the stored joint tables (gaits.table_store); None: built at every start
+    table_cache: Path | None = None
     ros2: bool = False
     ros2_domain_id: int = 0
     estimator_position_bound_mm: float = 60.0
@@ -270,6 +275,7 @@ def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
         max_plan_waypoints=int(num(d, "daemon", "max_plan_waypoints", DEFAULT_MAX_WAYPOINTS,
                                    2, MAX_WAYPOINTS)),
         plan_check=_choice(d, "plan_check", ("process", "thread"), "process", source),
+        table_cache=path_or_none(d.get("table_cache") or None),
         sync_counter_overflow=_sync_counter(c, source),
         ros2=ros2,
         ros2_domain_id=ros2_domain_id,

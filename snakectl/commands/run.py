@@ -99,8 +99,12 @@ def run(args: argparse.Namespace) -> int:
     def say(msg: str) -> None:
         print(f"snakectl run: {msg}", file=sys.stderr, flush=True)
 
-    say(f"robot {robot.name}, {rate:g} Hz; building joint tables")
-    tables = tables_for(robot)
+    if cfg.table_cache is None:
+        say(f"robot {robot.name}, {rate:g} Hz; building joint tables")
+    else:
+        say(f"robot {robot.name}, {rate:g} Hz; joint tables from {cfg.table_cache} "
+            "(built there if absent)")
+    tables = tables_for(robot, cache=cfg.table_cache)
     can_cfg = CanBusConfig(cfg.can_interface, cfg.can_channel, cfg.can_bitrate)
     record = Path(args.record) if args.record else cfg.record
     loop = WallLoop(rate)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import tomllib
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -125,3 +126,15 @@ def test_a_changed_daemon_configuration_is_checked_as_the_file_is():
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # nothing deprecated on the way
         assert cfg.replace() == cfg
+
+
+def test_the_table_cache_key_is_a_folder_relative_to_the_file_or_none(tmp_path):
+    shipped = REPO_ROOT / "config" / "daemon.toml"
+    cfg = daemon_config(tomllib.loads(shipped.read_text()), shipped.parent, REPO_ROOT)
+    assert cfg.table_cache == Path("/var/lib/snakectl/tables")  # the unit's StateDirectory
+    assert daemon_config({"daemon": {"table_cache": "t"}}, tmp_path,
+                         REPO_ROOT).table_cache == tmp_path / "t"
+    for absent in ({}, {"daemon": {"table_cache": ""}}):
+        assert daemon_config(absent, tmp_path, REPO_ROOT).table_cache is None
+    with pytest.raises(ConfigError, match=r"daemon\.table_cache"):
+        daemon_config({"daemon": {"table_cache": 3}}, tmp_path, REPO_ROOT)
