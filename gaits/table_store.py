@@ -146,6 +146,7 @@ def save_table(path: Path, table: JointTable, key: str) -> None:
                      q_rad=table.q_rad, fit_error_mm=table.fit_error_mm)
             out.flush()
             os.fsync(out.fileno())
+        os.chmod(tmp, 0o644)  # not secret; readable by the daemon whoever built it
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

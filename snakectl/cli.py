@@ -33,6 +33,7 @@ SUBCOMMANDS: dict[str, str] = {
     "security": "snakectl.commands.security",
     "validate": "snakectl.commands.validate",
     "compare": "snakectl.commands.compare",
+    "tables": "snakectl.commands.tables",
 }
 
 
