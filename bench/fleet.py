@@ -231,7 +231,7 @@ def bench_planning(maps_wanted: Sequence[str], levels: Sequence[int], n_requests
         stack.callback(robots_sess.close)
         svc_sess = open_session(ZenohConfig(robot="planner", connect=(endpoint,), listen=()))
         stack.callback(svc_sess.close)
-        client = open_session(ZenohConfig(robot="bench", connect=(endpoint,), listen=()))
+        client = open_session(ZenohConfig.client("bench", endpoint))
         stack.callback(client.close)
 
         def on_progress(sample: Any) -> None:
