@@ -357,8 +357,9 @@ def bench_robots(max_robots: int, step_s: float, limit_pct: float, folder: Path
 
     raw = tomllib.loads(DEFAULT_ROBOT_FILE.read_text(encoding="utf-8"))
     config = default_config(REPO_ROOT).replace(
-        rate_hz=100.0, heartbeat_period_s=0.2, heartbeat_timeout_s=0.6,
-        drive_consumer_timeout_s=0.5)
+        rate_hz=100.0, heartbeat_period_s=0.2, heartbeat_timeout_s=2.0,
+        drive_consumer_timeout_s=2.0)  # the drives' processes starve for a second at load 20
+    states: dict[str, str] = {}
     steps: list[dict[str, Any]] = []
     latest: dict[str, tuple[int, int]] = {}
     with ExitStack() as stack, _router() as (endpoint, _router_child):
@@ -374,10 +375,11 @@ def bench_robots(max_robots: int, step_s: float, limit_pct: float, folder: Path
             t0 = time.perf_counter()
             server = rig.start_server(timeout_s=60.0)
             sim = rig.start_sim_robot(timeout_s=120.0)
-            daemon = rig.start_daemon(timeout_s=180.0)
+            daemon = rig.start_daemon(timeout_s=600.0)  # the joint tables, on a loaded machine
 
             def keep(st: m.Status, name: str = name) -> None:
                 latest[name] = (st.loop.cycles, st.loop.overruns)
+                states[name] = st.state
 
             sub = subscribe(monitor, keys(name).status, m.Status, keep)
             stack.callback(sub.close)
@@ -386,6 +388,7 @@ def bench_robots(max_robots: int, step_s: float, limit_pct: float, folder: Path
                                               "--connect", endpoint, "--timeout", "20",
                                               "--json"], env=env)
             rc = started.wait(60.0)
+            _say(f"robots: {name} start: {' '.join(started.finished_text('out'))}")
             gait = rig.snakectl("gait", "cmd", "gait", "--robot", name, "--connect", endpoint,
                                 "--gait", "rectilinear", "--param", "0")
             robots.append({"name": name, "server": server, "sim": sim, "daemon": daemon,
@@ -406,7 +409,8 @@ def bench_robots(max_robots: int, step_s: float, limit_pct: float, folder: Path
             for r in robots:
                 n = r["name"]
                 b, a = before[n], after[n]
-                row: dict[str, Any] = {"robot": n, "daemon_alive": r["daemon"].alive()}
+                row: dict[str, Any] = {"robot": n, "daemon_alive": r["daemon"].alive(),
+                                       "state": states.get(n)}
                 row |= (deadline_misses(b, a) if b and a else {"cycles": None,
                                                               "overruns": None,
                                                               "miss_pct": None})
