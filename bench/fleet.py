@@ -201,7 +201,7 @@ def _small_room() -> tuple[Any, tuple[float, float, float], tuple[float, float]]
 
 
 def bench_planning(maps_wanted: Sequence[str], levels: Sequence[int], n_requests: int,
-                   timeout_s: float) -> dict[str, Any]:
+                   timeout_s: float, plan_timeout_s: float) -> dict[str, Any]:
     from drivers import fleet_messages as fm
     from drivers import messages as m
     from drivers.loopback import free_endpoint
@@ -222,7 +222,7 @@ def bench_planning(maps_wanted: Sequence[str], levels: Sequence[int], n_requests
             sc, grid = load_scenario(name)
             cases[name] = (grid, tuple(sc.start), tuple(sc.goal)[:2])  # type: ignore[assignment]
     workers = os.cpu_count() or 1
-    out: dict[str, Any] = {"workers": workers, "maps": {}}
+    out: dict[str, Any] = {"workers": workers, "plan_timeout_s": plan_timeout_s, "maps": {}}
     endpoint = free_endpoint()
     progress: dict[str, dict[str, float]] = {}
     lock = threading.Lock()
@@ -243,7 +243,8 @@ def bench_planning(maps_wanted: Sequence[str], levels: Sequence[int], n_requests
         stack.callback(sub.undeclare)
         grids = {name: c[0] for name, c in cases.items()}
         service = PlannerService(svc_sess, grids, settings=ServiceSettings(
-            workers=workers, max_active=max(16, max(levels) + 2)))
+            workers=workers, max_active=max(16, max(levels) + 2),
+            plan_timeout_s=plan_timeout_s))
         t0 = time.perf_counter()
         service.open()
         stack.callback(service.close)
@@ -648,6 +649,9 @@ def main() -> int:
     ap.add_argument("--requests", type=int, default=3,
                     help="planning: at least this many requests per level (default 3)")
     ap.add_argument("--request-timeout", type=float, default=300.0, metavar="S")
+    ap.add_argument("--plan-timeout", type=float, default=120.0, metavar="S",
+                    help="planning: the service's plan_timeout_s (default 120, the service's; "
+                    "it counts the wait for a worker too)")
     ap.add_argument("--max-robots", type=int, default=6)
     ap.add_argument("--step-s", type=float, default=15.0, help="robots: window per step")
     ap.add_argument("--miss-limit-pct", type=float, default=1.0)
@@ -674,7 +678,7 @@ def main() -> int:
                                f"--world {args.world} --write-config")
     if args.planning:
         out["planning"] = bench_planning(args.maps, args.concurrency, args.requests,
-                                         args.request_timeout)
+                                         args.request_timeout, args.plan_timeout)
     if args.messages:
         out["messages"] = bench_messages(args.robots_sim, args.publishers, args.duration_s)
     if args.robots:
