@@ -20,7 +20,9 @@ Sections (each one chosen by its flag; none given: the first three):
 - ``--robots``: real robots' processes as the live set-up runs them — per robot ``snakectl
   can serve``, ``snakectl sim robot`` (the MuJoCo world) and ``snakectl run`` (the daemon,
   100 Hz, a client of one ``snakectl router``), started, ``snakectl cmd start``, then a
-  direct crawl (``snakectl cmd gait``) kept alive. k = 1, 2, 3, …: one robot more each
+  direct crawl (``snakectl cmd gait``) kept alive; the drives' heartbeat 0.5 s, lost after
+  1.5 s (the default 0.2/0.6 s loses every drive of a robot when its processes starve on a
+  machine at load 20). k = 1, 2, 3, …: one robot more each
   step (the earlier ones keep running), then ``--step-s`` seconds measured: each daemon's
   missed deadlines (the ``overruns`` and ``cycles`` of its published ``status``: a cycle
   that ends more than a period after its deadline) over the window, and the CPU of each
@@ -358,8 +360,8 @@ def bench_robots(max_robots: int, step_s: float, limit_pct: float, folder: Path
 
     raw = tomllib.loads(DEFAULT_ROBOT_FILE.read_text(encoding="utf-8"))
     config = default_config(REPO_ROOT).replace(
-        rate_hz=100.0, heartbeat_period_s=0.2, heartbeat_timeout_s=2.0,
-        drive_consumer_timeout_s=2.0)  # the drives' processes starve for a second at load 20
+        rate_hz=100.0, heartbeat_period_s=0.5, heartbeat_timeout_s=1.5,
+        drive_consumer_timeout_s=1.5)  # the drives' processes starve for a second at load 20
     states: dict[str, str] = {}
     steps: list[dict[str, Any]] = []
     latest: dict[str, tuple[int, int]] = {}
