@@ -413,7 +413,7 @@ def bench_robots(max_robots: int, step_s: float, limit_pct: float, folder: Path
                 n = r["name"]
                 b, a = before[n], after[n]
                 row: dict[str, Any] = {"robot": n, "daemon_alive": r["daemon"].alive(),
-                                       "state": states.get(n)}
+                                       "state": states.get(n), "start_rc": r["start_rc"]}
                 row |= (deadline_misses(b, a) if b and a else {"cycles": None,
                                                               "overruns": None,
                                                               "miss_pct": None})
