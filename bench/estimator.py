@@ -62,7 +62,7 @@ def _run(cycles: int, body: Callable[[int], object]) -> list[int]:
 def _onboard(cycles: int) -> dict[str, object]:
     from gaits.maps import linear_maps
     from gaits.names import Gait
-    from gaits.table import table_for
+    from gaits.table_store import table_for
     from planner.onboard import CycleInputs, OnboardEstimator
     from snakectl.config import load_robot
 

@@ -583,7 +583,7 @@ def bench_messages(n_robots: int, n_publishers: int, duration_s: float) -> dict[
 def bench_tracking(scenario: str, world_name: str, time_limit: float | None) -> dict[str, Any]:
     from datetime import UTC, datetime
 
-    from gaits.table import tables_for
+    from gaits.table_store import tables_for
     from planner.pipeline import plan_route
     from planner.plan import encode_plan
     from sim.assembly import SimRobotConfig, WorldSettings

@@ -28,7 +28,7 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
 import numpy as np  # noqa: E402
 
 from firmware_host.lifecycle import LifecycleState  # noqa: E402
-from gaits.table import tables_for  # noqa: E402
+from gaits.table_store import tables_for  # noqa: E402
 from sim.assembly import SimRobotConfig, WorldSettings  # noqa: E402
 from sim.world import World  # noqa: E402
 from snakectl.config import REPO_ROOT, load_robot  # noqa: E402

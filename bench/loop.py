@@ -75,7 +75,7 @@ from firmware_host.handoff import Request  # noqa: E402
 from firmware_host.hardware import IdealJoints  # noqa: E402
 from firmware_host.lifecycle import LifecycleState  # noqa: E402
 from firmware_host.loop import WallLoop  # noqa: E402
-from gaits.table import tables_for  # noqa: E402
+from gaits.table_store import tables_for  # noqa: E402
 from planner.plan import PlanLimits  # noqa: E402
 from sim.drives import SimDriveSet  # noqa: E402
 from snakectl.config import REPO_ROOT, load_robot  # noqa: E402

@@ -36,7 +36,7 @@ _here = os.path.dirname(os.path.abspath(__file__))
 sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
 sys.path.append(str(Path(_here).parent))
 
-from gaits.table import tables_for  # noqa: E402
+from gaits.table_store import tables_for  # noqa: E402
 from planner.pipeline import plan_route  # noqa: E402
 from planner.plan import encode_plan  # noqa: E402
 from sim.assembly import SimRobotConfig, WorldSettings  # noqa: E402

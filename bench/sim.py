@@ -96,7 +96,7 @@ def _lockstep(robot, world: World, seconds: float = 60.0) -> dict:
     """The first ``seconds`` of the corridor scenario, whole stack, in one world."""
     from datetime import UTC, datetime
 
-    from gaits.table import tables_for
+    from gaits.table_store import tables_for
     from planner.pipeline import plan_route
     from planner.plan import encode_plan
     from sim.assembly import SimRobotConfig, WorldSettings

@@ -4,7 +4,7 @@ run it in lockstep — planner → Zenoh → daemon → CAN → simulated drives
 The same as ``snakectl scenario corridor --goal 700,1500 --time-limit 60``.
 """
 
-from gaits.table import tables_for
+from gaits.table_store import tables_for
 from planner.pipeline import plan_route
 from planner.plan import encode_plan
 from snakectl.config import REPO_ROOT, load_robot

@@ -30,7 +30,7 @@ GAITS: tuple[Gait, ...] = tuple(Gait)
 #: the gaits every map set has a control-to-action map for (gaits.maps.GaitMaps holds one
 #: for each, and may hold the other turning gaits' too: GaitMaps.gaits): the paper's pair, the
 #: robot's gaits unless its description says (gaits.robot.DEFAULT_GAITS), whose joint tables
-#: the daemon builds (gaits.table.tables_for); a plan naming a gait the maps do not hold is
+#: the daemon builds (gaits.table_store.tables_for); a plan naming a gait the maps do not hold is
 #: refused where the maps are needed
 MAPPED_GAITS: tuple[Gait, ...] = (Gait.TIP, Gait.RECTILINEAR)
 #: the gaits that turn the body in place, compared side by side (sim.turn_comparison)

@@ -17,18 +17,14 @@ once (:mod:`gaits.table_store`; ``[daemon] table_cache``, ``snakectl tables buil
 
 from __future__ import annotations
 
-import functools
 import math
-from collections.abc import Iterable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
 from gaits.fit import fit_cycle
-from gaits.names import MAPPED_GAITS, Gait
-from gaits.registry import GaitSpec, get_gait
+from gaits.registry import GaitSpec
 from gaits.robot import Robot
 from gaits.timing import chain_params
 
@@ -130,25 +126,3 @@ def build_table(spec: GaitSpec, robot: Robot, param_step: float | None = None,
     for a, value in enumerate(grid):
         q[a], err[a] = fit_cycle(spec, chain_params(spec, float(value), robot), robot, phases)
     return JointTable(spec.name, grid, q, err)
-
-
-@functools.cache
-def table_for(gait: str, robot: Robot, cache: Path | None = None) -> JointTable:
-    """The default table of a gait for a robot, built once per process; with a ``cache``
-    folder, loaded from it when a matching file is there, else built and stored there
-    (:mod:`gaits.table_store`)."""
-    if cache is None:
-        return build_table(get_gait(gait), robot)
-    from gaits.table_store import cached_table  # it imports this module
-
-    return cached_table(get_gait(gait), robot, cache)[0]
-
-
-def tables_for(robot: Robot, gaits: Iterable[Gait] = MAPPED_GAITS,
-               cache: Path | None = None) -> dict[Gait, JointTable]:
-    """The default tables of ``gaits`` for a robot (:func:`table_for`, so built once per
-    process): what a gait engine is given. By default the gaits with maps, the ones the
-    daemon tracks plans with (:data:`gaits.names.MAPPED_GAITS`; each table takes a few
-    seconds); pass :data:`gaits.names.GAITS` for every gait. ``cache``: a folder the tables
-    are kept in across processes (None: built in this one)."""
-    return {g: table_for(g, robot, cache) for g in gaits}

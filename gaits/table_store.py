@@ -1,4 +1,5 @@
-"""Joint tables kept on disk: built once, loaded on every later start.
+"""Joint tables kept on disk: built once, loaded on every later start; and the tables a
+gait engine is given (:func:`tables_for`: built in this process, or from a cache folder).
 
 A table (:func:`gaits.table.build_table`) is a pure function of its inputs, so a file is
 named and checked by a hash of all of them (:func:`table_key`): the robot description (every
@@ -26,13 +27,15 @@ import os
 import sys
 import tempfile
 import zipfile
+from collections.abc import Iterable
 from enum import Enum
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from gaits.registry import GaitSpec
+from gaits.names import MAPPED_GAITS, Gait
+from gaits.registry import GaitSpec, get_gait
 from gaits.robot import Robot
 from gaits.table import JointTable, build_table, table_grid
 
@@ -174,3 +177,23 @@ def cached_table(spec: GaitSpec, robot: Robot, cache: Path, param_step: float | 
     except OSError as exc:
         _warn(path, f"cannot be written ({exc.strerror or exc}); the table is used unsaved")
     return table, "built" if why == "absent" else "rebuilt"
+
+
+@functools.cache
+def table_for(gait: str, robot: Robot, cache: Path | None = None) -> JointTable:
+    """The default table of a gait for a robot, built once per process; with a ``cache``
+    folder, loaded from it when a matching file is there, else built and stored there
+    (:func:`cached_table`)."""
+    if cache is None:
+        return build_table(get_gait(gait), robot)
+    return cached_table(get_gait(gait), robot, cache)[0]
+
+
+def tables_for(robot: Robot, gaits: Iterable[Gait] = MAPPED_GAITS,
+               cache: Path | None = None) -> dict[Gait, JointTable]:
+    """The default tables of ``gaits`` for a robot (:func:`table_for`, so built once per
+    process): what a gait engine is given. By default the gaits with maps, the ones the
+    daemon tracks plans with (:data:`gaits.names.MAPPED_GAITS`; each table takes a few
+    seconds); pass :data:`gaits.names.GAITS` for every gait. ``cache``: a folder the tables
+    are kept in across processes (None: built in this one)."""
+    return {g: table_for(g, robot, cache) for g in gaits}

@@ -37,7 +37,8 @@ def robot() -> Robot:
 @pytest.fixture(scope="session")
 def tables(robot: Robot) -> dict[str, JointTable]:
     """The joint table of each gait for :func:`robot`."""
-    from gaits.table import tables_for  # imported here: the VM's socketcan tests need no scipy
+    # imported here: the VM's socketcan tests need no scipy
+    from gaits.table_store import tables_for
 
     return tables_for(robot)
 

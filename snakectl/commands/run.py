@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     from firmware_host.sdnotify import SdNotify
     from gaits.errors import ConfigError
     from gaits.names import MAPPED_GAITS
-    from gaits.table import tables_for
+    from gaits.table_store import tables_for
     from snakectl.config import load_robot
     from snakectl.logmeta import log_metadata
     from snakectl.mapfiles import load_gait_maps

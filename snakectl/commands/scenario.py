@@ -250,7 +250,7 @@ def run(args: argparse.Namespace) -> int:
                               robot_file=args.robot)
     else:
         from gaits.names import MAPPED_GAITS
-        from gaits.table import tables_for
+        from gaits.table_store import tables_for
         from snakectl.config import REPO_ROOT
         from snakectl.scenario import run_lockstep
 

@@ -16,7 +16,7 @@ from firmware_host.cycle import Command, CycleMode
 from firmware_host.handoff import Request
 from firmware_host.hardware import IdealJoints
 from firmware_host.lifecycle import LifecycleState
-from gaits.table import tables_for
+from gaits.table_store import tables_for
 from planner.plan import PlanLimits
 from snakectl.config import REPO_ROOT
 from snakectl.mapfiles import load_gait_maps

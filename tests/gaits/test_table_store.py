@@ -17,8 +17,15 @@ import pytest
 
 from gaits import table_store
 from gaits.registry import get_gait
-from gaits.table import JointTable, build_table, tables_for
-from gaits.table_store import cached_table, load_table, save_table, table_key, table_path
+from gaits.table import JointTable, build_table
+from gaits.table_store import (
+    cached_table,
+    load_table,
+    save_table,
+    table_key,
+    table_path,
+    tables_for,
+)
 
 GAIT = "rectilinear"
 PHASES = 4

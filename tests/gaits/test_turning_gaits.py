@@ -17,7 +17,7 @@ from gaits.errors import SnakectlError
 from gaits.fit import fit_curve, fit_sigma_mm
 from gaits.names import GAITS, MAPPED_GAITS, TURNING_GAITS, Gait
 from gaits.registry import SPECS, get_gait
-from gaits.table import tables_for
+from gaits.table_store import tables_for
 from gaits.timing import LIMIT_FRACTION, chain_params, phase_peaks
 
 NEW = (Gait.OMEGA, Gait.CMU_TURN, Gait.CONICAL_SIDEWINDING, Gait.FREQUENCY_TURNING)

@@ -2,7 +2,7 @@
 ``tests/conftest.py``): the files of this checkout the tests read, the robot's maps, the
 robot name of the bus tests, and :func:`wait_until`, which polls for the event that shows
 the system has done something instead of sleeping and hoping it has. (The gait tables come
-from :func:`gaits.table.tables_for`, free loopback ports from :mod:`drivers.loopback`.)
+from :func:`gaits.table_store.tables_for`, free loopback ports from :mod:`drivers.loopback`.)
 
 Submodules: :mod:`tests.support.can_rig` (master and simulated drives on a stepped clock),
 :mod:`tests.support.plan_checks` (an independent collision checker for plans)."""
