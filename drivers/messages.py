@@ -328,10 +328,14 @@ class Command(Message, frozen=True, kw_only=True):
             if self.gait is None:
                 out.append(Problem(field="gait", value=None,
                                    problem="required with cmd='gait' ("
-                                   + " or ".join(Gait) + ")"))
+                                   + " or ".join(g for g in Gait if g != Gait.HOLD) + ")"))
             if self.param is None:
                 out.append(Problem(field="param", value=None,
                                    problem="required with cmd='gait'"))
+            if self.gait == Gait.HOLD:
+                out.append(Problem(field="gait", value="hold", problem=(
+                    "is a plan's wait, not a gait: stop the robot with cmd='stop' or "
+                    "cmd='pause'")))
         else:
             for name in ("gait", "param"):
                 if getattr(self, name) is not None:

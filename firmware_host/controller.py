@@ -20,6 +20,8 @@ Per cycle:
    answered); in ``active``, the tracker turns (plan, waypoint, pose, plan time) into a gait
    and parameter — the pose it tracks is the estimate —, the gait engine into 12 targets
    with their rates, the smoother into a jerk-limited command within the joint limits.
+   A plan's ``hold`` waypoint (a wait) freezes the gait where it is, as a pause does, while
+   the plan's clock runs on (mode ``wait``); the gait goes on from there when it ends.
    The gait's own clock runs only while a gait runs: pause, an estimate not yet confirmed or too
    uncertain (its position or heading 2σ beyond ``position_bound_mm`` or ``heading_bound_deg``:
    mode ``uncertain``, until a fix brings it back), a silent operator or the end of a plan hold
@@ -80,6 +82,7 @@ class _PlanRun:
     plan: Plan
     plan_id: int
     start_gait_s: float  # gait-clock time at which the plan's first waypoint time applies
+    held_s: float = 0.0  # plan time spent in holds (the gait's clock stood still)
     index: int = 1
     done: bool = False
 
@@ -424,6 +427,8 @@ class Controller:
             self._gait_t += dt
         if mode is CycleMode.UNCERTAIN:
             self.uncertain_s += dt
+        if mode is CycleMode.WAIT and self._plan is not None:
+            self._plan.held_s += dt
         out = self.engine.update(self._gait_t)
         if out.gait != self._engine_gait:  # a switch (from the straight body, a hold or
             self._engine_gait = out.gait  # another gait) blends in; a retune does not count
@@ -492,9 +497,12 @@ class Controller:
                 return CycleMode.NO_POSE
             if self.estimate_uncertain:
                 return CycleMode.UNCERTAIN
-            plan_t = self._gait_t - run.start_gait_s + run.plan.waypoints[0].t_s
+            plan_t = (self._gait_t + run.held_s - run.start_gait_s
+                      + run.plan.waypoints[0].t_s)
             tc = track(run.plan, run.index, pose, plan_t, self.maps, self.config.gains)
             run.index = tc.index
+            if tc.gait == Gait.HOLD and not tc.done:
+                return CycleMode.WAIT  # the gait stands still where it is; the plan runs on
             if tc.done:
                 run.done = True
                 self.engine.command(None, self._gait_t)

@@ -26,6 +26,7 @@ class CycleMode(StrEnum):
     PAUSED = "paused"
     NO_POSE = "no_pose"  # a plan waits for a confirmed estimate (no fix yet, or one only)
     UNCERTAIN = "uncertain"  # a plan waits: the estimate's 2σ is beyond its bound
+    WAIT = "wait"  # a plan's hold waypoint: joints held, the gait frozen, the plan's clock on
     OPERATOR_LOST = "operator_lost"  # a direct gait whose operator fell silent: held
     DONE = "done"  # the plan reached its last waypoint
     HOLDING = "holding"  # not active (or drives not enabled): the bus holds the joints

@@ -23,10 +23,15 @@ class Gait(StrEnum):
     CMU_TURN = "cmu-turn"
     CONICAL_SIDEWINDING = "conical-sidewinding"
     FREQUENCY_TURNING = "frequency-turning"
+    #: not a gait: a plan's wait (``snakectl.plan/1``, the fleet's schedule). A waypoint of
+    #: ``hold`` keeps the robot still at the previous waypoint's pose until its time; nothing
+    #: runs it but the tracker and the daemon's plan (not a direct gait, not a robot's gait)
+    HOLD = "hold"
 
 
-#: every gait, in a fixed order (a plan's waypoint table stores the index: new gaits go last)
-GAITS: tuple[Gait, ...] = tuple(Gait)
+#: every gait, in a fixed order (a plan's waypoint table stores the index: new gaits go
+#: last); not :attr:`Gait.HOLD`, which no engine runs
+GAITS: tuple[Gait, ...] = tuple(g for g in Gait if g is not Gait.HOLD)
 #: the gaits every map set has a control-to-action map for (gaits.maps.GaitMaps holds one
 #: for each, and may hold the other turning gaits' too: GaitMaps.gaits): the paper's pair, the
 #: robot's gaits unless its description says (gaits.robot.DEFAULT_GAITS), whose joint tables

@@ -142,6 +142,9 @@ def get_gait(name: str) -> GaitSpec:
     """
     try:
         return SPECS[Gait(name)]
+    except KeyError:  # Gait.HOLD
+        raise UnknownGaitError(f"{name!r} is a plan's wait, not a gait; known gaits: "
+                               + ", ".join(GAITS)) from None
     except ValueError:
         known = ", ".join(GAITS)
         raise UnknownGaitError(f"unknown gait {name!r}; known gaits: {known}") from None

@@ -131,6 +131,7 @@ def run_closed_loop(plan: Plan, maps: GaitMaps, robot: Robot,
     t_end = duration_s if duration_s is not None else 1.5 * plan.duration_s + 30.0
     ts, poses, cmds, effs, gaits, idx = [], [], [], [], [], []
     index, t, done = 1, 0.0, False
+    gait_t = 0.0  # the gait engine's clock: it stands through a plan's holds
     last_kappa = 0.0
     while t < t_end - 1e-9:
         seen = (pose[0] + rng.normal(0, pose_noise[0]), pose[1] + rng.normal(0, pose_noise[0]),
@@ -140,9 +141,19 @@ def run_closed_loop(plan: Plan, maps: GaitMaps, robot: Robot,
         if tc.done:
             done = True
             break
+        if tc.gait == Gait.HOLD:  # a wait: the gait's clock stands, the body stays, as the
+            ts.append(t)  # daemon's does
+            poses.append(pose)
+            cmds.append(0.0)
+            effs.append(0.0)
+            gaits.append(None)
+            idx.append(index)
+            t += dt
+            continue
         lim = get_gait(tc.gait).limit
-        engine.command(GaitCommand(tc.gait, min(max(tc.param, -lim), lim)), t)
-        out = engine.update(t)
+        engine.command(GaitCommand(tc.gait, min(max(tc.param, -lim), lim)), gait_t)
+        out = engine.update(gait_t)
+        gait_t += dt
         xi, eff, kappa = _velocity(maps, out.q_rad)
         if bend is not None and kappa != last_kappa:
             pose = _bend(pose, kappa - last_kappa, out.phase, bend)

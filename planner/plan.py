@@ -16,6 +16,13 @@ and parameter are the command that brings the robot from waypoint i−1 to waypo
 ``t_s``; waypoint 0 is the start pose (its command is never run). θ is unwrapped (it may
 pass ±180°).
 
+A waypoint of ``gait`` ``hold`` (``param`` 0) is a wait: the robot stays where the previous
+waypoint put it until the hold's ``t_s`` (its pose is the previous waypoint's: a hold may
+move no more than :attr:`PlanLimits.slack_mm` and ``slack_deg``). The daemon's tracker
+holds the joints through it and its plan clock runs on (the fleet's schedule inserts one
+where a plan must wait for another robot: :mod:`planner.schedule`). A daemon older than
+the hold refuses a plan holding one, naming the waypoint's gait.
+
 :func:`decode_plan` checks everything and, on any problem, raises
 :class:`~planner.errors.PlanValidationError` listing every problem as a
 :class:`~gaits.errors.Problem` (field, value, rule). Nothing half-valid is returned. The text
@@ -68,7 +75,9 @@ MAX_THETA_DEG = 1.0e6
 MAX_TIME_S = 1.0e7
 #: gait → (parameter limits, unit)
 PARAM_LIMITS: dict[Gait, tuple[float, float, str]] = {
-    g: (-s.limit, s.limit, s.unit) for g, s in SPECS.items()}
+    **{g: (-s.limit, s.limit, s.unit) for g, s in SPECS.items()}, Gait.HOLD: (0.0, 0.0, "")}
+#: a plan step's code in a :class:`WaypointTable`: the gait's index in GAITS, the hold -1
+_HOLD_CODE = -1.0
 #: the spellings of the first plans (the paper's labels, the registry's display names of
 #: the two gaits those plans knew), read with a DeprecationWarning
 DEPRECATED_GAIT_NAMES: dict[str, Gait] = {SPECS[g].display_name: g for g in MAPPED_GAITS}
@@ -104,7 +113,8 @@ class WaypointTable(Sequence[Waypoint]):
     @classmethod
     def of(cls, waypoints: Sequence[Waypoint]) -> WaypointTable:
         return cls(np.array([(w.t_s, w.x_mm, w.y_mm, w.theta_deg, w.param,
-                              float(GAITS.index(w.gait))) for w in waypoints], dtype=float
+                              _HOLD_CODE if w.gait == Gait.HOLD else float(GAITS.index(w.gait)))
+                             for w in waypoints], dtype=float
                             ).reshape(-1, 6))
 
     @property
@@ -124,7 +134,7 @@ class WaypointTable(Sequence[Waypoint]):
         if isinstance(i, slice):
             return [self[k] for k in range(*i.indices(len(self)))]
         t, x, y, th, p, g = self._a[i].tolist()
-        return Waypoint(t, x, y, th, GAITS[int(g)], p)
+        return Waypoint(t, x, y, th, Gait.HOLD if g < 0 else GAITS[int(g)], p)
 
 
 @dataclass(frozen=True)
@@ -211,7 +221,10 @@ class PlanLimits:
                    gaits=maps.gaits, by_gait=tuple(per))
 
     def caps(self, gait: Gait) -> tuple[float, float]:
-        """(speed mm/s, turn rate deg/s) a step of ``gait`` may ask, with the margin."""
+        """(speed mm/s, turn rate deg/s) a step of ``gait`` may ask, with the margin (a
+        hold: none, only the slack)."""
+        if gait == Gait.HOLD:
+            return 0.0, 0.0
         for g, v, w in self.by_gait:
             if g == gait:
                 return v, w
@@ -271,7 +284,7 @@ def _check_waypoint(i: int, w: Any, prev_t: float | None, out: list[Problem]) ->
     if isinstance(gait, str) and gait in DEPRECATED_GAIT_NAMES:
         gait = DEPRECATED_GAIT_NAMES[gait]
     if not isinstance(gait, str) or gait not in PARAM_LIMITS:
-        _add(out, f"{f}.gait", gait, "must be one of " + ", ".join(map(repr, GAITS)))
+        _add(out, f"{f}.gait", gait, "must be one of " + ", ".join(map(repr, PARAM_LIMITS)))
         if not _is_num(p):
             _add(out, f"{f}.param", p, "must be a finite number")
     else:
@@ -320,7 +333,7 @@ def check_feasible(plan: Plan, limits: PlanLimits) -> list[Problem]:
     out: list[Problem] = []
     w = plan.waypoints
     for i in range(1, len(w)):
-        if w[i].gait not in limits.gaits:
+        if w[i].gait not in limits.gaits and w[i].gait != Gait.HOLD:
             _add(out, f"waypoints[{i}].gait", str(w[i].gait),
                  "has no control-to-action map here, so it cannot be tracked; the maps "
                  "hold " + ", ".join(map(str, limits.gaits)))
@@ -332,6 +345,8 @@ def check_feasible(plan: Plan, limits: PlanLimits) -> list[Problem]:
         v_cap, w_cap = limits.caps(b.gait)
         gives = f"the maps give {b.gait}" if limits.by_gait else "the gaits make"
         turns = f"the maps give {b.gait}" if limits.by_gait else "the gaits turn"
+        if b.gait == Gait.HOLD:
+            gives = turns = "a hold stays at the previous waypoint's pose:"
         if d > v_cap * dt + limits.slack_mm:
             _add(out, f"waypoints[{i}]", f"{d:.1f} mm in {dt:g} s",
                  f"asks {d / dt:.4g} mm/s from waypoint {i - 1}: {gives} at most "

@@ -18,6 +18,11 @@ overshoot the next Turn-in-Place spot. Tracking
 ends at the last waypoint once the robot is within ``goal_tolerance_mm`` of it (or, if it
 overshoots, once x_err < 0).
 
+A ``hold`` waypoint (a plan's wait) is tracked by no gait: the command is ``hold``
+(param 0) until its time has come, and the caller keeps the robot still meanwhile — the
+daemon freezes its gait where it is and runs the plan's clock on; the next waypoint is
+tracked from wherever the hold left the robot.
+
 Units: mm, deg, s; gains k_θ in 1/s (deg/s per deg), k_y in deg/(s·mm).
 """
 
@@ -175,6 +180,8 @@ def track(plan: Plan, index: int, pose: tuple[float, float, float], t_s: float,
     # a crawl ends when it gets there (it cannot wait); a turn in place when its time is up
     done = (i == last and (math.hypot(ex, ey) <= gains.goal_tolerance_mm or ex < 0.0)
             and (w.gait == Gait.RECTILINEAR or t_s >= w.t_s))
+    if w.gait == Gait.HOLD:  # a wait: no gait, no feedback (the caller holds the robot)
+        return TrackCommand(i, w.gait, 0.0, 0.0, ex, ey, eth, i == last and t_s >= w.t_s)
     if w.gait == Gait.RECTILINEAR:
         m = maps.rectilinear
         w_fb = gains.k_theta_rl * eth + gains.k_y_rl * ey

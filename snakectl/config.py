@@ -8,10 +8,14 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from gaits.errors import ConfigError
 from gaits.robot import Robot, robot_from_toml
 from sim.world import World
+
+if TYPE_CHECKING:
+    from planner.schedule import ScheduleSettings
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_ROBOT_FILE = REPO_ROOT / "config" / "robot.toml"
@@ -58,3 +62,46 @@ def load_robot(explicit: str | os.PathLike[str] | None = None) -> Robot:
     except OSError as exc:
         raise ConfigError("robot file", str(path), f"cannot be read ({exc.strerror})") from None
     return robot_from_toml(text, source=str(path))
+
+
+#: the fleet's settings (``tracking_error_p99_mm``, measured by ``bench/fleet.py
+#: --tracking --write-config``), read by the planning service's schedule
+FLEET_FILE = REPO_ROOT / "config" / "fleet.toml"
+_FLEET_KEYS = {"tracking_error_p99_mm": "tracking_error_mm", "margin_mm": "margin_mm",
+               "max_delay_s": "max_delay_s", "step_s": "step_s"}
+
+
+def load_fleet_settings(explicit: str | os.PathLike[str] | None = None,
+                        **overrides: float) -> ScheduleSettings:
+    """The fleet schedule's settings from ``config/fleet.toml`` (or ``explicit``): the
+    tracking error is the file's ``tracking_error_p99_mm`` (required), the others its keys
+    or the defaults; ``overrides`` (the settings' own names) win over the file.
+
+    Raises:
+        ConfigError: the file is missing or unreadable, a key is unknown, a value is bad.
+    """
+    import tomllib
+
+    from planner.schedule import ScheduleSettings
+
+    path = Path(explicit) if explicit else FLEET_FILE
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError("fleet file", str(path), f"cannot be read ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("fleet file", str(path), f"is not TOML ({exc})") from None
+    out: dict[str, float] = {}
+    for key, v in data.items():
+        if key not in _FLEET_KEYS:
+            raise ConfigError(key, v, "unknown fleet setting; known: " + ", ".join(_FLEET_KEYS),
+                              str(path))
+        out[_FLEET_KEYS[key]] = v
+    if "tracking_error_mm" not in out:
+        raise ConfigError("tracking_error_p99_mm", None, "is required (measure it with "
+                          "bench/fleet.py --tracking --write-config)", str(path))
+    out.update({k: v for k, v in overrides.items() if v is not None})
+    try:
+        return ScheduleSettings(**out)
+    except ConfigError as exc:
+        raise ConfigError(exc.key, exc.value, exc.rule, str(path)) from None
