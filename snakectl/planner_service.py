@@ -88,8 +88,12 @@ class ServiceSettings:
     - ``pose_timeout_s`` 2 s: how long to wait for the robot's status (published at 10 Hz).
     - ``bus_timeout_s`` 3 s: how long its daemon may take to give its description.
     - ``upload_timeout_s`` 10 s: how long its daemon may take to answer the upload.
-    - ``plan_timeout_s`` 120 s: how long planning (or checking) may take; the rooms map
-      plans in about 5 s. A request past it fails; its worker finishes and is free again.
+    - ``plan_timeout_s`` 120 s: how long planning (or checking) may take once a worker has
+      it — the wait for a free worker does not count; the rooms map plans in about 5 s. A
+      request past it fails; its worker finishes and is free again.
+    - ``queue_timeout_s`` 900 s: how long a request may wait for a free worker (ten rooms
+      requests on two workers wait up to about 25 s each at a load of 12); past it the
+      request fails, saying so.
     - ``finished_kept`` 256: final outcomes remembered, for a late cancel's answer and so
       that a request id is not used twice.
     """
@@ -100,6 +104,7 @@ class ServiceSettings:
     bus_timeout_s: float = 3.0
     upload_timeout_s: float = 10.0
     plan_timeout_s: float = 120.0
+    queue_timeout_s: float = 900.0
     max_request_bytes: int = fm.MAX_REQUEST_BYTES
     finished_kept: int = 256
 
@@ -109,7 +114,8 @@ class ServiceSettings:
             v = getattr(self, name)
             if not isinstance(v, int) or not lo <= v <= hi:
                 raise ConfigError(name, v, f"must be an integer in [{lo}, {hi}]")
-        for name in ("pose_timeout_s", "bus_timeout_s", "upload_timeout_s", "plan_timeout_s"):
+        for name in ("pose_timeout_s", "bus_timeout_s", "upload_timeout_s", "plan_timeout_s",
+                     "queue_timeout_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and 0 < v <= 3600):
                 raise ConfigError(name, v, "must be in (0, 3600] s")
@@ -199,6 +205,9 @@ class PlannerService:
         self._status_subs: dict[str, Any] = {}
         self._declared: list[Any] = []
         self._pool: cf.ProcessPoolExecutor | None = None
+        #: one per worker: a job is handed to the pool only when a worker is free, so that
+        #: plan_timeout_s counts the planning, not the wait (queue_timeout_s bounds that)
+        self._slots = threading.BoundedSemaphore(self.settings.workers)
         self._threads: cf.ThreadPoolExecutor | None = None
         self.counts = {"received": 0, "busy": 0, "done": 0, "failed": 0, "cancelled": 0}
 
@@ -432,9 +441,12 @@ class PlannerService:
 
     def _in_worker(self, r: _Request, state: fm.RequestState, fn: Callable[..., Any],
                    *args: Any) -> Any:
-        """``fn(*args)`` in a worker process, as step ``state`` of ``r``."""
+        """``fn(*args)`` in a worker process, as step ``state`` of ``r``: first a free
+        worker (at most ``queue_timeout_s``), then the work (at most ``plan_timeout_s``)."""
+        self._take_slot(r, state)
         with self._lock:
             if r.cancelled:
+                self._slots.release()
                 raise _Cancelled
             pool = self._pool
             assert pool is not None
@@ -442,11 +454,12 @@ class PlannerService:
             try:
                 fut = pool.submit(fn, *args)
             except BrokenProcessPool:
-                pass
+                self._slots.release()
             if fut is not None:
                 r.future = fut
                 r.wake.clear()
                 fut.add_done_callback(lambda _f: r.wake.set())
+                fut.add_done_callback(lambda _f: self._slots.release())  # the worker is free
         if fut is None:
             self._renew(pool)
             raise RequestRefused(_reason("plan", None, "the planning workers had died; new "
@@ -473,6 +486,19 @@ class PlannerService:
         if r.cancelled:  # finished meanwhile: discarded
             raise _Cancelled
         return out
+
+    def _take_slot(self, r: _Request, state: fm.RequestState) -> None:
+        """Wait for a free worker (the request stays ``queued`` meanwhile)."""
+        limit = self.settings.queue_timeout_s
+        deadline = time.monotonic() + limit
+        while not self._slots.acquire(timeout=0.05):
+            if r.cancelled:
+                raise _Cancelled
+            if time.monotonic() >= deadline:
+                raise RequestRefused(_reason(
+                    "plan", None, f"no worker was free for {limit:g} s (queue_timeout_s) "
+                    f"before {state}: {self.settings.workers} workers, "
+                    f"{self.active} requests in hand; send it again later"))
 
     def _renew(self, broken: cf.ProcessPoolExecutor) -> None:
         """Replace a pool one of whose processes died (every request on it has failed)."""

@@ -12,6 +12,7 @@ workers (:mod:`tests.support.planner_gate`), never by a sleep.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import threading
 import time
@@ -221,6 +222,68 @@ def test_a_cancelled_request_uploads_nothing_and_the_queryable_stays_prompt(flee
                     fm.CancelReply)
     assert not late.cancelled and late.state == "done"
     assert svc.active == 0
+
+
+@pytest.fixture
+def bounds(fleet):
+    """The module's service with other bounds for one test (both workers, the rest kept)."""
+    svc = fleet[1]
+    kept = svc.settings
+
+    def set_bounds(**changes: float) -> None:
+        svc.settings = dataclasses.replace(kept, **changes)
+
+    yield set_bounds
+    svc.settings = kept
+
+
+def _held_then_queued(client, gate, robot, held: tuple[str, ...], queued: str
+                      ) -> dict[str, Progress]:
+    """Both workers held at their gates by ``held``, then ``queued`` waiting for one."""
+    body = {"robot": robot.name, "goal": GOAL, "options": {"wait": False, "upload": False}}
+    watch = {rid: Progress(client, rid) for rid in (*held, queued)}
+    for rid in held:
+        ask(client, {**body, "request_id": rid}, 10.0)
+    wait_until(lambda: all(watch[rid].states[-1:] == ["planning"] for rid in held), 10.0,
+               "both workers held")
+    ask(client, {**body, "request_id": queued}, 10.0)
+    (gate / f"open-{queued}").touch()  # it would plan at once, once it has a worker
+    return watch
+
+
+def test_the_plan_timeout_counts_the_planning_not_the_wait_for_a_worker(
+        fleet, robot, bounds):
+    _rig, _svc, client, gate, _ = fleet
+    bounds(plan_timeout_s=2.0)
+    held = ("gated-long-1", "gated-long-2")
+    watch = _held_then_queued(client, gate, robot, held, "gated-next")
+    # the two plan for longer than the timeout: they fail; the third waited as long for a
+    # worker, and is planned once one is free
+    for rid in held:
+        wait_until(lambda rid=rid: watch[rid].states[-1:] == ["failed"], 30.0, "a time-out")
+        assert "plan_timeout_s" in watch[rid].seen[-1].reasons[0].problem
+    assert watch["gated-next"].states == ["queued"]
+    (gate / "open-gated-long-1").touch()
+    wait_until(lambda: watch["gated-next"].states[-1:] in (["done"], ["failed"]), 60.0,
+               "the third request")
+    assert watch["gated-next"].states == ["queued", "planning", "checking", "done"], \
+        watch["gated-next"].seen[-1].reasons
+    (gate / "open-gated-long-2").touch()
+    wait_until(lambda: (gate / "finished-gated-long-2").exists(), 60.0, "the worker free")
+
+
+def test_a_request_waiting_too_long_for_a_worker_says_so(fleet, robot, bounds):
+    _rig, _svc, client, gate, _ = fleet
+    bounds(queue_timeout_s=1.0)
+    held = ("gated-hold-1", "gated-hold-2")
+    watch = _held_then_queued(client, gate, robot, held, "gated-queued")
+    wait_until(lambda: watch["gated-queued"].states[-1:] == ["failed"], 30.0, "a time-out")
+    reason = watch["gated-queued"].seen[-1].reasons[0]
+    assert "queue_timeout_s" in reason.problem and "no worker was free" in reason.problem
+    assert "planning" not in watch["gated-queued"].states
+    for rid in held:
+        (gate / f"open-{rid}").touch()
+        wait_until(lambda rid=rid: watch[rid].states[-1:] == ["done"], 60.0, "the held ones")
 
 
 def _bad(robot_name: str) -> list[tuple[str, bytes, str, object]]:
