@@ -574,3 +574,50 @@ def test_a_bounded_fuzz_of_cmd_and_plan_leaves_the_daemon_running_and_safe(rig, 
     assert rig.controller.state is State.ACTIVE and not rig.controller.fault_history
     assert records[-1].mode is CycleMode.DIRECT
     check_limits(robot, records)
+
+
+def test_a_plans_hold_keeps_the_robot_still_and_the_plan_goes_on_after(rig, robot, maps):
+    """A ``hold`` waypoint (the fleet schedule's wait): the joints stand still where the gait
+    was, the body does not move, the plan's clock runs on, and the crawl resumes after it."""
+    v = float(maps.rectilinear.evaluate(0.0)[0])
+    wps = [{"t_s": 0.0, "x_mm": 0.0, "y_mm": 0.0, "theta_deg": 0.0, "gait": "rectilinear",
+            "param": 0.0},
+           {"t_s": 8.0, "x_mm": 8 * v, "y_mm": 0.0, "theta_deg": 0.0, "gait": "rectilinear",
+            "param": 0.0},
+           {"t_s": 18.0, "x_mm": 8 * v, "y_mm": 0.0, "theta_deg": 0.0, "gait": "hold",
+            "param": 0.0},
+           {"t_s": 26.0, "x_mm": 16 * v, "y_mm": 0.0, "theta_deg": 0.0, "gait": "rectilinear",
+            "param": 0.0}]
+    payload = json.dumps({"version": "snakectl.plan/1", "robot": robot.name,
+                          "created": "2026-12-22T00:00:00+00:00", "map": "test",
+                          "waypoints": wps}).encode()
+    assert rig.upload(payload).accepted and rig.command("start").ok
+    recs, poses = [], []
+    while not recs or recs[-1].mode is not CycleMode.DONE:
+        recs.append(rig.cycle())
+        poses.append(rig.sim.physics.pose_mm_deg)
+        assert len(recs) < 80 * RATE, "the plan never finished"
+    modes = [r.mode for r in recs]
+    wait = [i for i, md in enumerate(modes) if md is CycleMode.WAIT]
+    assert wait, "no cycle waited"
+    assert wait == list(range(wait[0], wait[-1] + 1))  # one wait, unbroken
+    # the hold ends at its waypoint's time on the plan's clock (18 s), however early the
+    # crawl got there (a crawl that has passed its waypoint leaves it at once)
+    first = modes.index(CycleMode.PLAN)
+    assert (wait[-1] + 1 - first) / RATE == pytest.approx(18.0, abs=2.0 / RATE)
+    assert len(wait) / RATE >= 10.0 - 1.0 / RATE
+    assert all(md is CycleMode.PLAN for md in modes[wait[-1] + 1:-1])  # the crawl goes on
+    settled = wait[0] + round(0.5 * RATE)  # the smoother brings the joints to rest
+    q = np.array([recs[i].targets_rad for i in range(settled, wait[-1] + 1)])
+    assert np.abs(np.diff(q, axis=0)).max() < 1e-9  # the targets stand still
+    # the body: its stop while the joints come to rest (about 11 mm here, against the
+    # 360 mm the crawl makes in 10 s), then not at all
+    p = np.array(poses[wait[0]:wait[-1] + 1])
+    assert np.hypot(*(p[:, :2] - p[0, :2]).T).max() < 25.0
+    late = p[-round(5 * RATE):]
+    assert np.hypot(*(late[:, :2] - late[0, :2]).T).max() < 0.1
+    assert all(recs[i].gait is None or recs[i].mode is CycleMode.WAIT for i in wait)
+    # before and after: the body crawls
+    assert poses[wait[0]][0] - poses[0][0] > 0.5 * 8 * v
+    assert poses[-1][0] - poses[wait[-1]][0] > 0.5 * 8 * v
+    check_limits(robot, recs)

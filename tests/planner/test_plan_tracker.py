@@ -78,3 +78,16 @@ def test_gains_from_configuration():
         TrackerGains.from_mapping({"k_theta_rl": -1})
     with pytest.raises(ConfigError, match="unknown tracker setting"):
         TrackerGains.from_mapping({"kp": 1.0})
+
+
+def test_a_hold_is_tracked_by_no_gait_until_its_time():
+    p = plan(Waypoint(0, 0, 0, 0, "rectilinear", 0.0), Waypoint(10, 0, 0, 0, "hold", 0.0),
+             Waypoint(15, 180, 0, 0, "rectilinear", 0.0))
+    during = track(p, 1, (0.0, 0.0, 3.0), 5.0, MAPS, G)
+    assert (during.index, during.gait, during.param, during.omega_fb_deg_s) == (1, "hold", 0, 0)
+    assert not during.done
+    after = track(p, 1, (0.0, 0.0, 0.0), 10.0, MAPS, G)
+    assert after.index == 2 and after.gait == "rectilinear"
+    last = plan(Waypoint(0, 0, 0, 0, "rectilinear", 0.0), Waypoint(10, 0, 0, 0, "hold", 0.0))
+    assert not track(last, 1, (0.0, 0.0, 0.0), 9.0, MAPS, G).done
+    assert track(last, 1, (0.0, 0.0, 0.0), 10.0, MAPS, G).done

@@ -198,3 +198,32 @@ def test_a_plan_moving_too_far_between_samples_is_refused(robot):
     sched = FleetSchedule(robot, ScheduleSettings(tracking_error_mm=TRACKING, step_s=5.0))
     with pytest.raises(Exception, match="lower step_s"):
         sched.issue("alpha", crawl("alpha", (0.0, 0.0), 0.0, 3000.0), 0.0)
+
+
+def test_a_hold_is_read_written_and_held_to_its_pose(robot):
+    from drivers import messages as m
+    from gaits.registry import UnknownGaitError, get_gait
+    from gaits.robot import robot_from_mapping, robot_to_mapping
+    from planner.errors import PlanValidationError
+
+    issued = with_wait(crawl("alpha", (0.0, 0.0), 0.0, 700.0), 12.0)
+    text = encode_plan(issued)
+    assert '"gait": "hold"' in text and decode_plan(text) == issued
+    limits = PlanLimits(36.0, 10.0)
+    data = issued.to_mapping()
+    data["waypoints"][1]["x_mm"] = 200.0  # a hold that moves 200 mm
+    with pytest.raises(PlanValidationError, match=r"waypoints\[1\].*a hold stays"):
+        decode_plan(data, limits=limits)
+    data = issued.to_mapping()
+    data["waypoints"][1]["param"] = 1.0
+    with pytest.raises(PlanValidationError, match=r"waypoints\[1\]\.param"):
+        decode_plan(data)
+    # not a gait anywhere else: a direct command, a robot's gaits, the registry
+    with pytest.raises(m.MessageError, match="wait, not a gait"):
+        m.decode(b'{"cmd": "gait", "gait": "hold", "param": 0.0}', m.Command)
+    desc = robot_to_mapping(robot)
+    desc["gaits"] = ["tip", "rectilinear", "hold"]
+    with pytest.raises(ConfigError, match="gaits"):
+        robot_from_mapping(desc)
+    with pytest.raises(UnknownGaitError, match="wait"):
+        get_gait("hold")
