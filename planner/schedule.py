@@ -134,6 +134,19 @@ class Behind:
     expected: Pose
 
 
+@dataclass(frozen=True)
+class Held:
+    """A robot held for a late one: from ``start_time_s`` it follows ``plan`` (the rest of
+    its plan from where the schedule has it then, with a wait of ``wait_s`` first); or,
+    with ``plan`` None, a robot that no wait clears (``reason``)."""
+
+    robot: str
+    plan: Plan | None
+    start_time_s: float
+    wait_s: float
+    reason: str = ""
+
+
 @dataclass
 class _Entry:
     robot: str
@@ -144,6 +157,7 @@ class _Entry:
     pose: np.ndarray  # (N, 3) x, y, θ
     bend: np.ndarray  # (N,) widening of the step ending at each waypoint (|Ā| on tip steps)
     step_mm: float  # the largest motion of a body point between samples
+    body: Robot
     plan: Plan | None = None
     start_s: float = 0.0
 
@@ -228,7 +242,9 @@ class FleetSchedule:
         """
         delay = self.delay_for(robot, plan, start_time_s, body)
         issued = with_wait(plan, delay)
-        self._entries[robot] = self._plan_entry(robot, issued, start_time_s, body)
+        entry = self._plan_entry(robot, issued, start_time_s, body)
+        entry.order = self._order = self._order + 1  # a new plan goes last in the order
+        self._entries[robot] = entry
         return issued
 
     def delay_for(self, robot: str, plan: Plan, start_time_s: float,
@@ -315,6 +331,52 @@ class FleetSchedule:
         near = int(np.argmin(np.hypot(p[:, 0] - pose[0], p[:, 1] - pose[1])))
         return Behind(robot, t_s, dist, max(t_s - float(ts[near]), 0.0), exp)
 
+    def hold_behind(self, late: str, t_s: float, lag_s: float, takeover_s: float = 5.0
+                    ) -> list[Held]:
+        """``late`` is ``lag_s`` behind its plan at ``t_s``: its body is moved ``lag_s``
+        later in the schedule (it keeps its place in the order and its route), and every
+        robot issued after it whose plan now meets it is held: from ``t_s + takeover_s``
+        (when a new plan can have reached its daemon and taken over) it waits where the
+        schedule has it then, as long as it must to clear every other body, then goes on
+        with the rest of its plan. Returns the robots held (their new plans are in the
+        schedule); one that no wait of at most ``max_delay_s`` clears is listed with no plan
+        and left as it was."""
+        e = self._entries.get(late)
+        if e is None or e.plan is None or lag_s <= 0.0:
+            return []
+        e.t = e.t + lag_s
+        e.start_s += lag_s
+        t0 = t_s + takeover_s
+        out = []
+        for other in self.robots:
+            o = self._entries[other]
+            if other == late or o.plan is None or o.order < e.order or o.end_s <= t0:
+                continue
+            rest = self._rest(o, t0)
+            try:
+                wait = self.delay_for(other, rest, t0, o.body)
+            except ScheduleConflict as exc:
+                out.append(Held(other, None, t0, 0.0, str(exc)))
+                continue
+            if wait > 0.0:
+                issued = with_wait(rest, wait)
+                self._entries[other] = self._plan_entry(other, issued, t0, o.body)
+                out.append(Held(other, issued, t0, wait))
+        return out
+
+    def _rest(self, e: _Entry, t0: float) -> Plan:
+        """What is left of ``e``'s plan from ``t0``: its pose then, and the later waypoints
+        (plan time 0 at ``t0``)."""
+        assert e.plan is not None
+        w = e.plan.waypoints
+        p, _ = e.at(np.array([t0]))
+        later = [i for i in range(len(w)) if e.t[i] > t0]
+        first = Waypoint(0.0, float(p[0, 0]), float(p[0, 1]), float(p[0, 2]),
+                         w[later[0]].gait if later else w[-1].gait, 0.0)
+        rest = tuple(Waypoint(float(e.t[i] - t0), w[i].x_mm, w[i].y_mm, w[i].theta_deg,
+                              w[i].gait, w[i].param) for i in later)
+        return Plan(e.plan.robot, e.plan.created, e.plan.map, (first, *rest), e.plan.version)
+
     # ------------------------------------------------------------------ the parts
     def _clearance(self, a: _Entry, b: _Entry) -> float:
         return (a.half_width_mm + b.half_width_mm + self._widen(a) + self._widen(b)
@@ -350,7 +412,7 @@ class FleetSchedule:
         else:
             order = self._order = self._order + 1
         return _Entry(robot, order, body.body_length_mm, body.body_width_mm / 2.0, t, pose,
-                      bend, step_mm, plan, start_s)
+                      bend, step_mm, body, plan, start_s)
 
 
 def with_wait(plan: Plan, wait_s: float) -> Plan:

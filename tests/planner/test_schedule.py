@@ -227,3 +227,28 @@ def test_a_hold_is_read_written_and_held_to_its_pose(robot):
         robot_from_mapping(desc)
     with pytest.raises(UnknownGaitError, match="wait"):
         get_gait("hold")
+
+
+def test_a_late_robot_holds_the_plans_behind_it(schedule, robot):
+    a = crawl("alpha", (-3000.0, 0.0), 0.0, 6000.0)
+    b = crawl("beta", (0.0, -3000.0), 90.0, 6000.0)
+    schedule.issue("alpha", a, 0.0)
+    b_issued = schedule.issue("beta", b, 0.0)
+    # alpha is 30 s late at t = 60 s: where its plan had it at 30 s
+    late = schedule.behind("alpha", 60.0, tuple(poses_at(a, 0.0, np.array([30.0]))[0]))
+    assert late is not None and late.lag_s == pytest.approx(30.0, abs=0.25)
+    held = schedule.hold_behind("alpha", 60.0, late.lag_s)
+    assert [h.robot for h in held] == ["beta"] and held[0].plan is not None
+    h = held[0]
+    assert h.plan.waypoints[1].gait == Gait.HOLD and h.wait_s > 0
+    # beta: its issued plan until the hold takes over, then the new one
+    t0 = h.start_time_s
+    before = [w for w in b_issued.waypoints if w.t_s < t0]
+    after = [Waypoint(w.t_s + t0, w.x_mm, w.y_mm, w.theta_deg, w.gait, w.param)
+             for w in h.plan.waypoints]
+    beta = Plan("beta", b.created, b.map, (*before, *after))
+    alpha_late = with_wait(a, late.lag_s)  # the same body, 30 s later
+    assert closest_mm(robot, (alpha_late, 0.0), (beta, 0.0)) >= MARGIN + 2 * TRACKING
+    # without the hold, beta would have met alpha
+    assert closest_mm(robot, (alpha_late, 0.0), (b_issued, 0.0)) < MARGIN + 2 * TRACKING
+    assert schedule.plan_of("beta") == (h.plan, t0)
