@@ -13,6 +13,8 @@ queryable)                                      no payload)
                                                 :class:`CancelReply`
 ``snake/planner/progress/<request_id>``         :class:`PlanProgress`, at every step of a
 (service, published)                            request
+``snake/planner/progress/<request_id>/behind``  :class:`BehindReport`, when the robot of that
+(service, published)                            request's plan falls behind the schedule
 ==============================================  ==============================================
 
 Units are in the field names as in :mod:`drivers.messages`, and so are versions: each
@@ -49,6 +51,7 @@ __all__ = [
     "PLANNER_PROGRESS",
     "PLANNER_REQUEST",
     "REQUEST_STATES",
+    "BehindReport",
     "CancelReply",
     "CancelRequest",
     "Goal",
@@ -59,6 +62,7 @@ __all__ = [
     "PlanRequest",
     "RequestState",
     "RobotDescription",
+    "behind_key",
     "progress_key",
 ]
 
@@ -174,6 +178,28 @@ class PlanAnswer(Published, frozen=True, kw_only=True):
     waypoints: Count = 0
     planning_s: Time_s | None = None
     reasons: Reasons = ()
+    #: the wait the fleet's schedule put at the plan's start (a ``hold`` waypoint), s
+    wait_s: Time_s | None = None
+
+
+class BehindReport(Published, frozen=True, kw_only=True):
+    """A robot further from where the fleet's schedule has it than the allowance, published
+    on ``snake/planner/progress/<request_id>/behind`` (the request whose plan it runs):
+    how far (``distance_mm``) and how late (``lag_s``), the pose it was expected at and
+    the one its status gave, on the service's wall clock ``t_s``; ``held``: the robots
+    whose plans were held for it (each sent the rest of its plan with a wait first),
+    ``not_held``: those no wait cleared, with the reason."""
+
+    request_id: RequestId
+    robot: Name
+    t_s: Time_s
+    distance_mm: Annotated[float, msgspec.Meta(ge=0.0)]
+    lag_s: Time_s
+    allowance_mm: Annotated[float, msgspec.Meta(ge=0.0)]
+    expected: tuple[Position_mm, Position_mm, Angle_deg]
+    pose: tuple[Position_mm, Position_mm, Angle_deg]
+    held: Annotated[tuple[Name, ...], msgspec.Meta(max_length=1000)] = ()
+    not_held: Reasons = ()
 
 
 class PlanProgress(Published, frozen=True, kw_only=True):
@@ -229,7 +255,7 @@ class RobotDescription(Published, frozen=True, kw_only=True):
 
 FLEET_MESSAGE_TYPES: dict[str, type[Message]] = {
     t.__name__: t for t in (PlanRequest, PlanAnswer, PlanProgress, CancelRequest, CancelReply,
-                            RobotDescription)
+                            RobotDescription, BehindReport)
 }
 
 
@@ -238,3 +264,8 @@ def progress_key(request_id: str) -> str:
     if not re.match(_CHUNK, request_id):
         raise ValueError(f"request id {request_id!r}: must be one key chunk")
     return f"{PLANNER_PROGRESS}/{request_id}"
+
+
+def behind_key(request_id: str) -> str:
+    """``snake/planner/progress/<request_id>/behind``."""
+    return progress_key(request_id) + "/behind"

@@ -129,7 +129,8 @@ def run_closed_loop(plan: Plan, maps: GaitMaps, robot: Robot,
     pose = start or (w0.x_mm, w0.y_mm, w0.theta_deg)
     dt = 1.0 / rate_hz
     t_end = duration_s if duration_s is not None else 1.5 * plan.duration_s + 30.0
-    ts, poses, cmds, effs, gaits, idx = [], [], [], [], [], []
+    ts, poses, cmds, effs, idx = [], [], [], [], []
+    gaits: list[str | None] = []
     index, t, done = 1, 0.0, False
     gait_t = 0.0  # the gait engine's clock: it stands through a plan's holds
     last_kappa = 0.0

@@ -257,8 +257,8 @@ class FleetSchedule:
         """
         s = self.settings
         mine = self._plan_entry(robot, plan, start_time_s, body)
-        n_delay = int(math.floor(s.max_delay_s / s.step_s + 1e-9))
-        k_n = int(math.ceil((mine.end_s - start_time_s) / s.step_s - 1e-9))
+        n_delay = math.floor(s.max_delay_s / s.step_s + 1e-9)
+        k_n = math.ceil((mine.end_s - start_time_s) / s.step_s - 1e-9)
         own, own_bend = mine.at(start_time_s + np.arange(k_n + 1) * s.step_s)
         allowed = np.ones(n_delay + 1, dtype=bool)
         worst: tuple[int, str, int, bool] | None = None  # (first allowed, robot, k, parked)
@@ -287,7 +287,7 @@ class FleetSchedule:
         """The delays (in steps, 0…n_delay) at which ``mine`` meets ``e``'s body, the sample
         of the first meeting without a delay, and whether ``e`` meets it parked."""
         s = self.settings
-        m_n = max(int(math.ceil((e.end_s - start_s) / s.step_s - 1e-9)), 0)
+        m_n = max(math.ceil((e.end_s - start_s) / s.step_s - 1e-9), 0)
         q, q_bend = e.at(start_s + np.arange(m_n + 1) * s.step_s)
         # a closeness that exists now is not a meeting: within the clearance, the two may
         # not come closer than they are at the start
@@ -460,7 +460,9 @@ def segment_distance(s1: np.ndarray, s2: np.ndarray) -> np.ndarray:
     r, s = s2[:, 0], s2[:, 1]
 
     def cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return (a[:, 0] - o[:, 0]) * (b[:, 1] - o[:, 1]) - (a[:, 1] - o[:, 1]) * (b[:, 0] - o[:, 0])
+        out: np.ndarray = ((a[:, 0] - o[:, 0]) * (b[:, 1] - o[:, 1])
+                           - (a[:, 1] - o[:, 1]) * (b[:, 0] - o[:, 0]))
+        return out
 
     d1, d2 = cross(r, s, p), cross(r, s, q)
     d3, d4 = cross(p, q, r), cross(p, q, s)
@@ -470,7 +472,8 @@ def segment_distance(s1: np.ndarray, s2: np.ndarray) -> np.ndarray:
         ab = b - a
         u = np.einsum("ij,ij->i", x - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
         c = a + np.clip(u, 0.0, 1.0)[:, None] * ab
-        return np.hypot(*(x - c).T)
+        out: np.ndarray = np.hypot(*(x - c).T)
+        return out
 
     d = np.minimum.reduce([point_seg(p, r, s), point_seg(q, r, s), point_seg(r, p, q),
                            point_seg(s, p, q)])

@@ -69,6 +69,9 @@ from gaits.errors import ConfigError
 from gaits.errors import Problem as Reason
 from gaits.maps import GaitMaps
 from gaits.robot import robot_from_mapping
+from planner.errors import PlanningError
+from planner.plan import decode_plan, encode_plan
+from planner.schedule import FleetSchedule, ScheduleConflict
 from planner.world import OccupancyGrid
 from snakectl.planner_jobs import JobResult, PlanJob, check_job, plan_job
 
@@ -94,6 +97,10 @@ class ServiceSettings:
     - ``queue_timeout_s`` 900 s: how long a request may wait for a free worker (ten rooms
       requests on two workers wait up to about 25 s each at a load of 12); past it the
       request fails, saying so.
+    - ``watch_period_s`` 1 s: how often the robots with a plan in the fleet's schedule are
+      compared with where it has them (their status comes at 10 Hz).
+    - ``takeover_s`` 5 s: how soon a plan sent to hold a robot has taken over (the daemon
+      takes a new plan at the end of the running gait cycle, 5 s at most).
     - ``finished_kept`` 256: final outcomes remembered, for a late cancel's answer and so
       that a request id is not used twice.
     """
@@ -105,6 +112,8 @@ class ServiceSettings:
     upload_timeout_s: float = 10.0
     plan_timeout_s: float = 120.0
     queue_timeout_s: float = 900.0
+    watch_period_s: float = 1.0
+    takeover_s: float = 5.0
     max_request_bytes: int = fm.MAX_REQUEST_BYTES
     finished_kept: int = 256
 
@@ -115,7 +124,7 @@ class ServiceSettings:
             if not isinstance(v, int) or not lo <= v <= hi:
                 raise ConfigError(name, v, f"must be an integer in [{lo}, {hi}]")
         for name in ("pose_timeout_s", "bus_timeout_s", "upload_timeout_s", "plan_timeout_s",
-                     "queue_timeout_s"):
+                     "queue_timeout_s", "watch_period_s", "takeover_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and 0 < v <= 3600):
                 raise ConfigError(name, v, "must be in (0, 3600] s")
@@ -185,7 +194,8 @@ class PlannerService:
                  plan_fn: Callable[[PlanJob], JobResult] = plan_job,
                  check_fn: Callable[..., list[Any]] = check_job,
                  clock: Callable[[], float] = time.time,
-                 on_final: Callable[[fm.PlanAnswer], object] | None = None) -> None:
+                 on_final: Callable[[fm.PlanAnswer], object] | None = None,
+                 schedule: FleetSchedule | None = None) -> None:
         self.session = session
         self.maps = dict(maps)
         if default_map is not None and default_map not in self.maps:
@@ -195,6 +205,13 @@ class PlannerService:
         self.settings = settings or ServiceSettings()
         self.plan_fn, self.check_fn, self.clock = plan_fn, check_fn, clock
         self.on_final = on_final
+        #: the fleet's schedule (None: plans are not checked against each other)
+        self.schedule = schedule
+        self._schedule_lock = threading.Lock()
+        self._plan_request: dict[str, str] = {}  # robot → the request its plan came from
+        self.reports: list[fm.BehindReport] = []  # the last 256 published
+        self._stop = threading.Event()
+        self._watcher: threading.Thread | None = None
         self._lock = threading.Lock()
         self._active: dict[str, _Request] = {}
         self._runners = 0
@@ -225,6 +242,10 @@ class PlannerService:
         self._request_srv = serve_deferred(self.session, fm.PLANNER_REQUEST, self._on_request)
         self._cancel_srv: Service = serve(self.session, fm.PLANNER_CANCEL, self._on_cancel)
         self._declared = [self._request_srv, self._cancel_srv]
+        if self.schedule is not None:
+            self._watcher = threading.Thread(target=self._watch, name="plan-schedule-watch",
+                                             daemon=True)
+            self._watcher.start()
         return self
 
     def close(self) -> None:
@@ -232,6 +253,9 @@ class PlannerService:
         threads and the workers (waiting for a plan a worker is making: a process pool
         cannot stop one task). Every step runs even if one before it fails."""
         steps: list[Callable[[], object]] = [d.close for d in self._declared]
+        steps.append(self._stop.set)
+        if self._watcher is not None:
+            steps.append(lambda: self._watcher.join(30.0) if self._watcher else None)
         steps.append(lambda: self._liveliness.undeclare())
         steps.append(self._cancel_all)
         steps += [sub.close for sub in list(self._status_subs.values()) if sub is not None]
@@ -427,17 +451,22 @@ class PlannerService:
         if not self._step(r, "uploading"):
             return
         self._check_alive(req.robot, when=" while its plan was made; nothing was uploaded")
+        payload, duration_s, wait_s = result.plan, result.duration_s, None
+        if self.schedule is not None:
+            payload, duration_s, wait_s = self._schedule_plan(r, desc, result.plan, pose)
         try:
-            data = request(self.session, keys(req.robot).plan, result.plan,
+            data = request(self.session, keys(req.robot).plan, payload,
                            self.settings.upload_timeout_s)
             reply = m.decode(data, m.PlanReply)
         except (ZenohError, m.MessageError) as exc:
+            self._unschedule(req.robot, pose, desc)
             raise RequestRefused(_reason("robot", req.robot, f"the upload failed: {exc}")
                                  ) from None
         if not reply.accepted:
+            self._unschedule(req.robot, pose, desc)
             raise RequestRefused(*reply.reasons[:1000])
-        self._finish(r, "done", (), plan_id=reply.plan_id, duration_s=result.duration_s,
-                     waypoints=reply.waypoints, planning_s=result.planning_s)
+        self._finish(r, "done", (), plan_id=reply.plan_id, duration_s=duration_s,
+                     waypoints=reply.waypoints, planning_s=result.planning_s, wait_s=wait_s)
 
     def _in_worker(self, r: _Request, state: fm.RequestState, fn: Callable[..., Any],
                    *args: Any) -> Any:
@@ -513,6 +542,109 @@ class PlannerService:
         return cf.ProcessPoolExecutor(self.settings.workers,
                                       multiprocessing.get_context("spawn"),
                                       initializer=_worker_init)
+
+    # ------------------------------------------------------------------ the schedule
+    def _schedule_plan(self, r: _Request, desc: fm.RobotDescription, payload: bytes,
+                       pose: tuple[float, float, float]) -> tuple[bytes, float, float]:
+        """The plan put in the fleet's schedule from now: (its JSON as issued, with a wait at
+        its start where another robot's body is in the way; its duration; the wait)."""
+        assert self.schedule is not None
+        plan = decode_plan(payload)
+        body = robot_from_mapping(desc.description, source="the robot's description")
+        self._place_idle(r.robot)
+        with self._schedule_lock:
+            try:
+                issued = self.schedule.issue(r.robot, plan, self.clock(), body)
+            except ScheduleConflict as exc:
+                raise RequestRefused(_reason("plan", exc.other, str(exc))) from None
+            except PlanningError as exc:
+                raise RequestRefused(_reason("plan", None, str(exc))) from None
+            self._plan_request[r.robot] = r.id
+        wait = issued.waypoints[1].t_s - issued.waypoints[0].t_s if issued is not plan else 0.0
+        return encode_plan(issued).encode(), issued.duration_s, wait
+
+    def _unschedule(self, robot: str, pose: tuple[float, float, float],
+                    desc: fm.RobotDescription) -> None:
+        """Its plan was not stored: the robot stays where it is in the schedule."""
+        if self.schedule is not None:
+            with self._schedule_lock:
+                self.schedule.place(robot, pose, robot_from_mapping(desc.description))
+                self._plan_request.pop(robot, None)
+
+    def _place_idle(self, robot: str) -> None:
+        """Every other robot that is up and has no plan in the schedule occupies its pose
+        (its status' estimate; a robot whose status has not come yet is asked for it here,
+        at most ``pose_timeout_s``)."""
+        assert self.schedule is not None
+        for other in self.alive_robots:
+            if other == robot or self.schedule.plan_of(other) is not None:
+                continue
+            try:
+                pose = self._pose(other)
+            except RequestRefused as exc:  # no pose: nothing to place
+                log.warning("robot %s not placed in the schedule: %s", other, exc)
+                continue
+            with self._schedule_lock:
+                if self.schedule.plan_of(other) is None:
+                    self.schedule.place(other, pose)
+
+    def _watch(self) -> None:
+        """Every ``watch_period_s``: each robot with a plan in the schedule against where the
+        schedule has it (:meth:`check_progress`)."""
+        while not self._stop.wait(self.settings.watch_period_s):
+            try:
+                self.check_progress()
+            except Exception:
+                log.exception("the schedule's watch failed")
+
+    def check_progress(self) -> list[fm.BehindReport]:
+        """Compare every robot with a plan in the schedule with its latest status' estimate;
+        a robot behind by more than the allowance is reported (on its request's
+        ``progress/<id>/behind``), moved later in the schedule, and the robots issued after
+        it that now meet it are held: each is sent the rest of its plan with a wait first."""
+        assert self.schedule is not None
+        out = []
+        now = self.clock()
+        for robot, rid in list(self._plan_request.items()):
+            got = self._status.get(robot)
+            if got is None or got[0].estimate is None or \
+                    time.monotonic() - got[1] > self.settings.pose_timeout_s:
+                continue
+            est = got[0].estimate
+            pose = (est.x_mm, est.y_mm, est.theta_deg)
+            with self._schedule_lock:
+                late = self.schedule.behind(robot, now, pose)
+                if late is None or late.lag_s < self.schedule.settings.step_s:
+                    continue
+                held = self.schedule.hold_behind(robot, now, late.lag_s,
+                                                 self.settings.takeover_s)
+            sent, refused = [], []
+            for h in held:
+                if h.plan is None:
+                    refused.append(_reason("held", h.robot, h.reason))
+                    continue
+                try:
+                    data = request(self.session, keys(h.robot).plan,
+                                   encode_plan(h.plan).encode(), self.settings.upload_timeout_s)
+                    reply = m.decode(data, m.PlanReply)
+                    if reply.accepted:
+                        sent.append(h.robot)
+                        continue
+                    why = "; ".join(p.problem for p in reply.reasons[:3])
+                except (ZenohError, m.MessageError) as exc:
+                    why = str(exc)
+                refused.append(_reason("held", h.robot, f"its held plan was not stored: {why}"))
+            report = fm.BehindReport(
+                request_id=rid, robot=robot, t_s=max(now, 0.0), distance_mm=late.distance_mm,
+                lag_s=late.lag_s, allowance_mm=self.schedule.settings.allowance_mm,
+                expected=late.expected, pose=pose, held=tuple(sent), not_held=tuple(refused))
+            try:
+                publish(self.session, fm.behind_key(rid), report)
+            except ZenohError as exc:
+                log.warning("behind report of %s not published: %s", robot, exc)
+            self.reports = [*self.reports[-255:], report]
+            out.append(report)
+        return out
 
     # ------------------------------------------------------------------ the steps' checks
     def _check_alive(self, robot: str, when: str = "") -> None:
@@ -628,7 +760,8 @@ class PlannerService:
 
     def _finish(self, r: _Request, state: fm.RequestState, reasons: tuple[m.Problem, ...],
                 plan_id: str | None = None, duration_s: float | None = None,
-                waypoints: int = 0, planning_s: float | None = None) -> None:
+                waypoints: int = 0, planning_s: float | None = None,
+                wait_s: float | None = None) -> None:
         """Make ``r`` final (once: a later call does nothing), answer and publish it."""
         with self._lock:
             if r.state in FINAL:
@@ -637,7 +770,8 @@ class PlannerService:
             answer = fm.PlanAnswer(request_id=r.id, robot=r.robot, state=state,
                                    accepted=state == "done", plan_id=plan_id,
                                    duration_s=_time(duration_s), waypoints=waypoints,
-                                   planning_s=_time(planning_s), reasons=reasons[:1000])
+                                   planning_s=_time(planning_s), reasons=reasons[:1000],
+                                   wait_s=_time(wait_s))
             r.answer = answer
             self._active.pop(r.id, None)
             self._finished[r.id] = answer

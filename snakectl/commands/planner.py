@@ -53,6 +53,15 @@ def register(sub: Any) -> None:
                    "answered 'busy'")
     s.add_argument("--upload-timeout", type=float, default=10.0, metavar="S",
                    help="seconds a daemon may take to answer an upload (default 10)")
+    s.add_argument("--fleet-config", metavar="FILE.toml",
+                   help="the fleet's settings the schedule reads (tracking_error_p99_mm, "
+                   "margin_mm, max_delay_s; default config/fleet.toml)")
+    s.add_argument("--margin", type=float, metavar="MM",
+                   help="the clearance the schedule keeps between two robots' widened "
+                   "bodies (default the fleet file's margin_mm, else 100)")
+    s.add_argument("--no-schedule", action="store_true",
+                   help="do not keep the fleet's schedule (plans are not checked against "
+                   "each other: one robot, or robots that cannot meet)")
     s.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
                    help="zenoh endpoint of a daemon or a router to connect to (repeat for "
                    f"several daemons; default {_bus.DEFAULT_ENDPOINT} without "
@@ -113,9 +122,22 @@ def run_serve(args: argparse.Namespace) -> int:
     from drivers.zenoh_config import ZenohConfig, ZenohError, open_session
     from snakectl.planner_service import PlannerService, ServiceSettings
 
+    from gaits.errors import ConfigError
+    from planner.schedule import FleetSchedule
+    from snakectl.config import load_fleet_settings, load_robot
+
     settings = ServiceSettings(workers=args.workers, max_active=args.max_active,
                                upload_timeout_s=args.upload_timeout)
     maps = _load_maps(args)
+    schedule = None
+    if not args.no_schedule:
+        try:
+            schedule = FleetSchedule(load_robot(getattr(args, "robot", None)),
+                                     load_fleet_settings(args.fleet_config,
+                                                         margin_mm=args.margin))
+        except ConfigError as exc:
+            _bus.fail(args, str(exc))
+            return 2
     path = args.zenoh_config or os.environ.get(_bus.ZENOH_CONFIG_ENV) or None
     if path:
         cfg = ZenohConfig.from_file(Path(path), robot="planner",
@@ -136,13 +158,18 @@ def run_serve(args: argparse.Namespace) -> int:
         why = "; ".join(f"{r.field} = {r.value!r}: {r.problem}" for r in a.reasons[:3])
         print(f"{a.request_id} {a.robot}: {a.state}"
               + (f", plan {a.plan_id}, {a.duration_s or 0:.1f} s" if a.accepted else "")
+              + (f" (waits {a.wait_s:.1f} s for the fleet)" if a.wait_s else "")
               + (f" ({why})" if why else ""), flush=True)
 
     try:
-        with PlannerService(session, maps, settings=settings, on_final=finished) as svc:
+        with PlannerService(session, maps, settings=settings, on_final=finished,
+                            schedule=schedule) as svc:
+            sched = ("no schedule" if schedule is None else
+                     f"schedule: tracking error {schedule.settings.tracking_error_mm:g} mm, "
+                     f"margin {schedule.settings.margin_mm:g} mm")
             print(f"planner service ready: {settings.workers} worker(s), maps "
-                  f"{', '.join(maps) or '(none: requests carry theirs)'}; {cfg.describe()}",
-                  flush=True)
+                  f"{', '.join(maps) or '(none: requests carry theirs)'}; {sched}; "
+                  f"{cfg.describe()}", flush=True)
             stop.wait()
             print(f"planner service stopping: {svc.counts}", flush=True)
     finally:

@@ -13,13 +13,13 @@ import math
 
 import numpy as np
 import pytest
-import shapely
 
 from gaits.errors import ConfigError
 from gaits.names import Gait
 from planner.plan import Plan, PlanLimits, Waypoint, check_feasible, decode_plan, encode_plan
 from planner.schedule import FleetSchedule, ScheduleConflict, ScheduleSettings, with_wait
 from snakectl.config import FLEET_FILE, load_fleet_settings
+from tests.support.plan_checks import closest_mm, poses_at
 
 V = 35.0  # mm/s
 TRACKING = 122.5
@@ -29,44 +29,10 @@ MARGIN = 100.0
 def crawl(name: str, start: tuple[float, float], heading_deg: float, length_mm: float,
           dt: float = 2.0) -> Plan:
     c, s = math.cos(math.radians(heading_deg)), math.sin(math.radians(heading_deg))
-    n = int(round(length_mm / (V * dt)))
+    n = round(length_mm / (V * dt))
     wps = tuple(Waypoint(i * dt, start[0] + c * V * dt * i, start[1] + s * V * dt * i,
                          heading_deg, Gait.RECTILINEAR, 0.0) for i in range(n + 1))
     return Plan(name, "2026-01-01T00:00:00+00:00", "m", wps)
-
-
-def links(robot, poses: np.ndarray) -> np.ndarray:
-    """(n, links) shapely polygons: each pose's straight body, link by link."""
-    ell, hw = robot.link_length_mm, robot.body_width_mm / 2
-    a = -robot.body_length_mm / 2 + ell * np.arange(robot.link_count)
-    u = np.stack([a, a + ell, a + ell, a, a], axis=1)  # (links, 5) along the body
-    v = np.array([-hw, -hw, hw, hw, -hw])
-    th = np.radians(poses[:, 2])[:, None, None]
-    x = poses[:, 0, None, None] + np.cos(th) * u - np.sin(th) * v
-    y = poses[:, 1, None, None] + np.sin(th) * u + np.cos(th) * v
-    return shapely.polygons(np.stack([x, y], axis=-1))
-
-
-def poses_at(plan: Plan, start_s: float, t: np.ndarray) -> np.ndarray:
-    """(n, 3): the plan's waypoints interpolated at ``t`` (idle before and after)."""
-    w = plan.waypoints
-    ts = np.array([p.t_s for p in w]) - w[0].t_s + start_s
-    return np.stack([np.interp(t, ts, [getattr(p, k) for p in w])
-                     for k in ("x_mm", "y_mm", "theta_deg")], axis=1)
-
-
-def closest_mm(robot, a: tuple[Plan, float], b: tuple[Plan, float], step_s: float = 0.05
-               ) -> float:
-    """The least distance between the two bodies' links over time (inf when they never
-    come within 2 m); the rectangles are built only where the centres are near."""
-    t_end = max(p.duration_s + s for p, s in (a, b)) + 5.0
-    ts = np.arange(min(a[1], b[1]), t_end, step_s)
-    pa, pb = poses_at(*a, ts), poses_at(*b, ts)
-    near = np.hypot(*(pa[:, :2] - pb[:, :2]).T) < robot.body_length_mm + 1200.0
-    if not near.any():
-        return math.inf
-    la, lb = links(robot, pa[near]), links(robot, pb[near])
-    return float(shapely.distance(la[:, :, None], lb[:, None, :]).min())
 
 
 @pytest.fixture

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import shapely
 
 
 class RectangleChecker:
@@ -122,3 +123,38 @@ def steps_beyond_maps(waypoints, maps, rel_tol: float = 1e-6) -> list[str]:
             out.append(f"waypoints[{i}] ({b.gait}, {b.param:.4g}) at t {a.t_s:.1f}-{b.t_s:.1f} s: "
                        f"{turn:.3f} deg/s, the maps give {abs(w):.3f}")
     return out
+
+
+# ---------------------------------------------------------------- two robots' bodies
+def links(robot, poses: np.ndarray) -> np.ndarray:
+    """(n, links) shapely polygons: each pose's straight body, link by link."""
+    ell, hw = robot.link_length_mm, robot.body_width_mm / 2
+    a = -robot.body_length_mm / 2 + ell * np.arange(robot.link_count)
+    u = np.stack([a, a + ell, a + ell, a, a], axis=1)  # (links, 5) along the body
+    v = np.array([-hw, -hw, hw, hw, -hw])
+    th = np.radians(poses[:, 2])[:, None, None]
+    x = poses[:, 0, None, None] + np.cos(th) * u - np.sin(th) * v
+    y = poses[:, 1, None, None] + np.sin(th) * u + np.cos(th) * v
+    return shapely.polygons(np.stack([x, y], axis=-1))
+
+
+def poses_at(plan, start_s: float, t: np.ndarray) -> np.ndarray:
+    """(n, 3): the plan's waypoints interpolated at ``t`` (idle before and after)."""
+    w = plan.waypoints
+    ts = np.array([p.t_s for p in w]) - w[0].t_s + start_s
+    return np.stack([np.interp(t, ts, [getattr(p, k) for p in w])
+                     for k in ("x_mm", "y_mm", "theta_deg")], axis=1)
+
+
+def closest_mm(robot, a: tuple, b: tuple, step_s: float = 0.05
+               ) -> float:
+    """The least distance between the two bodies' links over time (inf when they never
+    come within 2 m); the rectangles are built only where the centres are near."""
+    t_end = max(p.duration_s + s for p, s in (a, b)) + 5.0
+    ts = np.arange(min(a[1], b[1]), t_end, step_s)
+    pa, pb = poses_at(*a, ts), poses_at(*b, ts)
+    near = np.hypot(*(pa[:, :2] - pb[:, :2]).T) < robot.body_length_mm + 1200.0
+    if not near.any():
+        return math.inf
+    la, lb = links(robot, pa[near]), links(robot, pb[near])
+    return float(shapely.distance(la[:, :, None], lb[:, None, :]).min())
