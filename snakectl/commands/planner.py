@@ -120,11 +120,10 @@ def run_serve(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from drivers.zenoh_config import ZenohConfig, ZenohError, open_session
-    from snakectl.planner_service import PlannerService, ServiceSettings
-
     from gaits.errors import ConfigError
     from planner.schedule import FleetSchedule
     from snakectl.config import load_fleet_settings, load_robot
+    from snakectl.planner_service import PlannerService, ServiceSettings
 
     settings = ServiceSettings(workers=args.workers, max_active=args.max_active,
                                upload_timeout_s=args.upload_timeout)
