@@ -10,7 +10,7 @@ robot's. Each check is :meth:`planner.schedule.FleetSchedule.delay_for` (the wai
 is printed): the wall time and the process' CPU time, the median of ``--repeats``, with
 the load average beside them (the machine is shared).
 
-    python bench/schedule.py [--repeats 3] [--counts 3,10] [--seed 1]
+    python bench/schedule.py [--repeats 3] [--counts 3,10] [--seed 1] [--plans-cache FILE]
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from planner.errors import PlanningError
 from planner.footprint import BodyChecker, Footprint
 from planner.pipeline import plan_route
-from planner.plan import Plan
+from planner.plan import Plan, decode_plan, encode_plan
 from planner.schedule import FleetSchedule, ScheduleConflict
 from snakectl.config import load_fleet_settings, load_robot
 from snakectl.mapfiles import load_gait_maps, load_scenario
@@ -53,6 +53,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--plans-cache", default="out/bench_schedule_plans.json", metavar="FILE",
+                    help="the plans drawn, kept to time the checks again without planning "
+                    "('' : none)")
     ap.add_argument("--counts", default="3,10", help="issued plans to check against")
     args = ap.parse_args()
     counts = sorted(int(c) for c in args.counts.split(","))
@@ -69,8 +72,16 @@ def main() -> int:
                      "max_delay_s": settings.max_delay_s}, "checks": {}}
     plans: list[Plan] = []
     planning_s = []
+    cache = Path(args.plans_cache) if args.plans_cache else None
+    drawn: list[Plan] = []  # every plan made, in order (the cache: the same draws again)
+    cached = ([decode_plan(t) for t in json.loads(cache.read_text())[str(args.seed)]]
+              if cache is not None and cache.is_file()
+              and str(args.seed) in json.loads(cache.read_text()) else [])
 
     def plan_one() -> Plan:
+        if cached:
+            drawn.append(cached.pop(0))
+            return drawn[-1]
         while True:
             start, goal = draw_task(rng, checker, grid)
             t0 = time.perf_counter()
@@ -79,6 +90,7 @@ def main() -> int:
             except PlanningError:
                 continue
             planning_s.append(time.perf_counter() - t0)
+            drawn.append(p)
             return p
 
     for n in counts:
@@ -114,7 +126,12 @@ def main() -> int:
             "check_cpu_s": round(statistics.median(cpu), 4), "wait_found_s": wait,
             "waits_of_the_issued_s": waits, "redrawn": redrawn,
             "load_average": [round(x, 2) for x in os.getloadavg()]}
-    out["planning_s_median"] = round(statistics.median(planning_s), 2)
+    out["planning_s_median"] = (round(statistics.median(planning_s), 2) if planning_s
+                                else "cached")
+    if cache is not None:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        old = json.loads(cache.read_text()) if cache.is_file() else {}
+        cache.write_text(json.dumps(old | {str(args.seed): [encode_plan(p) for p in drawn]}))
     json.dump(out, sys.stdout, indent=1)
     sys.stdout.write("\n")
     return 0

@@ -435,11 +435,11 @@ def _meeting(a: np.ndarray, a_bend: np.ndarray, b: np.ndarray, b_bend: np.ndarra
     between the two axis segments."""
     reach = clearance_mm + float(a_bend.max(initial=0.0)) + float(b_bend.max(initial=0.0))
     radius = 0.5 * (len_a + len_b) + reach
-    pairs = cKDTree(b[:, :2]).query_ball_point(a[:, :2], r=radius)
-    k = np.repeat(np.arange(len(a)), [len(p) for p in pairs])
+    near = cKDTree(a[:, :2]).sparse_distance_matrix(cKDTree(b[:, :2]), radius,
+                                                    output_type="ndarray")
+    k, m = near["i"].astype(np.int64), near["j"].astype(np.int64)
     if k.size == 0:
-        return k, k
-    m = np.fromiter((j for p in pairs for j in p), dtype=np.int64, count=k.size)
+        return k, m
     d = segment_distance(_ends(a[k], len_a), _ends(b[m], len_b))
     hit = d < clearance_mm + a_bend[k] + b_bend[m]
     order = np.lexsort((k[hit], m[hit]))

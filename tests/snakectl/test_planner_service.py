@@ -254,36 +254,47 @@ def _held_then_queued(client, gate, robot, held: tuple[str, ...], queued: str
 def test_the_plan_timeout_counts_the_planning_not_the_wait_for_a_worker(
         fleet, robot, bounds):
     _rig, _svc, client, gate, _ = fleet
-    bounds(plan_timeout_s=2.0)
+    bounds(plan_timeout_s=10.0)  # the box room plans in well under a second (load 12)
     held = ("gated-long-1", "gated-long-2")
-    watch = _held_then_queued(client, gate, robot, held, "gated-next")
-    # the two plan for longer than the timeout: they fail; the third waited as long for a
-    # worker, and is planned once one is free
-    for rid in held:
-        wait_until(lambda rid=rid: watch[rid].states[-1:] == ["failed"], 30.0, "a time-out")
-        assert "plan_timeout_s" in watch[rid].seen[-1].reasons[0].problem
-    assert watch["gated-next"].states == ["queued"]
-    (gate / "open-gated-long-1").touch()
-    wait_until(lambda: watch["gated-next"].states[-1:] in (["done"], ["failed"]), 60.0,
-               "the third request")
-    assert watch["gated-next"].states == ["queued", "planning", "checking", "done"], \
-        watch["gated-next"].seen[-1].reasons
-    (gate / "open-gated-long-2").touch()
-    wait_until(lambda: (gate / "finished-gated-long-2").exists(), 60.0, "the worker free")
+    try:
+        watch = _held_then_queued(client, gate, robot, held, "gated-next")
+        # the two plan for longer than the timeout: they fail; the third waited as long
+        # for a worker, and is planned once one is free
+        for rid in held:
+            wait_until(lambda rid=rid: watch[rid].states[-1:] == ["failed"], 60.0,
+                       "a time-out")
+            assert "plan_timeout_s" in watch[rid].seen[-1].reasons[0].problem
+        assert watch["gated-next"].states == ["queued"]
+        (gate / "open-gated-long-1").touch()
+        wait_until(lambda: watch["gated-next"].states[-1:] in (["done"], ["failed"]), 60.0,
+                   "the third request")
+        assert watch["gated-next"].states == ["queued", "planning", "checking", "done"], \
+            watch["gated-next"].seen[-1].reasons
+    finally:  # the workers are free for the next tests whatever happened
+        for rid in held:
+            (gate / f"open-{rid}").touch()
+        for rid in held:
+            wait_until(lambda rid=rid: (gate / f"finished-{rid}").exists(), 60.0,
+                       "the held workers to finish")
 
 
 def test_a_request_waiting_too_long_for_a_worker_says_so(fleet, robot, bounds):
     _rig, _svc, client, gate, _ = fleet
     bounds(queue_timeout_s=1.0)
     held = ("gated-hold-1", "gated-hold-2")
-    watch = _held_then_queued(client, gate, robot, held, "gated-queued")
-    wait_until(lambda: watch["gated-queued"].states[-1:] == ["failed"], 30.0, "a time-out")
-    reason = watch["gated-queued"].seen[-1].reasons[0]
-    assert "queue_timeout_s" in reason.problem and "no worker was free" in reason.problem
-    assert "planning" not in watch["gated-queued"].states
-    for rid in held:
-        (gate / f"open-{rid}").touch()
-        wait_until(lambda rid=rid: watch[rid].states[-1:] == ["done"], 60.0, "the held ones")
+    try:
+        watch = _held_then_queued(client, gate, robot, held, "gated-queued")
+        wait_until(lambda: watch["gated-queued"].states[-1:] == ["failed"], 30.0,
+                   "a time-out")
+        reason = watch["gated-queued"].seen[-1].reasons[0]
+        assert "queue_timeout_s" in reason.problem and "no worker was free" in reason.problem
+        assert "planning" not in watch["gated-queued"].states
+    finally:
+        for rid in held:
+            (gate / f"open-{rid}").touch()
+        for rid in held:
+            wait_until(lambda rid=rid: (gate / f"finished-{rid}").exists(), 60.0,
+                       "the held workers to finish")
 
 
 def _bad(robot_name: str) -> list[tuple[str, bytes, str, object]]:
