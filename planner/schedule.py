@@ -50,6 +50,7 @@ from gaits.names import Gait
 from gaits.robot import Robot
 from planner.errors import PlanningError
 from planner.plan import Plan, Waypoint
+from planner.world import OccupancyGrid
 
 Pose = tuple[float, float, float]
 
@@ -312,6 +313,34 @@ class FleetSchedule:
             forbid[int(bad_m[start].min()) + 1:] = True
         parked = bool(tail.any() or e.plan is None)
         return forbid, int(bad_k.min()), parked
+
+    def with_parked(self, grid: OccupancyGrid, robot: str, others: tuple[str, ...]
+                    ) -> OccupancyGrid:
+        """``grid`` with the last bodies of ``others`` blocked, each as far round its axis as
+        ``robot``'s body edge must keep from it (its radius, ``robot``'s widening and the
+        margin; the planner keeps the body's own half width): a plan made on it routes round
+        them. The cells are squares; a cell is
+        blocked when its centre is within that distance plus half a cell's diagonal."""
+        e = self._entries.get(robot)
+        widen = self.settings.tracking_error_mm + (e.step_mm if e else self.settings.bound_mm)
+        res = grid.resolution_mm
+        h, w = grid.blocked.shape
+        xs = grid.origin_mm[0] + (np.arange(w) + 0.5) * res
+        ys = grid.origin_mm[1] + (np.arange(h) + 0.5) * res
+        gx, gy = np.meshgrid(xs, ys)
+        pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+        blocked = grid.blocked.copy()
+        last = self.footprints(math.inf)
+        for name in others:
+            f = last.get(name)
+            if f is None:
+                continue
+            reach = f.radius_mm + widen + self.settings.margin_mm + res * math.sqrt(0.5)
+            ends = _ends(np.array([[f.x_mm, f.y_mm, f.theta_deg]]), f.length_mm)
+            d = segment_distance(np.repeat(ends, len(pts), axis=0),
+                                 np.stack([pts, pts], axis=1))
+            blocked |= (d < reach).reshape(h, w)
+        return OccupancyGrid(blocked, res, grid.origin_mm, grid.name)
 
     # ------------------------------------------------------------------ progress
     def behind(self, robot: str, t_s: float, pose: Pose) -> Behind | None:

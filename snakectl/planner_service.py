@@ -45,7 +45,7 @@ import uuid
 from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from typing import Any
 
@@ -444,6 +444,31 @@ class PlannerService:
                                    desc.maps, desc.plan_max_bytes, desc.plan_max_waypoints)
         if problems:
             raise RequestRefused(*m.problems_of(problems))
+        issued: tuple[bytes, float, float | None] | None = None
+        if self.schedule is not None and req.options.upload:
+            try:
+                issued = self._schedule_plan(r, desc, result.plan)
+            except ScheduleConflict as exc:
+                if not exc.parked:
+                    raise RequestRefused(_reason("plan", exc.other, str(exc))) from None
+                # a robot parked on the route: plan again round its body, once
+                job = replace(job, grid=self.schedule.with_parked(grid, r.robot, (exc.other,)))
+                result = self._in_worker(r, "planning", self.plan_fn, job)
+                if result.plan is None:
+                    raise RequestRefused(_reason("plan", exc.other, f"{exc}; and no route "
+                                                 "round it: " + "; ".join(
+                                                     p.problem for p in result.problems))
+                                         ) from None
+                problems = self._in_worker(r, "checking", self.check_fn, result.plan,
+                                           req.robot, desc.maps, desc.plan_max_bytes,
+                                           desc.plan_max_waypoints)
+                if problems:
+                    raise RequestRefused(*m.problems_of(problems)) from None
+                try:
+                    issued = self._schedule_plan(r, desc, result.plan)
+                except ScheduleConflict as again:
+                    raise RequestRefused(_reason("plan", again.other, f"{again} (after "
+                                                 f"routing round {exc.other})")) from None
         if not req.options.upload:
             self._finish(r, "done", (), duration_s=result.duration_s,
                          waypoints=result.waypoints, planning_s=result.planning_s)
@@ -451,9 +476,10 @@ class PlannerService:
         if not self._step(r, "uploading"):
             return
         self._check_alive(req.robot, when=" while its plan was made; nothing was uploaded")
-        payload, duration_s, wait_s = result.plan, result.duration_s, None
-        if self.schedule is not None:
-            payload, duration_s, wait_s = self._schedule_plan(r, desc, result.plan, pose)
+        if issued is None:
+            assert result.plan is not None  # a plan made, or refused above
+            issued = (result.plan, result.duration_s, None)
+        payload, duration_s, wait_s = issued
         try:
             data = request(self.session, keys(req.robot).plan, payload,
                            self.settings.upload_timeout_s)
@@ -544,19 +570,23 @@ class PlannerService:
                                       initializer=_worker_init)
 
     # ------------------------------------------------------------------ the schedule
-    def _schedule_plan(self, r: _Request, desc: fm.RobotDescription, payload: bytes,
-                       pose: tuple[float, float, float]) -> tuple[bytes, float, float]:
+    def _schedule_plan(self, r: _Request, desc: fm.RobotDescription, payload: bytes
+                       ) -> tuple[bytes, float, float]:
         """The plan put in the fleet's schedule from now: (its JSON as issued, with a wait at
-        its start where another robot's body is in the way; its duration; the wait)."""
+        its start where another robot's body is in the way; its duration; the wait).
+
+        Raises:
+            ScheduleConflict: no wait clears it (nothing is changed).
+        """
         assert self.schedule is not None
         plan = decode_plan(payload)
         body = robot_from_mapping(desc.description, source="the robot's description")
         self._place_idle(r.robot)
         with self._schedule_lock:
-            try:
+            try:  # a ScheduleConflict goes to the caller (it may route round)
                 issued = self.schedule.issue(r.robot, plan, self.clock(), body)
-            except ScheduleConflict as exc:
-                raise RequestRefused(_reason("plan", exc.other, str(exc))) from None
+            except ScheduleConflict:
+                raise
             except PlanningError as exc:
                 raise RequestRefused(_reason("plan", None, str(exc))) from None
             self._plan_request[r.robot] = r.id

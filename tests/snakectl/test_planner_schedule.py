@@ -5,8 +5,9 @@ workers, and stand-in daemons (token, description, a status with an estimate at 
 the test gives, a plan queryable keeping what it got) on loopback. Two robots asked for
 crossing routes at once: the second is uploaded a plan with a wait at its start, and the
 two uploaded plans never bring the bodies within the margin (shapely link rectangles,
-:mod:`tests.support.plan_checks`). A robot without a plan on a route refuses the request
-that would run into it, by name. A robot that does not move is reported behind on its
+:mod:`tests.support.plan_checks`). A robot without a plan on a route: the plan is made
+again round its body; where there is no way round (the goal is where it stands) the
+request is refused naming it. A robot that does not move is reported behind on its
 request's progress key, and the plan behind it is held (its daemon is sent the rest of
 its plan with a wait first).
 """
@@ -25,7 +26,7 @@ from drivers.loopback import free_endpoint
 from drivers.zenoh_bus import request, subscribe
 from drivers.zenoh_config import ZenohConfig, open_session
 from gaits.names import Gait
-from planner.plan import decode_plan
+from planner.plan import Plan, Waypoint, decode_plan
 from planner.schedule import FleetSchedule
 from planner.world import OccupancyGrid
 from snakectl.config import load_fleet_settings
@@ -124,16 +125,28 @@ def test_crossing_requests_wait_and_a_late_robot_holds_the_one_behind(service, r
         svc.schedule.remove("beta")
 
 
-def test_a_robot_without_a_plan_on_the_route_refuses_it_by_name(service, robot, maps):
-    svc, client, _clock, ep = service
+def test_a_robot_without_a_plan_on_the_route_is_routed_round_or_named(service, robot,
+                                                                      maps):
+    svc, client, clock, ep = service
+    clock.t = 2000.0
     delta = stand_in(ep, "delta", robot, maps, (-3000.0, 3000.0, 0.0))
     gamma = stand_in(ep, "gamma", robot, maps, (0.0, 3000.0, 90.0))  # idle, on the way
     try:
         wait_until(lambda: {"delta", "gamma"} <= set(svc.alive_robots), 10.0, "the tokens")
         a = ask(client, {"robot": "delta", "goal": {"x_mm": 3000.0, "y_mm": 3000.0}})
-        assert not a.accepted and delta.uploads == []
-        assert [(p.field, p.value) for p in a.reasons] == [("plan", "gamma")]
-        assert "route round" in a.reasons[0].problem
+        assert a.accepted, a.reasons
+        routed = decode_plan(delta.uploads[-1])
+        parked = Plan("gamma", routed.created, "hall",
+                      (Waypoint(0.0, 0.0, 3000.0, 90.0, Gait.RECTILINEAR, 0.0),))
+        need = svc.schedule.settings.margin_mm + 2 * svc.schedule.settings.tracking_error_mm
+        assert closest_mm(robot, (routed, 2000.0), (parked, 2000.0)) >= need
+        # the straight line would have gone through gamma: the route bends round it
+        assert min(w.y_mm for w in routed.waypoints) < 3000.0 - 500.0
+        # a goal where gamma stands: no route round it, refused naming it
+        b = ask(client, {"robot": "delta", "goal": {"x_mm": 0.0, "y_mm": 3100.0}})
+        assert not b.accepted and len(delta.uploads) == 1
+        assert [(p.field, p.value) for p in b.reasons] == [("plan", "gamma")], b.reasons
+        assert "no route round it" in b.reasons[0].problem
     finally:
         delta.close()
         gamma.close()
