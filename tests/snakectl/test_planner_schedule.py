@@ -152,3 +152,58 @@ def test_a_robot_without_a_plan_on_the_route_is_routed_round_or_named(service, r
         gamma.close()
         svc.schedule.remove("delta")
         svc.schedule.remove("gamma")
+
+
+@pytest.mark.processes
+def test_planner_serve_makes_the_second_of_two_crossing_robots_wait(robot, maps, tmp_path):
+    """``snakectl planner serve`` in a process of its own (the schedule on, from
+    config/fleet.toml), two stand-in daemons on crossing routes."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    ep_a, ep_b, service_ep = free_endpoint(), free_endpoint(), free_endpoint()
+    alpha = StandIn((), "alpha", robot, maps, listen=(ep_a,))
+    beta = StandIn((), "beta", robot, maps, listen=(ep_b,))
+    for s, pose in ((alpha, (-3000.0, 0.0, 0.0)), (beta, (0.0, -3000.0, 90.0))):
+        assert s.status.estimate is not None
+        s.status = msgspec.structs.replace(s.status, estimate=msgspec.structs.replace(
+            s.status.estimate, x_mm=pose[0], y_mm=pose[1], theta_deg=pose[2]))
+    host = open_session(ZenohConfig(robot="host", connect=(ep_a, ep_b, service_ep),
+                                    listen=()))
+    n = 160  # the hall: 8 m × 8 m, 50 mm cells, walls one cell thick
+    (tmp_path / "hall.pgm").write_bytes(
+        b"P5 160 160 255\n" + bytes(255 if 0 < i % n < n - 1 and n <= i < n * (n - 1) else 0
+                                    for i in range(n * n)))
+    (tmp_path / "hall.yaml").write_text(
+        "image: hall.pgm\nresolution: 0.05\norigin: [-4.0, -4.0, 0.0]\nnegate: 0\n"
+        "occupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    proc = subprocess.Popen([sys.executable, "-m", "snakectl", "planner", "serve", "--map",
+                             str(tmp_path / "hall.yaml"), "--workers", "2", "--connect", ep_a,
+                             "--connect", ep_b, "--listen", service_ep],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    try:
+        assert proc.stdout is not None
+        ready = proc.stdout.readline()
+        assert "schedule: tracking error 122.5 mm, margin 100 mm" in ready, ready
+        a = ask(host, {"request_id": "alpha-1", "robot": "alpha",
+                       "goal": {"x_mm": 3000.0, "y_mm": 0.0}})
+        b = ask(host, {"request_id": "beta-1", "robot": "beta",
+                       "goal": {"x_mm": 0.0, "y_mm": 3000.0}})
+        assert a.accepted and b.accepted, (a.reasons, b.reasons)
+        assert not a.wait_s and b.wait_s and b.wait_s > 0
+        assert decode_plan(beta.uploads[-1]).waypoints[1].gait == Gait.HOLD
+        lines = [proc.stdout.readline(), proc.stdout.readline()]
+        assert "waits" not in lines[0] and "waits" in lines[1], lines
+        proc.send_signal(signal.SIGTERM)
+        _out, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0, err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+        alpha.close()
+        beta.close()
+        host.close()
