@@ -177,9 +177,10 @@ def parts_figures(steps: list[float], cpu: list[float], parts: dict[str, Timed],
 
 
 def plan_of(n: int, robot_name: str, limits: PlanLimits) -> bytes:
-    """A straight plan of ``n`` waypoints 5 s apart at the fastest the gaits go (the limit
-    without its margin: feasible for the daemon's check, whichever maps are loaded)."""
-    step_mm = 5.0 * limits.speed_mm_s / (1.0 + limits.margin)  # 180 mm on the paper maps
+    """A straight plan of ``n`` waypoints 5 s apart at the fastest Rectilinear goes (its limit
+    without the margin: feasible for the daemon's check, whichever maps are loaded)."""
+    # the Rectilinear gait's own cap (a step is held to its gait's): 180 mm on the paper maps
+    step_mm = 5.0 * limits.caps("rectilinear")[0] / (1.0 + limits.margin)
     wps = [{"t_s": 5.0 * i, "x_mm": round(step_mm * i, 3), "y_mm": 0.0, "theta_deg": 0.0,
             "gait": "rectilinear", "param": 0.0} for i in range(n)]
     return json.dumps({"version": "snakectl.plan/1", "robot": robot_name,
