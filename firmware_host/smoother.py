@@ -24,6 +24,7 @@ returns what it did and why.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import isfinite, sqrt
 
 import numpy as np
 from ruckig import (
@@ -43,6 +44,7 @@ from gaits.robot import Robot
 _VELOCITY_MARGIN = 0.99
 #: target rates this far from the targets' own finite difference are not believed
 _RATE_TOLERANCE_RAD_S = 0.5
+_WORKING, _FINISHED = Result.Working, Result.Finished
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,6 +100,13 @@ class JointSmoother:
             inp.max_position = [float(robot.position_limits_rad[k])]
             inp.min_position = [float(-robot.position_limits_rad[k])]
             inp.minimum_duration = period_s
+        # the same limits as plain floats, for the per-joint pass of :meth:`step`
+        self._qmax_f: list[float] = self._qmax.tolist()
+        self._qlim_f: list[float] = self._qlim.tolist()
+        self._vmax_f: list[float] = self._vmax.tolist()
+        self._vmax_target_f: list[float] = self._vmax_target.tolist()
+        self._amax_f: list[float] = self._amax.tolist()
+        self._jmax_f: list[float] = self._jmax.tolist()
         self._interface = ControlInterface.Position  # what every input is set to now
         self.errors = 0
         self.reset(np.zeros(n))
@@ -117,7 +126,7 @@ class JointSmoother:
         """Start from rest at ``q_rad`` (the drives' actual positions, at enable)."""
         q = np.clip(np.asarray(q_rad, dtype=float), -self._qmax, self._qmax)
         self._q = q.copy()
-        self._last_target = q.copy()
+        self._last_target: list[float] = q.tolist()
         self._qd = np.zeros(self.n)
         self._qdd = np.zeros(self.n)
         self._set_current()
@@ -132,46 +141,52 @@ class JointSmoother:
         """One cycle towards the target state; ``None`` rates mean a target at rest."""
         if self.closed:
             return self._hold("the smoother is closed")
+        n = self.n
         target = np.asarray(q_rad, dtype=float)
-        vel = np.zeros(self.n) if qd_rad_s is None else np.asarray(qd_rad_s, dtype=float)
-        acc = np.zeros(self.n) if qdd_rad_s2 is None else np.asarray(qdd_rad_s2, dtype=float)
-        if target.shape != (self.n,) or vel.shape != (self.n,) or acc.shape != (self.n,):
+        vel = np.zeros(n) if qd_rad_s is None else np.asarray(qd_rad_s, dtype=float)
+        acc = np.zeros(n) if qdd_rad_s2 is None else np.asarray(qdd_rad_s2, dtype=float)
+        if target.shape != (n,) or vel.shape != (n,) or acc.shape != (n,):
             return self.brake(f"target shapes {target.shape}, {vel.shape}, {acc.shape}: "
-                              f"expected ({self.n},)")
-        if not (np.isfinite(target).all() and np.isfinite(vel).all() and np.isfinite(acc).all()):
-            k = int(np.flatnonzero(~(np.isfinite(target) & np.isfinite(vel)
-                                     & np.isfinite(acc)))[0])
-            return self.brake(f"target of joint {k + 1} is not finite "
-                              f"(q={target[k]!r}, qd={vel[k]!r}, qdd={acc[k]!r})")
-        # np.minimum/np.maximum rather than np.clip (the same numbers: every lower bound is
-        # at most its upper bound, every value finite), which costs several times more on
-        # twelve values; the smoother runs every cycle
-        qmax, amax, jmax = self._qmax, self._amax, self._jmax
-        target = np.minimum(np.maximum(target, -qmax), qmax)
-        # the rates must belong to the targets: where they disagree with how the target
-        # positions actually move, the target is taken as a point to stop at (a target that
-        # stands still while claiming a velocity would be reached and then run past)
-        v_seen = (target - self._last_target) / self.period_s
-        self._last_target = target
-        odd = np.abs(vel - v_seen) > _RATE_TOLERANCE_RAD_S + 0.1 * np.abs(v_seen)
-        if odd.any():
-            vel = np.where(odd, 0.0, vel)
-            acc = np.where(odd, 0.0, acc)
-        # a target moving towards a limit must be able to stop before it: |v| ≤ √(2·a·room)
-        room = np.maximum(qmax - target * np.sign(vel), 0.0)
-        v_lim = np.minimum(self._vmax_target, np.sqrt(2.0 * amax * room) * _VELOCITY_MARGIN)
-        vel = np.minimum(np.maximum(vel, -v_lim), v_lim)
-        acc = np.minimum(np.maximum(acc, -amax), amax)
-        # Ruckig refuses a target state reached or left at the jerk limit with a velocity
-        # past the limit: an acceleration a changes the velocity by a²/(2j) while it ramps,
-        # so |a| ≤ √(2j·(vmax − |v|))
-        a_lim = np.sqrt(2.0 * jmax * np.maximum(self._vmax - np.abs(vel), 0.0))
-        acc = np.minimum(np.maximum(acc, -a_lim), a_lim)
+                              f"expected ({n},)")
+        # Twelve joints, each a handful of operations: plain Python floats in one pass cost
+        # a fraction of the NumPy calls on twelve values they replace (the same IEEE
+        # operations in the same order, so the same numbers; min/max break ties as
+        # np.minimum/np.maximum do). The smoother runs every cycle.
+        tq, tv, ta = target.tolist(), vel.tolist(), acc.tolist()
+        if not (isfinite(sum(tq)) and isfinite(sum(tv)) and isfinite(sum(ta))):
+            for k in range(n):  # a sum past the float range is no reason to brake
+                if not (isfinite(tq[k]) and isfinite(tv[k]) and isfinite(ta[k])):
+                    return self.brake(f"target of joint {k + 1} is not finite "
+                                      f"(q={tq[k]!r}, qd={tv[k]!r}, qdd={ta[k]!r})")
+        qmax, amax, jmax, vmax, vmax_t = self._qmax_f, self._amax_f, self._jmax_f, \
+            self._vmax_f, self._vmax_target_f
+        last, period = self._last_target, self.period_s
+        for k in range(n):
+            qm, am = qmax[k], amax[k]
+            q = min(max(tq[k], -qm), qm)
+            # the rates must belong to the targets: where they disagree with how the target
+            # positions actually move, the target is taken as a point to stop at (a target
+            # that stands still while claiming a velocity would be reached and then run past)
+            v_seen = (q - last[k]) / period
+            v, a = tv[k], ta[k]
+            if abs(v - v_seen) > _RATE_TOLERANCE_RAD_S + 0.1 * abs(v_seen):
+                v = a = 0.0
+            # a target moving towards a limit must be able to stop before it:
+            # |v| ≤ √(2·a·room)
+            room = max(qm - q * ((v > 0.0) - (v < 0.0)), 0.0)
+            v_lim = min(vmax_t[k], sqrt(2.0 * am * room) * _VELOCITY_MARGIN)
+            v = min(max(v, -v_lim), v_lim)
+            a = min(max(a, -am), am)
+            # Ruckig refuses a target state reached or left at the jerk limit with a velocity
+            # past the limit: an acceleration a changes the velocity by a²/(2j) while it
+            # ramps, so |a| ≤ √(2j·(vmax − |v|))
+            a_lim = sqrt(2.0 * jmax[k] * max(vmax[k] - abs(v), 0.0))
+            tq[k], tv[k], ta[k] = q, v, min(max(a, -a_lim), a_lim)
+        self._last_target = tq
         switch = self._interface is not ControlInterface.Position  # after a brake
         self._interface = ControlInterface.Position
         for k, (otg, inp, out, q, v, a) in enumerate(zip(
-                self._otg, self._inp, self._out, target.tolist(), vel.tolist(), acc.tolist(),
-                strict=True)):
+                self._otg, self._inp, self._out, tq, tv, ta, strict=True)):
             if switch:
                 inp.control_interface = ControlInterface.Position
             inp.target_position = [q]
@@ -181,14 +196,18 @@ class JointSmoother:
                 res = otg.update(inp, out)
             except RuckigError as exc:
                 return self.brake(f"ruckig, joint {k + 1}: {str(exc).strip()}")
-            if res not in (Result.Working, Result.Finished):
+            if res is not _WORKING and res is not _FINISHED:
                 return self.brake(f"ruckig, joint {k + 1}: {res.name}")
         new = self._new_state()
-        stop = self.stop_position(*new)
-        if (np.abs(stop) > self._qlim).any():  # never a state that cannot stop in the range
-            k = int(np.argmax(np.abs(stop) - self._qlim))
+        # never a state that cannot stop in the range
+        over = [abs(x) - lim for x, lim in zip(self._stop_positions(new), self._qlim_f,
+                                                strict=True)]
+        worst = max(over)
+        if worst > 0.0:
+            k = over.index(worst)
+            stop = self._stop_positions(new)[k]
             return self.brake(f"joint {k + 1} could not stop before its limit "
-                              f"(would stop at {stop[k]:.4f} rad)")
+                              f"(would stop at {stop:.4f} rad)")
         return self._accept("track", None, new)
 
     def stop_position(self, q: FloatArray, v: FloatArray, a: FloatArray) -> FloatArray:
@@ -199,15 +218,24 @@ class JointSmoother:
         |v|t₁ + a_m t₁²/2 − j t₁³/6 + v₁²/(2a_max) + v₁ a_max/(2j), a_m the acceleration
         along the motion and v₁ the speed after t₁.
         """
-        amax, jmax = self._amax, self._jmax
-        speed = np.abs(v)
-        a_m = a * np.sign(v)
-        t1 = np.maximum(a_m + amax, 0.0) / jmax
-        v1 = np.maximum(speed + a_m * t1 - 0.5 * jmax * t1 * t1, 0.0)
-        d = (speed * t1 + 0.5 * a_m * t1 * t1 - jmax * t1**3 / 6.0
-             + v1 * v1 / (2.0 * amax) + v1 * amax / (2.0 * jmax))
-        stop: FloatArray = q + np.sign(v) * np.maximum(d, 0.0)
-        return stop
+        qa, va, aa = (np.asarray(x, dtype=float) for x in (q, v, a))
+        return np.array(self._stop_positions((qa, va, aa)))
+
+    def _stop_positions(self, state: tuple[np.ndarray, np.ndarray, np.ndarray]
+                        ) -> list[float]:
+        """:meth:`stop_position` on plain floats (see there)."""
+        out = []
+        for q, v, a, amax, jmax in zip(*(x.tolist() for x in state), self._amax_f,
+                                       self._jmax_f, strict=True):
+            s = (v > 0.0) - (v < 0.0)
+            speed = abs(v)
+            a_m = a * s
+            t1 = max(a_m + amax, 0.0) / jmax
+            v1 = max(speed + a_m * t1 - 0.5 * jmax * t1 * t1, 0.0)
+            d = (speed * t1 + 0.5 * a_m * t1 * t1 - jmax * t1**3 / 6.0
+                 + v1 * v1 / (2.0 * amax) + v1 * amax / (2.0 * jmax))
+            out.append(q + s * max(d, 0.0))
+        return out
 
     def brake(self, reason: str) -> SmootherOutput:
         """Bring every joint to rest within the limits (velocity interface), else hold."""
@@ -247,10 +275,12 @@ class JointSmoother:
     def _accept(self, mode: str, error: str | None,
                 new: tuple[np.ndarray, np.ndarray, np.ndarray]) -> SmootherOutput:
         """Take ``new`` (what :meth:`_new_state` gave) as the command, and go on from it."""
+        for a in new:  # shared with the output (no copy each cycle), so never changed
+            a.flags.writeable = False
         self._q, self._qd, self._qdd = new
         for out, inp in zip(self._out, self._inp, strict=True):
             out.pass_to_input(inp)
-        return SmootherOutput(self._q.copy(), self._qd.copy(), self._qdd.copy(), mode, error)
+        return SmootherOutput(*new, mode, error)
 
     def _set_current(self) -> None:
         for k, inp in enumerate(self._inp):
