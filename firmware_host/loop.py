@@ -52,6 +52,11 @@ class _Window:
             return self._buf[:self._n]
         return np.roll(self._buf, -self._next)
 
+    def unordered(self) -> np.ndarray:
+        """The values held in no particular order (a view: no copy), for figures that do
+        not depend on it (mean, maximum, quantiles)."""
+        return self._buf[:self._n]
+
 
 @dataclass
 class LoopStats:
@@ -76,22 +81,41 @@ class LoopStats:
         self.compute_s.append(compute_s)
 
     def summary(self) -> dict[str, float | int]:
-        """Figures in ms (keys say so), over the window."""
+        """Figures in ms (keys say so), over the window. The daemon's status reads it ten
+        times a second on the cycle's thread: one partial sort for both quantiles of a
+        series (:func:`quantiles`), not a whole ``np.percentile``."""
         out: dict[str, float | int] = {"cycles": self.cycles, "overruns": self.overruns,
                                        "nominal_period_ms": self.nominal_s * 1e3}
         if len(self.periods_s):
-            p = self.periods_s.values()
+            p = self.periods_s.unordered()
             jit = np.abs(p - self.nominal_s)
-            j50, j99 = np.percentile(jit, (50, 99))  # one selection for both
+            j50, j99 = quantiles(jit, (0.5, 0.99))
             out |= {"period_ms_mean": float(p.mean() * 1e3), "period_ms_max": float(p.max() * 1e3),
-                    "jitter_ms_median": float(j50 * 1e3), "jitter_ms_p99": float(j99 * 1e3),
+                    "jitter_ms_median": j50 * 1e3, "jitter_ms_p99": j99 * 1e3,
                     "jitter_ms_max": float(jit.max() * 1e3)}
         if len(self.compute_s):
-            c = self.compute_s.values()
-            c50, c99 = np.percentile(c, (50, 99))
-            out |= {"compute_ms_median": float(c50 * 1e3), "compute_ms_p99": float(c99 * 1e3),
+            c = self.compute_s.unordered()
+            c50, c99 = quantiles(c, (0.5, 0.99))
+            out |= {"compute_ms_median": c50 * 1e3, "compute_ms_p99": c99 * 1e3,
                     "compute_ms_max": float(c.max() * 1e3)}
         return out
+
+
+def quantiles(a: np.ndarray, qs: tuple[float, ...]) -> list[float]:
+    """``np.percentile(a, 100 * q)`` for each ``q`` (its default, linear method: the same
+    numbers), from one ``np.partition`` on the neighbours they need: several times cheaper
+    on a few thousand values."""
+    n = a.size
+    pos = [q * (n - 1) for q in qs]
+    lo = [min(int(x), n - 1) for x in pos]
+    hi = [min(i + 1, n - 1) for i in lo]
+    part = np.partition(a, sorted(set(lo + hi)))
+    out = []
+    for x, i, j in zip(pos, lo, hi, strict=True):
+        va, vb, t = float(part[i]), float(part[j]), x - i
+        d = vb - va  # numpy's lerp: from the nearer end, exact at both ends
+        out.append(vb - d * (1.0 - t) if t >= 0.5 else va + d * t)
+    return out
 
 
 @dataclass(frozen=True)
