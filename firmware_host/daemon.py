@@ -233,13 +233,16 @@ class Daemon:
         rec = self.controller.cycle(t_s)
         self.last = rec
         self._write_logs()
-        joints = m.JointState(t_s=max(t_s, 0.0), target_rad=_joints(rec.targets_rad),
-                              actual_rad=_joints(rec.actual_rad))
-        self._joints_pub.put(joints)
-        if self.ros2 is not None:
-            self.ros2.publish_joints(joints.actual_rad)
         ns = _ns(t_s)
-        self._log(ns, joints)
+        # the joints are built only for someone: a subscriber the session knows of now (a
+        # sample put before it is known would not reach it either), the log, ROS 2
+        if self.recorder is not None or self.ros2 is not None or self._joints_pub.matched:
+            joints = m.JointState(t_s=max(t_s, 0.0), target_rad=_joints(rec.targets_rad),
+                                  actual_rad=_joints(rec.actual_rad))
+            self._joints_pub.put(joints)
+            if self.ros2 is not None:
+                self.ros2.publish_joints(joints.actual_rad)
+            self._log(ns, joints)
         if t_s >= self._next_status:
             self._next_status = t_s + self.settings.status_period_s
             status = self.status(t_s)
@@ -451,9 +454,14 @@ def _ns(t_s: float) -> int:
 def _joints(q: np.ndarray) -> tuple[float, ...]:
     """Joint angles for the wire (within ±π there by contract; the limits are ±π/2): NaN
     as 0, the rest clipped to ±π (what ``np.clip(np.nan_to_num(q), -π, π)`` gives, in plain
-    Python: for 12 values a tenth of the time, every cycle)."""
+    Python: for 12 values a tenth of the time, every cycle). Nearly always every value is
+    finite and within ±π already: three calls in C say so (a NaN or an infinity makes the
+    sum NaN or infinite), and the values go out as they are."""
     pi = math.pi
-    return tuple(0.0 if v != v else min(max(v, -pi), pi) for v in np.asarray(q).tolist())
+    v = np.asarray(q).tolist()
+    if math.isfinite(sum(v)) and -pi <= min(v) and max(v) <= pi:
+        return tuple(v)
+    return tuple(0.0 if x != x else min(max(x, -pi), pi) for x in v)
 
 
 def estimate_message(t_s: float, c: Controller) -> m.Estimate | None:
