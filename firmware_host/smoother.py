@@ -161,9 +161,15 @@ class JointSmoother:
         qmax, amax, jmax, vmax, vmax_t = self._qmax_f, self._amax_f, self._jmax_f, \
             self._vmax_f, self._vmax_target_f
         last, period = self._last_target, self.period_s
+        # (each ``if`` pair is min(max(x, lo), hi) spelled out: the same result, ties
+        # included, without two calls per bound)
         for k in range(n):
             qm, am = qmax[k], amax[k]
-            q = min(max(tq[k], -qm), qm)
+            q = tq[k]
+            if -qm > q:
+                q = -qm
+            if qm < q:
+                q = qm
             # the rates must belong to the targets: where they disagree with how the target
             # positions actually move, the target is taken as a point to stop at (a target
             # that stands still while claiming a velocity would be reached and then run past)
@@ -173,15 +179,32 @@ class JointSmoother:
                 v = a = 0.0
             # a target moving towards a limit must be able to stop before it:
             # |v| ≤ √(2·a·room)
-            room = max(qm - q * ((v > 0.0) - (v < 0.0)), 0.0)
-            v_lim = min(vmax_t[k], sqrt(2.0 * am * room) * _VELOCITY_MARGIN)
-            v = min(max(v, -v_lim), v_lim)
-            a = min(max(a, -am), am)
+            room = qm - q * ((v > 0.0) - (v < 0.0))
+            if 0.0 > room:
+                room = 0.0
+            v_lim = sqrt(2.0 * am * room) * _VELOCITY_MARGIN
+            if not v_lim < vmax_t[k]:
+                v_lim = vmax_t[k]
+            if -v_lim > v:
+                v = -v_lim
+            if v_lim < v:
+                v = v_lim
+            if -am > a:
+                a = -am
+            if am < a:
+                a = am
             # Ruckig refuses a target state reached or left at the jerk limit with a velocity
             # past the limit: an acceleration a changes the velocity by a²/(2j) while it
             # ramps, so |a| ≤ √(2j·(vmax − |v|))
-            a_lim = sqrt(2.0 * jmax[k] * max(vmax[k] - abs(v), 0.0))
-            tq[k], tv[k], ta[k] = q, v, min(max(a, -a_lim), a_lim)
+            spare = vmax[k] - abs(v)
+            if 0.0 > spare:
+                spare = 0.0
+            a_lim = sqrt(2.0 * jmax[k] * spare)
+            if -a_lim > a:
+                a = -a_lim
+            if a_lim < a:
+                a = a_lim
+            tq[k], tv[k], ta[k] = q, v, a
         self._last_target = tq
         switch = self._interface is not ControlInterface.Position  # after a brake
         self._interface = ControlInterface.Position
@@ -230,11 +253,14 @@ class JointSmoother:
             s = (v > 0.0) - (v < 0.0)
             speed = abs(v)
             a_m = a * s
-            t1 = max(a_m + amax, 0.0) / jmax
-            v1 = max(speed + a_m * t1 - 0.5 * jmax * t1 * t1, 0.0)
+            t1 = a_m + amax
+            t1 = (t1 if t1 >= 0.0 else 0.0) / jmax
+            v1 = speed + a_m * t1 - 0.5 * jmax * t1 * t1
+            if 0.0 > v1:
+                v1 = 0.0
             d = (speed * t1 + 0.5 * a_m * t1 * t1 - jmax * t1**3 / 6.0
                  + v1 * v1 / (2.0 * amax) + v1 * amax / (2.0 * jmax))
-            out.append(q + s * max(d, 0.0))
+            out.append(q + s * (d if d >= 0.0 else 0.0))
         return out
 
     def brake(self, reason: str) -> SmootherOutput:
