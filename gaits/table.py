@@ -53,6 +53,11 @@ class JointTable:
     def phases(self) -> int:
         return int(self.q_rad.shape[1])
 
+    @functools.cached_property
+    def _flat(self) -> np.ndarray:
+        """``q_rad`` as (P·F, n_joints): row ``p·F + f`` is parameter ``p`` at phase ``f``."""
+        return self.q_rad.reshape(-1, self.q_rad.shape[2])
+
     def joint_targets(self, param: float, phase: float) -> np.ndarray:
         """Joint angles (rad) at a parameter within the grid and a phase in [0, 1)."""
         return self.joint_targets_and_rates(param, phase)[0]
@@ -74,15 +79,16 @@ class JointTable:
         y = v - k
         # the neighbours' indices as Python ints (np.clip and np.arange on four numbers cost
         # more than the interpolation; the table is read every control cycle)
-        rows = [min(max(r, 0), n_p - 1) for r in range(i - 1, i + 3)]
+        # the 16 neighbours in one take from the (P·F, n_joints) view: a new array, so the
+        # ends below may write into it
+        rows = [min(max(r, 0), n_p - 1) * n_f for r in range(i - 1, i + 3)]
         cols = [c % n_f for c in range(k - 1, k + 3)]
-        block = self.q_rad[rows][:, cols]  # (4, 4, n_joints)
+        block = self._flat.take([r + c for r in rows for c in cols], axis=0).reshape(
+            4, 4, -1)  # (4, 4, n_joints)
         wp = _catmull_rom(x)
         if i == 0:  # no row below: reflect to keep the end cubic exact for linear data
-            block = block.copy()
             block[0] = 2.0 * block[1] - block[2]
         if i + 2 > n_p - 1:
-            block = block.copy()
             block[3] = 2.0 * block[2] - block[1]
         inner = np.einsum("i,ijk->jk", wp, block)  # (4, n_joints) along the phase
         q = _catmull_rom(y) @ inner
