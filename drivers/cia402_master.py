@@ -44,6 +44,7 @@ Errors: :class:`~drivers.errors.BootUpError`, :class:`~drivers.errors.NodeConfig
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import struct
@@ -86,6 +87,9 @@ _PDO_COUNTED = struct.Struct("<HiB")  # TPDO1 with the SYNC counter (0x2001) map
 _EMCY = struct.Struct("<HB5s")
 
 __all__ = ["Cia402Master"]
+
+#: a statusword's state (:func:`decode_state`, a pure function of its 16 bits), looked up
+_state_of = functools.lru_cache(maxsize=None)(decode_state)
 
 #: the states in which the drives are powered or being powered: a node lost, rebooted or
 #: faulted then halts the master
@@ -146,6 +150,17 @@ class Cia402Master(BringUpMixin):
                               robot.rad_to_counts(robot.position_limits_rad))
         self._limits_rad = robot.position_limits_rad
         self._rpdo_ids = [0x200 + n.id for n in self.nodes]
+        # The cycle's frames, built once: each cycle packs its controlwords and targets into
+        # these buffers and sends them (python-can's send copies what it queues or turns it
+        # into bytes before it returns, and the lockstep bus hands every receiver a copy).
+        # ``_tx_lock`` keeps one write's packing and sending together.
+        self._tx_lock = threading.Lock()
+        self._rpdo_msgs = [can.Message(arbitration_id=i, data=bytes(_PDO.size),
+                                       is_extended_id=False) for i in self._rpdo_ids]
+        self._sync_msg = can.Message(arbitration_id=0x080, is_extended_id=False,
+                                     data=bytes(1 if self.config.sync_counter_overflow else 0))
+        self._master_hb_msg = can.Message(arbitration_id=0x700 + self.config.master_node_id,
+                                          data=b"\x05", is_extended_id=False)
         self._known = {b + n.id for n in self.nodes for b in (0x080, 0x180, 0x580, 0x700)}
         self.network = canopen.Network(bus)
         self.network.NOTIFIER_CYCLE = 0.1  # recv timeout of the notifier: quick disconnect
@@ -304,31 +319,34 @@ class Cia402Master(BringUpMixin):
                 imu, event = self.imu.read(t, cfg.heartbeat_timeout_s)
                 if event is not None:
                     self.events.append(event)
-            sws = tuple(n.statusword for n in self.nodes)
-            counts = np.array([n.position for n in self.nodes])
-            fresh = np.array([n.tpdo_seen_sync == self.sync_count for n in self.nodes])
+            # one pass over the nodes, on plain Python values (the read runs every cycle)
+            nodes, sync = self.nodes, self.sync_count
+            sws = tuple(n.statusword for n in nodes)
+            fresh_l = [n.tpdo_seen_sync == sync for n in nodes]
             # a lost node's last statusword is stale: its state is unknown
-            states = tuple(DriveState.UNKNOWN if n.lost else decode_state(n.statusword)
-                           for n in self.nodes)
-            if self.state is MasterState.ENABLING and fresh.all() \
+            states = tuple(DriveState.UNKNOWN if n.lost else _state_of(sw)
+                           for n, sw in zip(nodes, sws, strict=True))
+            all_fresh = all(fresh_l)
+            if self.state is MasterState.ENABLING and all_fresh \
                     and all(s is DriveState.OPERATION_ENABLED for s in states):
                 self.state = MasterState.DRIVES_ENABLED
-                self._targets = counts.astype(np.int64)
-            elif self.state is MasterState.DISABLING and fresh.all() and all(
+                self._targets = np.array([n.position for n in nodes], dtype=np.int64)
+            elif self.state is MasterState.DISABLING and all_fresh and all(
                     s in (DriveState.SWITCH_ON_DISABLED, DriveState.FAULT) for s in states):
                 self.state = MasterState.DRIVES_DISABLED
             elif self.state is MasterState.DRIVES_ENABLED:
-                bad = [n for n, s, f in zip(self.nodes, states, fresh, strict=True)
+                bad = [n for n, s, f in zip(nodes, states, fresh_l, strict=True)
                        if f and s is not DriveState.OPERATION_ENABLED]
                 if bad:
                     n = bad[0]
                     self._enter_fault(t, n.id, f"node {n.id} ({n.joint}) left operation "
                                       f"enabled: {states[n.index].value} "
                                       f"(statusword 0x{n.statusword:04X})")
-            return BusState(t, self.state, self.robot.counts_to_rad(counts), sws, states, fresh,
-                            tuple(n.id for n in self.nodes if n.lost), self.fault,
-                            np.array([n.tpdo_count for n in self.nodes]),
-                            np.array([n.tpdo_seen_sync for n in self.nodes]), imu)
+            counts = np.array([n.position for n in nodes], dtype=np.float64)
+            return BusState(t, self.state, self.robot.counts_to_rad(counts), sws, states,
+                            np.array(fresh_l), tuple(n.id for n in nodes if n.lost),
+                            self.fault, np.array([n.tpdo_count for n in nodes]),
+                            np.array([n.tpdo_seen_sync for n in nodes]), imu)
 
     def write(self, t: float, targets_rad: np.ndarray | None = None) -> None:
         """Send RPDO1 to every node, the master heartbeat when due, then SYNC.
@@ -348,21 +366,28 @@ class Cia402Master(BringUpMixin):
                 k = int(np.flatnonzero(~np.isfinite(q))[0])
                 raise TargetError(f"target of joint {self.nodes[k].joint} = {float(q[k])!r} rad: "
                                   "must be finite")
+        with self._tx_lock:
+            self._send_cycle(t, None if targets_rad is None else q)
+
+    def _send_cycle(self, t: float, q: np.ndarray | None) -> None:
+        """Pack and send one cycle (under ``_tx_lock``): RPDOs, heartbeat when due, SYNC."""
+        msgs = self._rpdo_msgs
         with self._lock:
             state = self.state
-            if state is MasterState.DRIVES_ENABLED and targets_rad is not None:
+            if state is MasterState.DRIVES_ENABLED and q is not None:
                 over = np.abs(q) > self._limits_rad
                 if over.any():
                     self.clamped += over
                     q = np.clip(q, -self._limits_rad, self._limits_rad)
                 self._targets = self.robot.rad_to_counts(q)
-            frames = []
-            for n in self.nodes:
-                if state is MasterState.DRIVES_ENABLED:
-                    cw, target = CW_ENABLE_OPERATION, int(self._targets[n.index])
-                else:
+            if state is MasterState.DRIVES_ENABLED:
+                targets = self._targets.tolist()
+                for n, msg in zip(self.nodes, msgs, strict=True):
+                    n.cw = CW_ENABLE_OPERATION
+                    _PDO.pack_into(msg.data, 0, CW_ENABLE_OPERATION, targets[n.index])
+            else:
+                for n, msg in zip(self.nodes, msgs, strict=True):
                     s = decode_state(n.statusword)
-                    target = n.position
                     if state is MasterState.ENABLING:
                         cw = controlword_toward_enabled(s, n.cw)
                     elif state is MasterState.HALTED:
@@ -372,30 +397,26 @@ class Cia402Master(BringUpMixin):
                         cw = controlword_toward_disabled(s)
                     else:
                         cw = CW_DISABLE_VOLTAGE
-                n.cw = cw
-                frames.append(_PDO.pack(cw, target))
+                    n.cw = cw
+                    _PDO.pack_into(msg.data, 0, cw, n.position)
             self.sync_count += 1
             self._cycle_seen = 0
             if self._counter_n:
                 self._counter = self._counter % self._counter_n + 1
-                sync_data = bytes([self._counter])
-            else:
-                sync_data = b""
+                self._sync_msg.data[0] = self._counter
         bus = self.network.bus
         try:
             if bus is None:  # being reopened (recovery): the cycle is not sent
                 raise can.CanOperationError("the CAN bus is closed (being reopened)")
             with self.network.send_lock:
-                for can_id, data in zip(self._rpdo_ids, frames, strict=True):
-                    bus.send(can.Message(arbitration_id=can_id, data=data,
-                                         is_extended_id=False))
+                for msg in msgs:
+                    bus.send(msg)
                 if t >= self._next_master_hb:
                     hb = self.config.master_heartbeat_period_s
                     self._next_master_hb = max(self._next_master_hb + hb, t)
-                    bus.send(can.Message(arbitration_id=0x700 + self.config.master_node_id,
-                                         data=b"\x05", is_extended_id=False))
+                    bus.send(self._master_hb_msg)
                 self._sync_t = self._clock()
-                bus.send(can.Message(arbitration_id=0x080, data=sync_data, is_extended_id=False))
+                bus.send(self._sync_msg)
             self.last_send_ok = True
         except (can.CanError, OSError) as exc:
             self.last_send_ok = False
