@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from drivers.cia402 import DriveState
 from drivers.cia402_master_state import MasterState
 from gaits.arrays import FloatArray
 
@@ -134,12 +135,16 @@ class CanHardware:
         self.master = master
         self.reopen = reopen
         self._ids = tuple(n.id for n in master.nodes)
+        self._states: tuple[DriveState, ...] = ()
+        self._names: tuple[str, ...] = ()
 
     def read(self, t_s: float) -> HardwareState:
         s = self.master.read(t_s)
+        if s.drive_states != self._states:  # the states' names, once per change
+            self._states = s.drive_states
+            self._names = tuple(d.value for d in s.drive_states)
         return HardwareState(t_s, s.positions_rad, s.master_state is MasterState.DRIVES_ENABLED,
-                             s.fault, s.lost, self._ids,
-                             tuple(d.value for d in s.drive_states), s.imu)
+                             s.fault, s.lost, self._ids, self._names, s.imu)
 
     def write(self, t_s: float, targets_rad: np.ndarray | None) -> None:
         self.master.write(t_s, targets_rad)
