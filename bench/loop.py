@@ -14,7 +14,9 @@ a pose source. Figures:
   tracker, publications); each part with its ``share`` of the cycle (its mean over the
   cycle's mean) and its CPU time on the loop's thread (``cpu_median_ms``, ``cpu_p99_ms``:
   the wall time also counts waiting for the interpreter while the simulated drives' threads
-  hold it). ``cpu`` is CPU time per cycle: ``loop_thread`` the loop thread's
+  hold it); ``can_write_bus_send``, inside the CAN write, is python-can's ``send`` itself
+  (the virtual bus copies each frame into every other connection's queue; on SocketCAN a
+  send is one system call). ``cpu`` is CPU time per cycle: ``loop_thread`` the loop thread's
   (median/p99, per cycle), ``daemon_all_threads_ms`` every thread of the process but the
   simulated drives' and this bench's pose source (the CAN receive thread, the reply
   thread, Zenoh's native threads — of both sessions, the bench's client's included), and
@@ -155,8 +157,10 @@ def _cpu_ms(c: np.ndarray) -> dict[str, float]:
 
 
 def parts_figures(steps: list[float], cpu: list[float], parts: dict[str, Timed],
-                  skip: int) -> dict[str, object]:
-    """Each part's median/p99 and share of the cycle, and the rest of the cycle."""
+                  skip: int, within: dict[str, Timed] | None = None) -> dict[str, object]:
+    """Each part's median/p99 and share of the cycle, and the rest of the cycle; the
+    ``within`` parts (inside one of ``parts``) are reported the same way, and not taken
+    off the rest again."""
     cyc = np.asarray(steps[skip:])
     out: dict[str, object] = {"cycle": stats_ms(steps[skip:])}
     rest = cyc.copy()
@@ -169,6 +173,10 @@ def parts_figures(steps: list[float], cpu: list[float], parts: dict[str, Timed],
         rest_cpu -= c
         out[name] = {**stats_ms(t.tolist()), "share": round(float(t.mean() / cyc.mean()), 3),
                      **_cpu_ms(c)}
+    for name, part in (within or {}).items():
+        t = np.asarray(part.times[skip:len(steps)])
+        out[name] = {**stats_ms(t.tolist()), "share": round(float(t.mean() / cyc.mean()), 3),
+                     **_cpu_ms(np.asarray(part.cpu[skip:len(steps)]))}
     out["daemon_rest"] = {**stats_ms(rest.tolist()),
                           "share": round(float(rest.mean() / cyc.mean()), 3),
                           **_cpu_ms(rest_cpu)}
@@ -420,13 +428,16 @@ def main() -> None:
                      "ruckig": Timed(controller.smoother, "step"),
                      "estimate": Timed(controller.estimate, "step", "offer_fix"),
                      "can_read": Timed(master, "read"), "can_write": Timed(master, "write")}
+            # inside the write: python-can's send itself (the virtual bus copies each frame
+            # into every other connection's queue; a SocketCAN send is one system call)
+            within = {"can_write_bus_send": Timed(master.network.bus, "send")}
             operator = Operator(controller)
             gait_on = threading.Event()  # the uploads start once the gait runs
             uploads = (Uploads(client, k.plan, robot.name, limits, gait_on)
                        if name == "jitter_100hz" else None)
             cpu0 = task_cpu_s()
             steps, cpu, stats = run_loop(loop, daemon, operator, seconds, uploads, gait_on,
-                                         parts)
+                                         {**parts, **within})
             cpu1 = task_cpu_s()
             operator.check(name)
             summary = stats.summary()
@@ -435,7 +446,7 @@ def main() -> None:
                     raise SystemExit(f"uploads failed: {uploads.error!r}")
                 out.update(uploads.out)  # before the jitter figures, as always
             if name.startswith("compute"):
-                figures = parts_figures(steps, cpu, parts, int(rate))
+                figures = parts_figures(steps, cpu, parts, int(rate), within)
                 cpu_fig = figures["cpu"]
                 assert isinstance(cpu_fig, dict)
                 cpu_fig.update(cpu_between(cpu0, cpu1, drive_threads - {None},
