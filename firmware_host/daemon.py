@@ -11,7 +11,8 @@ measured on the daemon's clock, by its arrival, not by the sender's stamp) and a
   cycle → ``accepted`` with its id once the cycle has stored it;
 - ``cmd`` queryable → size checked, decoded strictly → a request to the cycle, answered
   when the cycle has applied it (``start``: when every drive is enabled);
-- ``status`` (10 Hz) and ``joints`` (every cycle) publishers, and a liveliness token;
+- ``status`` (10 Hz) and ``joints`` (every cycle, built only while a subscriber is known, the
+  log records or ROS 2 publishes) publishers, and a liveliness token;
 - ``description`` queryable → the robot description, its control-to-action maps and the
   intake's caps (:class:`drivers.fleet_messages.RobotDescription`), encoded once when the
   daemon opens and answered with those bytes (the payload of the query is not read), so a
