@@ -446,6 +446,12 @@ def main() -> None:
                     raise SystemExit(f"uploads failed: {uploads.error!r}")
                 out.update(uploads.out)  # before the jitter figures, as always
             if name.startswith("compute"):
+                if len(steps) <= int(rate):  # a starved loop skips its missed deadlines
+                    raise SystemExit(
+                        f"{name}: {len(steps)} cycles ran in {seconds:g} s of deadlines "
+                        f"({summary['overruns']} overruns), none past the first second's "
+                        "warm-up: the machine is too loaded for this run (try a longer "
+                        "--compute-s)")
                 figures = parts_figures(steps, cpu, parts, int(rate), within)
                 cpu_fig = figures["cpu"]
                 assert isinstance(cpu_fig, dict)
