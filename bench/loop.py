@@ -14,7 +14,9 @@ a pose source. Figures:
   tracker, publications); each part with its ``share`` of the cycle (its mean over the
   cycle's mean) and its CPU time on the loop's thread (``cpu_median_ms``, ``cpu_p99_ms``:
   the wall time also counts waiting for the interpreter while the simulated drives' threads
-  hold it). ``cpu`` is CPU time per cycle: ``loop_thread`` the loop thread's
+  hold it); ``can_write_bus_send``, inside the CAN write, is python-can's ``send`` itself
+  (the virtual bus copies each frame into every other connection's queue; on SocketCAN a
+  send is one system call). ``cpu`` is CPU time per cycle: ``loop_thread`` the loop thread's
   (median/p99, per cycle), ``daemon_all_threads_ms`` every thread of the process but the
   simulated drives' and this bench's pose source (the CAN receive thread, the reply
   thread, Zenoh's native threads — of both sessions, the bench's client's included), and
@@ -155,8 +157,10 @@ def _cpu_ms(c: np.ndarray) -> dict[str, float]:
 
 
 def parts_figures(steps: list[float], cpu: list[float], parts: dict[str, Timed],
-                  skip: int) -> dict[str, object]:
-    """Each part's median/p99 and share of the cycle, and the rest of the cycle."""
+                  skip: int, within: dict[str, Timed] | None = None) -> dict[str, object]:
+    """Each part's median/p99 and share of the cycle, and the rest of the cycle; the
+    ``within`` parts (inside one of ``parts``) are reported the same way, and not taken
+    off the rest again."""
     cyc = np.asarray(steps[skip:])
     out: dict[str, object] = {"cycle": stats_ms(steps[skip:])}
     rest = cyc.copy()
@@ -169,6 +173,10 @@ def parts_figures(steps: list[float], cpu: list[float], parts: dict[str, Timed],
         rest_cpu -= c
         out[name] = {**stats_ms(t.tolist()), "share": round(float(t.mean() / cyc.mean()), 3),
                      **_cpu_ms(c)}
+    for name, part in (within or {}).items():
+        t = np.asarray(part.times[skip:len(steps)])
+        out[name] = {**stats_ms(t.tolist()), "share": round(float(t.mean() / cyc.mean()), 3),
+                     **_cpu_ms(np.asarray(part.cpu[skip:len(steps)]))}
     out["daemon_rest"] = {**stats_ms(rest.tolist()),
                           "share": round(float(rest.mean() / cyc.mean()), 3),
                           **_cpu_ms(rest_cpu)}
@@ -177,9 +185,10 @@ def parts_figures(steps: list[float], cpu: list[float], parts: dict[str, Timed],
 
 
 def plan_of(n: int, robot_name: str, limits: PlanLimits) -> bytes:
-    """A straight plan of ``n`` waypoints 5 s apart at the fastest the gaits go (the limit
-    without its margin: feasible for the daemon's check, whichever maps are loaded)."""
-    step_mm = 5.0 * limits.speed_mm_s / (1.0 + limits.margin)  # 180 mm on the paper maps
+    """A straight plan of ``n`` waypoints 5 s apart at the fastest Rectilinear goes (its limit
+    without the margin: feasible for the daemon's check, whichever maps are loaded)."""
+    # the Rectilinear gait's own cap (a step is held to its gait's): 180 mm on the paper maps
+    step_mm = 5.0 * limits.caps("rectilinear")[0] / (1.0 + limits.margin)
     wps = [{"t_s": 5.0 * i, "x_mm": round(step_mm * i, 3), "y_mm": 0.0, "theta_deg": 0.0,
             "gait": "rectilinear", "param": 0.0} for i in range(n)]
     return json.dumps({"version": "snakectl.plan/1", "robot": robot_name,
@@ -419,13 +428,16 @@ def main() -> None:
                      "ruckig": Timed(controller.smoother, "step"),
                      "estimate": Timed(controller.estimate, "step", "offer_fix"),
                      "can_read": Timed(master, "read"), "can_write": Timed(master, "write")}
+            # inside the write: python-can's send itself (the virtual bus copies each frame
+            # into every other connection's queue; a SocketCAN send is one system call)
+            within = {"can_write_bus_send": Timed(master.network.bus, "send")}
             operator = Operator(controller)
             gait_on = threading.Event()  # the uploads start once the gait runs
             uploads = (Uploads(client, k.plan, robot.name, limits, gait_on)
                        if name == "jitter_100hz" else None)
             cpu0 = task_cpu_s()
             steps, cpu, stats = run_loop(loop, daemon, operator, seconds, uploads, gait_on,
-                                         parts)
+                                         {**parts, **within})
             cpu1 = task_cpu_s()
             operator.check(name)
             summary = stats.summary()
@@ -434,7 +446,13 @@ def main() -> None:
                     raise SystemExit(f"uploads failed: {uploads.error!r}")
                 out.update(uploads.out)  # before the jitter figures, as always
             if name.startswith("compute"):
-                figures = parts_figures(steps, cpu, parts, int(rate))
+                if len(steps) <= int(rate):  # a starved loop skips its missed deadlines
+                    raise SystemExit(
+                        f"{name}: {len(steps)} cycles ran in {seconds:g} s of deadlines "
+                        f"({summary['overruns']} overruns), none past the first second's "
+                        "warm-up: the machine is too loaded for this run (try a longer "
+                        "--compute-s)")
+                figures = parts_figures(steps, cpu, parts, int(rate), within)
                 cpu_fig = figures["cpu"]
                 assert isinstance(cpu_fig, dict)
                 cpu_fig.update(cpu_between(cpu0, cpu1, drive_threads - {None},
