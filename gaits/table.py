@@ -17,6 +17,7 @@ once (:mod:`gaits.table_store`; ``[daemon] table_cache``, ``snakectl tables buil
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Protocol
