@@ -68,11 +68,15 @@ test-vcan: install
 
 # The robot's deployment rehearsed (tests/deploy/test_deploy.py): systemd as PID 1 in the VM
 # (--systemd: nothing of the host writable but the run's own directory), two emulated Kvaser
-# PCI controllers on one CAN bus (--kvaser 2: the daemon on can0, the simulated drives on can1)
+# PCI controllers on one CAN bus (--kvaser 2: the daemon on can0, the simulated drives on can1).
+# The gaits' joint tables are built on the host first, into the run's directory (--before:
+# the same checkout and environment, so the same keys); the guest installs them into the
+# unit's StateDirectory as the install step's build would (under TCG: tens of minutes).
 DEPLOY_TESTS := tests/deploy/test_deploy.py
 DEPLOY_ARGS ?=  # more pytest options (-x: stop at the first failure)
 test-deploy: install
-	@$(BIN)/python -m tools.vcan_vm -v --systemd --kvaser 2 --memory 3072 --timeout 5400 -- \
+	@$(BIN)/python -m tools.vcan_vm -v --systemd --kvaser 2 --memory 3072 --timeout 1800 \
+	  --before '$(BIN)/snakectl tables build --cache "$$VCANVM_RUN/tables" --json' -- \
 	  env MPLBACKEND=Agg SNAKECTL_DEPLOY_VM=1 PYTHONDONTWRITEBYTECODE=1 \
 	  $(BIN)/python -m pytest -p no:cacheprovider -p no:hypothesispytest -rs -s -v $(DEPLOY_ARGS) $(DEPLOY_TESTS); \
 	  rc=$$?; if [ $$rc -eq 77 ]; then echo "make test-deploy: SKIPPED (reason above)"; exit 0; fi; \

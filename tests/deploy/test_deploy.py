@@ -6,11 +6,20 @@ controllers on one emulated CAN bus: the daemon on ``can0``, the simulated drive
 ``make test-deploy`` runs this module in a QEMU guest (``python -m tools.vcan_vm --systemd
 --kvaser 2``); anywhere else it skips. The project is installed as docs/daemon.md's secure
 deployment says — the ``snakectl`` user, ``snakectl security init``, the unit copied as
-shipped, ``systemctl enable --now`` — with the host's checkout and its virtual environment
-read-only at the unit's ``/opt/snakectl``. What a simulation must change is one drop-in,
-:data:`SIM_DROPIN`, and the configuration it names (:func:`sim_config`). The sandbox is
-probed from inside the unit itself, by a test-only runtime drop-in ``ExecStartPost=``
-(tests/deploy/sandbox_probe.py).
+shipped, the joint tables in the unit's ``StateDirectory``, ``systemctl enable --now`` — with
+the host's checkout and its virtual environment read-only at the unit's ``/opt/snakectl``.
+
+One install step is simulated, not run: ``runuser -u snakectl -- snakectl tables build
+--config config/daemon.toml`` would fit the gaits' joint tables under QEMU's software CPU for
+tens of minutes. The host builds them before the boot instead (``make test-deploy``:
+``snakectl tables build --cache $VCANVM_RUN/tables`` with the same checkout and environment,
+so the same keys: :mod:`gaits.table_store`), and :func:`install_tables` copies that build into
+``/var/lib/snakectl/tables`` (owner ``snakectl``, mode 0750) as the command would have left
+it; the daemon's start then loads them, and a test checks it rebuilt none.
+
+What a simulation must change is one drop-in, :data:`SIM_DROPIN`, and the configuration it
+names (:func:`sim_config`). The sandbox is probed from inside the unit itself, by a
+test-only runtime drop-in ``ExecStartPost=`` (tests/deploy/sandbox_probe.py).
 
 The tests share one deployment and run in order (start, sandbox, operator, link, watchdog,
 score, stop); each says what it found when it fails. Times are measured and printed (``-s``
@@ -42,6 +51,7 @@ SEC = Path("/etc/snakectl/security")
 UNIT = "snakectl-daemon.service"
 DRIVES_UNIT = "snakectl-sim-drives.service"
 PROBE_OUT = "/var/log/snakectl/sandbox-probe.json"
+TABLES = Path("/var/lib/snakectl/tables")  # config/daemon.toml's table_cache
 
 #: the control rate the emulated CPU keeps. Under QEMU's software CPU (TCG) Python runs about
 #: 20x slower than on the host, and the guest shares two host cores with the simulated drives
@@ -64,10 +74,10 @@ SIM_DROPIN = """\
 [Service]
 ExecStart=
 ExecStart=/opt/snakectl/.venv/bin/snakectl run --config /etc/snakectl/daemon-sim.toml
-# the start builds the gaits' joint tables before READY=1: 80 s on the host, about 20 times
-# that under TCG (the shipped 300 s is for a real CPU); the drives' process alone took
-# 110 to 230 s to 'ready' here
-TimeoutStartSec=2400
+# the start loads the gaits' joint tables (built ahead, /var/lib/snakectl/tables) before
+# READY=1; under TCG on the loaded host the whole start (imports, drives, bus) was measured
+# (tests/deploy/test_deploy.py's TIMES): the shipped 300 s is for a real CPU
+TimeoutStartSec=600
 """
 
 DRIVES = f"""\
@@ -234,6 +244,22 @@ def txqueue_burst(cycles: int = 50, frames: int = 13) -> dict[int, dict[str, int
     return out
 
 
+def install_tables() -> dict[str, float]:
+    """The host's build of the joint tables (``$VCANVM_RUN/tables``) put where the install
+    step ``runuser -u snakectl -- snakectl tables build --config config/daemon.toml`` leaves
+    them: ``/var/lib/snakectl`` as docs/daemon.md makes it, ``tables/`` in it, every file the
+    daemon's user's. Each file's name and modification time (the daemon must load them all,
+    rebuilding none)."""
+    src = Path(os.environ.get("VCANVM_RUN", "/vmrun")) / "tables"
+    files = sorted(src.glob("*.npz"))
+    assert files, f"no joint tables built on the host in {src} (make test-deploy's --before)"
+    own = ("-o", "snakectl", "-g", "snakectl")
+    sh("install", "-d", *own, "-m", "0750", str(TABLES.parent))  # docs/daemon.md, as written
+    sh("install", "-d", *own, "-m", "0750", str(TABLES))
+    sh("install", *own, "-m", "0640", *map(str, files), str(TABLES))
+    return {p.name: p.stat().st_mtime for p in TABLES.iterdir()}
+
+
 @pytest.fixture(scope="module")
 def deployed() -> Iterator[dict[str, Any]]:
     """The project installed as the secure deployment says, the drives up, the daemon
@@ -250,6 +276,7 @@ def deployed() -> Iterator[dict[str, Any]]:
     sh(SNAKECTL, "security", "init", str(SEC), "--daemon-group", "snakectl")
     sh("sh", "-c", "cp config/snakectl-daemon.service /etc/systemd/system/ "
        "&& systemctl daemon-reload", cwd=OPT)
+    tables = install_tables()  # the simulation's stand-in for runuser ... tables build
     # what the simulation changes
     (SEC.parent / "daemon-sim.toml").write_text(sim_config())
     dropin = Path("/etc/systemd/system/snakectl-daemon.service.d")
@@ -285,7 +312,7 @@ def deployed() -> Iterator[dict[str, Any]]:
     state0 = {"txq": txqueue_burst()}
     t0 = time.monotonic()
     r = sh("systemctl", "enable", "--now", "--no-block", UNIT, check=False)
-    deadline = t0 + 2500.0
+    deadline = t0 + 700.0  # past the drop-in's TimeoutStartSec: systemd's verdict comes first
     while time.monotonic() < deadline:
         a = show(UNIT, "ActiveState", "SubState", "MainPID")
         if a["ActiveState"] in ("active", "failed") or a["SubState"] == "auto-restart":
@@ -296,7 +323,8 @@ def deployed() -> Iterator[dict[str, Any]]:
                   flush=True)
     TIMES["systemctl enable --now (to active, probe included)"] = time.monotonic() - t0
     ok = show(UNIT, "ActiveState")["ActiveState"] == "active"
-    state = {"enable_rc": 0 if ok else 1, "enable_out": r.stdout + r.stderr, **state0}
+    state = {"enable_rc": 0 if ok else 1, "enable_out": r.stdout + r.stderr,
+             "tables": tables, **state0}
     try:
         yield state
     finally:
@@ -332,6 +360,22 @@ def test_start_reaches_active_through_ready_and_sets_the_bit_rate(deployed):
     assert data["restart_ms"] == 100 and data["state"] == "ERROR-ACTIVE", data
     assert link["operstate"] in ("UP", "UNKNOWN") and "UP" in link["flags"], link
     assert link["txqlen"] == UNIT_TXQUEUELEN, f"the unit's txqueuelen not set: {link}"
+
+
+def test_the_start_loaded_the_installed_tables(deployed):
+    now = {p.name: p.stat().st_mtime for p in TABLES.iterdir()}
+    assert now == deployed["tables"], (
+        f"the daemon's start changed {TABLES} (a table rebuilt: its key differs between the "
+        f"host's build and the guest): before {deployed['tables']}, after {now}\n"
+        f"{journal_tail(UNIT)}")
+    st = TABLES.stat()
+    assert (st.st_mode & 0o777, st.st_uid) == (0o750, pwd_uid("snakectl")), oct(st.st_mode)
+
+
+def pwd_uid(user: str) -> int:
+    import pwd
+
+    return pwd.getpwnam(user).pw_uid
 
 
 def probe() -> dict[str, Any]:

@@ -38,6 +38,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--systemd", action="store_true",
                    help="boot systemd as PID 1 and run the command as its service: nothing of "
                    "the host writable but the run directory (at /vmrun), the guest's own /tmp")
+    p.add_argument("--before", metavar="SHELL",
+                   help="a host command run before the boot, in the current directory, with "
+                   "VCANVM_RUN the run directory: what it writes there the guest reads at "
+                   "$VCANVM_RUN (/vmrun with --systemd); its failure fails the run")
     p.add_argument("--cache", type=Path, default=image.default_cache_dir(),
                    help="where the extracted kernel and the initramfs are kept "
                    "(default: %(default)s)")
@@ -65,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     opts = Options(timeout_s=args.timeout, memory_mib=args.memory, accel=args.accel,
                    cache=args.cache, share=share, install=not args.no_install,
                    verbose=args.verbose, kernel_format="bzimage" if args.bzimage else "vmlinux",
-                   kvaser=args.kvaser, systemd=args.systemd)
+                   kvaser=args.kvaser, systemd=args.systemd,
+                   before=args.before)
     if args.cpus is not None:
         opts.cpus = args.cpus
     return run(cmd, opts)

@@ -22,7 +22,9 @@ the command may install and start units. A systemd guest shares nothing read-wri
 run directory, at ``/vmrun`` (never under ``/tmp`` or ``/var/tmp``: systemd empties those at
 boot), has its own tmpfs ``/tmp``, and boots with the host's timers, gettys, fstab and
 ``systemd-tmpfiles-setup`` (which walked the whole shared root for minutes under TCG) left
-out (:file:`init.sh`).
+out (:file:`init.sh`). ``before`` is a host command run first, with ``VCANVM_RUN`` the run
+directory, to put there what the guest needs from the host (the command sees ``VCANVM_RUN``
+as the guest's path of that directory).
 """
 
 from __future__ import annotations
@@ -91,6 +93,10 @@ class Options:
     kvaser: int = 0
     #: boot systemd as PID 1 and run the command as its service (see the module doc)
     systemd: bool = False
+    #: a shell command run on the host before the boot, in the caller's directory, with
+    #: ``VCANVM_RUN`` the run directory: what it writes there the guest finds in its run
+    #: directory (``$VCANVM_RUN`` in the guest too). Its failure fails the run, unbooted.
+    before: str | None = None
 
 
 def kvm_usable() -> tuple[bool, str]:
@@ -355,7 +361,19 @@ def boot(argv: Sequence[str], opts: Options, kernel: Path, initramfs: Path, acce
                                                        signal.SIGHUP)}
     try:
         share = None if opts.share is None else opts.share.resolve()
-        (run_dir / "cmd.sh").write_text(command_script(argv, os.getcwd(), dict(os.environ)))
+        guest_run = "/vmrun" if opts.systemd else str(run_dir)  # init.sh's RUNDIR
+        if opts.before:
+            t_before = time.monotonic()
+            r = subprocess.run(["sh", "-c", opts.before], stdin=subprocess.DEVNULL,
+                               env=dict(os.environ, VCANVM_RUN=str(run_dir)))
+            if r.returncode != 0:
+                say(f"FAILED before the boot: {opts.before!r}: exit {r.returncode}")
+                return r.returncode if 0 < r.returncode < 126 else VM_FAILED
+            if opts.verbose:
+                say(f"before the boot: {opts.before!r}: "
+                    f"{time.monotonic() - t_before:.1f} s")
+        env = dict(os.environ, VCANVM_RUN=guest_run)
+        (run_dir / "cmd.sh").write_text(command_script(argv, os.getcwd(), env))
         if _is_tty(out):
             (run_dir / "tty").touch()
         cmd = qemu_command(kernel, initramfs, run_dir, share, accel, opts)
