@@ -74,9 +74,17 @@ test-vcan: install
 # unit's StateDirectory as the install step's build would (under TCG: tens of minutes).
 DEPLOY_TESTS := tests/deploy/test_deploy.py
 DEPLOY_ARGS ?=  # more pytest options (-x: stop at the first failure)
+# compiled on the host first: the guest cannot write the read-only checkout's __pycache__, and
+# would compile every module under the emulated CPU in each of its processes
+DEPLOY_PKGS := drivers firmware_host gaits planner sim snakectl tests/__init__.py tests/deploy tests/firmware_host
+# the run directory kept (boot.log, the guest's journal.txt and times.json), however it ends
+DEPLOY_LOGS ?= $(OUT)/test-deploy
 test-deploy: install
+	@rm -rf $(DEPLOY_LOGS)
 	@$(BIN)/python -m tools.vcan_vm -v --systemd --kvaser 2 --memory 3072 --timeout 1800 \
-	  --before '$(BIN)/snakectl tables build --cache "$$VCANVM_RUN/tables" --json' -- \
+	  --keep $(DEPLOY_LOGS) \
+	  --before '$(BIN)/python -m compileall -q $(DEPLOY_PKGS) && \
+	    $(BIN)/snakectl tables build --cache "$$VCANVM_RUN/tables" --json' -- \
 	  env MPLBACKEND=Agg SNAKECTL_DEPLOY_VM=1 PYTHONDONTWRITEBYTECODE=1 \
 	  $(BIN)/python -m pytest -p no:cacheprovider -p no:hypothesispytest -rs -s -v $(DEPLOY_ARGS) $(DEPLOY_TESTS); \
 	  rc=$$?; if [ $$rc -eq 77 ]; then echo "make test-deploy: SKIPPED (reason above)"; exit 0; fi; \

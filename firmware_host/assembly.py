@@ -74,6 +74,7 @@ def master_config(cfg: DaemonConfig, rate_hz: float) -> MasterConfig:
                         boot_timeout_s=cfg.boot_timeout_s,
                         drive_consumer_timeout_s=cfg.drive_consumer_timeout_s,
                         heartbeat_period_s=cfg.heartbeat_period_s,
+                        sdo_timeout_s=cfg.sdo_timeout_s,
                         sync_counter_overflow=cfg.sync_counter_overflow)
 
 

@@ -28,6 +28,8 @@ Tables and keys (defaults in brackets)::
     [can]     interface [socketcan], channel [can0], bitrate [1000000],
               eds [config/snake_servo.eds], boot_timeout_s [5], heartbeat_timeout_s [0.25],
               drive_consumer_timeout_s [0.2], heartbeat_period_s [0.1],
+              sdo_timeout_s [0.5: how long the master waits for a drive's SDO answer
+              at bring-up],
               sync_counter_overflow [0: SYNC without a counter; 2..240: the SYNC carries
               CiA 301's counter (0x1019) and each TPDO1 says which SYNC it answers]
     [bus]     mode [peer], listen [["tcp/127.0.0.1:7447"]], connect [[]],
@@ -62,7 +64,7 @@ _TABLES: dict[str, dict[str, tuple[type, ...]] | None] = {
     "can": {"interface": (str,), "channel": (str,), "bitrate": (int,), "eds": (str,),
             "boot_timeout_s": (int, float), "heartbeat_timeout_s": (int, float),
             "drive_consumer_timeout_s": (int, float), "heartbeat_period_s": (int, float),
-            "sync_counter_overflow": (int,)},
+            "sdo_timeout_s": (int, float), "sync_counter_overflow": (int,)},
     "estimator": {"position_bound_mm": (int, float), "heading_bound_deg": (int, float),
                   "odometry": (str,), "fix_latency_s": (int, float), "fix_sigma_mm": (int, float),
                   "fix_sigma_deg": (int, float)},
@@ -96,6 +98,8 @@ class DaemonConfig:
     max_plan_bytes: int = DEFAULT_MAX_BYTES
     max_plan_waypoints: int = DEFAULT_MAX_WAYPOINTS
     sync_counter_overflow: int = 0
+    #: how long the master waits for a drive's SDO answer (bring-up, configuration)
+    sdo_timeout_s: float = 0.5
     plan_check: str = "process"
     #: folder of the stored joint tables (gaits.table_store); None: built at every start
     table_cache: Path | None = None
@@ -128,7 +132,7 @@ _KEYS: dict[str, tuple[str, str]] = {
     "can_bitrate": ("can", "bitrate"), "eds": ("can", "eds"),
     **{k: ("can", k) for k in ("boot_timeout_s", "heartbeat_timeout_s",
                                "drive_consumer_timeout_s", "heartbeat_period_s",
-                               "sync_counter_overflow")},
+                               "sdo_timeout_s", "sync_counter_overflow")},
     "ros2": ("bus", "ros2"), "ros2_domain_id": ("bus", "ros2_domain_id"),
     **{f"estimator_{k}": ("estimator", k) for k in _TABLES["estimator"] or ()},
 }
@@ -267,6 +271,7 @@ def daemon_config(data: Mapping[str, Any], base_dir: Path, repo_root: Path,
         heartbeat_timeout_s=num(c, "can", "heartbeat_timeout_s", 0.25, 0.05, 10.0),
         drive_consumer_timeout_s=num(c, "can", "drive_consumer_timeout_s", 0.2, 0.06, 10.0),
         heartbeat_period_s=num(c, "can", "heartbeat_period_s", 0.1, 0.01, 10.0),
+        sdo_timeout_s=num(c, "can", "sdo_timeout_s", 0.5, 0.01, 30.0),
         bus=_bus_table({k: v for k, v in bus.items() if k not in _ROS2_KEYS}, path_or_none),
         operator_timeout_s=num(d, "daemon", "operator_timeout_s", 0.5, 0.05, 60.0),
         enable_timeout_s=num(d, "daemon", "enable_timeout_s", 3.0, 0.1, 60.0),

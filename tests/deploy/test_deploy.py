@@ -53,6 +53,23 @@ DRIVES_UNIT = "snakectl-sim-drives.service"
 PROBE_OUT = "/var/log/snakectl/sandbox-probe.json"
 TABLES = Path("/var/lib/snakectl/tables")  # config/daemon.toml's table_cache
 
+#: docs/daemon.md#secure-deployment's install steps, each line as written there
+#: (tests/deploy/test_install_steps.py checks that it is), run in the guest by the shell in
+#: /opt/snakectl with the environment's ``bin`` on PATH as the docs' ``export`` puts it. The
+#: first step, ``make install PY=/usr/bin/python3``, is the host's: the checkout and its
+#: environment are shared read-only. Before :data:`TABLES_STEP` the host's build of the
+#: tables is copied in (:func:`install_tables`), so the step loads and checks them.
+INSTALL_STEPS = (
+    "useradd --system --no-create-home --shell /usr/sbin/nologin snakectl",
+    "snakectl security init /etc/snakectl/security --daemon-group snakectl",
+    "cp config/snakectl-daemon.service /etc/systemd/system/ && systemctl daemon-reload",
+    "install -d -o snakectl -g snakectl -m 0750 /var/lib/snakectl",
+    "runuser -u snakectl -- snakectl tables build --config config/daemon.toml",
+)
+TABLES_STEP = INSTALL_STEPS[-1]
+#: the docs' start, after the install steps (and the simulation's drop-in)
+START_STEP = "systemctl enable --now snakectl-daemon"
+
 #: the control rate the emulated CPU keeps. Under QEMU's software CPU (TCG) Python runs about
 #: 20x slower than on the host, and the guest shares two host cores with the simulated drives
 #: and the tools: a 100 Hz cycle (13 frames out, 12 in, the tracker) does not fit in 10 ms
@@ -63,10 +80,13 @@ RATE_HZ = 10
 UNIT_TXQUEUELEN = 128
 #: the protocol's times stretched with the rate (the shipped ones are 10 and 25 and 20 cycles
 #: of 10 ms; here 5, 15 and 10 cycles of 100 ms): a Python stall of a few hundred ms, common
-#: on the emulated CPU, must not read as a silent drive or a silent master
+#: on the emulated CPU, must not read as a silent drive or a silent master. The SDO answer
+#: time too: the simulated drives (12 in one Python process) did not answer node 1's first
+#: SDO within the shipped 0.5 s under TCG (the daemon's start failed, "No SDO response
+#: received"): 10 times it, as the rate
 CAN_TIMES = {"heartbeat_period_s": 0.5, "heartbeat_timeout_s": 1.5,
              "drive_consumer_timeout_s": 1.0, "boot_timeout_s": 30.0,
-             "enable_timeout_s": 20.0}
+             "enable_timeout_s": 20.0, "sdo_timeout_s": 5.0}
 
 SIM_DROPIN = """\
 # The rehearsal's robot: simulated drives on can1 of the same emulated CAN bus, a CPU that is
@@ -174,7 +194,7 @@ def sim_config() -> str:
     cfg["daemon"]["enable_timeout_s"] = CAN_TIMES["enable_timeout_s"]
     cfg["can"]["eds"] = str(OPT / "config/snake_servo.eds")
     for k in ("heartbeat_period_s", "heartbeat_timeout_s", "drive_consumer_timeout_s",
-              "boot_timeout_s"):
+              "boot_timeout_s", "sdo_timeout_s"):
         cfg["can"][k] = CAN_TIMES[k]
     head = ("# config/daemon.toml for the deployment rehearsal (tests/deploy/test_deploy.py):\n"
             f"# paths made absolute, rate_hz = {RATE_HZ} and the CAN times stretched for the "
@@ -245,19 +265,29 @@ def txqueue_burst(cycles: int = 50, frames: int = 13) -> dict[int, dict[str, int
 
 
 def install_tables() -> dict[str, float]:
-    """The host's build of the joint tables (``$VCANVM_RUN/tables``) put where the install
-    step ``runuser -u snakectl -- snakectl tables build --config config/daemon.toml`` leaves
-    them: ``/var/lib/snakectl`` as docs/daemon.md makes it, ``tables/`` in it, every file the
-    daemon's user's. Each file's name and modification time (the daemon must load them all,
-    rebuilding none)."""
+    """The host's build of the joint tables (``$VCANVM_RUN/tables``) copied into
+    ``/var/lib/snakectl/tables`` as the install step's ``tables build`` would write them (the
+    daemon's user's, the folder 0755 and the files 0644 under runuser's umask 022): the
+    rehearsal's stand-in for the fit itself, tens of minutes under TCG. Each file's name and
+    modification time (the steps after it must load them all, rebuilding none)."""
     src = Path(os.environ.get("VCANVM_RUN", "/vmrun")) / "tables"
     files = sorted(src.glob("*.npz"))
     assert files, f"no joint tables built on the host in {src} (make test-deploy's --before)"
     own = ("-o", "snakectl", "-g", "snakectl")
-    sh("install", "-d", *own, "-m", "0750", str(TABLES.parent))  # docs/daemon.md, as written
-    sh("install", "-d", *own, "-m", "0750", str(TABLES))
-    sh("install", *own, "-m", "0640", *map(str, files), str(TABLES))
+    sh("install", "-d", *own, "-m", "0755", str(TABLES))
+    sh("install", *own, "-m", "0644", *map(str, files), str(TABLES))
     return {p.name: p.stat().st_mtime for p in TABLES.iterdir()}
+
+
+def install(step: str, timeout: float = 600.0) -> subprocess.CompletedProcess[str]:
+    """One line of :data:`INSTALL_STEPS`, by the shell, as an operator types it."""
+    t0 = time.monotonic()
+    r = subprocess.run(["sh", "-c", step], capture_output=True, text=True, timeout=timeout,
+                       cwd=OPT, env=dict(os.environ, PATH=f"{OPT}/.venv/bin:"
+                                     + os.environ.get("PATH", "/usr/sbin:/usr/bin:/sbin:/bin")))
+    TIMES[f"install: {step}"] = time.monotonic() - t0
+    assert r.returncode == 0, f"{step}: exit {r.returncode}\n{r.stdout}{r.stderr}"
+    return r
 
 
 @pytest.fixture(scope="module")
@@ -271,12 +301,13 @@ def deployed() -> Iterator[dict[str, Any]]:
     sh("mount", "--bind", "-o", "ro", str(REPO), str(OPT))
     if (OPT / ".venv").resolve() != venv.resolve():
         sh("mount", "--bind", "-o", "ro", str(venv), str(OPT / ".venv"))
-    # docs/daemon.md#secure-deployment, as written
-    sh("useradd", "--system", "--no-create-home", "--shell", "/usr/sbin/nologin", "snakectl")
-    sh(SNAKECTL, "security", "init", str(SEC), "--daemon-group", "snakectl")
-    sh("sh", "-c", "cp config/snakectl-daemon.service /etc/systemd/system/ "
-       "&& systemctl daemon-reload", cwd=OPT)
-    tables = install_tables()  # the simulation's stand-in for runuser ... tables build
+    # docs/daemon.md#secure-deployment, as written; the tables' fit done on the host
+    for step in INSTALL_STEPS:
+        if step == TABLES_STEP:
+            tables = install_tables()
+            tables_out = install(step).stderr
+        else:
+            install(step)
     # what the simulation changes
     (SEC.parent / "daemon-sim.toml").write_text(sim_config())
     dropin = Path("/etc/systemd/system/snakectl-daemon.service.d")
@@ -311,20 +342,26 @@ def deployed() -> Iterator[dict[str, Any]]:
     TIMES["drives: start to ready"] = time.monotonic() - t0
     state0 = {"txq": txqueue_burst()}
     t0 = time.monotonic()
-    r = sh("systemctl", "enable", "--now", "--no-block", UNIT, check=False)
-    deadline = t0 + 700.0  # past the drop-in's TimeoutStartSec: systemd's verdict comes first
-    while time.monotonic() < deadline:
-        a = show(UNIT, "ActiveState", "SubState", "MainPID")
-        if a["ActiveState"] in ("active", "failed") or a["SubState"] == "auto-restart":
+    # the docs' start, which waits for the unit's verdict (READY=1, or the start's timeout)
+    start = subprocess.Popen(["sh", "-c", START_STEP], stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True, cwd=OPT)
+    while True:
+        try:
+            enable_out, _ = start.communicate(timeout=2.0)
             break
-        time.sleep(2.0)
+        except subprocess.TimeoutExpired:
+            pass
+        if time.monotonic() - t0 > 900.0:  # past the drop-in's TimeoutStartSec
+            start.kill()
+            enable_out, _ = start.communicate()
+            break
+        a = show(UNIT, "ActiveState", "SubState", "MainPID")
         if int(time.monotonic() - t0) % 120 < 2 and a["MainPID"] != "0":
             print(f"[{time.monotonic() - t0:.0f} s] {a}: {threads(int(a['MainPID']))}",
                   flush=True)
-    TIMES["systemctl enable --now (to active, probe included)"] = time.monotonic() - t0
-    ok = show(UNIT, "ActiveState")["ActiveState"] == "active"
-    state = {"enable_rc": 0 if ok else 1, "enable_out": r.stdout + r.stderr,
-             "tables": tables, **state0}
+    TIMES[f"{START_STEP} (to active, the probe included)"] = time.monotonic() - t0
+    state = {"enable_rc": start.returncode, "enable_out": enable_out, "tables": tables,
+             "tables_out": tables_out, **state0}
     try:
         yield state
     finally:
@@ -335,6 +372,18 @@ def deployed() -> Iterator[dict[str, Any]]:
         print("\nmeasured (s, the emulated CPU):")
         for k, v in TIMES.items():
             print(f"  {k}: {v:.2f}")
+        keep_logs()
+
+
+def keep_logs() -> None:
+    """The guest's whole journal and the times, into the run directory (make test-deploy
+    keeps it: out/test-deploy)."""
+    run = Path(os.environ.get("VCANVM_RUN", "/vmrun"))
+    if not run.is_dir():
+        return
+    r = sh("journalctl", "-b", "-o", "short-monotonic", "--no-pager", check=False)
+    (run / "journal.txt").write_text(r.stdout + r.stderr)
+    (run / "times.json").write_text(json.dumps(TIMES, indent=1) + "\n")
 
 
 def test_start_reaches_active_through_ready_and_sets_the_bit_rate(deployed):
@@ -362,14 +411,19 @@ def test_start_reaches_active_through_ready_and_sets_the_bit_rate(deployed):
     assert link["txqlen"] == UNIT_TXQUEUELEN, f"the unit's txqueuelen not set: {link}"
 
 
-def test_the_start_loaded_the_installed_tables(deployed):
+def test_the_install_step_and_the_start_loaded_the_tables_rebuilding_none(deployed):
+    out = deployed["tables_out"]
+    done = [ln for ln in out.splitlines() if " in " in ln and ": " in ln]
+    assert done and all(": loaded in " in ln for ln in done), (
+        f"{TABLES_STEP} did not load every table the host built (a key differs between the "
+        f"host and the guest, or the daemon's user cannot read them):\n{out}")
     now = {p.name: p.stat().st_mtime for p in TABLES.iterdir()}
     assert now == deployed["tables"], (
         f"the daemon's start changed {TABLES} (a table rebuilt: its key differs between the "
-        f"host's build and the guest): before {deployed['tables']}, after {now}\n"
+        f"install step and the unit): before {deployed['tables']}, after {now}\n"
         f"{journal_tail(UNIT)}")
-    st = TABLES.stat()
-    assert (st.st_mode & 0o777, st.st_uid) == (0o750, pwd_uid("snakectl")), oct(st.st_mode)
+    owners = {p.name: p.stat().st_uid for p in [TABLES, *TABLES.iterdir()]}
+    assert set(owners.values()) == {pwd_uid("snakectl")}, f"not all the daemon's: {owners}"
 
 
 def pwd_uid(user: str) -> int:

@@ -495,6 +495,23 @@ def test_the_sync_counter_key_reaches_the_drives_and_the_robot_moves(robot, tabl
         check_limits(robot, recs)
 
 
+def test_the_sdo_timeout_key_reaches_every_drive_s_sdo_client(robot, tables, maps):
+    """``[can] sdo_timeout_s``: how long the master waits for each drive's SDO answer."""
+    with make_rig(robot, tables, maps, sdo_timeout_s=2.5) as rig:
+        assert rig.master.config.sdo_timeout_s == 2.5
+        waits = {n.remote.sdo.RESPONSE_TIMEOUT for n in rig.master.nodes}
+        assert waits == {2.5}
+
+
+@pytest.mark.parametrize("bad", [0.0, 31.0, -1.0])
+def test_an_sdo_timeout_out_of_range_is_refused_by_name(bad):
+    from firmware_host.config import daemon_config
+    from gaits.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="sdo_timeout_s"):
+        daemon_config({"can": {"sdo_timeout_s": bad}}, REPO_ROOT, REPO_ROOT)
+
+
 @pytest.mark.parametrize("bad", [1, 241, -3])
 def test_a_sync_counter_past_cia_301_is_refused_by_name(bad):
     from firmware_host.config import daemon_config

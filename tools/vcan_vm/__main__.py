@@ -42,6 +42,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="a host command run before the boot, in the current directory, with "
                    "VCANVM_RUN the run directory: what it writes there the guest reads at "
                    "$VCANVM_RUN (/vmrun with --systemd); its failure fails the run")
+    p.add_argument("--keep", type=Path, default=None, metavar="DIR",
+                   help="copy the run directory into DIR when the run ends, however it ends "
+                   "(the boot log and what the command left there: its logs)")
     p.add_argument("--cache", type=Path, default=image.default_cache_dir(),
                    help="where the extracted kernel and the initramfs are kept "
                    "(default: %(default)s)")
@@ -70,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
                    cache=args.cache, share=share, install=not args.no_install,
                    verbose=args.verbose, kernel_format="bzimage" if args.bzimage else "vmlinux",
                    kvaser=args.kvaser, systemd=args.systemd,
-                   before=args.before)
+                   before=args.before, keep=args.keep)
     if args.cpus is not None:
         opts.cpus = args.cpus
     return run(cmd, opts)

@@ -12,7 +12,7 @@ Exit codes of :func:`run` (and ``python -m tools.vcan_vm``): the command's own, 
 :data:`SKIP` (cannot run here: the reason is printed), :data:`VM_FAILED` (the VM did not
 boot or did not finish the command: the boot log's tail is printed), :data:`TIMEOUT`,
 ``128 + n`` after signal ``n``. The run directory is removed and QEMU is killed however the
-run ends.
+run ends (``keep``: copied first, for its logs).
 
 Two options make it the robot's computer rather than a bare kernel: ``kvaser`` puts that many
 emulated Kvaser PCI controllers (the kernel's own SJA1000 driver: ``can0``, ``can1`` ...) on
@@ -97,6 +97,9 @@ class Options:
     #: ``VCANVM_RUN`` the run directory: what it writes there the guest finds in its run
     #: directory (``$VCANVM_RUN`` in the guest too). Its failure fails the run, unbooted.
     before: str | None = None
+    #: where the run directory is copied when the run ends, however it ends (its boot log
+    #: and what the command left in it); None: nothing kept
+    keep: Path | None = None
 
 
 def kvm_usable() -> tuple[bool, str]:
@@ -436,4 +439,10 @@ def boot(argv: Sequence[str], opts: Options, kernel: Path, initramfs: Path, acce
             proc.wait()
         for s, h in old.items():
             signal.signal(s, h)
+        if opts.keep is not None:
+            try:
+                shutil.copytree(run_dir, opts.keep, dirs_exist_ok=True)
+                say(f"run directory kept in {opts.keep}")
+            except OSError as exc:
+                say(f"could not keep the run directory in {opts.keep}: {exc}")
         shutil.rmtree(run_dir, ignore_errors=True)
