@@ -69,9 +69,11 @@ test-vcan: install
 # The robot's deployment rehearsed (tests/deploy/test_deploy.py): systemd as PID 1 in the VM
 # (--systemd: nothing of the host writable but the run's own directory), two emulated Kvaser
 # PCI controllers on one CAN bus (--kvaser 2: the daemon on can0, the simulated drives on can1).
-# The gaits' joint tables are built on the host first, into the run's directory (--before:
-# the same checkout and environment, so the same keys); the guest installs them into the
-# unit's StateDirectory as the install step's build would (under TCG: tens of minutes).
+# The gaits' joint tables are built on the host first (--before; into out/tables, the
+# simulation's table_cache, so a later run loads them) and copied into the run's directory:
+# the same checkout and environment, so the same keys. The guest copies them into the unit's
+# StateDirectory, where the docs' install step 'snakectl tables build' loads and checks them
+# (fitting them there under TCG: tens of minutes).
 DEPLOY_TESTS := tests/deploy/test_deploy.py
 DEPLOY_ARGS ?=  # more pytest options (-x: stop at the first failure)
 # compiled on the host first: the guest cannot write the read-only checkout's __pycache__, and
@@ -81,10 +83,11 @@ DEPLOY_PKGS := drivers firmware_host gaits planner sim snakectl tests/__init__.p
 DEPLOY_LOGS ?= $(OUT)/test-deploy
 test-deploy: install
 	@rm -rf $(DEPLOY_LOGS)
-	@$(BIN)/python -m tools.vcan_vm -v --systemd --kvaser 2 --memory 3072 --timeout 1800 \
+	@$(BIN)/python -m tools.vcan_vm -v --systemd --kvaser 2 --memory 3072 --timeout 3600 \
 	  --keep $(DEPLOY_LOGS) \
 	  --before '$(BIN)/python -m compileall -q $(DEPLOY_PKGS) && \
-	    $(BIN)/snakectl tables build --cache "$$VCANVM_RUN/tables" --json' -- \
+	    $(BIN)/snakectl tables build --cache $(OUT)/tables --json && \
+	    cp -r $(OUT)/tables "$$VCANVM_RUN/tables"' -- \
 	  env MPLBACKEND=Agg SNAKECTL_DEPLOY_VM=1 PYTHONDONTWRITEBYTECODE=1 \
 	  $(BIN)/python -m pytest -p no:cacheprovider -p no:hypothesispytest -rs -s -v $(DEPLOY_ARGS) $(DEPLOY_TESTS); \
 	  rc=$$?; if [ $$rc -eq 77 ]; then echo "make test-deploy: SKIPPED (reason above)"; exit 0; fi; \

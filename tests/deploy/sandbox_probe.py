@@ -35,6 +35,20 @@ def _write(directory: str) -> str:
         return errno.errorcode.get(exc.errno or 0, str(exc))
 
 
+def _read_only(directory: str) -> bool:
+    """Whether the mount ``directory`` lives on is read-only in this process's namespace (the
+    longest mount point of /proc/self/mountinfo that contains it)."""
+    best, ro = "", False
+    with open("/proc/self/mountinfo") as f:
+        for line in f:
+            fields = line.split()
+            point, options = fields[4], fields[5].split(",")
+            inside = directory == point or directory.startswith(point.rstrip("/") + "/")
+            if inside and len(point) >= len(best):
+                best, ro = point, "ro" in options
+    return ro
+
+
 def main(out: str) -> None:
     found: dict[str, object] = {"t_monotonic": time.clock_gettime(time.CLOCK_MONOTONIC),
                                 "pid": os.getpid(), "uid": os.getuid(),
@@ -48,6 +62,7 @@ def main(out: str) -> None:
         found["can_socket"] = f"{exc.__class__.__name__}: {exc}"
     found["write_log_dir"] = _write("/var/log/snakectl")
     found["write_elsewhere"] = {d: _write(d) for d in ELSEWHERE}
+    found["read_only_mounts"] = {d: _read_only(d) for d in ELSEWHERE}
     r = subprocess.run(["/sbin/ip", "link", "set", "can0", "down"], capture_output=True,
                        text=True)
     found["ip_link_down"] = {"rc": r.returncode, "stderr": r.stderr.strip()}

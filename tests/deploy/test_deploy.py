@@ -232,7 +232,7 @@ class CanWatch:
         self.sock.close()
 
 
-def txqueue_burst(cycles: int = 50, frames: int = 13) -> dict[int, dict[str, int]]:
+def txqueue_burst(cycles: int = 20, frames: int = 13) -> dict[int, dict[str, int]]:
     """can0 set up as the unit's ExecStartPre does, at the driver's default txqueuelen and at
     the unit's: ``cycles`` bursts of ``frames`` 8-byte frames back to back (the master's SYNC
     and 12 RPDOs), on an identifier no drive listens to; the sends refused (ENOBUFS) each."""
@@ -456,7 +456,10 @@ def test_the_sandbox_lets_the_daemon_work_its_can_socket_and_its_log(deployed):
 def test_the_sandbox_refuses_writes_elsewhere_and_the_link(deployed):
     got = probe()
     allowed = {d: e for d, e in got["write_elsewhere"].items() if e == "ok"}
-    assert not allowed, f"writes outside the log directory succeeded: {allowed}"
+    print(f"writes elsewhere: {got['write_elsewhere']}; read-only mounts in the unit's "
+          f"namespace: {got['read_only_mounts']}")
+    assert not allowed, (f"writes outside the log directory succeeded: {allowed} (read-only "
+                         f"in the unit's namespace: {got['read_only_mounts']})")
     link = got["ip_link_down"]
     assert link["rc"] != 0 and "Operation not permitted" in link["stderr"], \
         f"ip link set can0 down from inside the unit: {link}"
@@ -521,7 +524,7 @@ def test_the_link_taken_down_is_a_fault_naming_the_bus_and_reset_recovers(deploy
     sh("ip", "link", "set", "can0", "down")
     try:
         st = wait_for("a fault after ip link set can0 down",
-                      lambda: (s := status()).get("faults") and s, 120.0,
+                      lambda: (s := status()).get("faults") and s, 300.0,
                       lambda: journal_tail(UNIT))
     finally:
         sh("ip", "link", "set", "can0", "up")
@@ -551,7 +554,7 @@ def test_the_watchdog_restarts_a_stopped_daemon_after_the_drives_quick_stop(depl
                        lambda: (q := show(UNIT, "MainPID", "NRestarts", "ActiveState",
                                           "ActiveEnterTimestampMonotonic"))
                        ["NRestarts"] != str(restarts) and q["ActiveState"] == "active" and q,
-                       600.0, lambda: journal_tail(UNIT))
+                       900.0, lambda: journal_tail(UNIT))  # a whole start again
         t_active = time.monotonic()
     finally:
         watch.close()

@@ -40,7 +40,9 @@ mount -t proc proc $R/proc && mount -t sysfs sys $R/sys && mount -t devtmpfs dev
 mkdir -p $R/dev/pts $R/dev/shm
 mount -t devpts devpts $R/dev/pts
 mount -t tmpfs tmpfs $R/dev/shm
-mount -t tmpfs tmpfs $R/run
+# /run as systemd itself mounts it (root's, 0755): tmpfs's default 1777 let any user write
+# there, which a unit's sandbox probe took for a hole in ProtectSystem=strict
+mount -t tmpfs -o mode=0755,nosuid,nodev tmpfs $R/run
 mount -t tmpfs -o mode=1777 tmpfs $R/tmp || fail "mount tmpfs /tmp"
 mkdir -p "$R$RUNDIR"
 mount -t 9p -o "$P9,cache=none" run "$R$RUNDIR" || fail "mount run directory (9p)"
