@@ -15,6 +15,7 @@ Errors: :class:`ImageError` with what is missing and where it was looked for.
 from __future__ import annotations
 
 import bz2
+import contextlib
 import gzip
 import hashlib
 import io
@@ -23,6 +24,7 @@ import os
 import re
 import shutil
 import stat
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -213,7 +215,11 @@ def cached_initramfs(kernel: Kernel, cache: Path) -> Path:
     if not out.exists():
         cache.mkdir(parents=True, exist_ok=True)
         for old in cache.glob(f"initramfs-{kernel.version}-*.cpio"):
-            old.unlink()
+            # another checkout's init.sh may be booting its own right now (the cache is per
+            # user, not per checkout): only a day-old one is surely nobody's
+            with contextlib.suppress(OSError):
+                if time.time() - old.stat().st_mtime > 86400:
+                    old.unlink()
         tmp = out.with_suffix(f".tmp{os.getpid()}")
         tmp.write_bytes(build_initramfs(kernel, busybox))
         tmp.replace(out)
