@@ -9,8 +9,9 @@
 #                   skipped, with the reason, where no VM can start
 #   make test-deploy — the systemd unit as shipped, rehearsed in that VM with systemd as PID 1
 #                   and two emulated Kvaser PCI CAN controllers (tests/deploy); skipped as
-#                   test-vcan is. Not in CI yet: under TCG the daemon's start (the joint
-#                   tables) takes tens of minutes (docs/daemon.md#the-deployment-rehearsed-make-test-deploy)
+#                   test-vcan is. Not in CI yet: not every check passes under TCG, and a
+#                   run took about 50 minutes on the loaded host
+#                   (docs/daemon.md#the-deployment-rehearsed-make-test-deploy)
 #   make lint     — ruff, then mypy (strict on every package)
 #   make validate — the paper's validation table: every body model beside the paper's points
 #                   (make validate-varied: the MuJoCo rows in the varied world)

@@ -65,7 +65,8 @@ def main(out: str) -> None:
     found["read_only_mounts"] = {d: _read_only(d) for d in ELSEWHERE}
     r = subprocess.run(["/sbin/ip", "link", "set", "can0", "down"], capture_output=True,
                        text=True)
-    found["ip_link_down"] = {"rc": r.returncode, "stderr": r.stderr.strip()}
+    found["ip_link_down"] = {"rc": r.returncode, "stderr": r.stderr.strip(),
+                             "stdout": r.stdout.strip()}
     status = open("/proc/self/status").read().splitlines()
     caps = {k: int(v, 16) for k, _, v in (ln.partition(":\t") for ln in status)
             if k in ("CapEff", "CapPrm", "CapBnd", "CapAmb")}

@@ -9,13 +9,13 @@ deployment says — the ``snakectl`` user, ``snakectl security init``, the unit 
 shipped, the joint tables in the unit's ``StateDirectory``, ``systemctl enable --now`` — with
 the host's checkout and its virtual environment read-only at the unit's ``/opt/snakectl``.
 
-One install step is simulated, not run: ``runuser -u snakectl -- snakectl tables build
---config config/daemon.toml`` would fit the gaits' joint tables under QEMU's software CPU for
-tens of minutes. The host builds them before the boot instead (``make test-deploy``:
-``snakectl tables build --cache $VCANVM_RUN/tables`` with the same checkout and environment,
-so the same keys: :mod:`gaits.table_store`), and :func:`install_tables` copies that build into
-``/var/lib/snakectl/tables`` (owner ``snakectl``, mode 0750) as the command would have left
-it; the daemon's start then loads them, and a test checks it rebuilt none.
+One part of one install step is done on the host: the joint tables' fit, which ``runuser -u
+snakectl -- snakectl tables build --config config/daemon.toml`` would run under QEMU's
+software CPU for tens of minutes. The host builds them before the boot (``make test-deploy``:
+``snakectl tables build`` with the same checkout and environment, so the same keys:
+:mod:`gaits.table_store`), :func:`install_tables` copies that build into
+``/var/lib/snakectl/tables`` as the daemon's user's, and the step itself then runs as
+written, loading and checking them; a test checks that neither it nor the start rebuilt any.
 
 What a simulation must change is one drop-in, :data:`SIM_DROPIN`, and the configuration it
 names (:func:`sim_config`). The sandbox is probed from inside the unit itself, by a
@@ -232,7 +232,7 @@ class CanWatch:
         self.sock.close()
 
 
-def txqueue_burst(cycles: int = 20, frames: int = 13) -> dict[int, dict[str, int]]:
+def txqueue_burst(cycles: int = 50, frames: int = 13) -> dict[int, dict[str, int]]:
     """can0 set up as the unit's ExecStartPre does, at the driver's default txqueuelen and at
     the unit's: ``cycles`` bursts of ``frames`` 8-byte frames back to back (the master's SYNC
     and 12 RPDOs), on an identifier no drive listens to; the sends refused (ENOBUFS) each."""
