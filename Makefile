@@ -9,8 +9,9 @@
 #                   skipped, with the reason, where no VM can start
 #   make test-deploy — the systemd unit as shipped, rehearsed in that VM with systemd as PID 1
 #                   and two emulated Kvaser PCI CAN controllers (tests/deploy); skipped as
-#                   test-vcan is. Not in CI yet: under TCG the daemon's start (the joint
-#                   tables) takes tens of minutes (docs/daemon.md#the-deployment-rehearsed-make-test-deploy)
+#                   test-vcan is. Not in CI yet: not every check passes under TCG, and a
+#                   run took about 50 minutes on the loaded host
+#                   (docs/daemon.md#the-deployment-rehearsed-make-test-deploy)
 #   make lint     — ruff, then mypy (strict on every package)
 #   make validate — the paper's validation table: every body model beside the paper's points
 #                   (make validate-varied: the MuJoCo rows in the varied world)
@@ -68,11 +69,26 @@ test-vcan: install
 
 # The robot's deployment rehearsed (tests/deploy/test_deploy.py): systemd as PID 1 in the VM
 # (--systemd: nothing of the host writable but the run's own directory), two emulated Kvaser
-# PCI controllers on one CAN bus (--kvaser 2: the daemon on can0, the simulated drives on can1)
+# PCI controllers on one CAN bus (--kvaser 2: the daemon on can0, the simulated drives on can1).
+# The gaits' joint tables are built on the host first (--before; into out/tables, the
+# simulation's table_cache, so a later run loads them) and copied into the run's directory:
+# the same checkout and environment, so the same keys. The guest copies them into the unit's
+# StateDirectory, where the docs' install step 'snakectl tables build' loads and checks them
+# (fitting them there under TCG: tens of minutes).
 DEPLOY_TESTS := tests/deploy/test_deploy.py
 DEPLOY_ARGS ?=  # more pytest options (-x: stop at the first failure)
+# compiled on the host first: the guest cannot write the read-only checkout's __pycache__, and
+# would compile every module under the emulated CPU in each of its processes
+DEPLOY_PKGS := drivers firmware_host gaits planner sim snakectl tests/__init__.py tests/deploy tests/firmware_host
+# the run directory kept (boot.log, the guest's journal.txt and times.json), however it ends
+DEPLOY_LOGS ?= $(OUT)/test-deploy
 test-deploy: install
-	@$(BIN)/python -m tools.vcan_vm -v --systemd --kvaser 2 --memory 3072 --timeout 5400 -- \
+	@rm -rf $(DEPLOY_LOGS)
+	@$(BIN)/python -m tools.vcan_vm -v --systemd --kvaser 2 --memory 3072 --timeout 3600 \
+	  --keep $(DEPLOY_LOGS) \
+	  --before '$(BIN)/python -m compileall -q $(DEPLOY_PKGS) && \
+	    $(BIN)/snakectl tables build --cache $(OUT)/tables --json && \
+	    cp -r $(OUT)/tables "$$VCANVM_RUN/tables"' -- \
 	  env MPLBACKEND=Agg SNAKECTL_DEPLOY_VM=1 PYTHONDONTWRITEBYTECODE=1 \
 	  $(BIN)/python -m pytest -p no:cacheprovider -p no:hypothesispytest -rs -s -v $(DEPLOY_ARGS) $(DEPLOY_TESTS); \
 	  rc=$$?; if [ $$rc -eq 77 ]; then echo "make test-deploy: SKIPPED (reason above)"; exit 0; fi; \

@@ -6,11 +6,20 @@ controllers on one emulated CAN bus: the daemon on ``can0``, the simulated drive
 ``make test-deploy`` runs this module in a QEMU guest (``python -m tools.vcan_vm --systemd
 --kvaser 2``); anywhere else it skips. The project is installed as docs/daemon.md's secure
 deployment says — the ``snakectl`` user, ``snakectl security init``, the unit copied as
-shipped, ``systemctl enable --now`` — with the host's checkout and its virtual environment
-read-only at the unit's ``/opt/snakectl``. What a simulation must change is one drop-in,
-:data:`SIM_DROPIN`, and the configuration it names (:func:`sim_config`). The sandbox is
-probed from inside the unit itself, by a test-only runtime drop-in ``ExecStartPost=``
-(tests/deploy/sandbox_probe.py).
+shipped, the joint tables in the unit's ``StateDirectory``, ``systemctl enable --now`` — with
+the host's checkout and its virtual environment read-only at the unit's ``/opt/snakectl``.
+
+One part of one install step is done on the host: the joint tables' fit, which ``runuser -u
+snakectl -- snakectl tables build --config config/daemon.toml`` would run under QEMU's
+software CPU for tens of minutes. The host builds them before the boot (``make test-deploy``:
+``snakectl tables build`` with the same checkout and environment, so the same keys:
+:mod:`gaits.table_store`), :func:`install_tables` copies that build into
+``/var/lib/snakectl/tables`` as the daemon's user's, and the step itself then runs as
+written, loading and checking them; a test checks that neither it nor the start rebuilt any.
+
+What a simulation must change is one drop-in, :data:`SIM_DROPIN`, and the configuration it
+names (:func:`sim_config`). The sandbox is probed from inside the unit itself, by a
+test-only runtime drop-in ``ExecStartPost=`` (tests/deploy/sandbox_probe.py).
 
 The tests share one deployment and run in order (start, sandbox, operator, link, watchdog,
 score, stop); each says what it found when it fails. Times are measured and printed (``-s``
@@ -42,6 +51,24 @@ SEC = Path("/etc/snakectl/security")
 UNIT = "snakectl-daemon.service"
 DRIVES_UNIT = "snakectl-sim-drives.service"
 PROBE_OUT = "/var/log/snakectl/sandbox-probe.json"
+TABLES = Path("/var/lib/snakectl/tables")  # config/daemon.toml's table_cache
+
+#: docs/daemon.md#secure-deployment's install steps, each line as written there
+#: (tests/deploy/test_install_steps.py checks that it is), run in the guest by the shell in
+#: /opt/snakectl with the environment's ``bin`` on PATH as the docs' ``export`` puts it. The
+#: first step, ``make install PY=/usr/bin/python3``, is the host's: the checkout and its
+#: environment are shared read-only. Before :data:`TABLES_STEP` the host's build of the
+#: tables is copied in (:func:`install_tables`), so the step loads and checks them.
+INSTALL_STEPS = (
+    "useradd --system --no-create-home --shell /usr/sbin/nologin snakectl",
+    "snakectl security init /etc/snakectl/security --daemon-group snakectl",
+    "cp config/snakectl-daemon.service /etc/systemd/system/ && systemctl daemon-reload",
+    "install -d -o snakectl -g snakectl -m 0750 /var/lib/snakectl",
+    "runuser -u snakectl -- snakectl tables build --config config/daemon.toml",
+)
+TABLES_STEP = INSTALL_STEPS[-1]
+#: the docs' start, after the install steps (and the simulation's drop-in)
+START_STEP = "systemctl enable --now snakectl-daemon"
 
 #: the control rate the emulated CPU keeps. Under QEMU's software CPU (TCG) Python runs about
 #: 20x slower than on the host, and the guest shares two host cores with the simulated drives
@@ -53,10 +80,13 @@ RATE_HZ = 10
 UNIT_TXQUEUELEN = 128
 #: the protocol's times stretched with the rate (the shipped ones are 10 and 25 and 20 cycles
 #: of 10 ms; here 5, 15 and 10 cycles of 100 ms): a Python stall of a few hundred ms, common
-#: on the emulated CPU, must not read as a silent drive or a silent master
+#: on the emulated CPU, must not read as a silent drive or a silent master. The SDO answer
+#: time too: the simulated drives (12 in one Python process) did not answer node 1's first
+#: SDO within the shipped 0.5 s under TCG (the daemon's start failed, "No SDO response
+#: received"): 10 times it, as the rate
 CAN_TIMES = {"heartbeat_period_s": 0.5, "heartbeat_timeout_s": 1.5,
              "drive_consumer_timeout_s": 1.0, "boot_timeout_s": 30.0,
-             "enable_timeout_s": 20.0}
+             "enable_timeout_s": 20.0, "sdo_timeout_s": 5.0}
 
 SIM_DROPIN = """\
 # The rehearsal's robot: simulated drives on can1 of the same emulated CAN bus, a CPU that is
@@ -64,10 +94,10 @@ SIM_DROPIN = """\
 [Service]
 ExecStart=
 ExecStart=/opt/snakectl/.venv/bin/snakectl run --config /etc/snakectl/daemon-sim.toml
-# the start builds the gaits' joint tables before READY=1: 80 s on the host, about 20 times
-# that under TCG (the shipped 300 s is for a real CPU); the drives' process alone took
-# 110 to 230 s to 'ready' here
-TimeoutStartSec=2400
+# the start loads the gaits' joint tables (built ahead, /var/lib/snakectl/tables) before
+# READY=1; under TCG on the loaded host the whole start (imports, drives, bus) was measured
+# (tests/deploy/test_deploy.py's TIMES): the shipped 300 s is for a real CPU
+TimeoutStartSec=600
 """
 
 DRIVES = f"""\
@@ -164,7 +194,7 @@ def sim_config() -> str:
     cfg["daemon"]["enable_timeout_s"] = CAN_TIMES["enable_timeout_s"]
     cfg["can"]["eds"] = str(OPT / "config/snake_servo.eds")
     for k in ("heartbeat_period_s", "heartbeat_timeout_s", "drive_consumer_timeout_s",
-              "boot_timeout_s"):
+              "boot_timeout_s", "sdo_timeout_s"):
         cfg["can"][k] = CAN_TIMES[k]
     head = ("# config/daemon.toml for the deployment rehearsal (tests/deploy/test_deploy.py):\n"
             f"# paths made absolute, rate_hz = {RATE_HZ} and the CAN times stretched for the "
@@ -234,6 +264,32 @@ def txqueue_burst(cycles: int = 50, frames: int = 13) -> dict[int, dict[str, int
     return out
 
 
+def install_tables() -> dict[str, float]:
+    """The host's build of the joint tables (``$VCANVM_RUN/tables``) copied into
+    ``/var/lib/snakectl/tables`` as the install step's ``tables build`` would write them (the
+    daemon's user's, the folder 0755 and the files 0644 under runuser's umask 022): the
+    rehearsal's stand-in for the fit itself, tens of minutes under TCG. Each file's name and
+    modification time (the steps after it must load them all, rebuilding none)."""
+    src = Path(os.environ.get("VCANVM_RUN", "/vmrun")) / "tables"
+    files = sorted(src.glob("*.npz"))
+    assert files, f"no joint tables built on the host in {src} (make test-deploy's --before)"
+    own = ("-o", "snakectl", "-g", "snakectl")
+    sh("install", "-d", *own, "-m", "0755", str(TABLES))
+    sh("install", *own, "-m", "0644", *map(str, files), str(TABLES))
+    return {p.name: p.stat().st_mtime for p in TABLES.iterdir()}
+
+
+def install(step: str, timeout: float = 600.0) -> subprocess.CompletedProcess[str]:
+    """One line of :data:`INSTALL_STEPS`, by the shell, as an operator types it."""
+    t0 = time.monotonic()
+    r = subprocess.run(["sh", "-c", step], capture_output=True, text=True, timeout=timeout,
+                       cwd=OPT, env=dict(os.environ, PATH=f"{OPT}/.venv/bin:"
+                                     + os.environ.get("PATH", "/usr/sbin:/usr/bin:/sbin:/bin")))
+    TIMES[f"install: {step}"] = time.monotonic() - t0
+    assert r.returncode == 0, f"{step}: exit {r.returncode}\n{r.stdout}{r.stderr}"
+    return r
+
+
 @pytest.fixture(scope="module")
 def deployed() -> Iterator[dict[str, Any]]:
     """The project installed as the secure deployment says, the drives up, the daemon
@@ -245,11 +301,13 @@ def deployed() -> Iterator[dict[str, Any]]:
     sh("mount", "--bind", "-o", "ro", str(REPO), str(OPT))
     if (OPT / ".venv").resolve() != venv.resolve():
         sh("mount", "--bind", "-o", "ro", str(venv), str(OPT / ".venv"))
-    # docs/daemon.md#secure-deployment, as written
-    sh("useradd", "--system", "--no-create-home", "--shell", "/usr/sbin/nologin", "snakectl")
-    sh(SNAKECTL, "security", "init", str(SEC), "--daemon-group", "snakectl")
-    sh("sh", "-c", "cp config/snakectl-daemon.service /etc/systemd/system/ "
-       "&& systemctl daemon-reload", cwd=OPT)
+    # docs/daemon.md#secure-deployment, as written; the tables' fit done on the host
+    for step in INSTALL_STEPS:
+        if step == TABLES_STEP:
+            tables = install_tables()
+            tables_out = install(step).stderr
+        else:
+            install(step)
     # what the simulation changes
     (SEC.parent / "daemon-sim.toml").write_text(sim_config())
     dropin = Path("/etc/systemd/system/snakectl-daemon.service.d")
@@ -284,19 +342,26 @@ def deployed() -> Iterator[dict[str, Any]]:
     TIMES["drives: start to ready"] = time.monotonic() - t0
     state0 = {"txq": txqueue_burst()}
     t0 = time.monotonic()
-    r = sh("systemctl", "enable", "--now", "--no-block", UNIT, check=False)
-    deadline = t0 + 2500.0
-    while time.monotonic() < deadline:
-        a = show(UNIT, "ActiveState", "SubState", "MainPID")
-        if a["ActiveState"] in ("active", "failed") or a["SubState"] == "auto-restart":
+    # the docs' start, which waits for the unit's verdict (READY=1, or the start's timeout)
+    start = subprocess.Popen(["sh", "-c", START_STEP], stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True, cwd=OPT)
+    while True:
+        try:
+            enable_out, _ = start.communicate(timeout=2.0)
             break
-        time.sleep(2.0)
+        except subprocess.TimeoutExpired:
+            pass
+        if time.monotonic() - t0 > 900.0:  # past the drop-in's TimeoutStartSec
+            start.kill()
+            enable_out, _ = start.communicate()
+            break
+        a = show(UNIT, "ActiveState", "SubState", "MainPID")
         if int(time.monotonic() - t0) % 120 < 2 and a["MainPID"] != "0":
             print(f"[{time.monotonic() - t0:.0f} s] {a}: {threads(int(a['MainPID']))}",
                   flush=True)
-    TIMES["systemctl enable --now (to active, probe included)"] = time.monotonic() - t0
-    ok = show(UNIT, "ActiveState")["ActiveState"] == "active"
-    state = {"enable_rc": 0 if ok else 1, "enable_out": r.stdout + r.stderr, **state0}
+    TIMES[f"{START_STEP} (to active, the probe included)"] = time.monotonic() - t0
+    state = {"enable_rc": start.returncode, "enable_out": enable_out, "tables": tables,
+             "tables_out": tables_out, **state0}
     try:
         yield state
     finally:
@@ -307,6 +372,18 @@ def deployed() -> Iterator[dict[str, Any]]:
         print("\nmeasured (s, the emulated CPU):")
         for k, v in TIMES.items():
             print(f"  {k}: {v:.2f}")
+        keep_logs()
+
+
+def keep_logs() -> None:
+    """The guest's whole journal and the times, into the run directory (make test-deploy
+    keeps it: out/test-deploy)."""
+    run = Path(os.environ.get("VCANVM_RUN", "/vmrun"))
+    if not run.is_dir():
+        return
+    r = sh("journalctl", "-b", "-o", "short-monotonic", "--no-pager", check=False)
+    (run / "journal.txt").write_text(r.stdout + r.stderr)
+    (run / "times.json").write_text(json.dumps(TIMES, indent=1) + "\n")
 
 
 def test_start_reaches_active_through_ready_and_sets_the_bit_rate(deployed):
@@ -334,6 +411,27 @@ def test_start_reaches_active_through_ready_and_sets_the_bit_rate(deployed):
     assert link["txqlen"] == UNIT_TXQUEUELEN, f"the unit's txqueuelen not set: {link}"
 
 
+def test_the_install_step_and_the_start_loaded_the_tables_rebuilding_none(deployed):
+    out = deployed["tables_out"]
+    done = [ln for ln in out.splitlines() if " in " in ln and ": " in ln]
+    assert done and all(": loaded in " in ln for ln in done), (
+        f"{TABLES_STEP} did not load every table the host built (a key differs between the "
+        f"host and the guest, or the daemon's user cannot read them):\n{out}")
+    now = {p.name: p.stat().st_mtime for p in TABLES.iterdir()}
+    assert now == deployed["tables"], (
+        f"the daemon's start changed {TABLES} (a table rebuilt: its key differs between the "
+        f"install step and the unit): before {deployed['tables']}, after {now}\n"
+        f"{journal_tail(UNIT)}")
+    owners = {p.name: p.stat().st_uid for p in [TABLES, *TABLES.iterdir()]}
+    assert set(owners.values()) == {pwd_uid("snakectl")}, f"not all the daemon's: {owners}"
+
+
+def pwd_uid(user: str) -> int:
+    import pwd
+
+    return pwd.getpwnam(user).pw_uid
+
+
 def probe() -> dict[str, Any]:
     p = Path(PROBE_OUT)
     assert p.exists(), f"the sandbox probe wrote nothing\n{journal_tail(UNIT)}"
@@ -358,7 +456,10 @@ def test_the_sandbox_lets_the_daemon_work_its_can_socket_and_its_log(deployed):
 def test_the_sandbox_refuses_writes_elsewhere_and_the_link(deployed):
     got = probe()
     allowed = {d: e for d, e in got["write_elsewhere"].items() if e == "ok"}
-    assert not allowed, f"writes outside the log directory succeeded: {allowed}"
+    print(f"writes elsewhere: {got['write_elsewhere']}; read-only mounts in the unit's "
+          f"namespace: {got['read_only_mounts']}")
+    assert not allowed, (f"writes outside the log directory succeeded: {allowed} (read-only "
+                         f"in the unit's namespace: {got['read_only_mounts']})")
     link = got["ip_link_down"]
     assert link["rc"] != 0 and "Operation not permitted" in link["stderr"], \
         f"ip link set can0 down from inside the unit: {link}"
@@ -423,7 +524,7 @@ def test_the_link_taken_down_is_a_fault_naming_the_bus_and_reset_recovers(deploy
     sh("ip", "link", "set", "can0", "down")
     try:
         st = wait_for("a fault after ip link set can0 down",
-                      lambda: (s := status()).get("faults") and s, 120.0,
+                      lambda: (s := status()).get("faults") and s, 300.0,
                       lambda: journal_tail(UNIT))
     finally:
         sh("ip", "link", "set", "can0", "up")
@@ -453,7 +554,7 @@ def test_the_watchdog_restarts_a_stopped_daemon_after_the_drives_quick_stop(depl
                        lambda: (q := show(UNIT, "MainPID", "NRestarts", "ActiveState",
                                           "ActiveEnterTimestampMonotonic"))
                        ["NRestarts"] != str(restarts) and q["ActiveState"] == "active" and q,
-                       600.0, lambda: journal_tail(UNIT))
+                       900.0, lambda: journal_tail(UNIT))  # a whole start again
         t_active = time.monotonic()
     finally:
         watch.close()
