@@ -247,3 +247,56 @@ class Scenario:
         gx, gy = (_num(goal, k, -1e9, 1e9, source) for k in ("x_mm", "y_mm"))
         return cls(data["name"], data["map"], (sx, sy, sth), (gx, gy),
                    str(data.get("description", "")))
+
+
+@dataclass(frozen=True)
+class FleetTask:
+    """One robot's task in a fleet scenario: its name, start pose and goal (mm, deg), and
+    when it may start (simulated seconds after the fleet's start)."""
+
+    robot: str
+    start: tuple[float, float, float]
+    goal: tuple[float, float]
+    start_after_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class FleetScenario:
+    """Several robots on one map (``scenarios/NAME.fleet.yaml``): the map file, each robot's
+    task, and the least distance two robots' bodies may come (``margin_mm``, their link
+    rectangles)."""
+
+    name: str
+    map_file: str
+    tasks: tuple[FleetTask, ...]
+    margin_mm: float
+    description: str = ""
+
+    @classmethod
+    def from_mapping(cls, data: Any, source: str | None = None) -> FleetScenario:
+        """``{name, map, margin_mm, description, robots: [{name, start: {x_mm, y_mm,
+        theta_deg}, goal: {x_mm, y_mm}, start_after_s}]}`` (``start_after_s`` optional, 0)."""
+        if not isinstance(data, Mapping):
+            raise OccupancyMapError("fleet scenario", type(data).__name__, "must be a mapping",
+                                    source)
+        for key in ("name", "map"):
+            if not isinstance(data.get(key), str) or not data.get(key):
+                raise OccupancyMapError(key, data.get(key), "must be a non-empty string", source)
+        robots = data.get("robots")
+        if not isinstance(robots, list) or not 2 <= len(robots) <= 31:
+            raise OccupancyMapError("robots", robots, "must be a list of 2 to 31 robots", source)
+        tasks = []
+        for r in robots:
+            if not isinstance(r, Mapping) or not isinstance(r.get("name"), str):
+                raise OccupancyMapError("robots[]", r, "must be {name, start, goal}", source)
+            one = Scenario.from_mapping({"name": r["name"], "map": data["map"],
+                                         "start": r.get("start"), "goal": r.get("goal")},
+                                        source)
+            after = _num(r, "start_after_s", 0.0, 1e6, source) if "start_after_s" in r else 0.0
+            tasks.append(FleetTask(one.name, one.start, one.goal, after))
+        names = [t.robot for t in tasks]
+        if len(set(names)) != len(names):
+            raise OccupancyMapError("robots", names, "names must differ", source)
+        return cls(data["name"], data["map"], tuple(tasks),
+                   _num(data, "margin_mm", 0.0, 1e4, source),
+                   str(data.get("description", "")))

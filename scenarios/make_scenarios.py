@@ -135,7 +135,18 @@ def alcove() -> None:
              "the room")
 
 
+def floor() -> None:
+    """The fleet's floor: a lobby 5800 mm square between four columns, where three robots'
+    routes cross (``scenarios/fleet.fleet.yaml``): one west to east, one south to north, one
+    north-west to south-east, their crossings 400–500 mm apart in the middle."""
+    c = Canvas(6000, 6000)
+    for x, y in ((1500, 1500), (4500, 1500), (1500, 4500), (4500, 4500)):
+        c.box(x - 300, y - 300, x + 300, y + 300)  # columns, 600 mm square
+    c.save("floor")
+
+
 if __name__ == "__main__":
+    floor()
     rooms()
     corridor()
     clutter()

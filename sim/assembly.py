@@ -89,7 +89,9 @@ class SimRobotConfig:
 
 
 class SimRobotAssembly:
-    """Drives, body and pose stream of the simulated robot (see the module doc).
+    """Drives, body and pose stream of the simulated robot (see the module doc); ``physics``:
+    the body, when it is built elsewhere (one of the bodies of a world of several robots,
+    :class:`sim.mujoco_fleet.MujocoFleetWorld`), instead of ``config.world``'s.
 
     Attributes (after entering): ``drives``, ``physics``, ``robot`` (the
     :class:`~sim.robot.SimRobot`), ``imu`` (the IMU node, or None).
@@ -98,15 +100,17 @@ class SimRobotAssembly:
     def __init__(self, robot: Robot, bus: can.BusABC, eds: str | os.PathLike[str],
                  publish: Callable[[m.Pose], None], config: SimRobotConfig | None = None, *,
                  clock: Callable[[], float] | None = None,
-                 imu_eds: str | os.PathLike[str] | None = None) -> None:
+                 imu_eds: str | os.PathLike[str] | None = None,
+                 physics: BodyWorld | None = None) -> None:
         self.description = robot
         self.config = config or SimRobotConfig()
         c = self.config
         self.drives = SimDriveSet(bus, robot, eds, seed=c.seed,
                                   clock=time.monotonic if clock is None else clock)
         self._wall = clock is None
-        self.physics: BodyWorld = c.world.build(robot, c.start, self.drives.positions_rad(),
-                                                c.seed)
+        # a body of a world shared with other robots is built with that world
+        self.physics: BodyWorld = physics if physics is not None else c.world.build(
+            robot, c.start, self.drives.positions_rad(), c.seed)
         self.imu: SimImuNode | None = None
         imu = None
         if robot.imu is not None and isinstance(self.physics, MujocoWorld):

@@ -272,6 +272,36 @@ def build_mjcf(robot: Robot, world: WorldConfig) -> str:
     capsules ``link<i>_l``/``_r``; actuators named as the joints. A robot with an IMU has
     the site ``imu`` in its link (the sensor's origin and axes) carrying MuJoCo's ``<gyro>``
     ``imu_gyro`` and ``<accelerometer>`` ``imu_accel``."""
+    return _model_xml(robot.name, world, [_robot_parts(robot, world)])
+
+
+def _model_xml(name: str, world: WorldConfig, parts: list[tuple[str, str, str, str]]) -> str:
+    """The model of the floor and the robots' ``parts`` (body, pairs, actuators, sensors)."""
+    tc = world.contact_timeconst_s
+    sensors = "".join(p[3] for p in parts)
+    return (
+        f'<mujoco model="{name}"><compiler angle="radian"/>'
+        f'<option timestep="{_f(world.timestep_s)}" gravity="0 0 {_f(-world.gravity_m_s2)}" '
+        f'cone="{world.cone}" solver="{world.solver}" iterations="{int(world.iterations)}" '
+        f'tolerance="{_f(world.tolerance)}" impratio="{_f(world.impratio)}" '
+        f'integrator="implicitfast" jacobian="{world.jacobian}" '
+        f'ls_iterations="{world.ls_iterations}" '
+        f'noslip_iterations="{world.noslip_iterations}"/>'
+        f'<default><geom contype="0" conaffinity="0" solref="{_f(tc)} 1"/>'
+        f'<pair solref="{_f(tc)} 1"/></default>'
+        f'<worldbody><geom name="floor" type="plane" size="0 0 1"/>'
+        + "".join(p[0] for p in parts) + '</worldbody>'
+        f'<contact>{"".join(p[1] for p in parts)}</contact>'
+        f'<actuator>{"".join(p[2] for p in parts)}</actuator>'
+        + (f'<sensor>{sensors}</sensor>' if sensors else "")
+        + '</mujoco>')
+
+
+def _robot_parts(robot: Robot, world: WorldConfig, prefix: str = "",
+                 contact: tuple[int, int] | None = None) -> tuple[str, str, str, str]:
+    """One robot's body, floor pairs, actuators and sensors, every name after ``prefix``;
+    ``contact`` (contype, conaffinity) of its capsules: bodies of other robots it touches
+    (None: it touches nothing but the floor, through its pairs)."""
     n = robot.link_count
     m = robot.link_count // 2
     ell = robot.link_length_mm * MM
@@ -291,16 +321,19 @@ def build_mjcf(robot: Robot, world: WorldConfig) -> str:
     half = 0.5 * ell - r  # capsule half-length: the capsule spans the whole link
 
     imu = robot.imu
+    # another robot's capsules: Coulomb contact with the floor's lateral coefficient
+    touch = ("" if contact is None else f' contype="{contact[0]}" conaffinity="{contact[1]}" '
+             f'friction="{_f(world.mu_lateral)} 0.005 0.0001"')
 
     def link_body(i: int, pos: str, joint: str) -> str:
         return (
-            f'<body name="link{i}" pos="{pos}">{joint}'
+            f'<body name="{prefix}link{i}" pos="{pos}">{joint}'
             f'<inertial pos="0 0 0" mass="{_f(link_mass)}" '
             f'diaginertia="{_f(ixx)} {_f(iyy)} {_f(izz)}"/>'
             + (imu_site() if imu is not None and i == imu.link else "") +
-            f'<geom name="link{i}_l" type="capsule" size="{_f(r)}" '
+            f'<geom name="{prefix}link{i}_l" type="capsule" size="{_f(r)}"{touch} '
             f'fromto="{_f(-half)} {_f(y_rail)} 0 {_f(half)} {_f(y_rail)} 0"/>'
-            f'<geom name="link{i}_r" type="capsule" size="{_f(r)}" '
+            f'<geom name="{prefix}link{i}_r" type="capsule" size="{_f(r)}"{touch} '
             f'fromto="{_f(-half)} {_f(-y_rail)} 0 {_f(half)} {_f(-y_rail)} 0"/>')
 
     def imu_site() -> str:
@@ -309,7 +342,7 @@ def build_mjcf(robot: Robot, world: WorldConfig) -> str:
         rot = imu.rotation
         xy = " ".join(_f(v) for v in (*rot[:, 0], *rot[:, 1]))
         pos = " ".join(_f(v * MM) for v in imu.position_mm)
-        return f'<site name="imu" pos="{pos}" xyaxes="{xy}" size="0.005"/>'
+        return f'<site name="{prefix}imu" pos="{pos}" xyaxes="{xy}" size="0.005"/>'
 
     def hinge(k: int, sign: float) -> str:
         jt = robot.joints[k - 1]
@@ -319,7 +352,7 @@ def build_mjcf(robot: Robot, world: WorldConfig) -> str:
         # the joint sits at the end of the link that is nearer the middle
         px = -0.5 * ell if sign > 0 else 0.5 * ell
         lim = jt.limits.position_rad
-        return (f'<joint name="{jt.name}" type="hinge" axis="{axis}" pos="{_f(px)} 0 0" '
+        return (f'<joint name="{prefix}{jt.name}" type="hinge" axis="{axis}" pos="{_f(px)} 0 0" '
                 f'range="{_f(-lim)} {_f(lim)}" limited="true" '
                 f'armature="{_f(world.armature_kg_m2)}"/>')
 
@@ -332,39 +365,28 @@ def build_mjcf(robot: Robot, world: WorldConfig) -> str:
     for i in range(m - 1, -1, -1):
         tail = tail + link_body(i, f"{_f(-ell)} 0 0", hinge(i + 1, -1.0))
     tail += "</body>" * m
-    middle = (link_body(m, f"0 0 {_f(r)}", '<freejoint name="root"/>') + head + tail
+    middle = (link_body(m, f"0 0 {_f(r)}", f'<freejoint name="{prefix}root"/>') + head + tail
               + "</body>")
     fr = world
     pairs = "".join(
-        f'<pair geom1="link{i}_{s}" geom2="floor" condim="3" '
+        f'<pair geom1="{prefix}link{i}_{s}" geom2="floor" condim="3" '
         f'friction="{_f(fr.mu_axial)} {_f(fr.mu_lateral)} 0 0 0"/>'
         for i in range(n) for s in ("l", "r"))
     if world.servo_model == "geared":  # the torque is the servo model's (MujocoWorld)
         ts = world.stall_torque_nm
         acts = "".join(
-            f'<motor name="{jt.name}" joint="{jt.name}" gear="1" ctrllimited="true" '
+            f'<motor name="{prefix}{jt.name}" joint="{prefix}{jt.name}" gear="1" '
+            'ctrllimited="true" '
             f'ctrlrange="{_f(-ts)} {_f(ts)}"/>' for jt in robot.joints)
     else:
         acts = "".join(
-            f'<position name="{jt.name}" joint="{jt.name}" kp="{_f(fr.kp_nm_per_rad)}" '
+            f'<position name="{prefix}{jt.name}" joint="{prefix}{jt.name}" '
+            f'kp="{_f(fr.kp_nm_per_rad)}" '
             f'kv="{_f(fr.kv_nm_s_per_rad)}"/>' for jt in robot.joints)
-    tc = world.contact_timeconst_s
-    return (
-        f'<mujoco model="{robot.name}"><compiler angle="radian"/>'
-        f'<option timestep="{_f(world.timestep_s)}" gravity="0 0 {_f(-world.gravity_m_s2)}" '
-        f'cone="{world.cone}" solver="{world.solver}" iterations="{int(world.iterations)}" '
-        f'tolerance="{_f(world.tolerance)}" impratio="{_f(world.impratio)}" '
-        f'integrator="implicitfast" jacobian="{world.jacobian}" '
-        f'ls_iterations="{world.ls_iterations}" '
-        f'noslip_iterations="{world.noslip_iterations}"/>'
-        f'<default><geom contype="0" conaffinity="0" solref="{_f(tc)} 1"/>'
-        f'<pair solref="{_f(tc)} 1"/></default>'
-        f'<worldbody><geom name="floor" type="plane" size="0 0 1"/>'
-        f'{middle}</worldbody>'
-        f'<contact>{pairs}</contact><actuator>{acts}</actuator>'
-        + ('<sensor><gyro name="imu_gyro" site="imu"/>'
-           '<accelerometer name="imu_accel" site="imu"/></sensor>' if imu is not None else "")
-        + '</mujoco>')
+    sensors = (f'<gyro name="{prefix}imu_gyro" site="{prefix}imu"/>'
+               f'<accelerometer name="{prefix}imu_accel" site="{prefix}imu"/>'
+               if imu is not None else "")
+    return middle, pairs, acts, sensors
 
 
 def _support_slope(pts: np.ndarray) -> float:
@@ -426,52 +448,97 @@ class MujocoWorld:
                  imu_seed: int = 0) -> None:
         import mujoco
 
-        self._mj = mujoco
-        self.robot = robot
-        self.world = world or WorldConfig()
+        world = world or WorldConfig()
         try:
-            self.model = mujoco.MjModel.from_xml_string(build_mjcf(robot, self.world))
+            model = mujoco.MjModel.from_xml_string(build_mjcf(robot, world))
         except ValueError as exc:
             raise SimulationError(f"the MuJoCo model did not build: {exc}") from exc
-        self.data = mujoco.MjData(self.model)
+        self._bind(robot, world, model, mujoco.MjData(model), "")
+        q = self._placed(q0_rad, pose0)
+        for _ in range(round(settle_s / self.model.opt.timestep)):
+            self._substep(q)
+        self._begin(imu_seed)
+
+    @classmethod
+    def in_shared_model(cls, robot: Robot, world: WorldConfig, model: Any, data: Any,
+                        prefix: str, pose0: tuple[float, float, float],
+                        q0_rad: np.ndarray | None = None) -> MujocoWorld:
+        """The body of ``robot`` whose names start with ``prefix`` in a model of several
+        (:class:`sim.mujoco_fleet.MujocoFleetWorld` builds it, settles it and steps it),
+        placed at ``pose0``; the world it shares then calls :meth:`_begin`."""
+        self = cls.__new__(cls)
+        self._bind(robot, world, model, data, prefix)
+        self._shared = True
+        self._placed(q0_rad, pose0)
+        return self
+
+    def _bind(self, robot: Robot, world: WorldConfig, model: Any, data: Any,
+              prefix: str) -> None:
+        """The indices of this robot's bodies, joints, actuators, capsules and sensors in
+        ``model`` (its names start with ``prefix``)."""
+        import mujoco
+
+        self._mj = mujoco
+        self.robot = robot
+        self.world = world
+        self.model, self.data = model, data
+        self._shared = False
+
+        def idx(kind: Any, name: str) -> int:
+            i = int(mujoco.mj_name2id(model, kind, prefix + name))
+            if i < 0:
+                raise SimulationError(f"the MuJoCo model has no {prefix + name!r}")
+            return i
+
+        obj = mujoco.mjtObj
         n = robot.link_count
         self._m = n // 2
-        self._bodies = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY,
-                                                   f"link{i}") for i in range(n)])
-        self._qadr = np.array([self.model.jnt_qposadr[mujoco.mj_name2id(
-            self.model, mujoco.mjtObj.mjOBJ_JOINT, j.name)] for j in robot.joints])
-        self._vadr = np.array([self.model.jnt_dofadr[mujoco.mj_name2id(
-            self.model, mujoco.mjtObj.mjOBJ_JOINT, j.name)] for j in robot.joints])
-        self._geom_link = {mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM,
-                                             f"link{i}_{s}"): i
+        self._bodies = np.array([idx(obj.mjOBJ_BODY, f"link{i}") for i in range(n)])
+        joints = [idx(obj.mjOBJ_JOINT, j.name) for j in robot.joints]
+        self._qadr = np.array([model.jnt_qposadr[j] for j in joints])
+        self._vadr = np.array([model.jnt_dofadr[j] for j in joints])
+        self._free = int(model.jnt_qposadr[idx(obj.mjOBJ_JOINT, "root")])
+        self._act = np.array([idx(obj.mjOBJ_ACTUATOR, j.name) for j in robot.joints])
+        self._geom_link = {idx(obj.mjOBJ_GEOM, f"link{i}_{s}"): i
                            for i in range(n) for s in ("l", "r")}
         self._half = 0.5 * robot.link_length_mm * MM
-        q = np.zeros(robot.joint_count) if q0_rad is None else np.asarray(q0_rad, float)
         #: the geared servo's model, or None (MuJoCo's position servos follow the set point)
         self.servo: GearedServo | None = (self.world.geared_servo
                                           if self.world.servo_model == "geared" else None)
         patches = self.world.patches
         #: the floor's friction patches, or None (one coefficient everywhere)
         self.patches: PatchField | None = PatchField(patches) if patches else None
-        floor = self._floor_id  # the pairs' capsules, in pair order (either side of a pair)
-        g1, g2 = self.model.pair_geom1, self.model.pair_geom2
-        self._capsules = np.where(g1 == floor, g2, g1)
+        floor = self._floor_id  # this robot's pairs and their capsules, in pair order
+        g1, g2 = model.pair_geom1, model.pair_geom2
+        capsules = np.where(g1 == floor, g2, g1)
+        self._pairs = np.flatnonzero(np.isin(capsules, list(self._geom_link)))
+        self._capsules = capsules[self._pairs]
+        self._imu_names = (prefix + "imu_gyro", prefix + "imu_accel")
+
+    def _placed(self, q0_rad: np.ndarray | None, pose0: tuple[float, float, float]
+                ) -> np.ndarray:
+        """Place the body (:meth:`_place`) with the servos holding ``q0_rad``; those angles."""
+        q = (np.zeros(self.robot.joint_count) if q0_rad is None
+             else np.asarray(q0_rad, dtype=float))
         self._place(q, np.asarray(pose0, dtype=float))
         self.q_cmd = q.copy()
-        self.data.ctrl[:] = q
-        for _ in range(round(settle_s / self.model.opt.timestep)):
-            self._substep(q)
+        self.data.ctrl[self._act] = q
+        return q
+
+    def _begin(self, imu_seed: int = 0) -> None:
+        """Time zero: after the settling, the pose, the twist and the sensors start."""
         self.t_s = 0.0
         self.pose = self._frame()
         self.xi = np.zeros(3)
         self.newton_max = 0
         #: ∫ Σ_j |τ_j·q̇_j| dt of the joint servos since t = 0, J (every substep)
         self.actuator_work_j = 0.0
+        robot = self.robot
         self._imu_errors = ImuErrors(robot.imu, imu_seed) if robot.imu is not None else None
         self.imu: ImuSample | None = None
         self.imu_true: ImuSample | None = None
         if self._imu_errors is not None:
-            sensor = self.model.sensor("imu_gyro"), self.model.sensor("imu_accel")
+            sensor = [self.model.sensor(name) for name in self._imu_names]
             self._imu_adr = [int(x.adr[0]) for x in sensor]
             g, a = self._imu_adr
             self.imu_true = ImuSample(0.0, self.data.sensordata[g:g + 3].copy(),
@@ -488,14 +555,15 @@ class MujocoWorld:
         """
         mj = self._mj
         d = self.data
+        f = self._free  # the free joint: position, then orientation
         d.qpos[self._qadr] = q
-        d.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
-        d.qpos[0:3] = 0.0
+        d.qpos[f + 3:f + 7] = (1.0, 0.0, 0.0, 0.0)
+        d.qpos[f:f + 3] = 0.0
         mj.mj_kinematics(self.model, d)
         pitch = math.atan(_support_slope(self.points_3d_m()))
         # pitch the middle link so that the supporting line is level
         qp = np.array([math.cos(0.5 * pitch), 0.0, math.sin(0.5 * pitch), 0.0])
-        d.qpos[3:7] = qp
+        d.qpos[f + 3:f + 7] = qp
         mj.mj_kinematics(self.model, d)
         g = _body_frame(self.points_3d_m(), self._m)
         # turn about z by pose0.θ − g.θ, then move the frame's origin to pose0
@@ -506,10 +574,10 @@ class MujocoWorld:
         qz = np.array([math.cos(0.5 * dth), 0.0, 0.0, math.sin(0.5 * dth)])
         quat = np.empty(4)
         mj.mju_mulQuat(quat, qz, qp)
-        d.qpos[0:3] = (tx, ty, 0.0)
-        d.qpos[3:7] = quat
+        d.qpos[f:f + 3] = (tx, ty, 0.0)
+        d.qpos[f + 3:f + 7] = quat
         mj.mj_kinematics(self.model, d)
-        d.qpos[2] -= min(self._capsule_bottom(gi) for gi in self._geom_link)
+        d.qpos[f + 2] -= min(self._capsule_bottom(gi) for gi in self._geom_link)
         d.qvel[:] = 0.0
         mj.mj_forward(self.model, d)
 
@@ -530,56 +598,75 @@ class MujocoWorld:
         friction under each capsule, for the next substep."""
         d = self.data
         if self.servo is None:
-            d.ctrl[:] = q_set
+            d.ctrl[self._act] = q_set
         else:
-            d.ctrl[:] = self.servo.torque_nm(q_set, d.qpos[self._qadr], d.qvel[self._vadr])
+            d.ctrl[self._act] = self.servo.torque_nm(q_set, d.qpos[self._qadr],
+                                                     d.qvel[self._vadr])
         if self.patches is not None:
             fa, fl = self.patches.at(d.geom_xpos[self._capsules, :2])
-            self.model.pair_friction[:, 0] = self.world.mu_axial * fa
-            self.model.pair_friction[:, 1] = self.world.mu_lateral * fl
+            self.model.pair_friction[self._pairs, 0] = self.world.mu_axial * fa
+            self.model.pair_friction[self._pairs, 1] = self.world.mu_lateral * fl
 
     def step(self, dt_s: float, q_rad: np.ndarray) -> np.ndarray:
         """Advance by ``dt_s`` with the servos' set point moving linearly to ``q_rad`` (the
         angles the drives reached at its end); the new pose (x_mm, y_mm, θ_rad). The world
-        integrates in whole substeps of at most its time step that add up to ``dt_s``."""
-        if not dt_s > 0.0:
-            raise SimulationError(f"dt_s = {dt_s!r}: must be > 0")
+        integrates in whole substeps of at most its time step that add up to ``dt_s``.
+
+        Raises:
+            SimulationError: a bad step or angles, the world diverged, or this body shares
+                its model with others (their world steps them all at once).
+        """
+        if self._shared:
+            raise SimulationError(f"the body of {self.robot.name!r} shares its MuJoCo model "
+                                  "with other robots: the world they share steps them all "
+                                  "(MujocoFleetWorld.step)")
+        k = substeps(dt_s, self.world.timestep_s)
+        self.model.opt.timestep = dt_s / k
+        ramp = self._ramp(k, q_rad)
+        step, model, d = self._mj.mj_step, self.model, self.data
+        for i in range(k):
+            self._set_inputs(ramp[i])
+            step(model, d)
+            self._after_substep()
+        return self._finish(dt_s, k)
+
+    def _ramp(self, k: int, q_rad: np.ndarray) -> np.ndarray:
+        """The servos' set points of the next ``k`` substeps, linear from the last to
+        ``q_rad``; the step's sums start."""
         q = np.asarray(q_rad, dtype=float)
         if q.shape != (self.robot.joint_count,) or not np.isfinite(q).all():
             raise SimulationError(f"q_rad = {q!r}: need {self.robot.joint_count} finite angles")
-        # whole substeps of at most the world's time step, exactly dt_s together
-        k = max(1, math.ceil(dt_s / self.world.timestep_s - 1e-9))
-        self.model.opt.timestep = dt_s / k
-        ramp = self.q_cmd + np.outer(np.arange(1, k + 1) / k, q - self.q_cmd)
+        self._sensed = np.zeros(6)
+        self._work = 0.0
+        self._niter = 0
+        self._q_next = q.copy()
+        return self.q_cmd + np.outer(np.arange(1, k + 1) / k, q - self.q_cmd)
+
+    def _after_substep(self) -> None:
+        """What each substep adds: the solver's iterations, the servos' work, the sensors."""
         d = self.data
-        step, model, niter = self._mj.mj_step, self.model, 0
-        imu = self._imu_errors is not None
-        sensed = np.zeros(6)
-        vadr, h, work = self._vadr, dt_s / k, 0.0
-        plain = self.servo is None and self.patches is None
-        for i in range(k):
-            if plain:
-                d.ctrl[:] = ramp[i]
-            else:
-                self._set_inputs(ramp[i])
-            step(model, d)
-            niter = max(niter, int(d.solver_niter[0]))
-            work += float(np.abs(d.actuator_force * d.qvel[vadr]).sum())
-            if imu:  # the sensors of each substep's state: their mean over the step
-                g, a = self._imu_adr
-                sensed[:3] += d.sensordata[g:g + 3]
-                sensed[3:] += d.sensordata[a:a + 3]
-        self.newton_max = max(self.newton_max, niter)
-        self.actuator_work_j += work * h
+        self._niter = max(self._niter, int(d.solver_niter[0]))
+        self._work += float(np.abs(d.actuator_force[self._act] * d.qvel[self._vadr]).sum())
+        if self._imu_errors is not None:  # each substep's state: their mean over the step
+            g, a = self._imu_adr
+            self._sensed[:3] += d.sensordata[g:g + 3]
+            self._sensed[3:] += d.sensordata[a:a + 3]
+
+    def _finish(self, dt_s: float, k: int) -> np.ndarray:
+        """After the ``k`` substeps of a step of ``dt_s`` (their last set point the one the
+        step was given): the pose, the twist, the sensors; the new pose."""
+        d = self.data
+        self.newton_max = max(self.newton_max, self._niter)
+        self.actuator_work_j += self._work * dt_s / k
         if not np.isfinite(d.qpos).all():
             raise SimulationError(f"the MuJoCo world diverged at t = {self.t_s:.3f} s")
-        self.q_cmd = q.copy()
+        self.q_cmd = self._q_next
         pose = self._frame()
         self.xi = _twist(self.pose, pose) / dt_s
         self.pose = pose
         self.t_s += dt_s
         if self._imu_errors is not None:
-            sensed /= k
+            sensed = self._sensed / k
             self.imu_true = ImuSample(self.t_s, sensed[:3], sensed[3:])
             self.imu = self._imu_errors.apply(self.t_s, dt_s, sensed[:3], sensed[3:])
         return self.pose
@@ -649,15 +736,16 @@ class MujocoWorld:
         out = np.zeros((self.robot.link_count, 3))
         f6 = np.zeros(6)
         d = self.data
+        floor = self._floor_id
         for i in range(d.ncon):
             con = d.contact[i]
             link = self._geom_link.get(int(con.geom1), self._geom_link.get(int(con.geom2)))
-            if link is None:
-                continue
+            if link is None or floor not in (int(con.geom1), int(con.geom2)):
+                continue  # another robot's, or one with another robot (not the ground)
             mj.mj_contactForce(self.model, d, i, f6)
             frame = con.frame.reshape(3, 3)  # rows: normal, tangent 1, tangent 2
             f = frame.T @ f6[:3]  # on geom2 from geom1, world axes
-            out[link] += f if int(con.geom1) == self._floor_id else -f
+            out[link] += f if int(con.geom1) == floor else -f
         return out
 
     @property
@@ -672,6 +760,17 @@ class MujocoWorld:
         """The simulated gyro's bias now (sensor axes), the truth an estimate is judged by."""
         e = self._imu_errors
         return None if e is None else e.gyro_bias_rad_s.copy()
+
+
+def substeps(dt_s: float, timestep_s: float) -> int:
+    """The whole substeps of at most ``timestep_s`` that make a step of ``dt_s`` exactly.
+
+    Raises:
+        SimulationError: ``dt_s`` is not > 0.
+    """
+    if not dt_s > 0.0:
+        raise SimulationError(f"dt_s = {dt_s!r}: must be > 0")
+    return max(1, math.ceil(dt_s / timestep_s - 1e-9))
 
 
 def mujoco_version() -> str:

@@ -273,17 +273,36 @@ class SimRobot:
         """After the cycle at ``t_s`` (its SYNC answered): drives' timers at ``t_s``, the
         body moved to ``t_s + dt_s`` by the positions the drives reached (every
         ``body_every`` cycles, over their sum), poses published."""
+        due = self.tick(t_s, dt_s)
+        if due is not None:
+            self.physics.step(due, self.drives.positions_rad())
+            self.body_moved()
+        return self.publish_at(t_s + dt_s)
+
+    def tick(self, t_s: float, dt_s: float) -> float | None:
+        """The first part of :meth:`step`: the drives' timers at ``t_s``; the length of the
+        body's step due now (the sum of the cycles it covers), None when not due. A world
+        that moves several robots' bodies at once (:class:`sim.mujoco_fleet.MujocoFleetWorld`)
+        steps them with each robot's :meth:`SimDriveSet.positions_rad`, then each robot
+        calls :meth:`body_moved` and :meth:`publish_at`."""
         self.drives.tick(t_s)
         if self.imu is not None:
             self.imu[0].tick(t_s)
         self._cycles += 1
         self._body_dt += dt_s
-        if self._cycles % self.body_every == 0:  # the body steps every body_every cycles
-            self.physics.step(self._body_dt, self.drives.positions_rad())
-            self._body_dt = 0.0
-            self._hand_joints()
-            self._hand_imu()
-        self.t_s = t_s + dt_s
+        if self._cycles % self.body_every:
+            return None
+        due, self._body_dt = self._body_dt, 0.0
+        return due
+
+    def body_moved(self) -> None:
+        """After the body's step: what the joints reached and the IMU's reading, handed on."""
+        self._hand_joints()
+        self._hand_imu()
+
+    def publish_at(self, t_s: float) -> list[m.Pose]:
+        """The robot's time is now ``t_s``: publish the poses due."""
+        self.t_s = t_s
         return self.publish_due()
 
     def _hand_joints(self) -> None:

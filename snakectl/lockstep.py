@@ -57,6 +57,7 @@ from gaits.robot import Robot
 from gaits.table import JointTable
 from sim.assembly import SimRobotAssembly, SimRobotConfig
 from sim.robot import LockstepError, SimRobot
+from sim.world import BodyWorld
 from snakectl.config import REPO_ROOT
 from snakectl.logmeta import log_metadata
 
@@ -153,8 +154,13 @@ class LockstepRig:
     """
 
     def __init__(self, robot: Robot, tables: Mapping[Gait, JointTable], maps: GaitMaps,
-                 eds: str | os.PathLike[str], settings: RigSettings | None = None) -> None:
+                 eds: str | os.PathLike[str], settings: RigSettings | None = None,
+                 physics: BodyWorld | None = None) -> None:
         self.robot = robot
+        #: the body when a world of several robots holds it (None: the rig builds it from
+        #: ``settings.robot.world``); such a rig is stepped by
+        #: :class:`snakectl.fleet_lockstep.FleetLockstep`
+        self.shared_body = physics
         self.settings = settings or RigSettings()
         self.tables, self.maps, self.eds = tables, maps, eds
         #: the control rate: the daemon's, else the robot description's
@@ -209,7 +215,8 @@ class LockstepRig:
         pose_pub = declare_publisher(robot_session or session, self.keys.pose, m.Pose)
         st.callback(pose_pub.close)
         sim = st.enter_context(SimRobotAssembly(
-            self.robot, open_bus(can_cfg), self.eds, pose_pub.put, s.robot, clock=self.clock))
+            self.robot, open_bus(can_cfg), self.eds, pose_pub.put, s.robot, clock=self.clock,
+            physics=self.shared_body))
         self.sim: SimRobot = sim.robot
         self.drives = sim.drives
         asm = st.enter_context(DaemonAssembly(
@@ -253,13 +260,35 @@ class LockstepRig:
         self.rec = self.daemon.step(t)
 
     def _between(self, t: float, h: float) -> None:
+        due = self.drives_after(t, h)
+        if due is not None:
+            self.sim.physics.step(due, self.sim.drives.positions_rad())
+            self.sim.body_moved()
+        self.poses_at(t + h)
+
+    def drives_after(self, t: float, h: float) -> float | None:
+        """After the daemon's step at ``t`` (module doc, 2): wait for the drives' answers,
+        the clock to ``t + h``, the drives' timers; the body's step due (None: not now)."""
         self.sim.wait_answered(self.master.sync_count, self.master.answered,
                                self.settings.lockstep_timeout_s)
         self.clock.set(t + h)
+        return self.sim.tick(t, h)
+
+    def poses_at(self, t: float) -> None:
+        """After the body's step: the poses due at ``t`` published and received."""
         before, got = self.sim.published, self.daemon.poses_received
-        self.sim.step(t, h)
+        self.sim.publish_at(t)
         if self.sim.published > before:
             self._wait_poses(got + self.sim.published - before)
+
+    def step_daemon(self) -> tuple[float, float]:
+        """The daemon's half of a cycle (module doc, 1) at the loop's time: (that time, the
+        period). A world of several robots
+        (:class:`snakectl.fleet_lockstep.FleetLockstep`) steps every robot's
+        daemon, then :meth:`drives_after`, the bodies together, :meth:`poses_at`."""
+        t = self.loop.t_s
+        self.loop.run(self._cycle, self.loop.period_s)
+        return t, self.loop.period_s
 
     def cycle(self) -> CycleRecord:
         """One control cycle of daemon and robot (module doc)."""

@@ -27,7 +27,13 @@ import numpy as np
 
 from gaits.maps import ControlToActionMap, ControlToActionMapError, GaitMaps
 from planner.errors import OccupancyMapError
-from planner.world import OccupancyGrid, Scenario, check_map_meta, grid_from_map_server
+from planner.world import (
+    FleetScenario,
+    OccupancyGrid,
+    Scenario,
+    check_map_meta,
+    grid_from_map_server,
+)
 from sim.world import DEFAULT_WORLD
 from snakectl.config import REPO_ROOT, WORLD_MAP_FILES
 
@@ -123,6 +129,27 @@ def load_scenario(name_or_path: str) -> tuple[Scenario, OccupancyGrid]:
         raise OccupancyMapError("scenario", name_or_path,
                                 f"no such scenario; known: {', '.join(scenario_names())}")
     sc = Scenario.from_mapping(_yaml(p), source=str(p))
+    return sc, load_occupancy_map(p.parent / sc.map_file)
+
+
+def fleet_scenario_path(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") and p.exists():
+        return p
+    return SCENARIO_DIR / f"{name_or_path}.fleet.yaml"
+
+
+def fleet_scenario_names() -> list[str]:
+    return sorted(q.name.removesuffix(".fleet.yaml") for q in SCENARIO_DIR.glob("*.fleet.yaml"))
+
+
+def load_fleet_scenario(name_or_path: str) -> tuple[FleetScenario, OccupancyGrid]:
+    """A fleet scenario by name (``scenarios/NAME.fleet.yaml``) or path, and its map."""
+    p = fleet_scenario_path(name_or_path)
+    if not p.exists():
+        raise OccupancyMapError("fleet scenario", name_or_path, "no such fleet scenario; "
+                                f"known: {', '.join(fleet_scenario_names())}")
+    sc = FleetScenario.from_mapping(_yaml(p), source=str(p))
     return sc, load_occupancy_map(p.parent / sc.map_file)
 
 
