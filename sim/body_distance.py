@@ -77,7 +77,7 @@ def min_body_distance_mm(chains_a: Sequence[np.ndarray], chains_b: Sequence[np.n
     ``k``-th chain of each): (distance mm, the sample it was at). Samples whose bodies'
     bounding circles are farther apart than the least distance found so far are skipped
     (their distance is at least the gap between the circles)."""
-    if len(chains_a) != len(chains_b) or not chains_a:
+    if len(chains_a) != len(chains_b) or len(chains_a) == 0:
         raise SimulationError(f"{len(chains_a)} and {len(chains_b)} samples: need as many "
                               "of each, at least one")
     best, at = np.inf, -1

@@ -88,6 +88,10 @@ class MujocoFleetWorld:
         self.bodies = [MujocoWorld.in_shared_model(r, self.world, self.model, self.data,
                                                    f"{r.name}/", p, q)
                        for r, p, q in zip(robots, poses0, q0, strict=True)]
+        #: the robot (index) each geom belongs to, -1 for the floor
+        self._owner = np.full(self.model.ngeom, -1, dtype=int)
+        for k, b in enumerate(self.bodies):
+            self._owner[list(b._geom_link)] = k
         mujoco.mj_forward(self.model, self.data)
         if self.robot_contacts():
             raise SimulationError("the robots start touching each other: "
@@ -100,7 +104,6 @@ class MujocoFleetWorld:
         for b, seed in zip(self.bodies, seeds, strict=True):
             b._begin(seed)
         self.t_s = 0.0
-        self._owner = {g: k for k, b in enumerate(self.bodies) for g in b._geom_link}
 
     def step(self, dt_s: float, q_rad: Sequence[np.ndarray]) -> None:
         """Advance every body by ``dt_s``, robot ``k``'s servos' set point moving linearly
@@ -128,33 +131,29 @@ class MujocoFleetWorld:
             b._finish(dt_s, k)
         self.t_s += dt_s
 
-    def robot_contacts(self) -> list[tuple[str, str]]:
-        """The pairs of robots (names) whose bodies touch now."""
-        out: set[tuple[str, str]] = set()
+    def _touching(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The contacts between two robots now: their indices, and each side's robot."""
         d = self.data
-        for i in range(d.ncon):
-            a = self._owner_of(int(d.contact[i].geom1))
-            b = self._owner_of(int(d.contact[i].geom2))
-            if a is not None and b is not None and a != b:
-                pair = sorted((self.bodies[a].robot.name, self.bodies[b].robot.name))
-                out.add((pair[0], pair[1]))
-        return sorted(out)
+        n = int(d.ncon)
+        if n == 0:
+            empty = np.zeros(0, dtype=int)
+            return empty, empty, empty
+        a = self._owner[np.asarray(d.contact.geom1[:n], dtype=int)]
+        b = self._owner[np.asarray(d.contact.geom2[:n], dtype=int)]
+        between = (a >= 0) & (b >= 0) & (a != b)
+        return np.flatnonzero(between), a[between], b[between]
+
+    def robot_contacts(self) -> list[tuple[str, str]]:
+        """The pairs of robots (names, sorted) whose bodies touch now."""
+        _, a, b = self._touching()
+        names = [body.robot.name for body in self.bodies]
+        return sorted({tuple(sorted((names[i], names[j]))) for i, j in zip(a, b, strict=True)})
 
     def robot_contact_force_n(self) -> float:
         """The sum of the normal forces between robots' bodies now, N."""
         f6 = np.zeros(6)
         total = 0.0
-        d = self.data
-        for i in range(d.ncon):
-            a = self._owner_of(int(d.contact[i].geom1))
-            b = self._owner_of(int(d.contact[i].geom2))
-            if a is not None and b is not None and a != b:
-                self._mj.mj_contactForce(self.model, d, i, f6)
-                total += abs(float(f6[0]))
+        for i in self._touching()[0]:
+            self._mj.mj_contactForce(self.model, self.data, int(i), f6)
+            total += abs(float(f6[0]))
         return total
-
-    def _owner_of(self, geom: int) -> int | None:
-        owner = getattr(self, "_owner", None)
-        if owner is None:  # before the bodies are all known: look them up
-            owner = {g: k for k, b in enumerate(self.bodies) for g in b._geom_link}
-        return owner.get(geom)

@@ -174,7 +174,7 @@ def _run(rig: LockstepRig, grid: OccupancyGrid, goal: tuple[float, float], plan:
     sim, loop, controller = rig.sim, rig.loop, rig.controller
     clear = Clearance(grid.blocked, grid.resolution_mm, grid.origin_mm,
                       0.5 * controller.robot.body_width_mm)
-    track = _Track(clear)
+    track = Track(clear)
     gaits: list[tuple[str | None, CycleMode]] = []
     modes: list[tuple[float, CycleMode, State]] = []
     pending = sorted(s.faults, key=lambda f: f.at_s)
@@ -235,7 +235,7 @@ def _estimate_error(controller: Controller, sim: SimRobot) -> float | None:
     return math.hypot(est[0] - x, est[1] - y)
 
 
-class _Track:
+class Track:
     """The trajectory samples (JSON), the series (pictures) and the clearance."""
 
     def __init__(self, clear: Clearance) -> None:

@@ -22,6 +22,13 @@ blocked cell), ``min_clearance_mm``, ``sim_time_s``, ``wall_time_s``, ``gait_swi
 injected. Exit codes: 0 goal reached, 1 not reached, 2 user
 error.
 
+``snakectl scenario fleet`` runs several robots on one map at once (``--fleet NAME``,
+default ``crossing``: three robots whose routes cross): every body in one MuJoCo model in
+lockstep, or ``--realtime`` their processes under a Zenoh router with the secure fleet
+profile. Its ``--json`` has ``robots`` (each robot's result, as above, with its start and
+done times), ``min_robot_distance_mm`` (the closest two robots' link rectangles came),
+``makespan_s``, the ``checks`` and ``passed``; exit code 0 when every check passed.
+
 ``--world`` is the world the simulated body moves in: ``mujoco`` (the rigid-body world of
 ``config/world_mujoco.toml``, ``--world-file`` for another; the default) or ``articulated``
 (the shape-centric model of the 13-link chain; ``shape``, its old name, is still taken).
@@ -54,6 +61,7 @@ from typing import Any
 
 from sim.world import DEFAULT_WORLD
 from snakectl.commands._pose_source import add_pose_source_options
+from snakectl.commands._scenario_fleet import add_fleet_options, run_fleet
 from snakectl.commands._sim_common import add_world_options
 from snakectl.commands.plan import _floats, add_gait_options, robot_gaits
 from snakectl.config import world_map_file
@@ -63,7 +71,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("scenario", help="plan, upload and run a route on the simulated robot",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", nargs="?", metavar="NAME", help="scenario in scenarios/ "
-                   "(rooms, corridor, clutter, alcove) or a .scenario.yaml path")
+                   "(rooms, corridor, clutter, alcove) or a .scenario.yaml path; fleet: "
+                   "several robots on one map (--fleet)")
     p.add_argument("--map", metavar="FILE.yaml", help="ROS map_server map (with --start, --goal)")
     p.add_argument("--start", metavar="X,Y,THETA_DEG", type=lambda s: _floats(s, 3, "--start"))
     p.add_argument("--goal", metavar="X,Y", type=lambda s: _floats(s, 2, "--goal"))
@@ -104,6 +113,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--plan", metavar="PLAN.json", help="run this plan file (snakectl.plan/1) "
                    "instead of planning: the body starts at its first waypoint; the goal is "
                    "the scenario's or --goal")
+    add_fleet_options(p)
     p.set_defaults(run=run)
 
 
@@ -207,6 +217,8 @@ def run(args: argparse.Namespace) -> int:
     from snakectl.lockstep import RigSettings, rig_daemon_config
     from snakectl.scenario import Fault, RunSettings, body_every
 
+    if args.name == "fleet":
+        return run_fleet(args)
     wall0 = time.perf_counter()
     try:
         faults = tuple(Fault.parse(f) for f in args.fault)
