@@ -216,7 +216,9 @@ class ProcessRig:
         router: a Zenoh router's endpoint (``snakectl router``): the daemon joins it as a
             client (listening nowhere) and :attr:`endpoint` is the router's, where the
             simulated robot and the tools connect; None: the daemon listens on a fresh
-            port of its own. Not with a ``[bus]`` that names a zenoh configuration file.
+            port of its own. With a ``[bus]`` that names a zenoh configuration file, the
+            file says where the daemon connects (the same router, the secure fleet's
+            ``daemon-<robot>.json5``) and ``router`` only where the others do.
     """
 
     def __init__(self, folder: Path, daemon: DaemonConfig, *,
@@ -227,10 +229,7 @@ class ProcessRig:
         self.can_port, zport = free_ports(2)
         self.channel = f"ws://127.0.0.1:{self.can_port}/"
         self.endpoint = router or f"tcp/127.0.0.1:{zport}"
-        if "zenoh_config" in daemon.bus:
-            if router is not None:
-                raise ValueError("router: the daemon's [bus] names a zenoh configuration "
-                                 "file, which says where it connects")
+        if "zenoh_config" in daemon.bus:  # the file says where the daemon connects
             bus = dict(daemon.bus)
         elif router is not None:  # a fleet's robot: a client of the router
             bus = {**daemon.bus, "mode": "client", "connect": [router], "listen": []}

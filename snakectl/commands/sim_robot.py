@@ -58,6 +58,7 @@ def add_parser(gaits: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import threading
+    import time
 
     from drivers import messages as m
     from drivers.canbus import bus_config_from_args, open_bus
@@ -94,7 +95,9 @@ def run(args: argparse.Namespace) -> int:
         if out is not None and t >= next_sample[0]:
             next_sample[0] += 1.0 / args.sample_hz
             s = Sample(t, physics.pose_mm_deg, physics.links_xy_mm())
-            out.write(json.dumps(s.to_mapping()) + "\n")
+            # wall_s: the wall clock's time of the sample, by which the trajectories of
+            # robots in processes of their own are set side by side (a fleet's)
+            out.write(json.dumps(s.to_mapping() | {"wall_s": round(time.time(), 4)}) + "\n")
             out.flush()
 
     for sig in (signal.SIGTERM, signal.SIGINT):

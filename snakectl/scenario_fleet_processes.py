@@ -1,0 +1,207 @@
+"""``snakectl scenario fleet --realtime``: every robot in processes of its own under one Zenoh
+router, the secure fleet profile on, on the wall clock; this process plans, uploads, starts
+and watches, as the operator.
+
+The set-up is the fleet's (docs/fleet.md): ``snakectl security init --fleet`` in a
+temporary folder (:func:`snakectl.fleet_security.init_fleet_security`, mutual TLS on a
+fresh loopback port), ``snakectl router`` on its ``router.json5``, and for each robot the
+multi-process rig (:class:`snakectl.process_rig.ProcessRig`): ``snakectl can serve``,
+``snakectl sim robot`` on ``pose-<robot>.json5`` and ``snakectl run`` on
+``daemon-<robot>.json5``. Each simulated robot is its own MuJoCo world: processes share no
+model, so here robots that met would not touch (the lockstep run has every body in one
+model); the distance is measured all the same, from the trajectories.
+
+Each simulated robot writes its true trajectory with the wall clock's time of every sample
+(``wall_s``); the robots' trajectories are set side by side on one grid of the fleet's time
+(from the moment the first ``start`` is sent; each robot's sample nearest in time, at
+most half a sample period away, 125 ms at 4 Hz) before the distance is measured.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import tempfile
+import threading
+import time
+import tomllib
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drivers import messages as m
+from drivers.loopback import free_ports
+from drivers.zenoh_bus import is_alive, request, subscribe
+from drivers.zenoh_config import ZenohConfig, keys, open_session
+from planner.world import FleetScenario, OccupancyGrid
+from sim.scenario import Clearance, Sample, ScenarioResult
+from snakectl.config import DEFAULT_ROBOT_FILE
+from snakectl.fleet_security import init_fleet_security
+from snakectl.process_rig import SNAKECTL, Child, ProcessRig
+from snakectl.scenario import RunSettings
+from snakectl.scenario_fleet import FleetPlan, FleetResult, closest_approach
+
+#: the trajectories' common grid, s (the simulated robots sample at 4 Hz)
+GRID_S = 0.25
+
+
+def run_fleet_realtime(scenario: FleetScenario, grid: OccupancyGrid,
+                       plans: Sequence[FleetPlan], settings: RunSettings, schedule: str = "file",
+                       robot_file: str | os.PathLike[str] | None = None) -> FleetResult:
+    """Run the fleet's plans in processes (module doc); ``settings.time_limit_s`` counts
+    wall seconds from the first ``start``; ``robot_file``: the robot description every
+    robot's file is made from (its name replaced)."""
+    import tomli_w
+
+    wall0 = time.perf_counter()
+    s = settings
+    tmp = Path(tempfile.mkdtemp(prefix="snakectl-fleet-"))
+    names = [p.robot.name for p in plans]
+    endpoint = f"tls/127.0.0.1:{free_ports(1)[0]}"
+    setup = init_fleet_security(tmp / "security", robots=names, endpoint=endpoint)
+    raw = tomllib.loads(Path(robot_file or DEFAULT_ROBOT_FILE).read_text(encoding="utf-8"))
+    # as bench/fleet.py runs live robots on a loaded machine: the drives' heartbeats at
+    # 0.5 s, lost after 1.5 s (a starved process misses 0.2/0.6 s); plans checked in a
+    # process of their own, as on the robot; no real-time scheduling
+    daemon = s.rig.daemon.replace(realtime=False, plan_check="process",
+                                  heartbeat_period_s=0.5, heartbeat_timeout_s=1.5,
+                                  drive_consumer_timeout_s=1.5)
+    with contextlib.ExitStack() as stack:
+        router = Child("router", [*SNAKECTL, "router", "--config",
+                                  str(setup.configs["router"])])
+        stack.callback(router.stop, 10.0)
+        router.wait_line("out", r"^snakectl router: listening on ", 60.0)
+        for p in plans:
+            name = p.robot.name
+            rfile = tmp / f"{name}.toml"
+            rfile.write_text(tomli_w.dumps(raw | {"name": name}), encoding="utf-8")
+            cfg = daemon.replace(bus={"zenoh_config": str(setup.configs[f"daemon-{name}"])})
+            rig = ProcessRig(tmp / name, cfg, robot_file=rfile, router=endpoint)
+            stack.callback(rig.close)
+            rig.start_server(timeout_s=60.0)
+            w0 = p.plan.waypoints[0]
+            rig.start_sim_robot(replace(s.rig.robot, start=(w0.x_mm, w0.y_mm, w0.theta_deg)),
+                                "--zenoh-config", str(setup.configs[f"pose-{name}"]),
+                                "--trajectory", str(tmp / f"{name}.jsonl"), timeout_s=120.0)
+            rig.start_daemon(wait=None)
+        operator = open_session(ZenohConfig.from_file(setup.configs["operator"],
+                                                      robot="operator"))
+        stack.callback(operator.close)
+        t0_wall, done_at, ends = _watch(operator, plans, s)
+    return _result(scenario, grid, plans, s, schedule, tmp, t0_wall, done_at, ends, wall0)
+
+
+def _watch(operator: Any, plans: Sequence[FleetPlan], s: RunSettings
+           ) -> tuple[float, list[float | None], list[str]]:
+    """As the operator: wait for every daemon, upload every plan, send each ``start`` at its
+    time, watch the statuses until every plan is done, a fault, or the time limit; (the
+    wall clock's time of the fleet's start, each robot's done time, each one's end)."""
+    names = [p.robot.name for p in plans]
+    latest: dict[str, m.Status] = {}
+    lock = threading.Lock()
+
+    def keep(st: m.Status, name: str) -> None:
+        with lock:
+            latest[name] = st
+
+    subs = [subscribe(operator, keys(n).status, m.Status, lambda st, n=n: keep(st, n))
+            for n in names]
+    try:
+        deadline = time.monotonic() + 600.0  # the joint tables, on a loaded machine
+        for n in names:
+            while not is_alive(operator, n, 1.0):
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"{n}'s daemon did not come up within 600 s")
+        ids = []
+        for p in plans:
+            reply = m.decode(request(operator, keys(p.robot.name).plan, p.payload, 20.0),
+                             m.PlanReply)
+            if not reply.accepted:
+                raise RuntimeError(f"{p.robot.name}'s daemon rejected its plan: "
+                                   f"{reply.reasons}")
+            ids.append(reply.plan_id)
+        t0 = time.monotonic()
+        t0_wall = time.time()
+        started = [False] * len(plans)
+        done: list[float | None] = [None] * len(plans)
+        ends = ["time_limit"] * len(plans)
+        while time.monotonic() - t0 < s.time_limit_s:
+            t = time.monotonic() - t0
+            for k, p in enumerate(plans):
+                if not started[k] and p.start_at_s <= t:
+                    cmd = m.decode(request(operator, keys(p.robot.name).cmd,
+                                           m.encode(m.Command(cmd="start")), 20.0),
+                                   m.CommandReply)
+                    if not cmd.ok:
+                        raise RuntimeError(f"{p.robot.name}'s daemon refused start: "
+                                           f"{cmd.error}")
+                    started[k] = True
+            with lock:
+                now = dict(latest)
+            for k, p in enumerate(plans):
+                st = now.get(p.robot.name)
+                if st is None or done[k] is not None or ends[k] == "fault":
+                    continue
+                if st.state == "fault":
+                    ends[k] = "fault"
+                elif (started[k] and st.plan_id == ids[k]
+                      and st.waypoint == len(p.plan.waypoints) - 1 and st.gait is None):
+                    done[k], ends[k] = time.monotonic() - t0, "goal"
+            if all(e != "time_limit" for e in ends):
+                break
+            time.sleep(0.1)
+        return t0_wall, done, ends
+    finally:
+        for sub in subs:
+            sub.close()
+
+
+def _side_by_side(rows: list[dict[str, Any]], t0_wall: float, times: np.ndarray
+                  ) -> list[Sample]:
+    """One robot's samples at the fleet's ``times`` (s from ``t0_wall``): at each, the
+    sample nearest in wall time."""
+    wall = np.array([r["wall_s"] for r in rows]) - t0_wall
+    i = np.clip(np.searchsorted(wall, times), 1, len(wall) - 1)
+    nearest = np.where(np.abs(wall[i - 1] - times) <= np.abs(wall[i] - times), i - 1, i)
+    return [Sample(float(t), tuple(rows[j]["pose"]), np.array(rows[j]["links_xy_mm"]))
+            for t, j in zip(times, nearest, strict=True)]
+
+
+def _result(scenario: FleetScenario, grid: OccupancyGrid, plans: Sequence[FleetPlan],
+            s: RunSettings, schedule: str, tmp: Path, t0_wall: float,
+            done_at: list[float | None], ends: list[str], wall0: float) -> FleetResult:
+    width = plans[0].robot.body_width_mm
+    clear = Clearance(grid.blocked, grid.resolution_mm, grid.origin_mm, 0.5 * width)
+    rows = {p.robot.name: [json.loads(x) for x in
+                           (tmp / f"{p.robot.name}.jsonl").read_text().splitlines()]
+            for p in plans}
+    if any(not r for r in rows.values()):
+        raise RuntimeError(f"a simulated robot wrote no trajectory (see {tmp})")
+    last = min(r[-1]["wall_s"] for r in rows.values()) - t0_wall
+    times = np.arange(0.0, max(last, 0.0) + 1e-9, GRID_S)
+    results = {}
+    for k, p in enumerate(plans):
+        samples = _side_by_side(rows[p.robot.name], t0_wall, times)
+        cs = [clear.of_chain(x.links_xy_mm) for x in samples]
+        x, y, _ = samples[-1].pose
+        err = math.hypot(x - p.task.goal[0], y - p.task.goal[1])
+        results[p.robot.name] = ScenarioResult(
+            reached=err <= s.goal_tolerance_mm, final_error_mm=err,
+            collisions=sum(c < 0 for c in cs), min_clearance_mm=min(cs),
+            sim_time_s=done_at[k] if done_at[k] is not None else float(times[-1]),
+            wall_time_s=time.perf_counter() - wall0, gait_switches=p.plan.gait_switches,
+            trajectory=samples, end=ends[k], plan_duration_s=p.plan.duration_s)
+    dmin, where = closest_approach(results, width)
+    return FleetResult(
+        scenario=scenario.name, schedule=schedule, robots=results,
+        start_at_s={p.robot.name: p.start_at_s for p in plans},
+        done_at_s={p.robot.name: d for p, d in zip(plans, done_at, strict=True)},
+        solo_s={p.robot.name: p.solo_s for p in plans}, min_robot_distance_mm=dmin,
+        closest=where, margin_mm=scenario.margin_mm, sim_time_s=float(times[-1]),
+        wall_time_s=time.perf_counter() - wall0, runner="realtime",
+        extra={"folder": str(tmp), "load_1min": round(os.getloadavg()[0], 2)})
