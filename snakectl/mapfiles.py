@@ -110,16 +110,24 @@ def load_occupancy_map(path: str | os.PathLike[str]) -> OccupancyGrid:
     return grid_from_map_server(meta, img, name=p.stem, source=str(p), max_value=white)
 
 
-def scenario_path(name_or_path: str) -> Path:
+def _named(name_or_path: str, suffix: str) -> Path:
+    """A YAML file's path as given, else ``scenarios/NAME<suffix>``."""
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") and p.exists():
         return p
-    return SCENARIO_DIR / f"{name_or_path}.scenario.yaml"
+    return SCENARIO_DIR / f"{name_or_path}{suffix}"
+
+
+def _names(suffix: str) -> list[str]:
+    return sorted(q.name.removesuffix(suffix) for q in SCENARIO_DIR.glob(f"*{suffix}"))
+
+
+def scenario_path(name_or_path: str) -> Path:
+    return _named(name_or_path, ".scenario.yaml")
 
 
 def scenario_names() -> list[str]:
-    return sorted(q.name.removesuffix(".scenario.yaml")
-                  for q in SCENARIO_DIR.glob("*.scenario.yaml"))
+    return _names(".scenario.yaml")
 
 
 def load_scenario(name_or_path: str) -> tuple[Scenario, OccupancyGrid]:
@@ -133,14 +141,11 @@ def load_scenario(name_or_path: str) -> tuple[Scenario, OccupancyGrid]:
 
 
 def fleet_scenario_path(name_or_path: str) -> Path:
-    p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") and p.exists():
-        return p
-    return SCENARIO_DIR / f"{name_or_path}.fleet.yaml"
+    return _named(name_or_path, ".fleet.yaml")
 
 
 def fleet_scenario_names() -> list[str]:
-    return sorted(q.name.removesuffix(".fleet.yaml") for q in SCENARIO_DIR.glob("*.fleet.yaml"))
+    return _names(".fleet.yaml")
 
 
 def load_fleet_scenario(name_or_path: str) -> tuple[FleetScenario, OccupancyGrid]:

@@ -40,7 +40,7 @@ from drivers.zenoh_bus import is_alive, request, subscribe
 from drivers.zenoh_config import ZenohConfig, keys, open_session
 from planner.world import FleetScenario, OccupancyGrid
 from sim.scenario import Clearance, Sample, ScenarioResult
-from snakectl.config import DEFAULT_ROBOT_FILE
+from snakectl.config import DEFAULT_ROBOT_FILE, REPO_ROOT
 from snakectl.fleet_security import init_fleet_security
 from snakectl.process_rig import SNAKECTL, Child, ProcessRig
 from snakectl.scenario import RunSettings
@@ -48,6 +48,8 @@ from snakectl.scenario_fleet import FleetPlan, FleetResult, closest_approach
 
 #: the trajectories' common grid, s (the simulated robots sample at 4 Hz)
 GRID_S = 0.25
+#: where the robots' daemons keep their joint tables unless told (config/daemon_sim.toml's)
+TABLE_CACHE = REPO_ROOT / "out" / "tables"
 
 
 def run_fleet_realtime(scenario: FleetScenario, grid: OccupancyGrid,
@@ -67,10 +69,13 @@ def run_fleet_realtime(scenario: FleetScenario, grid: OccupancyGrid,
     raw = tomllib.loads(Path(robot_file or DEFAULT_ROBOT_FILE).read_text(encoding="utf-8"))
     # as bench/fleet.py runs live robots on a loaded machine: the drives' heartbeats at
     # 0.5 s, lost after 1.5 s (a starved process misses 0.2/0.6 s); plans checked in a
-    # process of their own, as on the robot; no real-time scheduling
+    # process of their own, as on the robot; no real-time scheduling; the joint tables
+    # kept where config/daemon_sim.toml keeps them (each robot's own: its name is part of
+    # the key), built by the first run
     daemon = s.rig.daemon.replace(realtime=False, plan_check="process",
                                   heartbeat_period_s=0.5, heartbeat_timeout_s=1.5,
-                                  drive_consumer_timeout_s=1.5)
+                                  drive_consumer_timeout_s=1.5,
+                                  table_cache=s.rig.daemon.table_cache or TABLE_CACHE)
     with contextlib.ExitStack() as stack:
         router = Child("router", [*SNAKECTL, "router", "--config",
                                   str(setup.configs["router"])])
