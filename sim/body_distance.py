@@ -37,7 +37,8 @@ def _point_segment(pts: np.ndarray, s0: np.ndarray, s1: np.ndarray) -> np.ndarra
     """Distances of points (..., 2) to segments (..., 2)–(..., 2), broadcast."""
     d = s1 - s0
     t = np.clip(((pts - s0) * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-12), 0.0, 1.0)
-    return np.linalg.norm(pts - (s0 + t[..., None] * d), axis=-1)
+    out: np.ndarray = np.linalg.norm(pts - (s0 + t[..., None] * d), axis=-1)
+    return out
 
 
 def rectangles_distance_mm(ra: np.ndarray, rb: np.ndarray) -> float:

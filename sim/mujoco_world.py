@@ -640,7 +640,8 @@ class MujocoWorld:
         self._work = 0.0
         self._niter = 0
         self._q_next = q.copy()
-        return self.q_cmd + np.outer(np.arange(1, k + 1) / k, q - self.q_cmd)
+        ramp: np.ndarray = self.q_cmd + np.outer(np.arange(1, k + 1) / k, q - self.q_cmd)
+        return ramp
 
     def _after_substep(self) -> None:
         """What each substep adds: the solver's iterations, the servos' work, the sensors."""

@@ -256,8 +256,9 @@ def _run(fleet: FleetLockstep, scenario: FleetScenario, grid: OccupancyGrid,
         t = fleet.t_s
         for k, (rig, p) in enumerate(zip(fleet.rigs, plans, strict=True)):
             if starts[k] is None and p.start_at_s <= t + 1e-9:
-                starts[k] = rig.call(rig.keys.cmd, m.encode(m.Command(cmd="start")))
-                rig.await_request(starts[k])
+                call = rig.call(rig.keys.cmd, m.encode(m.Command(cmd="start")))
+                rig.await_request(call)
+                starts[k] = call
         recs = fleet.cycle()
         t_new = fleet.t_s
         if fleet.world.robot_contacts():
@@ -294,7 +295,7 @@ def _run(fleet: FleetLockstep, scenario: FleetScenario, grid: OccupancyGrid,
         results[p.robot.name] = ScenarioResult(
             reached=err <= s.goal_tolerance_mm, final_error_mm=err,
             collisions=tracks[k].collisions, min_clearance_mm=tracks[k].min_clear,
-            sim_time_s=done_at[k] if done_at[k] is not None else fleet.t_s,
+            sim_time_s=done if (done := done_at[k]) is not None else fleet.t_s,
             wall_time_s=time.perf_counter() - wall0, gait_switches=gait_switches(gaits[k]),
             trajectory=tracks[k].samples, series=tracks[k].series, end=mine,
             end_detail="; ".join(ctl.fault_history), plan_duration_s=p.plan.duration_s,
@@ -325,7 +326,7 @@ def planned_min_distance_mm(plans: Sequence[FleetPlan], step_s: float = 0.25
                 for a, b in itertools.combinations(chains, 2)), default=math.inf)
 
 
-def _planned_chains(p: FleetPlan, times: np.ndarray) -> np.ndarray:
+def _planned_chains(p: FleetPlan, times: np.ndarray) -> list[np.ndarray]:
     """The straight body (14 points along the heading, the body's length) of the plan at
     each of ``times`` (its start pose before ``start_at_s``, its last after its end)."""
     w = p.plan.waypoints
@@ -334,8 +335,8 @@ def _planned_chains(p: FleetPlan, times: np.ndarray) -> np.ndarray:
     y = np.interp(times, t, [v.y_mm for v in w])
     th = np.interp(times, t, np.unwrap(np.radians([v.theta_deg for v in w])))
     s = np.linspace(-0.5, 0.5, p.robot.link_count + 1) * p.robot.body_length_mm
-    return np.stack([x[:, None] + s * np.cos(th)[:, None],
-                     y[:, None] + s * np.sin(th)[:, None]], axis=2)
+    return list(np.stack([x[:, None] + s * np.cos(th)[:, None],
+                          y[:, None] + s * np.sin(th)[:, None]], axis=2))
 
 
 __all__ = ["CONCURRENCY", "SCHEDULES", "FleetPlan", "FleetResult",

@@ -27,7 +27,7 @@ import tempfile
 import threading
 import time
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -114,8 +114,10 @@ def _watch(operator: Any, plans: Sequence[FleetPlan], s: RunSettings
         with lock:
             latest[name] = st
 
-    subs = [subscribe(operator, keys(n).status, m.Status, lambda st, n=n: keep(st, n))
-            for n in names]
+    def keeper(name: str) -> Callable[[m.Status], None]:
+        return lambda st: keep(st, name)
+
+    subs = [subscribe(operator, keys(n).status, m.Status, keeper(n)) for n in names]
     try:
         deadline = time.monotonic() + 600.0  # the joint tables, on a loaded machine
         for n in names:
@@ -198,7 +200,7 @@ def _result(scenario: FleetScenario, grid: OccupancyGrid, plans: Sequence[FleetP
         results[p.robot.name] = ScenarioResult(
             reached=err <= s.goal_tolerance_mm, final_error_mm=err,
             collisions=sum(c < 0 for c in cs), min_clearance_mm=min(cs),
-            sim_time_s=done_at[k] if done_at[k] is not None else float(times[-1]),
+            sim_time_s=done if (done := done_at[k]) is not None else float(times[-1]),
             wall_time_s=time.perf_counter() - wall0, gait_switches=p.plan.gait_switches,
             trajectory=samples, end=ends[k], plan_duration_s=p.plan.duration_s)
     dmin, where = closest_approach(results, width)
