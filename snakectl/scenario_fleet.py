@@ -43,6 +43,7 @@ from gaits.names import Gait
 from gaits.robot import Robot
 from gaits.table import JointTable
 from planner.plan import Plan, encode_plan
+from planner.schedule import ScheduleSettings
 from planner.world import FleetScenario, FleetTask, OccupancyGrid
 from sim.body_distance import min_body_distance_mm
 from sim.robot import LockstepError
@@ -54,7 +55,7 @@ from snakectl.scenario import RunSettings, Track, gait_switches
 #: makespan below this share of the plans' durations alone: the robots moved at once
 CONCURRENCY = 0.7
 #: how the plans are timed (:func:`time_plans`)
-SCHEDULES = ("file",)
+SCHEDULES = ("file", "fleet")
 
 
 @dataclass(frozen=True)
@@ -98,17 +99,34 @@ def plan_fleet(scenario: FleetScenario, grid: OccupancyGrid, robots: Sequence[Ro
     return out
 
 
-def time_plans(plans: Sequence[FleetPlan], how: str = "file") -> list[FleetPlan]:
-    """The one place the fleet's plans are timed. ``file``: each plan unchanged, started
-    at its task's ``start_after_s`` (times chosen on the plans so that their bodies keep
-    clear, see the scenario file); nothing here checks them — the run measures how close
-    the bodies came.
+def time_plans(plans: Sequence[FleetPlan], how: str = "file",
+               settings: ScheduleSettings | None = None) -> list[FleetPlan]:
+    """The one place the fleet's plans are timed.
+
+    - ``file``: each plan unchanged, started at its task's ``start_after_s`` (times chosen
+      on the plans so that their bodies keep clear, see the scenario file); nothing here
+      checks them — the run measures how close the bodies came.
+    - ``fleet``: the fleet's schedule (:class:`planner.schedule.FleetSchedule`, of
+      ``settings``, default ``config/fleet.toml``'s): every robot placed at its start, then
+      each plan issued in the scenario's order, first come first served, all at t = 0; a
+      plan that would meet a body issued before it gets a wait at its start (a ``hold``
+      waypoint), and every robot is started at once.
 
     Raises:
         ValueError: an unknown ``how`` (naming the known ones).
+        ScheduleConflict: ``fleet``: a plan that no wait clears (naming the robot in the way).
     """
     if how == "file":
         return [replace(p, start_at_s=p.task.start_after_s) for p in plans]
+    if how == "fleet":
+        from planner.schedule import FleetSchedule
+        from snakectl.config import load_fleet_settings
+
+        schedule = FleetSchedule(plans[0].robot, settings or load_fleet_settings())
+        for p in plans:
+            schedule.place(p.robot.name, p.task.start, p.robot)
+        return [replace(p, plan=schedule.issue(p.robot.name, p.plan, 0.0, p.robot),
+                        start_at_s=0.0) for p in plans]
     raise ValueError(f"schedule {how!r}: unknown; known: {', '.join(SCHEDULES)}")
 
 
@@ -284,8 +302,8 @@ def _run(fleet: FleetLockstep, scenario: FleetScenario, grid: OccupancyGrid,
     results = {}
     for k, (rig, p) in enumerate(zip(fleet.rigs, plans, strict=True)):
         tracks[k].last(fleet.t_s, rig.sim)
-        call = starts[k]
-        if call is not None and not call.result(m.CommandReply).ok:
+        started = starts[k]
+        if started is not None and not started.result(m.CommandReply).ok:
             raise LockstepError(f"{p.robot.name}'s daemon refused start")
         x, y, _ = rig.sim.physics.pose_mm_deg
         err = math.hypot(x - p.task.goal[0], y - p.task.goal[1])

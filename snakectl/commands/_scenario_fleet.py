@@ -23,13 +23,15 @@ def add_fleet_options(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--fleet", metavar="NAME", default="crossing", help="NAME fleet only: the "
                    "fleet scenario, scenarios/NAME.fleet.yaml or a path (default crossing)")
-    p.add_argument("--schedule", choices=SCHEDULES, default="file", help="NAME fleet only: "
-                   "how the plans are timed — file: the scenario's start times (default)")
+    p.add_argument("--schedule", choices=SCHEDULES, default="fleet", help="NAME fleet only: "
+                   "how the plans are timed — fleet: the fleet's schedule (planner/schedule.py,"
+                   " config/fleet.toml: a wait at the start of a plan that would meet one "
+                   "issued before it; the default); file: the scenario file's start times")
 
 
 def run_fleet(args: argparse.Namespace) -> int:
     """``snakectl scenario fleet`` (module doc)."""
-    from gaits.names import MAPPED_GAITS
+    from gaits.names import GAITS, MAPPED_GAITS
     from gaits.table import tables_for
     from sim.assembly import SimRobotConfig
     from snakectl.commands._pose_source import pose_stream_config
@@ -92,8 +94,9 @@ def run_fleet(args: argparse.Namespace) -> int:
         result = run_fleet_realtime(scenario, grid, plans, settings, args.schedule,
                                     robot_file=args.robot)
     else:
-        tables = tables_for(robot, dict.fromkeys(
-            (*MAPPED_GAITS, *robot.gaits, *(w.gait for p in plans for w in p.plan.waypoints))))
+        # the robot's gaits and any a plan names (a schedule's hold is no gait: no table)
+        named = (w.gait for p in plans for w in p.plan.waypoints if w.gait in GAITS)
+        tables = tables_for(robot, dict.fromkeys((*MAPPED_GAITS, *robot.gaits, *named)))
         result = run_fleet_lockstep(scenario, grid, plans, tables, maps,
                                     REPO_ROOT / "config" / "snake_servo.eds", settings,
                                     args.schedule, progress if tty else None)

@@ -54,6 +54,25 @@ def test_the_routes_cross_and_the_start_times_keep_them_apart(crossing) -> None:
         time_plans(plans, "nonsense")
 
 
+def test_the_fleets_schedule_times_them(crossing) -> None:
+    """The fleet's schedule (planner/schedule.py) on the same plans: the first unchanged,
+    the others each with a wait at its start (a hold), every robot started at 0; the
+    bodies as scheduled keep the schedule's clearance, and they move at once."""
+    from gaits.names import Gait
+
+    _, _, plans = crossing
+    timed = time_plans(plans, "fleet")
+    assert [p.start_at_s for p in timed] == [0.0, 0.0, 0.0]
+    assert timed[0].plan == plans[0].plan
+    for p, q in zip(plans[1:], timed[1:], strict=True):
+        assert q.plan.waypoints[1].gait is Gait.HOLD
+        wait = q.plan.duration_s - p.plan.duration_s
+        assert wait > 0.0 and q.solo_s == p.solo_s
+    assert planned_min_distance_mm(timed) >= 2 * 122.5 + 100.0
+    span = max(p.plan.duration_s for p in timed)
+    assert span < CONCURRENCY * sum(p.solo_s for p in timed)
+
+
 def test_the_fleet_scenario_file_is_checked() -> None:
     good = {"name": "x", "map": "floor.yaml", "margin_mm": 100, "robots": [
         {"name": "a", "start": {"x_mm": 0, "y_mm": 0, "theta_deg": 0},
@@ -108,7 +127,7 @@ def _independent_min_distance(doc: dict, width: float) -> float:
 
 @pytest.mark.e2e  # three robots for about 230 s simulated: minutes of wall time
 def test_the_whole_fleet_in_lockstep() -> None:
-    doc = _run(timeout_s=3600)
+    doc = _run(timeout_s=5400)
     _, grid = load_fleet_scenario("crossing")
     assert doc["runner"] == "lockstep" and set(doc["robots"]) == {"alpha", "beta", "gamma"}
     for name, r in doc["robots"].items():
