@@ -119,11 +119,11 @@ def _watch(operator: Any, plans: Sequence[FleetPlan], s: RunSettings
 
     subs = [subscribe(operator, keys(n).status, m.Status, keeper(n)) for n in names]
     try:
-        deadline = time.monotonic() + 600.0  # the joint tables, on a loaded machine
+        deadline = time.monotonic() + 1200.0  # the joint tables, on a loaded machine
         for n in names:
             while not is_alive(operator, n, 1.0):
                 if time.monotonic() > deadline:
-                    raise RuntimeError(f"{n}'s daemon did not come up within 600 s")
+                    raise RuntimeError(f"{n}'s daemon did not come up within 1200 s")
         ids = []
         for p in plans:
             reply = m.decode(request(operator, keys(p.robot.name).plan, p.payload, 20.0),
