@@ -84,9 +84,11 @@ def run_fleet(args: argparse.Namespace) -> int:
     tty = sys.stderr.isatty()
 
     def progress(t_s: float, limit_s: float, text: str) -> None:
-        print(f"\r  simulated {t_s:6.0f} of {limit_s:.0f} s, wall "
-              f"{time.perf_counter() - wall0:5.0f} s: {text}", end="", file=sys.stderr,
-              flush=True)
+        # a long run's progress: one line redrawn on a terminal, a line a minute elsewhere
+        if tty or round(t_s) % 60 == 0:
+            print(f"{chr(13) if tty else ''}  simulated {t_s:6.0f} of {limit_s:.0f} s, wall "
+                  f"{time.perf_counter() - wall0:5.0f} s, CPU {time.process_time():5.0f} s: "
+                  f"{text}", end="" if tty else "\n", file=sys.stderr, flush=True)
 
     if args.realtime:
         from snakectl.scenario_fleet_processes import run_fleet_realtime
@@ -99,7 +101,7 @@ def run_fleet(args: argparse.Namespace) -> int:
         tables = tables_for(robot, dict.fromkeys((*MAPPED_GAITS, *robot.gaits, *named)))
         result = run_fleet_lockstep(scenario, grid, plans, tables, maps,
                                     REPO_ROOT / "config" / "snake_servo.eds", settings,
-                                    args.schedule, progress if tty else None)
+                                    args.schedule, progress)
         if tty:
             print(file=sys.stderr)
     result.wall_time_s = time.perf_counter() - wall0
