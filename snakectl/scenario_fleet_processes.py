@@ -67,16 +67,16 @@ def run_fleet_realtime(scenario: FleetScenario, grid: OccupancyGrid,
     endpoint = f"tls/127.0.0.1:{free_ports(1)[0]}"
     setup = init_fleet_security(tmp / "security", robots=names, endpoint=endpoint)
     raw = tomllib.loads(Path(robot_file or DEFAULT_ROBOT_FILE).read_text(encoding="utf-8"))
-    # more forgiving than bench/fleet.py's live robots (heartbeats at 0.5 s, lost after
-    # 1.5 s): eleven processes on the shared two cores at load 25 starved a simulated
-    # robot for 1.5 s within 4 s of its daemon's start; lost after 3 s here; plans checked in a
+    # as bench/fleet.py runs live robots on a loaded machine: the drives' heartbeats at
+    # 0.5 s, lost after 1.5 s (a starved process misses 0.2/0.6 s); plans checked in a
     # process of their own, as on the robot; no real-time scheduling; the joint tables
     # kept where config/daemon_sim.toml keeps them (each robot's own: its name is part of
     # the key), built by the first run
     daemon = s.rig.daemon.replace(realtime=False, plan_check="process",
-                                  heartbeat_period_s=0.5, heartbeat_timeout_s=3.0,
-                                  drive_consumer_timeout_s=3.0,
+                                  heartbeat_period_s=0.5, heartbeat_timeout_s=1.5,
+                                  drive_consumer_timeout_s=1.5,
                                   table_cache=s.rig.daemon.table_cache or TABLE_CACHE)
+    daemons: list[Child] = []
     with contextlib.ExitStack() as stack:
         router = Child("router", [*SNAKECTL, "router", "--config",
                                   str(setup.configs["router"])])
@@ -94,16 +94,16 @@ def run_fleet_realtime(scenario: FleetScenario, grid: OccupancyGrid,
             rig.start_sim_robot(replace(s.rig.robot, start=(w0.x_mm, w0.y_mm, w0.theta_deg)),
                                 "--zenoh-config", str(setup.configs[f"pose-{name}"]),
                                 "--trajectory", str(tmp / f"{name}.jsonl"), timeout_s=120.0)
-            rig.start_daemon(wait=None)
+            daemons.append(rig.start_daemon(wait=None))
         operator = open_session(ZenohConfig.from_file(setup.configs["operator"],
                                                       robot="operator"))
         stack.callback(operator.close)
-        t0_wall, done_at, ends = _watch(operator, plans, s)
+        t0_wall, done_at, ends = _watch(operator, plans, s, daemons)
     return _result(scenario, grid, plans, s, schedule, tmp, t0_wall, done_at, ends, wall0)
 
 
-def _watch(operator: Any, plans: Sequence[FleetPlan], s: RunSettings
-           ) -> tuple[float, list[float | None], list[str]]:
+def _watch(operator: Any, plans: Sequence[FleetPlan], s: RunSettings,
+           daemons: Sequence[Child]) -> tuple[float, list[float | None], list[str]]:
     """As the operator: wait for every daemon, upload every plan, send each ``start`` at its
     time, watch the statuses until every plan is done, a fault, or the time limit; (the
     wall clock's time of the fleet's start, each robot's done time, each one's end)."""
@@ -121,8 +121,10 @@ def _watch(operator: Any, plans: Sequence[FleetPlan], s: RunSettings
     subs = [subscribe(operator, keys(n).status, m.Status, keeper(n)) for n in names]
     try:
         deadline = time.monotonic() + 1200.0  # the joint tables, on a loaded machine
-        for n in names:
+        for n, daemon in zip(names, daemons, strict=True):
             while not is_alive(operator, n, 1.0):
+                if not daemon.alive():
+                    raise RuntimeError(f"{n}'s daemon exited: {daemon.tail()}")
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"{n}'s daemon did not come up within 1200 s")
         ids = []
