@@ -67,14 +67,16 @@ def run_fleet_realtime(scenario: FleetScenario, grid: OccupancyGrid,
     endpoint = f"tls/127.0.0.1:{free_ports(1)[0]}"
     setup = init_fleet_security(tmp / "security", robots=names, endpoint=endpoint)
     raw = tomllib.loads(Path(robot_file or DEFAULT_ROBOT_FILE).read_text(encoding="utf-8"))
-    # as bench/fleet.py runs live robots on a loaded machine: the drives' heartbeats at
-    # 0.5 s, lost after 1.5 s (a starved process misses 0.2/0.6 s); plans checked in a
+    # more forgiving than bench/fleet.py's live robots (heartbeats at 0.5 s, lost after
+    # 1.5 s: eleven processes on the two cores at load 20 starved a simulated robot's
+    # drives past that within 4 s of its daemon's start): heartbeats at 1 s, lost after
+    # 3 s (the master allows at most three periods); plans checked in a
     # process of their own, as on the robot; no real-time scheduling; the joint tables
     # kept where config/daemon_sim.toml keeps them (each robot's own: its name is part of
     # the key), built by the first run
     daemon = s.rig.daemon.replace(realtime=False, plan_check="process",
-                                  heartbeat_period_s=0.5, heartbeat_timeout_s=1.5,
-                                  drive_consumer_timeout_s=1.5,
+                                  heartbeat_period_s=1.0, heartbeat_timeout_s=3.0,
+                                  drive_consumer_timeout_s=3.0,
                                   table_cache=s.rig.daemon.table_cache or TABLE_CACHE)
     daemons: list[Child] = []
     with contextlib.ExitStack() as stack:
