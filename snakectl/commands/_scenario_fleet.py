@@ -32,7 +32,7 @@ def add_fleet_options(p: argparse.ArgumentParser) -> None:
 def run_fleet(args: argparse.Namespace) -> int:
     """``snakectl scenario fleet`` (module doc)."""
     from gaits.names import GAITS, MAPPED_GAITS
-    from gaits.table import tables_for
+    from gaits.table_store import tables_for
     from sim.assembly import SimRobotConfig
     from snakectl.commands._pose_source import pose_stream_config
     from snakectl.commands._sim_common import world_settings
