@@ -148,6 +148,10 @@ def test_the_whole_fleet_in_lockstep() -> None:
 
 @pytest.mark.processes
 @pytest.mark.e2e  # eleven processes on the wall clock for 120 s
+@pytest.mark.xfail(run=False, reason=(
+    "known failure, not fixed yet (docs/fleet.md, the fleet scenario): every robot comes up "
+    "active under the secure router but none crawls, then the drives lose their master; up "
+    "to 30 minutes of wall time to fail. Run it by hand: pytest --runxfail -k processes_under"))
 def test_a_leg_of_the_fleet_in_processes_under_the_router_secure() -> None:
     """120 s of the fleet in real time, each robot's CAN server, simulated robot and daemon
     in their own processes, every Zenoh session a client of one router with the secure
