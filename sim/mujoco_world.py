@@ -15,8 +15,9 @@ The body (:func:`build_mjcf`, from the robot description and a :class:`WorldConf
   along the capsule (MuJoCo's capsule–plane collider), so the pair's five friction
   coefficients give *anisotropic Coulomb friction*: axial ``μ_a`` along the link, lateral
   ``μ_n`` across it, an elliptic friction cone (condim 3, ``cone = elliptic``). Forward and
-  backward axial friction are the same: MuJoCo's cones are symmetric, so a forward/backward
-  difference is not modelled (the world file says so by having one axial coefficient).
+  backward axial friction are the same in MuJoCo's cones (symmetric); with
+  ``backward_friction_ratio`` > 1 the world raises each capsule's axial coefficient while it
+  slides backward (:mod:`sim.directional_friction`, which says how and why so).
 - Each joint is driven by a position servo (``kp``, ``kv``, the servo's reflected rotor
   inertia as joint armature), whose set point is what the simulated drives *reached*,
   interpolated linearly across each step the caller makes. With ``servo_model = "geared"``
@@ -26,9 +27,12 @@ The body (:func:`build_mjcf`, from the robot description and a :class:`WorldConf
   the drive to report (a stalled or lagging joint shows on the bus).
 - With ``patch_size_mm > 0`` the floor's friction varies over seeded patches
   (:mod:`sim.floor_patches`, which says how the pairs carry it).
+- The pairs' coefficients are set before every substep (patches, direction) and nowhere
+  else; with neither the world's pairs keep the model's coefficients.
 
 The world file's profiles (``[profiles.NAME]``, :func:`world_from_mapping`): ``default``
-is its own sections, today's world; ``varied`` adds the patches and the geared servo.
+is its own sections, today's world; ``varied`` adds the patches, backward friction above
+forward and the geared servo.
 
 :class:`MujocoWorld` implements :class:`sim.world.BodyWorld`, as
 :class:`sim.robot_physics.RobotPhysics` does (``step``, ``pose``, ``pose_mm_deg``, ``xi``,
@@ -59,6 +63,7 @@ import numpy as np
 
 from gaits.errors import ConfigError, GaitParameterError, check_range
 from gaits.robot import Robot
+from sim.directional_friction import DirectionalFriction
 from sim.errors import SimulationError
 from sim.floor_patches import FrictionPatches, PatchField
 from sim.geared_servo import (
@@ -79,8 +84,10 @@ class WorldConfig:
     """The rigid-body world's settings (``config/world_mujoco.toml``; defaults here).
 
     Body: total mass, each link's height (its inertia, not its contact), belly rail radius.
-    Friction: Coulomb coefficients axial (along the link) and lateral (across it); condim 3
-    has no torsional or rolling friction. Servos: stiffness, damping, rotor
+    Friction: Coulomb coefficients axial (along the link, forward) and lateral (across it);
+    condim 3 has no torsional or rolling friction; backward axial over forward
+    (``backward_friction_ratio``, 1: symmetric; > 1 needs the elliptic cone,
+    :class:`sim.directional_friction.DirectionalFriction`). Servos: stiffness, damping, rotor
     inertia reflected through the gear. Solver: time step, cone, solver, iterations,
     tolerance, ``impratio`` (friction-to-normal impedance ratio: > 1 makes sticking harder),
     contact ``solref`` time constant (must be ≥ 2 steps). Patches (``patch_size_mm`` 0:
@@ -96,6 +103,7 @@ class WorldConfig:
     rail_radius_mm: float = 8.0
     mu_axial: float = 0.3
     mu_lateral: float = 0.3
+    backward_friction_ratio: float = 1.0
     kp_nm_per_rad: float = 300.0
     kv_nm_s_per_rad: float = 5.0
     armature_kg_m2: float = 1.0e-2
@@ -152,7 +160,11 @@ class WorldConfig:
             if not isinstance(getattr(self, key), int):
                 raise ConfigError(key, getattr(self, key), "must be an integer")
         check_range("patch_size_mm", self.patch_size_mm, 0.0, 10_000.0, "mm (0: none)")
-        _ = self.patches, self.geared_servo  # each checks its own settings
+        _ = self.patches, self.geared_servo, self.directional  # each checks its own
+        if self.directional is not None and self.cone != "elliptic":
+            raise ConfigError("backward_friction_ratio", self.backward_friction_ratio,
+                              "needs cone = elliptic (the contact forces it reads are the "
+                              "elliptic cone's)")
         if self.servo_model not in SERVO_MODELS:
             raise ConfigError("servo_model", self.servo_model,
                               f"must be one of {', '.join(SERVO_MODELS)}")
@@ -164,6 +176,12 @@ class WorldConfig:
             return None
         return FrictionPatches(self.patch_size_mm, self.patch_spread, self.patch_seed,
                                self.patch_period_m)
+
+    @property
+    def directional(self) -> DirectionalFriction | None:
+        """Backward friction above forward (None: the ratio is 1, friction is symmetric)."""
+        d = DirectionalFriction(self.backward_friction_ratio)  # checks the ratio
+        return None if self.backward_friction_ratio == 1.0 else d
 
     @property
     def geared_servo(self) -> GearedServo:
@@ -187,7 +205,7 @@ SERVO_MODELS = ("position", "geared")
 #: the sections of the world file and the fields they hold
 _SECTIONS = {
     "body": ("mass_kg", "link_height_mm", "rail_radius_mm"),
-    "friction": ("mu_axial", "mu_lateral"),
+    "friction": ("mu_axial", "mu_lateral", "backward_friction_ratio"),
     "patches": ("patch_size_mm", "patch_spread", "patch_seed", "patch_period_m"),
     "servo": ("servo_model", "kp_nm_per_rad", "kv_nm_s_per_rad", "armature_kg_m2",
               "stall_torque_nm", "no_load_speed_rad_s", "encoder_counts_per_rev",
@@ -453,9 +471,15 @@ class MujocoWorld:
         patches = self.world.patches
         #: the floor's friction patches, or None (one coefficient everywhere)
         self.patches: PatchField | None = PatchField(patches) if patches else None
+        #: backward friction above forward, or None (symmetric)
+        self.directional: DirectionalFriction | None = self.world.directional
         floor = self._floor_id  # the pairs' capsules, in pair order (either side of a pair)
         g1, g2 = self.model.pair_geom1, self.model.pair_geom2
         self._capsules = np.where(g1 == floor, g2, g1)
+        #: each capsule's link body, in pair order; the pair of each geom (−1: none)
+        self._capsule_body = self.model.geom_bodyid[self._capsules]
+        self._geom_pair = np.full(self.model.ngeom, -1)
+        self._geom_pair[self._capsules] = np.arange(self._capsules.size)
         self._place(q, np.asarray(pose0, dtype=float))
         self.q_cmd = q.copy()
         self.data.ctrl[:] = q
@@ -526,17 +550,60 @@ class MujocoWorld:
         self._mj.mj_step(self.model, self.data)
 
     def _set_inputs(self, q_set: np.ndarray) -> None:
-        """The actuators' input for the servos' set point ``q_set``, and the patches'
-        friction under each capsule, for the next substep."""
+        """The actuators' input for the servos' set point ``q_set``, and each capsule's
+        friction (its patch's, its slip's direction) for the next substep."""
         d = self.data
         if self.servo is None:
             d.ctrl[:] = q_set
         else:
             d.ctrl[:] = self.servo.torque_nm(q_set, d.qpos[self._qadr], d.qvel[self._vadr])
+        if self.patches is None and self.directional is None:
+            return
+        mu_a, mu_l = self.world.mu_axial, self.world.mu_lateral
         if self.patches is not None:
             fa, fl = self.patches.at(d.geom_xpos[self._capsules, :2])
-            self.model.pair_friction[:, 0] = self.world.mu_axial * fa
-            self.model.pair_friction[:, 1] = self.world.mu_lateral * fl
+            mu_a, mu_l = mu_a * fa, mu_l * fl
+        if self.directional is not None:
+            f_axial, normal = self.capsule_contact_forces()
+            mu_a = mu_a * self.directional.axial_factor(f_axial, mu_a * normal,
+                                                         self.capsule_axial_velocity_m_s())
+        self.model.pair_friction[:, 0] = mu_a
+        self.model.pair_friction[:, 1] = mu_l
+
+    def capsule_axial_velocity_m_s(self) -> np.ndarray:
+        """Each pair's capsule's velocity along its link (m/s, positive towards the head) at
+        its centre, as MuJoCo computed it in the last substep: its link's twist (``cvel``,
+        about its tree's centre of mass) moved to the capsule's centre."""
+        d = self.data
+        body = self._capsule_body
+        cvel = d.cvel[body]
+        arm = d.geom_xpos[self._capsules] - d.subtree_com[self.model.body_rootid[body]]
+        v = cvel[:, 3:] + np.cross(cvel[:, :3], arm)
+        forward = d.xmat[body].reshape(-1, 3, 3)[:, :, 0]
+        return np.asarray(np.einsum("ij,ij->i", v, forward), dtype=float)
+
+    def capsule_contact_forces(self) -> tuple[np.ndarray, np.ndarray]:
+        """The floor's force on each pair's capsule in the last substep (the elliptic cone's
+        contact forces): along its link (N, positive towards the head) and normal (N)."""
+        d = self.data
+        n = self._capsules.size
+        axial, normal = np.zeros(n), np.zeros(n)
+        if d.ncon == 0:
+            return axial, normal
+        c = d.contact
+        adr = np.asarray(c.efc_address)
+        geom = np.asarray(c.geom)
+        floor_first = geom[:, 0] == self._floor_id
+        pair = self._geom_pair[np.where(floor_first, geom[:, 1], geom[:, 0])]
+        ok = (adr >= 0) & (pair >= 0)
+        adr, pair, sign = adr[ok], pair[ok], np.where(floor_first[ok], 1.0, -1.0)
+        frame = np.asarray(c.frame)[ok].reshape(-1, 3, 3)  # rows: normal, tangent 1, 2
+        f = d.efc_force[adr[:, None] + np.arange(3)]  # in the contact frame
+        world = sign[:, None] * np.einsum("ij,ijk->ik", f, frame)  # on the capsule
+        forward = d.xmat[self._capsule_body[pair]].reshape(-1, 3, 3)[:, :, 0]
+        np.add.at(axial, pair, np.einsum("ij,ij->i", world, forward))
+        np.add.at(normal, pair, f[:, 0])
+        return axial, normal
 
     def step(self, dt_s: float, q_rad: np.ndarray) -> np.ndarray:
         """Advance by ``dt_s`` with the servos' set point moving linearly to ``q_rad`` (the
@@ -556,7 +623,7 @@ class MujocoWorld:
         imu = self._imu_errors is not None
         sensed = np.zeros(6)
         vadr, h, work = self._vadr, dt_s / k, 0.0
-        plain = self.servo is None and self.patches is None
+        plain = self.servo is None and self.patches is None and self.directional is None
         for i in range(k):
             if plain:
                 d.ctrl[:] = ramp[i]
