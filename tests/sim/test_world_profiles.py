@@ -16,6 +16,7 @@ from sim.mujoco_world import WorldConfig, world_from_mapping
 from snakectl.commands._sim_common import load_world
 
 VARIED_KEYS = {"patch_size_mm", "patch_spread", "patch_seed", "patch_period_m",
+               "backward_friction_ratio",
                "servo_model", "stall_torque_nm", "no_load_speed_rad_s",
                "encoder_counts_per_rev", "backlash_deg", "position_p_gain"}
 
