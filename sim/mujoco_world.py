@@ -16,8 +16,9 @@ The body (:func:`build_mjcf`, from the robot description and a :class:`WorldConf
   coefficients give *anisotropic Coulomb friction*: axial ``μ_a`` along the link, lateral
   ``μ_n`` across it, an elliptic friction cone (condim 3, ``cone = elliptic``). Forward and
   backward axial friction are the same in MuJoCo's cones (symmetric); with
-  ``backward_friction_ratio`` > 1 the world raises each capsule's axial coefficient while it
-  slides backward (:mod:`sim.directional_friction`, which says how and why so).
+  ``backward_friction_ratio`` > 1 the world raises each capsule's axial coefficient while
+  the floor holds it back from sliding tail first (:mod:`sim.directional_friction`, which
+  says how and why so).
 - Each joint is driven by a position servo (``kp``, ``kv``, the servo's reflected rotor
   inertia as joint armature), whose set point is what the simulated drives *reached*,
   interpolated linearly across each step the caller makes. With ``servo_model = "geared"``
@@ -473,7 +474,8 @@ class MujocoWorld:
         self.patches: PatchField | None = PatchField(patches) if patches else None
         #: backward friction above forward, or None (symmetric)
         self.directional: DirectionalFriction | None = self.world.directional
-        floor = self._floor_id  # the pairs' capsules, in pair order (either side of a pair)
+        self._floor = floor = self._floor_id
+        # the pairs' capsules, in pair order (either side of a pair)
         g1, g2 = self.model.pair_geom1, self.model.pair_geom2
         self._capsules = np.where(g1 == floor, g2, g1)
         #: each capsule's link body, in pair order; the pair of each geom (−1: none)
@@ -572,8 +574,8 @@ class MujocoWorld:
 
     def capsule_axial_velocity_m_s(self) -> np.ndarray:
         """Each pair's capsule's velocity along its link (m/s, positive towards the head) at
-        its centre, as MuJoCo computed it in the last substep: its link's twist (``cvel``,
-        about its tree's centre of mass) moved to the capsule's centre."""
+        its centre, as MuJoCo computed it at the start of the last substep: its link's twist
+        (``cvel``, about its tree's centre of mass) moved to the capsule's centre."""
         d = self.data
         body = self._capsule_body
         cvel = d.cvel[body]
@@ -593,9 +595,9 @@ class MujocoWorld:
         c = d.contact
         adr = np.asarray(c.efc_address)
         geom = np.asarray(c.geom)
-        floor_first = geom[:, 0] == self._floor_id
+        floor_first = geom[:, 0] == self._floor
         pair = self._geom_pair[np.where(floor_first, geom[:, 1], geom[:, 0])]
-        ok = (adr >= 0) & (pair >= 0)
+        ok = (adr >= 0) & (pair >= 0) & (np.asarray(c.dim) == 3)  # the pairs' condim
         adr, pair, sign = adr[ok], pair[ok], np.where(floor_first[ok], 1.0, -1.0)
         frame = np.asarray(c.frame)[ok].reshape(-1, 3, 3)  # rows: normal, tangent 1, 2
         f = d.efc_force[adr[:, None] + np.arange(3)]  # in the contact frame
