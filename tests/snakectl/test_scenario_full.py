@@ -42,7 +42,9 @@ WAIT_S = 3600.0
 #: fixes: one every 10 s, 0.2 s late, 5 % outliers (docs/estimation.md's scenario table)
 VARIED_SPARSE = ("--world-profile", "varied", "--fix-every", "10", "--fix-latency", "0.2",
                  "--fix-outliers", "0.05")
-#: the planner finds no collision-free plan through rooms on the varied world's maps
+#: the planner found no collision-free plan through rooms on the varied world's maps before
+#: its backward friction (it finds a seed-based one on today's, docs/validation.md); rooms
+#: keeps the default world's maps until the scenarios are measured again there
 VARIED_MAPS = {"rooms": ("--maps", str(REPO_ROOT / "maps" / "mujoco.json"))}
 
 
