@@ -11,10 +11,9 @@ simulated), at once, in their own processes, while this module waits. Marked ``e
 ``make test-e2e`` runs them, ``make test`` does not (tests/snakectl/test_scenario.py runs the first
 leg of each scenario there).
 
-The same three in the varied world (``--world-profile varied``: friction patches, geared
-servos) on the daemon's estimate with a fix every 10 s, each planned with the maps
-regressed there where the planner finds a plan with them (corridor, clutter) and with
-the default world's where it does not (rooms; docs/estimation.md says what that costs).
+The same three in the varied world (``--world-profile varied``: friction patches, backward
+friction 6× forward, geared servos) on the daemon's estimate with a fix every 10 s, each
+planned with the maps regressed there (docs/estimation.md).
 """
 
 from __future__ import annotations
@@ -28,7 +27,6 @@ import sys
 import numpy as np
 import pytest
 
-from snakectl.config import REPO_ROOT
 from snakectl.mapfiles import load_scenario
 from tests.support.plan_checks import chain_collisions
 
@@ -42,10 +40,9 @@ WAIT_S = 3600.0
 #: fixes: one every 10 s, 0.2 s late, 5 % outliers (docs/estimation.md's scenario table)
 VARIED_SPARSE = ("--world-profile", "varied", "--fix-every", "10", "--fix-latency", "0.2",
                  "--fix-outliers", "0.05")
-#: the planner found no collision-free plan through rooms on the varied world's maps before
-#: its backward friction (it finds a seed-based one on today's, docs/validation.md); rooms
-#: keeps the default world's maps until the scenarios are measured again there
-VARIED_MAPS = {"rooms": ("--maps", str(REPO_ROOT / "maps" / "mujoco.json"))}
+#: each scenario on the maps regressed in the varied world (rooms too since its backward
+#: friction: the planner's seed-based plan, docs/estimation.md)
+VARIED_MAPS: dict[str, tuple[str, ...]] = {}
 
 
 def _run_all(out, extra=(), own=None):
