@@ -42,7 +42,9 @@ class FleetLockstep:
     Args:
         robots: the robots' descriptions (different names; the keys are
             ``snake/<name>/...``).
-        tables, maps, eds: the joint tables, the maps and the drives' EDS, the same for all.
+        tables: the joint tables, the same for all.
+        maps: the maps, the same for all.
+        eds: the drives' EDS, the same for all.
         settings: each robot's rig (its start pose, pose stream, seed, daemon); the same
             rate, body step and MuJoCo world for all (the first robot's world).
 

@@ -72,6 +72,14 @@ def test_readme_and_changelog_links_resolve():
     assert problems == []
 
 
+def test_the_changelog_links_nothing_the_docs_site_cannot_resolve():
+    """The docs site includes CHANGELOG.md as docs/changelog.md, where a link written from
+    the top of the repository (``docs/x.md``) points nowhere: the strict build refuses it."""
+    text = (ROOT / "CHANGELOG.md").read_text(encoding="utf-8")
+    relative = [t for t in LINK.findall(text) if not re.match(r"[a-z]+://|#", t)]
+    assert relative == []
+
+
 def test_a_broken_link_is_found():
     page = ROOT / "docs" / "design.md"
     assert check_link(page, "design.md#packages-and-the-direction-of-their-imports") is None
