@@ -38,7 +38,6 @@ robot may not be called ``planner``: ``snake/planner/**`` is the service's.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,10 +46,9 @@ from gaits.errors import ConfigError
 from snakectl.security import (
     CN_PREFIX,
     DEFAULT_TLS_ENDPOINT,
-    endpoint_hosts,
-    general_name,
     issue_certificate,
-    make_ca,
+    server_hosts,
+    write_ca,
     write_file,
 )
 
@@ -309,25 +307,11 @@ def init_fleet_security(directory: Path, *, robots: Sequence[str],
             raise ConfigError(what, ep, "must be a tls/ endpoint (mutual TLS)")
         if '"' in ep or "\\" in ep:
             raise ConfigError(what, ep, "must not contain quotes or backslashes")
-    hosts = list(dict.fromkeys(["localhost", "127.0.0.1", *hosts, *endpoint_hosts(endpoint),
-                                *endpoint_hosts(connect)]))
-    for h in hosts:
-        general_name(h)
+    hosts = server_hosts(hosts, endpoint, connect)
     texts = {ROUTER: router_config(directory, identities, endpoint)}
     texts.update({i.name: client_config(directory, i, connect) for i in identities})
+    ca = write_ca(directory, days, force)
     ca_dir = directory / "ca"
-    if (ca_dir / "ca.pem").exists() and not force:
-        raise ConfigError("DIR", str(directory), "already holds a CA (ca/ca.pem); give "
-                          "--force to replace every certificate and key in it")
-    try:
-        directory.mkdir(mode=0o700, parents=True, exist_ok=True)
-        os.chmod(directory, 0o700)
-        ca_dir.mkdir(mode=0o700, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError("DIR", str(directory), f"cannot be made ({exc.strerror})") from None
-    ca = make_ca(days=max(days, 3650))
-    write_file(ca_dir / "ca.key", ca.key_pem, 0o600)
-    write_file(ca_dir / "ca.pem", ca.cert_pem, 0o644)
     certs, keys_, paths = {}, {}, {}
     for name in texts:
         issued = issue_certificate(ca, CN_PREFIX + name, days=days,

@@ -57,6 +57,8 @@ __all__ = [
     "issue_certificate",
     "make_ca",
     "render_role_config",
+    "server_hosts",
+    "write_ca",
     "write_file",
 ]
 
@@ -256,6 +258,36 @@ def write_file(path: Path, data: bytes, mode: int) -> None:
     os.chmod(path, mode)
 
 
+def server_hosts(hosts: Iterable[str], endpoint: str, connect: str) -> list[str]:
+    """The names a server certificate holds: localhost, 127.0.0.1, ``hosts`` and the hosts
+    of both endpoints, once each, in that order; each checked as a subject alternative name.
+    """
+    out = list(dict.fromkeys(["localhost", "127.0.0.1", *hosts,
+                              *endpoint_hosts(endpoint), *endpoint_hosts(connect)]))
+    for h in out:
+        general_name(h)
+    return out
+
+
+def write_ca(directory: Path, days: int, force: bool) -> Issued:
+    """Make ``directory`` (0700) and a new CA in ``directory/ca`` (key 0600, certificate
+    0644), valid at least ten years; refused where a CA is there unless ``force``."""
+    ca_dir = directory / "ca"
+    if (ca_dir / "ca.pem").exists() and not force:
+        raise ConfigError("DIR", str(directory), "already holds a CA (ca/ca.pem); give "
+                          "--force to replace every certificate and key in it")
+    try:
+        directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+        os.chmod(directory, 0o700)
+        ca_dir.mkdir(mode=0o700, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError("DIR", str(directory), f"cannot be made ({exc.strerror})") from None
+    ca = make_ca(days=max(days, 3650))
+    write_file(ca_dir / "ca.key", ca.key_pem, 0o600)
+    write_file(ca_dir / "ca.pem", ca.cert_pem, 0o644)
+    return ca
+
+
 def init_security(directory: Path, *, robot: str, endpoint: str = DEFAULT_TLS_ENDPOINT,
                   connect: str | None = None, hosts: Iterable[str] = (), days: int = 825,
                   force: bool = False, daemon_group: str | None = None,
@@ -277,27 +309,13 @@ def init_security(directory: Path, *, robot: str, endpoint: str = DEFAULT_TLS_EN
         raise ConfigError("--days", days, "must lie in [1, 36500]")
     gid = _group_id(daemon_group) if daemon_group is not None else None
     connect = connect or endpoint
-    hosts = list(dict.fromkeys(["localhost", "127.0.0.1", *hosts,
-                                *endpoint_hosts(endpoint), *endpoint_hosts(connect)]))
-    for h in hosts:
-        general_name(h)
+    hosts = server_hosts(hosts, endpoint, connect)
     # every configuration first: nothing is written if one cannot be made
     configs = {r: render_role_config(r, directory=directory, robot=robot,
                                      endpoint=endpoint if r == "daemon" else connect,
                                      templates=templates) for r in ROLES}
+    ca = write_ca(directory, days, force)
     ca_dir = directory / "ca"
-    if (ca_dir / "ca.pem").exists() and not force:
-        raise ConfigError("DIR", str(directory), "already holds a CA (ca/ca.pem); give "
-                          "--force to replace every certificate and key in it")
-    try:
-        directory.mkdir(mode=0o700, parents=True, exist_ok=True)
-        os.chmod(directory, 0o700)
-        ca_dir.mkdir(mode=0o700, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError("DIR", str(directory), f"cannot be made ({exc.strerror})") from None
-    ca = make_ca(days=max(days, 3650))
-    write_file(ca_dir / "ca.key", ca.key_pem, 0o600)
-    write_file(ca_dir / "ca.pem", ca.cert_pem, 0o644)
     certs, keys_, paths = {}, {}, {}
     for role in ROLES:
         issued = issue_certificate(ca, common_name(role), days=days,
