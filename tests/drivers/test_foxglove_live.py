@@ -12,7 +12,6 @@ import json
 import threading
 import time
 
-import jsonschema
 import pytest
 from mcap.reader import make_reader
 
@@ -22,6 +21,7 @@ from drivers.recorder import TOPICS, Recorder, read_log, wall_offset_ns
 from snakectl.lockstep import LockstepRig, RigSettings, rig_daemon_config
 from tests.support import EDS
 from tests.support.foxglove_client import Client, drain
+from tests.support.schemas import SchemaChecker
 
 LOOP = m.LoopStats(period_ms_mean=10.0, period_ms_max=11.0, compute_ms_p99=0.5, overruns=0,
                    cycles=1)
@@ -69,13 +69,14 @@ def publish_until_seen(rec: Recorder, c: Client, topics: set[str], n_max: int = 
 def test_messages_arrive_at_the_log_time_and_validate(view):
     rec = Recorder(None, live=view, clock_offset_ns=T0_NS)  # no file: only the live view
     c = Client(view.port)
+    schemas = SchemaChecker()
     try:
         c.read_advertised(len(TOPICS))
         c.subscribe("/foxglove/pose", "/status")
         steps = publish_until_seen(rec, c, {"/foxglove/pose", "/status"})
         for topic, log_ns, payload in c.messages:
             doc = json.loads(payload)
-            jsonschema.validate(doc, json.loads(c.channels[topic]["schema"]))
+            schemas.validate(doc, c.channels[topic]["schema"])
             # the log time is the caller's time plus the offset: wall time, not 1970
             assert T0_NS <= log_ns <= T0_NS + steps * 10_000_000
             if topic == "/foxglove/pose":  # stamped with the same wall time, in metres
@@ -215,10 +216,10 @@ def test_a_lockstep_run_is_served_live_and_logged_at_wall_time(robot, tables, ma
     # log time is wall time: between the start and the end of the run plus simulated time
     contents = read_log(log)
     assert contents.complete
-    schemas = {c.topic: json.loads(contents.schemas[c.schema_id].data)
-               for c in contents.channels.values()}
+    schemas = {c.topic: contents.schemas[c.schema_id].data for c in contents.channels.values()}
+    checker = SchemaChecker()
     for topic, _, data in contents.messages:  # Foxglove's schemas, and the project's
-        jsonschema.validate(json.loads(data), schemas[topic])
+        checker.validate(json.loads(data), schemas[topic])
     times = [ns for _, ns, _ in contents.messages]
     assert before_ns <= min(times) and max(times) <= after_ns + sim_end_s * 1e9
     # one offset: simulated time (kept in the messages) + the start's wall time = log time

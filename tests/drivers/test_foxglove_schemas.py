@@ -26,6 +26,7 @@ from drivers import foxglove as fox
 from drivers import messages as m
 from drivers.recorder import BODY_POINTS, TOPICS, Recorder, read_log
 from snakectl.config import REPO_ROOT
+from tests.support.schemas import SchemaChecker
 
 # protobuf scalar types → the JSON Schema types Foxglove's generator gives them
 SCALARS = {F.TYPE_DOUBLE: "number", F.TYPE_FLOAT: "number", F.TYPE_STRING: "string",
@@ -107,10 +108,11 @@ def test_every_logged_message_validates_against_foxgloves_schema(tmp_path):
         rec.plan_path(0, [[0.0, 0.0], [1000.0, 500.0], [2000.0, 0.0]], plan_id="1")
     contents = read_log(path)
     counted = 0
+    checker = SchemaChecker()
     for topic, _, data in contents.messages:
         name = TOPICS[topic][0]
         if name.startswith("foxglove."):
-            jsonschema.validate(json.loads(data), fox.SCHEMAS[name])
+            checker.validate(json.loads(data), fox.SCHEMAS[name])
             counted += 1
     assert counted == 20 + 20 + 1
 

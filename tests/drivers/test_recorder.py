@@ -12,7 +12,6 @@ import sys
 import textwrap
 import threading
 
-import jsonschema
 import numpy as np
 import pytest
 from mcap.reader import make_reader
@@ -27,6 +26,7 @@ from drivers.recorder import (
     read_log,
 )
 from gaits.errors import ConfigError
+from tests.support.schemas import SchemaChecker
 
 MS = 1_000_000  # ns
 LOOP = m.LoopStats(period_ms_mean=10.0, period_ms_max=11.0, compute_ms_p99=0.5, overruns=0,
@@ -95,11 +95,10 @@ def test_read_back_with_mcap_reader_counts_and_schemas(tmp_path):
 def test_every_message_validates_against_its_channel_schema(tmp_path):
     path = tmp_path / "log.mcap"
     write_session(path, n=30)
+    checker = SchemaChecker()  # each schema checked against the metaschema once
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages():
-            doc = json.loads(schema.data)
-            jsonschema.Draft202012Validator.check_schema(doc)
-            jsonschema.validate(json.loads(message.data), doc)
+            checker.validate(json.loads(message.data), schema.data)
             if channel.topic.startswith("/foxglove/"):
                 assert schema.name.startswith("foxglove.")
 
