@@ -19,6 +19,22 @@ def test_the_drives_eds_gives_each_node_its_dictionary() -> None:
     assert od[0x1800][1].default == 0x180 + 7  # TPDO1's COB-ID, $NODEID + 0x180 in the EDS
 
 
+def test_each_node_gets_a_dictionary_of_its_own_and_a_changed_file_is_read_again(
+        tmp_path) -> None:
+    a, b = object_dictionary(EDS, 7), object_dictionary(EDS, 7)
+    assert a is not b and a[0x1800][1] is not b[0x1800][1]
+    a[0x1800][1].default = 0x123  # one node's dictionary changed: the other's is not
+    assert b[0x1800][1].default == 0x187 and object_dictionary(EDS, 7)[0x1800][1].default == 0x187
+    assert object_dictionary(EDS, 9)[0x1800][1].default == 0x189  # the node id is in the key
+    copy = tmp_path / "drive.eds"
+    text = EDS.read_text(encoding="utf-8")
+    copy.write_text(text, encoding="utf-8")
+    assert object_dictionary(copy, 7)[0x1800][1].default == 0x187
+    # the same size, and written within the file system's time resolution: read again
+    copy.write_text(text.replace("$NODEID+0x180", "$NODEID+0x190"), encoding="utf-8")
+    assert object_dictionary(copy, 7)[0x1800][1].default == 0x197
+
+
 def test_a_missing_eds_is_named(tmp_path) -> None:
     missing = tmp_path / "nowhere.eds"
     with pytest.raises(ConfigError) as info:

@@ -10,7 +10,9 @@ import pytest
 from sim.validation import PAPER_POINTS_FILE as POINTS
 from snakectl.cli import main
 
-# one worker builds the module's table once (pytest-xdist, --dist loadgroup)
+# one worker builds the module's table once (pytest-xdist, --dist loadgroup); no warm-up
+# cycle: the contract and the mirror hold from the first cycle (the sweep's own tests check
+# the warm-up)
 pytestmark = [pytest.mark.mujoco, pytest.mark.xdist_group("mujoco_validate")]
 
 
@@ -23,7 +25,7 @@ def table(tmp_path_factory) -> dict:
     buf = io.StringIO()
     with redirect_stdout(buf):
         rc = main(["validate", "--models", "continuous,mujoco", "--cycles", "2", "--warmup",
-                   "1", "--engine", "serial", "--paper-points", str(POINTS), "--json", "--plot",
+                   "0", "--engine", "serial", "--paper-points", str(POINTS), "--json", "--plot",
                    str(out)])
     assert rc == 0
     assert out.stat().st_size > 10_000
