@@ -19,11 +19,19 @@ the file, the grid, every array's shape and dtype and that every value is finite
 that fails any check, or cannot be read, is rebuilt and written again, with a warning on
 stderr naming the file and why. A cache folder that cannot be written is a warning too: the
 built table is used, never a file that does not match.
+
+Processes that start together on one cache folder (the daemon and a simulator, the test
+workers) build each table once: a build holds an exclusive lock on ``.<gait>-<key[:16]>.lock``
+in the folder (``flock``, released when the process ends, however it ends), and a process that
+finds a table being built builds another it also needs first, then waits for the file and
+loads it (:func:`tables_for`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import functools
 import hashlib
 import json
@@ -31,7 +39,7 @@ import os
 import sys
 import tempfile
 import zipfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -181,37 +189,87 @@ def save_table(path: Path, table: JointTable, key: str, timing: GaitTiming) -> N
         raise
 
 
+class TableBeingBuilt(Exception):
+    """Another process holds the build lock of a table a caller would not wait for."""
+
+
+@contextlib.contextmanager
+def _build_lock(path: Path, wait: bool) -> Iterator[None]:
+    """Hold the build lock of the table file ``path`` (a lock file beside it; a folder that
+    cannot be written has no lock: the build goes on without one, as the file will not be
+    written either).
+
+    Raises:
+        TableBeingBuilt: ``wait`` is false and another process holds the lock.
+    """
+    lock = path.with_name(f".{path.stem}.lock")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(lock, os.O_WRONLY | os.O_CREAT, 0o644)
+    except OSError:
+        yield
+        return
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            raise TableBeingBuilt(str(path)) from None
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
 def cached_table(spec: GaitSpec, robot: Robot, cache: Path, param_step: float | None = None,
-                 phases: int = 100) -> tuple[JointTable, str]:
+                 phases: int = 100, *, wait: bool = True) -> tuple[JointTable, str]:
     """The table of ``spec`` from the cache folder, or built and stored there.
 
     Returns the table and what was done: ``"loaded"``, ``"built"`` (no file) or
     ``"rebuilt"`` (a file that did not match or could not be read: warned on stderr).
     A file that cannot be written is warned about; the built table is returned all the same.
+    A table another process is building is waited for and loaded.
+
+    Raises:
+        TableBeingBuilt: ``wait`` is false and another process is building the table.
     """
     key = table_key(spec, robot, param_step, phases)
     path = table_path(cache, spec.name, key)
     table, why = load_table(path, key, spec, robot, param_step, phases)
     if table is not None:
         return table, "loaded"
-    if why != "absent":
-        _warn(path, f"{why}; rebuilding it")
-    table = build_table(spec, robot, param_step, phases)
-    try:
-        save_table(path, table, key, chain_timing(spec.name, robot))
-    except OSError as exc:
-        _warn(path, f"cannot be written ({exc.strerror or exc}); the table is used unsaved")
+    with _build_lock(path, wait):
+        table, why_now = load_table(path, key, spec, robot, param_step, phases)
+        if table is not None:  # built by the process that held the lock
+            return table, "loaded"
+        if why_now != "absent":
+            _warn(path, f"{why_now}; rebuilding it")
+        table = build_table(spec, robot, param_step, phases)
+        try:
+            save_table(path, table, key, chain_timing(spec.name, robot))
+        except OSError as exc:
+            _warn(path, f"cannot be written ({exc.strerror or exc}); the table is used unsaved")
     return table, "built" if why == "absent" else "rebuilt"
 
 
-@functools.cache
-def table_for(gait: str, robot: Robot, cache: Path | None = None) -> JointTable:
+#: the tables this process has, by gait, robot and cache folder
+_TABLES: dict[tuple[str, Robot, Path | None], JointTable] = {}
+
+
+def table_for(gait: str, robot: Robot, cache: Path | None = None, *,
+              wait: bool = True) -> JointTable:
     """The default table of a gait for a robot, built once per process; with a ``cache``
     folder, loaded from it when a matching file is there, else built and stored there
-    (:func:`cached_table`)."""
-    if cache is None:
-        return build_table(get_gait(gait), robot)
-    return cached_table(get_gait(gait), robot, cache)[0]
+    (:func:`cached_table`).
+
+    Raises:
+        TableBeingBuilt: ``wait`` is false and another process is building the table.
+    """
+    key = (gait, robot, cache)
+    table = _TABLES.get(key)
+    if table is None:
+        table = (build_table(get_gait(gait), robot) if cache is None
+                 else cached_table(get_gait(gait), robot, cache, wait=wait)[0])
+        table = _TABLES.setdefault(key, table)
+    return table
 
 
 def tables_for(robot: Robot, gaits: Iterable[Gait] = MAPPED_GAITS,
@@ -220,5 +278,12 @@ def tables_for(robot: Robot, gaits: Iterable[Gait] = MAPPED_GAITS,
     process): what a gait engine is given. By default the gaits with maps, the ones the
     daemon tracks plans with (:data:`gaits.names.MAPPED_GAITS`; each table takes a few
     seconds); pass :data:`gaits.names.GAITS` for every gait. ``cache``: a folder the tables
-    are kept in across processes (None: built in this one)."""
-    return {g: table_for(g, robot, cache) for g in gaits}
+    are kept in across processes (None: built in this one); a table another process is
+    building is left to it while this one builds the others, then loaded."""
+    wanted = list(gaits)
+    got: dict[Gait, JointTable] = {}
+    if cache is not None:
+        for g in wanted:
+            with contextlib.suppress(TableBeingBuilt):
+                got[g] = table_for(g, robot, cache, wait=False)
+    return {g: got[g] if g in got else table_for(g, robot, cache) for g in wanted}

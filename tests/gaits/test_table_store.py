@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,8 @@ from gaits import table_store, timing
 from gaits.registry import get_gait
 from gaits.table import JointTable, build_table
 from gaits.table_store import (
+    TableBeingBuilt,
+    _build_lock,
     cached_table,
     load_table,
     save_table,
@@ -73,8 +76,9 @@ def test_a_stored_table_loads_bit_for_bit(tmp_path, spec, step, robot, small, bu
     first, how = cached_table(spec, robot, tmp_path, step, PHASES)
     assert how == "built" and len(builds) == 1
     _same(first, small)
-    assert [p.name for p in tmp_path.iterdir()] == [
-        table_path(tmp_path, GAIT, table_key(spec, robot, step, PHASES)).name]
+    name = table_path(tmp_path, GAIT, table_key(spec, robot, step, PHASES)).name
+    assert sorted(p.name for p in tmp_path.iterdir()) == [  # the file, and its build lock
+        f".{name.removesuffix('.npz')}.lock", name]
     again, how = cached_table(spec, robot, tmp_path, step, PHASES)
     assert how == "loaded" and len(builds) == 1, "a matching file must not be rebuilt"
     _same(again, small)
@@ -227,13 +231,61 @@ def test_a_folder_that_cannot_be_written_is_a_warning(tmp_path, capsys, spec, st
 def test_tables_for_passes_the_folder_through(tmp_path, monkeypatch, robot, small):
     calls = []
 
-    def cached(spec, robot_, cache, *rest):
+    def cached(spec, robot_, cache, *rest, **options):
         calls.append((spec.name, cache))
         return small, "loaded"
 
     monkeypatch.setattr(table_store, "cached_table", cached)
     out = tables_for(robot, [GAIT], cache=tmp_path)
     assert calls == [(GAIT, tmp_path)] and out[GAIT] is small
+
+
+def test_a_table_another_process_builds_is_waited_for_and_loaded_not_built_again(
+        tmp_path, spec, step, robot, small, builds):
+    """The build lock is an flock on a file of its own: a second open of it conflicts as a
+    second process's would, so the test holds it as the other process."""
+    path = table_path(tmp_path, GAIT, table_key(spec, robot, step, PHASES))
+    got: list[tuple[JointTable, str]] = []
+    with _build_lock(path, wait=True):
+        with pytest.raises(TableBeingBuilt):
+            cached_table(spec, robot, tmp_path, step, PHASES, wait=False)
+        waiter = threading.Thread(
+            target=lambda: got.append(cached_table(spec, robot, tmp_path, step, PHASES)))
+        waiter.start()
+        waiter.join(0.5)
+        assert waiter.is_alive() and not got, "the build must wait for the lock"
+        save_table(path, small, table_key(spec, robot, step, PHASES), chain_timing(GAIT, robot))
+    waiter.join(30.0)
+    assert got and got[0][1] == "loaded" and builds == [], "built again after the other"
+    _same(got[0][0], small)
+
+
+def test_tables_for_builds_first_what_no_other_process_is_building(tmp_path, monkeypatch,
+                                                                   robot, small):
+    order: list[str] = []
+
+    def build(spec, robot_, param_step=None, phases=100):
+        order.append(spec.name)
+        return small
+
+    monkeypatch.setattr(table_store, "build_table", build)
+    tip = table_path(tmp_path, "tip", table_key(get_gait("tip"), robot, None, 100))
+    release = threading.Event()
+
+    def other_process() -> None:  # holds the tip table's lock, then leaves it unbuilt
+        with _build_lock(tip, wait=True):
+            held.set()
+            release.wait(30.0)
+
+    held = threading.Event()
+    other = threading.Thread(target=other_process)
+    other.start()
+    assert held.wait(10.0)
+    threading.Timer(0.3, release.set).start()
+    out = tables_for(robot, ["tip", GAIT], cache=tmp_path)
+    other.join(10.0)
+    assert order == [GAIT, "tip"], "the free table first, then the one that was held"
+    assert list(out) == ["tip", GAIT]
 
 
 def test_a_loaded_table_brings_its_timing_and_none_is_derived(tmp_path, monkeypatch, spec,
