@@ -46,11 +46,13 @@ demo: install
 
 # make test runs the tests on every core (pytest-xdist; TEST_WORKERS=0: in one process), then
 # those marked processes by themselves: they start programs that keep deadlines on the wall
-# clock, which a core busy with other tests would make them miss
+# clock, which a core busy with other tests would make them miss. The second run collects
+# only the files that mark tests so (`pytest.mark.processes`; collecting all is 9 s of CPU).
 TEST_WORKERS ?= auto
+PROCESS_TEST_FILES = $(shell grep -rl --include='*.py' 'mark\.processes' tests)
 test: install
 	MPLBACKEND=Agg $(BIN)/python -m pytest -m "not e2e and not processes" -n $(TEST_WORKERS) --dist loadgroup
-	MPLBACKEND=Agg $(BIN)/python -m pytest -m "processes and not e2e"
+	MPLBACKEND=Agg $(BIN)/python -m pytest -m "processes and not e2e" $(PROCESS_TEST_FILES)
 
 test-e2e: install
 	MPLBACKEND=Agg $(BIN)/python -m pytest -m e2e

@@ -5,7 +5,9 @@ it (peer mode, multicast scouting off)."""
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
@@ -20,13 +22,22 @@ if TYPE_CHECKING:  # not imported at run time, as in tests.support
     from gaits.table import JointTable
 
 
-def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+def pytest_itemcollected(item: pytest.Item) -> None:
     """The tests marked ``processes`` run one after another on one worker (pytest-xdist,
     ``--dist loadgroup``): each starts several programs that keep deadlines on the wall
-    clock, and two such sets at once on two cores would miss them."""
-    for item in items:
-        if item.get_closest_marker("processes"):
-            item.add_marker(pytest.mark.xdist_group("processes"))
+    clock, and two such sets at once on two cores would miss them. ``make test`` runs them
+    from the files that say ``mark.processes`` (the Makefile's ``PROCESS_TEST_FILES``): a
+    test marked another way would be left out, so it stops the run here."""
+    if item.get_closest_marker("processes"):
+        item.add_marker(pytest.mark.xdist_group("processes"))
+        if "mark.processes" not in _source(item.path):
+            raise pytest.UsageError(f"{item.nodeid} is marked processes, but its file does not "
+                                    "say mark.processes: make test would not run it")
+
+
+@functools.cache
+def _source(path: Path) -> str:
+    return path.read_text(encoding="utf-8")
 
 
 @pytest.fixture(scope="session")
