@@ -59,6 +59,7 @@ import numpy as np
 from canopen.emcy import EmcyError
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
+from drivers.can_dispatch import install as install_dispatch
 from drivers.cia402 import (
     CW_DISABLE_VOLTAGE,
     CW_ENABLE_OPERATION,
@@ -164,7 +165,8 @@ class Cia402Master(BringUpMixin):
         self._known = {b + n.id for n in self.nodes for b in (0x080, 0x180, 0x580, 0x700)}
         self.network = canopen.Network(bus)
         self.network.NOTIFIER_CYCLE = 0.1  # recv timeout of the notifier: quick disconnect
-        self.network.listeners.append(_Audit(self))
+        # the frames to their handlers by id, those with ids no node uses counted
+        install_dispatch(self.network, self._known, self._count_unknown)
         for n in self.nodes:
             n.remote.sdo.RESPONSE_TIMEOUT = self.config.sdo_timeout_s
             self.network.add_node(n.remote)
@@ -179,7 +181,7 @@ class Cia402Master(BringUpMixin):
             self.imu = ImuClient(self.network, robot.imu,
                                  imu_eds or os.path.join(os.path.dirname(eds), "imu.eds"),
                                  clock, lambda: self.sync_count, self._bad)
-            self._known |= self.imu.ids
+            self._known |= self.imu.ids  # in place: the dispatch holds this set
         self.network.connect()
 
     def answered(self, sync: int) -> tuple[int, ...]:
@@ -496,6 +498,11 @@ class Cia402Master(BringUpMixin):
             self.bad_frames[can_id] += 1
             self.counts["bad_frames"] += 1
 
+    def _count_unknown(self, msg: can.Message) -> None:
+        """A frame whose id no configured node uses (or an error frame): counted."""
+        with self._lock:
+            self.unknown_ids[msg.arbitration_id] += 1
+
     def report(self) -> dict[str, object]:
         """Counters: SYNCs sent, TPDOs per node, bad frames and unknown ids, clamps."""
         with self._lock:
@@ -511,15 +518,3 @@ class Cia402Master(BringUpMixin):
                 "tx_errors": self.counts["tx_errors"],
                 **({"imu": self.imu.report()} if self.imu is not None else {}),
             }
-
-
-class _Audit(can.Listener):
-    """Counts received frames whose id no configured node uses (nothing else is done)."""
-
-    def __init__(self, master: Cia402Master) -> None:
-        self.master = master
-
-    def on_message_received(self, msg: can.Message) -> None:
-        if msg.is_error_frame or msg.is_extended_id or msg.arbitration_id not in self.master._known:
-            with self.master._lock:
-                self.master.unknown_ids[msg.arbitration_id] += 1

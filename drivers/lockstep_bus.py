@@ -109,6 +109,7 @@ class LockstepBus(InProcessBus):
     def __init__(self, channel: Any = "lockstep", receive_own_messages: bool = False,
                  preserve_timestamps: bool = False, **kwargs: Any) -> None:
         self._broken: set[int] = set()  # ids of notifiers stopped by an unhandled error
+        self._notifiers: tuple[can.Notifier, ...] = ()  # the running notifier reading it
         super().__init__(channel, receive_own_messages, preserve_timestamps, **kwargs)
 
     @classmethod
@@ -153,19 +154,27 @@ class LockstepBus(InProcessBus):
                  mine: Message | None = None) -> None:
         """Hand ``frame`` to this connection: ``mine`` if given (a copy no one else holds),
         else a new copy of it."""
-        if not self._open or not self._matches_filters(frame):
+        if not self._open or (self._filters is not None and not self._matches_filters(frame)):
             return
         msg = mine if mine is not None else copy_frame(frame, stamp, self.channel_id)
         msg.is_rx = not echo
-        notifiers = [n for n in can.Notifier.find_instances(self) if not n.stopped]
+        notifiers = self._notifiers
+        for n in notifiers:
+            if n.stopped:
+                notifiers = ()
         if not notifiers:
-            self._queue.put(msg)
-            return
+            # python-can lets a connection have one running notifier at a time: the one
+            # found stays this connection's until it stops
+            notifiers = self._notifiers = tuple(
+                n for n in can.Notifier.find_instances(self) if not n.stopped)
+            if not notifiers:
+                self._queue.put(msg)
+                return
         for n in notifiers:
             if id(n) in self._broken:
                 continue
             try:
-                for listener in list(n.listeners):
+                for listener in n.listeners:  # as the notifier's own thread iterates them
                     listener(msg)
             except Exception as exc:  # what the notifier's reader thread would do
                 n.exception = exc

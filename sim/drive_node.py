@@ -82,6 +82,11 @@ class SimDrive:
         self._layouts: dict[int, tuple[Entry, ...]] = {}
         #: per mapping object: (index, subindex, bytes, struct) of each entry
         self._fields: dict[int, tuple[tuple[int, int, int, struct.Struct], ...]] = {}
+        #: per mapping object: its entries packed as one struct (None: entry by entry)
+        self._pdo_structs: dict[int, struct.Struct | None] = {}
+        self._pdo_sizes: dict[int, int] = {}  # its bytes
+        #: the positions of the controlword and the target among RPDO1's entries
+        self._rpdo_at: tuple[int | None, int | None] = (None, None)
         self.sync_counter = 0  # counter byte of the last SYNC (0x1019 > 0), else 0
         self.sync_overflow = 0  # 0x1019
         self.sync_length_reported = False  # EMCY 0x8240 sent for the current SYNC length
@@ -268,6 +273,15 @@ class SimDrive:
                 raise KeyError(f"0x{index:04X}:{sub} has no data type to map")
             fields.append((index, sub, bits // 8, var.STRUCT_TYPES[var.data_type]))
         self._fields[mapping] = tuple(fields)
+        # the whole PDO as one struct (little-endian, no padding: the entries end to end)
+        # where each entry's struct is as long as its mapping says; else (24-, 40-, 48-,
+        # 56-bit integers) entry by entry
+        whole = struct.Struct("<" + "".join(st.format.lstrip("<") for _, _, _, st in fields))
+        self._pdo_sizes[mapping] = sum(n for _, _, n, _ in fields)
+        self._pdo_structs[mapping] = whole if whole.size == self._pdo_sizes[mapping] else None
+        if mapping == 0x1600:  # where the controlword and the target sit (the last of each)
+            at = {index: k for k, (index, _, _, _) in enumerate(fields)}
+            self._rpdo_at = (at.get(0x6040), at.get(0x607A))
 
     def layout(self, mapping: int) -> tuple[Entry, ...]:
         """The entries (index, subindex, bits) PDO mapping object ``mapping`` holds now."""
@@ -275,34 +289,42 @@ class SimDrive:
 
     def rpdo_size(self) -> int:
         """Bytes an RPDO1 must have by the current mapping."""
-        return sum(n for _, _, n, _ in self._fields[0x1600])
+        return self._pdo_sizes[0x1600]
 
     def unpack_rpdo(self, data: bytes | bytearray) -> tuple[int | None, int | None]:
-        """(controlword, target position) from an RPDO1 by the current mapping (None for
-        an object it does not carry)."""
-        out: dict[int, int] = {}
-        k = 0
-        for index, _, n, st in self._fields[0x1600]:
-            out[index] = st.unpack_from(data, k)[0]
-            k += n
-        return out.get(0x6040), out.get(0x607A)
+        """(controlword, target position) from an RPDO1 of :meth:`rpdo_size` bytes by the
+        current mapping (None for an object it does not carry)."""
+        whole = self._pdo_structs[0x1600]
+        if whole is not None:
+            values = whole.unpack(data)
+        else:
+            values, k = [], 0
+            for _, _, n, st in self._fields[0x1600]:
+                values.append(st.unpack_from(data, k)[0])
+                k += n
+        cw_at, target_at = self._rpdo_at
+        return (None if cw_at is None else values[cw_at],
+                None if target_at is None else values[target_at])
 
     def pack_tpdo(self) -> bytes:
         """TPDO1 by the current mapping: live values from the servo, the SYNC counter of the
         SYNC it answers (0x2001), anything else from the object dictionary."""
         c = self.core
-        parts = []
-        for index, sub, _, st in self._fields[0x1A00]:
+        values = []
+        for index, sub, _, _ in self._fields[0x1A00]:
             if index == 0x6041:
-                v = c.statusword
+                values.append(c.statusword)
             elif index == 0x6064:
-                v = round(c.actual)
+                values.append(round(c.actual))
             elif index == 0x2001:
-                v = self.sync_counter
+                values.append(self.sync_counter)
             else:
-                v = self.od_int(index, sub)
-            parts.append(st.pack(v))
-        return b"".join(parts)
+                values.append(self.od_int(index, sub))
+        whole = self._pdo_structs[0x1A00]
+        if whole is not None:
+            return whole.pack(*values)
+        return b"".join(st.pack(v) for (_, _, _, st), v in zip(self._fields[0x1A00], values,
+                                                               strict=True))
 
     def variable(self, index: int, subindex: int) -> ODVariable:
         """The dictionary's variable at ``index:subindex`` (KeyError if it has none)."""

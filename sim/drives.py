@@ -52,6 +52,8 @@ import can
 import canopen
 import numpy as np
 
+from drivers.can_dispatch import install as install_dispatch
+from drivers.can_dispatch import send_frame
 from drivers.errors import BusConfigError
 from gaits.robot import Robot
 from sim.cia402 import (
@@ -131,9 +133,8 @@ class SimDriveSet:
                                         for b in (0x200, 0x600)}
         self.network = canopen.Network(bus)
         self.network.NOTIFIER_CYCLE = 0.1  # recv timeout of the notifier: quick disconnect
-        # canopen's Network.listeners is typed by its first item, its own dispatcher; the
-        # notifier takes any can.Listener
-        self.network.listeners.append(_Audit(self))  # type: ignore[arg-type]  # any Listener
+        # the frames to their handlers by id, those with ids no simulated node uses counted
+        install_dispatch(self.network, self._known, self._count_unknown)
         for d in self.drives.values():
             self.network.add_node(d.node)
             self.network.unsubscribe(0, d.node.nmt.on_command)
@@ -375,7 +376,7 @@ class SimDriveSet:
                         self._flush_emcy(d)
             while self._pending and self._pending[0][0] <= t:
                 _, _, can_id, data = heapq.heappop(self._pending)
-                self.network.send_message(can_id, data)
+                send_frame(self.network, can_id, data)
 
     # ------------------------------------------------------------------ frames
     def _send(self, d: SimDrive, kind: str, can_id: int, data: bytes) -> None:
@@ -389,12 +390,20 @@ class SimDriveSet:
             self._seq += 1
             heapq.heappush(self._pending, (self._clock() + inj.delay_s, self._seq, can_id, data))
             return
-        self.network.send_message(can_id, data)
+        send_frame(self.network, can_id, data)
 
     def _flush_emcy(self, d: SimDrive) -> None:
         for code, register, extra in d.core.emcy_out:
             self._send(d, "emcy", 0x080 + d.node_id, EMCY_STRUCT.pack(code, register, extra))
         d.core.emcy_out.clear()
+
+    def _count_unknown(self, msg: can.Message) -> None:
+        """A frame no simulated drive listens to, counted by id unless another node's
+        (heartbeats, EMCYs, TPDOs and SDO answers are the master's and the other nodes')."""
+        cid = msg.arbitration_id
+        if not 0x700 <= cid <= 0x77F and not 0x080 < cid <= 0x0FF \
+                and not 0x180 <= cid <= 0x1FF and not 0x580 <= cid <= 0x5FF:
+            self.unknown_ids[cid] += 1
 
     def _boot(self, d: SimDrive) -> None:
         d.nmt = NMT_INITIALISING
@@ -497,17 +506,3 @@ class SimDriveSet:
             d.counts["bad_sync_length"] += 1
             self._send(d, "emcy", 0x080 + d.node_id, EMCY_STRUCT.pack(
                 EMCY_SYNC_LENGTH, ERR_GENERIC | ERR_COMMUNICATION, bytes([len(data)]) + bytes(4)))
-
-
-class _Audit(can.Listener):
-    """Counts frames no simulated drive listens to, by id (nothing else is done with them)."""
-
-    def __init__(self, drives: SimDriveSet) -> None:
-        self.drives = drives
-
-    def on_message_received(self, msg: can.Message) -> None:
-        cid = msg.arbitration_id
-        if msg.is_error_frame or msg.is_extended_id or cid not in self.drives._known:
-            if not 0x700 <= cid <= 0x77F and not 0x080 < cid <= 0x0FF \
-                    and not 0x180 <= cid <= 0x1FF and not 0x580 <= cid <= 0x5FF:
-                self.drives.unknown_ids[cid] += 1

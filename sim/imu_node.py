@@ -33,6 +33,7 @@ from collections import Counter
 import canopen
 from canopen.sdo.exceptions import SdoAbortedError
 
+from drivers.can_dispatch import send_frame
 from drivers.eds import object_dictionary
 from gaits.robot import ImuSpec
 from sim.drive_node import (
@@ -130,7 +131,7 @@ class SimImuNode:
                 return
             if self.heartbeat_s > 0 and t >= self.next_heartbeat_t:
                 self.next_heartbeat_t = max(self.next_heartbeat_t + self.heartbeat_s, t)
-                self.network.send_message(0x700 + self.node_id, bytes([self.nmt]))
+                send_frame(self.network, 0x700 + self.node_id, bytes([self.nmt]))
 
     # ------------------------------------------------------------------ what it sends
     def pdo_data(self) -> tuple[bytes, bytes]:
@@ -176,7 +177,7 @@ class SimImuNode:
     # ------------------------------------------------------------------ frames
     def _boot(self) -> None:
         self.nmt = NMT_INITIALISING
-        self.network.send_message(0x700 + self.node_id, b"\x00")
+        send_frame(self.network, 0x700 + self.node_id, b"\x00")
         self.nmt = NMT_PRE_OPERATIONAL
 
     def _on_sdo(self, can_id: int, data: bytearray, timestamp: float) -> None:
@@ -209,7 +210,7 @@ class SimImuNode:
             if self.dead or self.nmt != NMT_OPERATIONAL or self.reading is None:
                 return
             gyro, accel = self.pdo_data()
-            self.network.send_message(0x180 + self.node_id, gyro)
-            self.network.send_message(0x280 + self.node_id, accel)
+            send_frame(self.network, 0x180 + self.node_id, gyro)
+            send_frame(self.network, 0x280 + self.node_id, accel)
             self.counts["tpdo"] += 2
 
