@@ -88,6 +88,12 @@ class MessagePublisher(Generic[M]):
         self.robot = robot
         self._pub = session.declare_publisher(key, encoding=JSON)
         self.sent = 0
+        # whether a subscriber is known, kept by zenoh's calls on each change (asking
+        # ``matching_status`` each cycle crossed into zenoh and its locks every time)
+        self._matching = False
+        self._matching_listener = self._pub.declare_matching_listener(self._on_matching)
+        # zenoh's stub types matching_status as bool; at run time it is a MatchingStatus
+        self._matching = cast("zenoh.MatchingStatus", self._pub.matching_status).matching
 
     def put(self, msg: M) -> None:
         """Check (against the publisher's robot, when it has one), encode and publish ``msg``.
@@ -107,11 +113,13 @@ class MessagePublisher(Generic[M]):
             raise ZenohError(f"put on {self.key} failed: {short_error(str(exc))}") from None
         self.sent += 1
 
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        self._matching = status.matching
+
     @property
     def matched(self) -> bool:
         """Whether a subscriber to this key is known to the session right now."""
-        # zenoh's stub types matching_status as bool; at run time it is a MatchingStatus
-        return cast("zenoh.MatchingStatus", self._pub.matching_status).matching
+        return self._matching
 
     def wait_matched(self, timeout_s: float) -> bool:
         """Wait (polling) until a subscriber is known, up to ``timeout_s``; returns whether one
@@ -125,6 +133,7 @@ class MessagePublisher(Generic[M]):
         return True
 
     def close(self) -> None:
+        self._matching_listener.undeclare()
         self._pub.undeclare()
 
 

@@ -187,6 +187,10 @@ def derive_timing(spec: GaitSpec, shape: Any, robot: Robot, paper_period_s: floa
 #: the timings this process knows, by (gait, robot, fraction)
 _TIMINGS: dict[tuple[str, Robot, float], GaitTiming] = {}
 _TIMINGS_LOCK = threading.Lock()
+#: (gait, id of a description object, fraction) → that object, the table of timings it was
+#: found in and the timing: a timing once known is never replaced in its table
+_RECENT: dict[tuple[str, int, float], tuple[Robot, dict[tuple[str, Robot, float], GaitTiming],
+                                             GaitTiming]] = {}
 
 
 def _timing_key(gait: str, robot: Robot, fraction: float) -> tuple[str, Robot, float]:
@@ -197,15 +201,23 @@ def _timing_key(gait: str, robot: Robot, fraction: float) -> tuple[str, Robot, f
 def chain_timing(gait: str, robot: Robot, fraction: float = LIMIT_FRACTION) -> GaitTiming:
     """The timing the robot runs ``gait``'s chain variant at: derived once per process
     (:func:`derive_timing`), unless a stored table brought it (:func:`remember_timing`)."""
+    # the timing last found for this very description object: its key (a description
+    # made anew under no name, hashed whole) costs more than the rest of a call
+    recent = _RECENT.get((gait, id(robot), fraction))
+    if recent is not None and recent[0] is robot and recent[1] is _TIMINGS:
+        return recent[2]
     key = _timing_key(gait, robot, fraction)
     with _TIMINGS_LOCK:
         known = _TIMINGS.get(key)
-    if known is not None:
-        return known
-    spec = get_gait(gait)
-    derived = derive_timing(spec, spec.make_shape, robot, spec.paper_period_s, fraction)
-    with _TIMINGS_LOCK:
-        return _TIMINGS.setdefault(key, derived)
+    if known is None:
+        spec = get_gait(gait)
+        derived = derive_timing(spec, spec.make_shape, robot, spec.paper_period_s, fraction)
+        with _TIMINGS_LOCK:
+            known = _TIMINGS.setdefault(key, derived)
+    if len(_RECENT) >= 256:
+        _RECENT.clear()
+    _RECENT[(gait, id(robot), fraction)] = (robot, _TIMINGS, known)
+    return known
 
 
 def remember_timing(timing: GaitTiming, robot: Robot) -> None:

@@ -490,7 +490,8 @@ class SimDriveSet:
                 d.sync_from = c.position
                 c.step(d.dt)
                 d.last_motion_t = d.sync_t = now
-                self._flush_emcy(d)
+                if c.emcy_out:
+                    self._flush_emcy(d)
                 if d.tpdo_enabled:
                     self._send(d, "tpdo", 0x180 + d.node_id, d.pack_tpdo())
 

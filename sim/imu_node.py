@@ -138,8 +138,7 @@ class SimImuNode:
         """TPDO1 and TPDO2 of the current reading: rate and acceleration in LSBs."""
         r = self.reading
         assert r is not None
-        g_lsb = self._gyro_range() / 32768.0 * _DEG
-        a_lsb = self._accel_range() / 32768.0 * G0_M_S2
+        g_lsb, a_lsb = self._lsb
         gyro = _XYZ.pack(*(quantise(float(v), g_lsb) for v in r.gyro_rad_s))
         accel = _XYZ.pack(*(quantise(float(v), a_lsb) for v in r.accel_m_s2))
         return gyro, accel
@@ -152,6 +151,12 @@ class SimImuNode:
     def _load_defaults(self) -> None:
         self.node.data_store.clear()
         self._set_heartbeat_ms(self._od_int(0x1017))
+        self._set_lsb(self._gyro_range(), self._accel_range())
+
+    def _set_lsb(self, gyro_deg_s: int, accel_g: int) -> None:
+        """The size of one LSB of rate (rad/s) and of acceleration (m/s²) at these ranges
+        (0x2110, 0x2111): what a TPDO's values are counted in."""
+        self._lsb = (gyro_deg_s / 32768.0 * _DEG, accel_g / 32768.0 * G0_M_S2)
 
     def _od_int(self, index: int) -> int:
         var = self.node.object_dictionary[index]
@@ -173,6 +178,10 @@ class SimImuNode:
             raise SdoAbortedError(_ABORT_VALUE_RANGE)
         if index == 0x1017:
             self._set_heartbeat_ms(v)
+        elif index == 0x2110:  # taken: stored once this returns
+            self._set_lsb(v, self._accel_range())
+        elif index == 0x2111:
+            self._set_lsb(self._gyro_range(), v)
 
     # ------------------------------------------------------------------ frames
     def _boot(self) -> None:
