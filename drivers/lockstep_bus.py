@@ -55,6 +55,7 @@ from can import Message
 from drivers.inprocess_bus import Channel, InProcessBus, copy_frame
 
 log = logging.getLogger(__name__)
+_now = time.time
 
 
 class _Channel(Channel["LockstepBus"]):
@@ -124,9 +125,11 @@ class LockstepBus(InProcessBus):
         Raises:
             can.CanOperationError: this connection is closed.
         """
-        self._check_open()
-        stamp = msg.timestamp if self.preserve_timestamps else time.time()
-        d = self._channel.delivery()
+        if not self._open:
+            self._check_open()
+        stamp = msg.timestamp if self.preserve_timestamps else _now()
+        channel = self._channel
+        d = getattr(channel._local, "d", None) or channel.delivery()
         if d.active:  # a listener sends: after the frame being delivered, in order
             # a copy: the caller may reuse msg once send returns, before it is delivered
             d.pending.append((self, copy_frame(msg, stamp, self.channel_id)))
@@ -135,7 +138,7 @@ class LockstepBus(InProcessBus):
         sender, frame, private = self, msg, False  # msg itself: delivered before return
         try:
             while True:
-                receivers = self._channel.receivers(sender)
+                receivers = channel.receivers(sender)
                 last = len(receivers) - 1
                 for k, bus in enumerate(receivers):
                     # each receiver its own frame; a queued copy can go to the last one

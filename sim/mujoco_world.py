@@ -444,6 +444,13 @@ def _support_slope(pts: np.ndarray) -> float:
     return float(slope[int(np.argmax(np.where(valid, icpt + slope * xc, -np.inf)))])
 
 
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """``index`` as a slice where it counts up by one (the same elements), else itself."""
+    if len(index) and bool((np.diff(index) == 1).all()):
+        return slice(int(index[0]), int(index[-1]) + 1)
+    return index
+
+
 def _body_frame(pts: np.ndarray, m: int) -> np.ndarray:
     """(x, y, θ) of the body frame of the chain points (tail end, joints, head end) in 3-D."""
     c = 0.5 * (pts[m, :2] + pts[m + 1, :2])
@@ -537,6 +544,9 @@ class MujocoWorld:
         self._vadr = np.array([model.jnt_dofadr[j] for j in joints])
         self._free = int(model.jnt_qposadr[idx(obj.mjOBJ_JOINT, "root")])
         self._act = np.array([idx(obj.mjOBJ_ACTUATOR, j.name) for j in robot.joints])
+        # the same elements as slices where they lie in a row (views, not copies: what each
+        # substep reads at once)
+        self._act_at, self._vadr_at = _as_slice(self._act), _as_slice(self._vadr)
         self._geom_link = {idx(obj.mjOBJ_GEOM, f"link{i}_{s}"): i
                            for i in range(n) for s in ("l", "r")}
         self._half = 0.5 * robot.link_length_mm * MM
@@ -746,7 +756,7 @@ class MujocoWorld:
         """What each substep adds: the solver's iterations, the servos' work, the sensors."""
         d = self.data
         self._niter = max(self._niter, int(d.solver_niter[0]))
-        self._work += float(np.abs(d.actuator_force[self._act] * d.qvel[self._vadr]).sum())
+        self._work += float(np.abs(d.actuator_force[self._act_at] * d.qvel[self._vadr_at]).sum())
         if self._imu_errors is not None:  # each substep's state: their mean over the step
             g, a = self._imu_adr
             self._sensed[:3] += d.sensordata[g:g + 3]
@@ -781,7 +791,16 @@ class MujocoWorld:
         return np.vstack([tails, xpos[-1:] + self._half * xaxis[-1:]])
 
     def _frame(self) -> np.ndarray:
-        g = _body_frame(self.points_3d_m(), self._m)
+        m, n = self._m, len(self._bodies)
+        if m + 1 < n:  # the three tails and the head end _body_frame reads, alone
+            d, rows = self.data, self._bodies[[0, m, m + 1, n - 1]]
+            xpos = d.xpos[rows]
+            xaxis = d.xmat[rows].reshape(-1, 3, 3)[:, :, 0]
+            tails = xpos[:3] - self._half * xaxis[:3]
+            head = xpos[3] + self._half * xaxis[3]
+            g = _body_frame(np.vstack([tails, head]), 1)
+        else:
+            g = _body_frame(self.points_3d_m(), m)
         g[:2] /= MM
         # keep θ continuous across ±π (the pose integrates turns)
         if hasattr(self, "pose"):
