@@ -77,7 +77,9 @@ def install(network: canopen.Network, known: Container[int],
     """Put a :class:`ByIdDispatch` in place of canopen's listeners of ``network`` (before
     it connects); returns it."""
     dispatch = ByIdDispatch(network, known, unknown)
-    network.listeners[:] = [dispatch]
+    # canopen's Network.listeners is typed by its first item, its own MessageListener; the
+    # notifier takes any can.Listener
+    network.listeners[:] = [dispatch]  # type: ignore[list-item]  # any Listener
     return dispatch
 
 

@@ -295,6 +295,7 @@ class SimDrive:
         """(controlword, target position) from an RPDO1 of :meth:`rpdo_size` bytes by the
         current mapping (None for an object it does not carry)."""
         whole = self._pdo_structs[0x1600]
+        values: list[int] | tuple[int, ...]
         if whole is not None:
             values = whole.unpack(data)
         else:
