@@ -33,6 +33,7 @@ from collections import Counter
 import canopen
 from canopen.sdo.exceptions import SdoAbortedError
 
+from drivers.can_dispatch import send_frame
 from drivers.eds import object_dictionary
 from gaits.robot import ImuSpec
 from sim.drive_node import (
@@ -130,15 +131,14 @@ class SimImuNode:
                 return
             if self.heartbeat_s > 0 and t >= self.next_heartbeat_t:
                 self.next_heartbeat_t = max(self.next_heartbeat_t + self.heartbeat_s, t)
-                self.network.send_message(0x700 + self.node_id, bytes([self.nmt]))
+                send_frame(self.network, 0x700 + self.node_id, bytes([self.nmt]))
 
     # ------------------------------------------------------------------ what it sends
     def pdo_data(self) -> tuple[bytes, bytes]:
         """TPDO1 and TPDO2 of the current reading: rate and acceleration in LSBs."""
         r = self.reading
         assert r is not None
-        g_lsb = self._gyro_range() / 32768.0 * _DEG
-        a_lsb = self._accel_range() / 32768.0 * G0_M_S2
+        g_lsb, a_lsb = self._lsb
         gyro = _XYZ.pack(*(quantise(float(v), g_lsb) for v in r.gyro_rad_s))
         accel = _XYZ.pack(*(quantise(float(v), a_lsb) for v in r.accel_m_s2))
         return gyro, accel
@@ -151,6 +151,12 @@ class SimImuNode:
     def _load_defaults(self) -> None:
         self.node.data_store.clear()
         self._set_heartbeat_ms(self._od_int(0x1017))
+        self._set_lsb(self._gyro_range(), self._accel_range())
+
+    def _set_lsb(self, gyro_deg_s: int, accel_g: int) -> None:
+        """The size of one LSB of rate (rad/s) and of acceleration (m/s²) at these ranges
+        (0x2110, 0x2111): what a TPDO's values are counted in."""
+        self._lsb = (gyro_deg_s / 32768.0 * _DEG, accel_g / 32768.0 * G0_M_S2)
 
     def _od_int(self, index: int) -> int:
         var = self.node.object_dictionary[index]
@@ -172,11 +178,15 @@ class SimImuNode:
             raise SdoAbortedError(_ABORT_VALUE_RANGE)
         if index == 0x1017:
             self._set_heartbeat_ms(v)
+        elif index == 0x2110:  # taken: stored once this returns
+            self._set_lsb(v, self._accel_range())
+        elif index == 0x2111:
+            self._set_lsb(self._gyro_range(), v)
 
     # ------------------------------------------------------------------ frames
     def _boot(self) -> None:
         self.nmt = NMT_INITIALISING
-        self.network.send_message(0x700 + self.node_id, b"\x00")
+        send_frame(self.network, 0x700 + self.node_id, b"\x00")
         self.nmt = NMT_PRE_OPERATIONAL
 
     def _on_sdo(self, can_id: int, data: bytearray, timestamp: float) -> None:
@@ -209,7 +219,7 @@ class SimImuNode:
             if self.dead or self.nmt != NMT_OPERATIONAL or self.reading is None:
                 return
             gyro, accel = self.pdo_data()
-            self.network.send_message(0x180 + self.node_id, gyro)
-            self.network.send_message(0x280 + self.node_id, accel)
+            send_frame(self.network, 0x180 + self.node_id, gyro)
+            send_frame(self.network, 0x280 + self.node_id, accel)
             self.counts["tpdo"] += 2
 
