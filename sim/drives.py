@@ -103,6 +103,7 @@ class SimDriveSet:
         self._pending: list[tuple[float, int, int, bytes]] = []
         self._seq = 0
         self.sync_count = 0
+        self._answered: list[int] = []  # the nodes that answered the last SYNC at once
         self.counts: Counter[str] = Counter()
         self.unknown_ids: Counter[int] = Counter()
         wanted = set(node_ids) if node_ids is not None else None
@@ -268,13 +269,24 @@ class SimDriveSet:
 
     def answering_nodes(self) -> list[int]:
         """Node ids that answer every SYNC with a TPDO right away: operational, TPDO on,
-        and not silenced, delayed or dropping TPDOs by fault injection (a lockstep
-        harness waits for exactly these)."""
+        and not silenced, delayed or dropping TPDOs by fault injection."""
         with self._lock:
-            return [n for n, d in self.drives.items()
-                    if not d.inj.dead and d.nmt == NMT_OPERATIONAL and d.tpdo_enabled
-                    and d.inj.delay_s == 0.0
-                    and not ("tpdo" in d.inj.drop and d.inj.drop_probability > 0)]
+            return [n for n, d in self.drives.items() if self._answers(d)]
+
+    def answered_last_sync(self) -> tuple[int, list[int]]:
+        """The number of the last SYNC the drives handled and the node ids that answered it
+        with a TPDO right away (:meth:`answering_nodes` as it was then): what a lockstep
+        harness waits for. Asked after the SYNC, :meth:`answering_nodes` may already count
+        a node the master's recovery (on a thread of its own) started since, which did not
+        answer that SYNC."""
+        with self._lock:
+            return self.sync_count, list(self._answered)
+
+    @staticmethod
+    def _answers(d: SimDrive) -> bool:
+        return (not d.inj.dead and d.nmt == NMT_OPERATIONAL and d.tpdo_enabled
+                and d.inj.delay_s == 0.0
+                and not ("tpdo" in d.inj.drop and d.inj.drop_probability > 0))
 
     # ------------------------------------------------------------------ fault injection
     def _drive(self, node_id: int) -> SimDrive:
@@ -476,6 +488,7 @@ class SimDriveSet:
         now = self._clock()
         with self._lock:
             self.sync_count += 1
+            self._answered = [n for n, d in self.drives.items() if self._answers(d)]
             for d in self.drives.values():
                 if d.inj.dead or d.nmt != NMT_OPERATIONAL:
                     continue

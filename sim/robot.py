@@ -238,7 +238,7 @@ class SimRobot:
     def wait_answered(self, sync_count: int, answered: Callable[[int], Iterable[int]],
                       timeout_s: float = 2.0) -> None:
         """Wait until the drives have handled SYNC number ``sync_count`` and every drive
-        that answers SYNCs (:meth:`SimDriveSet.answering_nodes`) has been heard:
+        that answered it at once (:meth:`SimDriveSet.answered_last_sync`) has been heard:
         ``answered(sync)`` gives the node ids the master has a TPDO from for that SYNC
         (:meth:`Cia402Master.answered`).
 
@@ -253,7 +253,7 @@ class SimRobot:
                                     f"master sent {sync_count}: not within {timeout_s} s")
             time.sleep(0)
         imu = self.imu[0] if self.imu is not None else None
-        waiting = d.answering_nodes()
+        waiting = d.answered_last_sync()[1]
         if imu is not None and imu.answering():
             while imu.sync_count < sync_count:  # it reads the SYNC after the drives
                 if time.monotonic() > deadline:

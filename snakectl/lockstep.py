@@ -5,8 +5,8 @@ It lives at the edge (``snakectl/``) because it imports both sides: the daemon b
 :class:`firmware_host.assembly.DaemonAssembly` (the one assembly ``snakectl run`` uses,
 with the same configuration defaults) and the simulated robot built by
 :class:`sim.assembly.SimRobotAssembly`. It meets them only at public methods: which nodes
-answered SYNC n (:meth:`Cia402Master.answered`), which nodes are expected to answer
-(:meth:`SimDriveSet.answering_nodes`), how many poses the daemon has received
+answered SYNC n (:meth:`Cia402Master.answered`), which nodes answered it at once
+(:meth:`SimDriveSet.answered_last_sync`), how many poses the daemon has received
 (:attr:`Daemon.poses_received`), whether a request waits for the next cycle
 (:attr:`Daemon.waiting_requests`). The scenario runner (:mod:`snakectl.scenario`) and the
 daemon's tests use it.

@@ -366,6 +366,25 @@ def raw(robot):
     drives.close()
 
 
+def test_the_nodes_that_answered_a_sync_are_those_operational_when_it_came(raw):
+    """A lockstep harness waits for the TPDOs of the nodes that answered the SYNC: a node
+    started after it (the master's recovery runs on a thread of its own) is operational
+    now, but sent nothing for that SYNC, and waiting for it would time out."""
+    drives, m = raw
+    m.send(0x080, b"")  # SYNC 1: node 4 pre-operational, no TPDO
+    wait_until(lambda: drives.sync_count == 1, 2.0, "SYNC 1 read")
+    m.send(0x000, b"\x01\x04")  # NMT start node 4, after the SYNC
+    wait_until(lambda: drives.answering_nodes() == [4], 2.0, "node 4 operational")
+    assert drives.answered_last_sync() == (1, [])
+    m.drain()
+    m.sync_tpdo(4)  # SYNC 2: answered
+    assert drives.answered_last_sync() == (2, [4])
+    drives.kill(4)
+    m.send(0x080, b"")
+    wait_until(lambda: drives.sync_count == 3, 2.0, "SYNC 3 read")
+    assert drives.answered_last_sync() == (3, [])
+
+
 def test_drive_protocol_bytes_and_bad_frames(raw):
     drives, m = raw
     assert m.sdo_write(4, 0x6060, 0, 8, 1)[0] == 0x60  # download response

@@ -3,7 +3,7 @@
 Each connection is its own bus (its own socket on socketcan). A cycle advances the clock one
 control period, runs the drives' timers and waits, bounded in wall time, until the drives
 have seen the SYNC and every answering drive's TPDO has reached the master — asked through
-:meth:`SimDriveSet.answering_nodes` and :meth:`Cia402Master.answered`. Heartbeats and
+:meth:`SimDriveSet.answered_last_sync` and :meth:`Cia402Master.answered`. Heartbeats and
 consumer timeouts are then simulated time, so a slow machine (or a guest on QEMU's software
 CPU, where Python runs ~20x slower) cannot trip them; only SDO transfers wait on the wall
 clock (canopen's client), with a bound far above what a lossless bus needs.
@@ -83,7 +83,7 @@ class SteppedRig(RigBase):
         deadline = time.monotonic() + self.wall_s
         while self.drives.sync_count < sync and time.monotonic() < deadline:
             time.sleep(0.0005)  # poll interval: until the drives have read this SYNC
-        waiting = self.drives.answering_nodes()
+        waiting = self.drives.answered_last_sync()[1]
         while waiting and time.monotonic() < deadline:
             got = set(self.master.answered(sync))
             waiting = [n for n in waiting if n not in got]
@@ -114,7 +114,7 @@ class ImuRig(SteppedRig):
         while (self.drives.sync_count < sync or self.imu.sync_count < sync) \
                 and time.monotonic() < deadline:
             time.sleep(0.0005)  # poll interval: until the nodes have read this SYNC
-        waiting = self.drives.answering_nodes() + (
+        waiting = self.drives.answered_last_sync()[1] + (
             [self.imu.node_id] if self.imu.answering() else [])
         while waiting and time.monotonic() < deadline:
             got = set(self.master.answered(sync))
