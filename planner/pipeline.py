@@ -230,6 +230,13 @@ def _block_builder(traj: UnicycleTrajectory, vertices: np.ndarray, maps: GaitMap
         return not collisions([a, *cand], checker)
 
     def build(a: Waypoint, j: int, k: int, final: float | None) -> list[Waypoint] | None:
+        made = build_with(a, j, k, final, cfg)
+        if made is None and not cfg.least_drift:  # the same blocks, turning at least drift
+            made = build_with(a, j, k, final, replace(cfg, least_drift=True))
+        return made
+
+    def build_with(a: Waypoint, j: int, k: int, final: float | None, cfg: RefineConfig
+                   ) -> list[Waypoint] | None:
         gk = traj.poses[k]
         cand = tip_rl_tip(a, float(gk[0]), float(gk[1]), final, maps, cfg)
         if clear(a, cand):
@@ -264,7 +271,8 @@ def plan_route(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
     """Plan from ``start`` (x mm, y mm, θ deg) to ``goal`` (x mm, y mm).
 
     Plans first keeping ``config.tracking_margin_mm`` of extra clearance; if that finds no
-    plan, plans again with none, and only that attempt's error is raised.
+    plan, plans again with half of it, then with none, and only that attempt's error is
+    raised.
 
     Raises:
         StartInCollision, GoalInCollision, GoalUnreachable: see :mod:`planner.seed`.
@@ -285,13 +293,20 @@ def plan_route(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
                           SeedPath(np.array([start], float)), empty, only, (), "at goal", (),
                           {"seed_s": 0.0, "mpc_s": 0.0, "refine_s": 0.0,
                            "total_s": tick() - t0})
-    if config.tracking_margin_mm > 0:
+    for margin in _margins(config.tracking_margin_mm)[:-1]:
         try:
             return _plan_once(grid, robot, maps, start, goal, created, config, tick, t0,
-                              config.tracking_margin_mm)
+                              margin)
         except PlanningError:
             pass
     return _plan_once(grid, robot, maps, start, goal, created, config, tick, t0, 0.0)
+
+
+def _margins(tracking_margin_mm: float) -> tuple[float, ...]:
+    """The extra clearances plans are tried with, in turn: the whole tracking margin, half
+    of it, none."""
+    m = tracking_margin_mm
+    return (m, 0.5 * m, 0.0) if m > 0 else (0.0,)
 
 
 def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
@@ -300,8 +315,8 @@ def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
                margin_mm: float) -> PlanResult:
     times: dict[str, float] = {}
     ta = tick()
-    if margin_mm == 0 and config.tracking_margin_mm > 0:
-        times["retry_s"] = ta - t0  # the attempt with the tracking margin that found nothing
+    if margin_mm < config.tracking_margin_mm:
+        times["retry_s"] = ta - t0  # the attempts with more margin that found nothing
     checker = BodyChecker(grid, Footprint.from_robot(robot), extra_clearance_mm=margin_mm)
     config = replace(config, refine=replace(
         config.refine, turning=config.turn_choice(maps, checker.clearance_mm)))
@@ -441,6 +456,12 @@ def _choose(refined: Refined, repaired: bool, found: list[tuple[int, str]],
     method, wps = ("refined+repair" if repaired else "refined"), refined.waypoints
     direct = from_polyline(start, vertices, maps, config.refine)
     direct_problems = check_waypoints(direct, checker)
+    if direct_problems and not config.refine.least_drift:
+        # the same blocks turning at the rate of least drift, where the fastest drift into
+        # an obstacle
+        slow = from_polyline(start, vertices, maps, replace(config.refine, least_drift=True))
+        if not check_waypoints(slow, checker):
+            direct, direct_problems = slow, []
     miss_direct = math.hypot(direct[-1].x_mm - goal[0], direct[-1].y_mm - goal[1])
     if miss_direct > config.goal_tolerance_mm:
         direct_problems.append(f"seed-based plan ends {miss_direct:.0f} mm from the goal")

@@ -133,6 +133,10 @@ class RefineConfig:
     retime_rl: bool = True
     #: the gaits that turn in place and how one is chosen (default: Turn-in-Place alone)
     turning: TurnChoice = TurnChoice()
+    #: turn at no more than the rate of least drift (:func:`least_drift_rate`), in as many
+    #: cycles as that takes: what the planner falls back to where the blocks at the fastest
+    #: rate drift into an obstacle (planner.pipeline)
+    least_drift: bool = False
 
 
 @dataclass(frozen=True)
@@ -175,10 +179,31 @@ def _wrap(a: float) -> float:
     return (a + 180.0) % 360.0 - 180.0
 
 
+def least_drift_rate(m: ControlToActionMap, samples: int = 241) -> float:
+    """The turn rate |ω| (deg/s) at which a turning gait's map translates the body least per
+    degree turned, |(ξ_x, ξ_y)|/|ω|, the smaller of the two senses' (the parameter sampled
+    from the middle of its range to each limit).
+
+    A map whose drift grows faster than its turn (Turn-in-Place's in the varied world with
+    its servos tuned: ω levels off past 80 mm while the drift grows as Ā²) has its least
+    there well inside the range; a turn at that rate takes longer and drifts least.
+    """
+    mid = 0.5 * (m.param_min + m.param_max)
+    rates = []
+    for end in (m.param_min, m.param_max):
+        a = np.linspace(mid, end, samples)[1:]
+        x, y, w = (np.asarray(c, dtype=float) for c in m.evaluate(a))
+        per_deg = np.hypot(x, y) / np.maximum(np.abs(w), 1e-12)
+        rates.append(float(np.abs(w[int(np.argmin(per_deg))])))
+    return min(rates)
+
+
 def _tip_cycles(dtheta: float, maps: GaitMaps, cfg: RefineConfig,
                 gait: Gait = Gait.TIP) -> tuple[int, float]:
     """(number of cycles, parameter) of a block of ``gait`` turning by ``dtheta`` deg."""
     w_max = turn_rate_max(maps, gait)
+    if cfg.least_drift:
+        w_max = min(w_max, least_drift_rate(maps.for_gait(gait)))
     f = 1.0 / turn_period_s(maps, cfg, gait)
     least = cfg.tip_cycles if gait is Gait.TIP else 1
     n = max(least, math.ceil(abs(dtheta) * f / w_max - 1e-9))
@@ -251,9 +276,17 @@ def tip_rl_tip(a: Waypoint, x1: float, y1: float, theta1: float | None, maps: Ga
     """
     qx, qy = x1, y1
     px, py = a.x_mm, a.y_mm
-    th_line = a.theta_deg
+    direct = a.theta_deg + _wrap(math.degrees(math.atan2(qy - py, qx - px)) - a.theta_deg)
+    th_line = direct
     for _ in range(4):
-        th_line = a.theta_deg + _wrap(math.degrees(math.atan2(qy - py, qx - px)) - a.theta_deg)
+        bearing = a.theta_deg + _wrap(math.degrees(math.atan2(qy - py, qx - px)) - a.theta_deg)
+        if abs(_wrap(bearing - direct)) > 90.0:
+            # the opening turn's own drift carries the body past the target, and the line
+            # from there points back: no fixed point is near; face the target as seen from
+            # ``a`` (the crawl below is then short or none)
+            th_line = direct
+            break
+        th_line = bearing
         dx1, dy1 = tip_drift(a.theta_deg, th_line - a.theta_deg, maps, cfg,
                              (a.x_mm, a.y_mm))
         px, py = a.x_mm + dx1, a.y_mm + dy1

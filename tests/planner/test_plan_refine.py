@@ -8,9 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from gaits.maps import linear_maps
+from gaits.maps import ControlToActionMap, GaitMaps, linear_maps
+from gaits.names import Gait
 from planner.mpc import UnicycleMPC, UnicycleTrajectory, arc_step_np
-from planner.refine import RefineConfig, refine
+from planner.plan import Waypoint
+from planner.refine import RefineConfig, least_drift_rate, refine, tip_poses, tip_rl_tip
 
 MAPS = linear_maps(tip_x=0.0)  # Φ^TiP = (0, 0, 0.0382·Ā), Φ^RL = (36, 0, −1696.7·κ)
 K_TIP, K_RL = 0.0382, -1696.7
@@ -180,3 +182,41 @@ def test_a_reference_the_unicycle_cannot_match_ends_short_not_past():
     assert len(resample_path(pts, 108.7, 0.9 * 108.7)) - 1 == 2
     fits = np.array([[0.0, 0.0], [1000.0, 0.0]])  # 9.2 intervals: 9 of 111 mm fit
     assert len(resample_path(fits, 108.7, 0.9 * 108.7)) - 1 == 9
+
+
+def drifting_maps(c0: float = 1.0, c2: float = 1e-4, k: float = 0.03) -> GaitMaps:
+    """Turn-in-Place turning k·Ā deg/s and drifting head first c0 + c2·Ā² mm/s: the least
+    drift per degree, (c0 + c2·Ā²)/(k·Ā), is at Ā = √(c0/c2)."""
+    a = np.linspace(-120.0, 120.0, 25)
+    tip = ControlToActionMap.from_points(
+        Gait.TIP, a, np.stack([c0 + c2 * a * a, 0 * a, k * a], 1), "drifting (tests)")
+    return GaitMaps(tip, linear_maps().rectilinear)
+
+
+def test_least_drift_rate_known_answer():
+    # Ā = √(1/1e-4) = 100 mm: 3 deg/s
+    assert least_drift_rate(drifting_maps().tip) == pytest.approx(0.03 * 100.0, rel=0.01)
+    # a drift that does not grow with Ā: the least per degree at the fastest turn, the limit
+    assert least_drift_rate(linear_maps().tip) == pytest.approx(0.0382 * 120.0)
+
+
+def test_turns_at_least_drift_take_more_cycles_and_drift_less():
+    maps = drifting_maps(c2=4e-4)  # least drift per degree at Ā = 50 mm: 1.5 deg/s
+    fast, slow = RefineConfig(), RefineConfig(least_drift=True)
+    a_fast, p_fast = tip_poses(0.0, 0.0, 0.0, 150.0, maps, fast)
+    a_slow, p_slow = tip_poses(0.0, 0.0, 0.0, 150.0, maps, slow)
+    assert p_fast[-1][2] == pytest.approx(150.0) and p_slow[-1][2] == pytest.approx(150.0)
+    assert abs(a_slow) <= 50.0 + 1e-6 < abs(a_fast)
+    assert len(p_slow) == math.ceil(150.0 / (1.5 * 5.0) - 1e-9)  # 20 cycles of 5 s
+    assert math.hypot(*p_slow[-1][:2]) < math.hypot(*p_fast[-1][:2])
+
+
+def test_a_line_shorter_than_the_turns_drift_is_not_turned_away_from():
+    """When the opening turn's drift carries the body past a target close by, the line from
+    there points back; the block turns to face the target as seen from where it starts, not
+    the other way round."""
+    maps = drifting_maps(c0=8.0, c2=0.0)  # 8 mm/s head first: 300 mm over a 90° turn
+    start = Waypoint(0.0, 0.0, 0.0, 90.0, Gait.RECTILINEAR, 0.0)
+    out = tip_rl_tip(start, 80.0, 0.0, None, maps, RefineConfig())  # 80 mm to the right
+    turn = [w for w in out if w.gait == Gait.TIP]
+    assert turn[-1].theta_deg == pytest.approx(0.0, abs=1e-6)  # −90°: facing it

@@ -74,6 +74,20 @@ def test_scenario_plans_are_collision_free_and_reach_the_goal(planned, maps, nam
     assert p.robot == "snake1" and p.map == name
 
 
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_scenario_plans_on_maps_whose_turn_levels_off(robot, name):
+    """The maps of the varied world with its servos tuned (``maps/mujoco_varied-tuned.json``):
+    Turn-in-Place's ω levels off past 80 mm while its drift grows as Ā², so a turn at its
+    fastest drifts 3 mm a degree against 1.1 at its least. Each scenario plans there, sound
+    (rooms' start turn at the fastest rate drifts its body into the furniture: the planner
+    turns at the rate of least drift with half its tracking margin)."""
+    maps = load_gait_maps(PAPER_MAPS.parent / "mujoco_varied-tuned.json")
+    sc, grid = load_scenario(name)
+    result = plan_route(grid, robot, maps, sc.start, sc.goal, CREATED)
+    assert_sound(grid, result, sc.goal, maps)
+    assert result.tracking_margin_mm > 0
+
+
 def _random_map(seed: int) -> tuple[OccupancyGrid, tuple, tuple]:
     rng = np.random.default_rng(seed)
     res = 25.0
