@@ -330,18 +330,6 @@ class GaitMaps:
         other turning gaits of the set."""
         return MAPPED_GAITS + tuple(m.gait for m in self.turning)
 
-    @functools.cached_property
-    def _worth_its_drift(self) -> dict[Gait, tuple[float, float]]:
-        v = float(self.rectilinear.evaluate(0.0)[0])
-        return {m.gait: (worth_its_drift(m, v) if v > 0 else (m.param_min, m.param_max))
-                for m in (self.tip, *self.turning)}
-
-    def turn_worth_its_drift(self, gait: str) -> tuple[float, float]:
-        """(lowest, highest) parameter of a turning gait over which its turn is worth its
-        drift at this set's crawl (:func:`worth_its_drift`; found on first use and kept)."""
-        m = self.for_gait(gait)
-        return self._worth_its_drift[m.gait]
-
     def for_gait(self, gait: str) -> ControlToActionMap:
         """The map of a gait (:func:`gaits.registry.get_gait`'s names).
 
@@ -359,25 +347,6 @@ class GaitMaps:
                 return m
         raise _err("gait", str(name), "has no control-to-action map; maps are held for "
                    + ", ".join(map(str, self.gaits)), None)
-
-
-def worth_its_drift(m: ControlToActionMap, crawl_speed_mm_s: float, samples: int = 2001
-                    ) -> tuple[float, float]:
-    """The parameter range over which a turning gait's turn is worth its drift: on each side
-    of the range's middle, out to the parameter at which a degree turned costs least, its
-    time plus the time to crawl back what it drifted, (1 + |(ξ_x, ξ_y)|/v)/|ω| at the crawl's
-    speed v (sampled). Past it more parameter buys drift faster than turn: where ω levels
-    off while the drift grows (Turn-in-Place in the varied world with its servos tuned:
-    87 mm of its 120). A map whose cost falls all the way out gets its whole range."""
-    mid = 0.5 * (m.param_min + m.param_max)
-    ends = []
-    for end in (m.param_min, m.param_max):
-        a = np.linspace(mid, end, samples)[1:]
-        x, y, w = (np.asarray(c, dtype=float) for c in m.evaluate(a))
-        cost = (1.0 + np.hypot(x, y) / crawl_speed_mm_s) / np.maximum(np.abs(w), 1e-12)
-        i = int(np.argmin(cost))
-        ends.append(end if i == len(a) - 1 else float(a[i]))
-    return ends[0], ends[1]
 
 
 def linear_maps(tip_x: float = 5.3, tip_omega_per_mm: float = 0.0382, rl_x: float = 36.0,

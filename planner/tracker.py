@@ -189,10 +189,4 @@ def track(plan: Plan, index: int, pose: tuple[float, float, float], t_s: float,
         m = maps.for_gait(w.gait)
         w_fb = gains.k_theta_tip * eth
     param = m.inverse_omega(m.omega(w.param) + w_fb)
-    if w.gait != Gait.RECTILINEAR:
-        # no further than its turn is worth its drift: where ω levels off, a heading error
-        # would otherwise take the parameter to its limit for little more turn and much
-        # more drift (never below the planned parameter itself)
-        lo, hi = maps.turn_worth_its_drift(w.gait)
-        param = min(max(param, min(lo, w.param)), max(hi, w.param))
     return TrackCommand(i, w.gait, param, w_fb, ex, ey, eth, done)

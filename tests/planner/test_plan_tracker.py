@@ -3,13 +3,9 @@ the forward-error hold, saturation."""
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
 import pytest
 
-from gaits.maps import ControlToActionMap, GaitMaps, linear_maps
-from gaits.names import Gait
+from gaits.maps import linear_maps
 from planner.plan import Plan, Waypoint
 from planner.tracker import TrackerGains, pose_error, track
 
@@ -95,32 +91,3 @@ def test_a_hold_is_tracked_by_no_gait_until_its_time():
     last = plan(Waypoint(0, 0, 0, 0, "rectilinear", 0.0), Waypoint(10, 0, 0, 0, "hold", 0.0))
     assert not track(last, 1, (0.0, 0.0, 0.0), 9.0, MAPS, G).done
     assert track(last, 1, (0.0, 0.0, 0.0), 10.0, MAPS, G).done
-
-
-def leveling_maps(c0: float = 1.0, c2: float = 4e-3) -> GaitMaps:
-    """Turn-in-Place turning 0.03·Ā deg/s and drifting c0 + c2·Ā² mm/s, beside a 36 mm/s
-    crawl: a degree costs (1 + (c0 + c2·Ā²)/36)/(0.03·Ā) s, least at Ā = √((36 + c0)/c2)."""
-    a = np.linspace(-120.0, 120.0, 25)
-    tip = ControlToActionMap.from_points(
-        Gait.TIP, a, np.stack([c0 + c2 * a * a, 0 * a, 0.03 * a], 1), "leveling (tests)")
-    return GaitMaps(tip, linear_maps().rectilinear)
-
-
-def test_turn_worth_its_drift_known_answer():
-    lo, hi = leveling_maps().turn_worth_its_drift(Gait.TIP)
-    assert hi == pytest.approx(math.sqrt(37.0 / 4e-3), abs=0.2) and lo == pytest.approx(-hi)
-    # a drift that does not grow: every degree costs less further out, the whole range
-    assert MAPS.turn_worth_its_drift(Gait.TIP) == (-120.0, 120.0)
-
-
-def test_tip_feedback_stops_where_the_turn_is_no_longer_worth_its_drift():
-    maps = leveling_maps()
-    knee = maps.turn_worth_its_drift(Gait.TIP)[1]  # 96 mm
-    p = plan(Waypoint(0, 0, 0, 0, "rectilinear", 0.0), Waypoint(5, 0, 0, 20, "tip", 30.0))
-    assert track(p, 1, (0.0, 0.0, -100.0), 0.0, maps, G).param == pytest.approx(knee)
-    assert track(p, 1, (0.0, 0.0, 100.0), 0.0, maps, G).param == pytest.approx(-knee)
-    # small errors as before, and a waypoint planned past the knee is tracked from its own
-    assert track(p, 1, (0.0, 0.0, 15.0), 0.0, maps, G).param == pytest.approx(
-        (0.03 * 30 + 0.2 * 5) / 0.03)
-    far = plan(Waypoint(0, 0, 0, 0, "rectilinear", 0.0), Waypoint(5, 0, 0, 20, "tip", 110.0))
-    assert track(far, 1, (0.0, 0.0, -100.0), 0.0, maps, G).param == pytest.approx(110.0)
