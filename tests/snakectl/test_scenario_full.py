@@ -13,7 +13,8 @@ leg of each scenario there).
 
 The same three in the varied world (``--world-profile varied``: friction patches, backward
 friction 6× forward, geared servos) on the daemon's estimate with a fix every 10 s, each
-planned with the maps regressed there (docs/estimation.md).
+planned with the maps regressed there (docs/estimation.md); and again with the servos tuned
+(``--world-profile varied-tuned``, on its own maps).
 """
 
 from __future__ import annotations
@@ -43,6 +44,9 @@ VARIED_SPARSE = ("--world-profile", "varied", "--fix-every", "10", "--fix-latenc
 #: each scenario on the maps regressed in the varied world (rooms too since its backward
 #: friction: the planner's seed-based plan, docs/estimation.md)
 VARIED_MAPS: dict[str, tuple[str, ...]] = {}
+#: the same with the servos tuned (integral 0.2 s: Turn-in-Place turns within the paper's
+#: spread), on its own maps (maps/mujoco_varied-tuned.json, ω to the 5th degree)
+VARIED_TUNED_SPARSE = ("--world-profile", "varied-tuned", *VARIED_SPARSE[2:])
 
 
 def _run_all(out, extra=(), own=None):
@@ -76,6 +80,11 @@ def varied_results(tmp_path_factory):
     return _run_all(tmp_path_factory.mktemp("scenarios_varied"), VARIED_SPARSE, VARIED_MAPS)
 
 
+@pytest.fixture(scope="module")
+def varied_tuned_results(tmp_path_factory):
+    return _run_all(tmp_path_factory.mktemp("scenarios_varied_tuned"), VARIED_TUNED_SPARSE)
+
+
 def link_collisions(robot, name, doc) -> list[str]:
     _, grid = load_scenario(name)
     return chain_collisions(robot, grid, ((s["t_s"], s["links_xy_mm"]) for s in doc["trajectory"]))
@@ -105,6 +114,30 @@ def test_scenario_reaches_its_goal_in_the_varied_world_on_sparse_fixes(robot, va
     """The robot still works where the floor's friction varies and the joints are real
     servos, tracking on its own estimate between fixes 10 s apart."""
     doc = varied_results[name]
+    sc, _ = load_scenario(name)
+    last = doc["trajectory"][-1]["pose"]
+    error = math.hypot(last[0] - sc.goal[0], last[1] - sc.goal[1])
+    assert doc["reached"] and error <= 150.0, f"{name}: {error:.0f} mm from the goal"
+    bad = link_collisions(robot, name, doc)
+    assert bad == [], f"{name}: {len(bad)} link collisions, first {bad[:3]}"
+    assert doc["collisions"] == 0 and doc["min_clearance_mm"] > 0
+
+
+#: rooms plans there but does not get far: its start turn in place stalls against the
+#: furniture and the daemon drops the plan on an estimate restart
+#: (docs/validation.md#the-servo-tuned)
+TUNED_ROOMS_STALLS = pytest.mark.xfail(
+    strict=True, reason="varied-tuned: rooms' start turn in place stalls, the plan is dropped")
+
+
+@pytest.mark.parametrize("name", [n if n != "rooms" else pytest.param(n, marks=TUNED_ROOMS_STALLS)
+                                  for n in SCENARIOS])
+def test_scenario_reaches_its_goal_in_the_varied_world_with_its_servos_tuned(
+        robot, varied_tuned_results, name):
+    """The same where the servos' integral makes Turn-in-Place turn as the paper's did and its
+    turn levels off past 80 mm while its drift grows (the planner turns at its least drift
+    where the fastest would drift into an obstacle)."""
+    doc = varied_tuned_results[name]
     sc, _ = load_scenario(name)
     last = doc["trajectory"][-1]["pose"]
     error = math.hypot(last[0] - sc.goal[0], last[1] - sc.goal[1])
