@@ -271,8 +271,8 @@ def plan_route(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
     """Plan from ``start`` (x mm, y mm, θ deg) to ``goal`` (x mm, y mm).
 
     Plans first keeping ``config.tracking_margin_mm`` of extra clearance; if that finds no
-    plan, plans again with half of it, then with none, and only that attempt's error is
-    raised.
+    plan, plans again with none, then with half of it (:func:`_margins`), and only the last
+    attempt's error is raised.
 
     Raises:
         StartInCollision, GoalInCollision, GoalUnreachable: see :mod:`planner.seed`.
@@ -293,20 +293,23 @@ def plan_route(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
                           SeedPath(np.array([start], float)), empty, only, (), "at goal", (),
                           {"seed_s": 0.0, "mpc_s": 0.0, "refine_s": 0.0,
                            "total_s": tick() - t0})
-    for margin in _margins(config.tracking_margin_mm)[:-1]:
+    margins = _margins(config.tracking_margin_mm)
+    for margin in margins[:-1]:
         try:
             return _plan_once(grid, robot, maps, start, goal, created, config, tick, t0,
                               margin)
         except PlanningError:
             pass
-    return _plan_once(grid, robot, maps, start, goal, created, config, tick, t0, 0.0)
+    return _plan_once(grid, robot, maps, start, goal, created, config, tick, t0, margins[-1])
 
 
 def _margins(tracking_margin_mm: float) -> tuple[float, ...]:
-    """The extra clearances plans are tried with, in turn: the whole tracking margin, half
-    of it, none."""
+    """The extra clearances plans are tried with, in turn: the whole tracking margin, none,
+    half of it. The margin also shapes the seed path (its clearance), so a route that
+    neither finds may be found with half (rooms on maps whose turn drifts as it levels off);
+    tried last, it leaves every plan found before as it was."""
     m = tracking_margin_mm
-    return (m, 0.5 * m, 0.0) if m > 0 else (0.0,)
+    return (m, 0.0, 0.5 * m) if m > 0 else (0.0,)
 
 
 def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
@@ -316,7 +319,7 @@ def _plan_once(grid: OccupancyGrid, robot: Robot, maps: GaitMaps,
     times: dict[str, float] = {}
     ta = tick()
     if margin_mm < config.tracking_margin_mm:
-        times["retry_s"] = ta - t0  # the attempts with more margin that found nothing
+        times["retry_s"] = ta - t0  # the attempts before that found nothing
     checker = BodyChecker(grid, Footprint.from_robot(robot), extra_clearance_mm=margin_mm)
     config = replace(config, refine=replace(
         config.refine, turning=config.turn_choice(maps, checker.clearance_mm)))
