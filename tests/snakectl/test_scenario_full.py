@@ -108,12 +108,9 @@ def test_scenario_reaches_its_goal_without_a_link_collision(robot, results, name
     assert math.hypot(first[0] - sc.start[0], first[1] - sc.start[1]) < 50.0
 
 
-@pytest.mark.parametrize("name", SCENARIOS)
-def test_scenario_reaches_its_goal_in_the_varied_world_on_sparse_fixes(robot, varied_results,
-                                                                      name):
-    """The robot still works where the floor's friction varies and the joints are real
-    servos, tracking on its own estimate between fixes 10 s apart."""
-    doc = varied_results[name]
+def assert_reached_without_collision(robot, name, doc) -> None:
+    """Within 150 mm of the goal, no link in an obstacle by the rectangle checker or the
+    runner."""
     sc, _ = load_scenario(name)
     last = doc["trajectory"][-1]["pose"]
     error = math.hypot(last[0] - sc.goal[0], last[1] - sc.goal[1])
@@ -121,6 +118,14 @@ def test_scenario_reaches_its_goal_in_the_varied_world_on_sparse_fixes(robot, va
     bad = link_collisions(robot, name, doc)
     assert bad == [], f"{name}: {len(bad)} link collisions, first {bad[:3]}"
     assert doc["collisions"] == 0 and doc["min_clearance_mm"] > 0
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_scenario_reaches_its_goal_in_the_varied_world_on_sparse_fixes(robot, varied_results,
+                                                                      name):
+    """The robot still works where the floor's friction varies and the joints are real
+    servos, tracking on its own estimate between fixes 10 s apart."""
+    assert_reached_without_collision(robot, name, varied_results[name])
 
 
 #: rooms plans there but does not get far: its start turn in place stalls against the
@@ -137,11 +142,4 @@ def test_scenario_reaches_its_goal_in_the_varied_world_with_its_servos_tuned(
     """The same where the servos' integral makes Turn-in-Place turn as the paper's did and its
     turn levels off past 80 mm while its drift grows (the planner turns at its least drift
     where the fastest would drift into an obstacle)."""
-    doc = varied_tuned_results[name]
-    sc, _ = load_scenario(name)
-    last = doc["trajectory"][-1]["pose"]
-    error = math.hypot(last[0] - sc.goal[0], last[1] - sc.goal[1])
-    assert doc["reached"] and error <= 150.0, f"{name}: {error:.0f} mm from the goal"
-    bad = link_collisions(robot, name, doc)
-    assert bad == [], f"{name}: {len(bad)} link collisions, first {bad[:3]}"
-    assert doc["collisions"] == 0 and doc["min_clearance_mm"] > 0
+    assert_reached_without_collision(robot, name, varied_tuned_results[name])
