@@ -17,6 +17,7 @@ from planner.errors import GoalInCollision, GoalUnreachable, StartInCollision
 from planner.kinematic import body_velocity, step_pose
 from planner.pipeline import PlanResult, plan_route
 from planner.plan import decode_plan, encode_plan
+from planner.refine import least_drift_rate
 from planner.tracker import track
 from planner.world import OccupancyGrid
 from snakectl.mapfiles import load_gait_maps, load_scenario
@@ -72,6 +73,24 @@ def test_scenario_plans_are_collision_free_and_reach_the_goal(planned, maps, nam
     assert p.waypoints[0].x_mm == sc.start[0] and p.waypoints[0].theta_deg == sc.start[2]
     assert {w.gait for w in p.waypoints[1:]} <= set(MAPPED_GAITS)
     assert p.robot == "snake1" and p.map == name
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_scenario_plans_on_maps_whose_turn_levels_off(robot, name):
+    """The maps of the varied world with its servos tuned (``maps/mujoco_varied-tuned.json``):
+    Turn-in-Place's ω levels off past 80 mm while its drift grows as Ā², so a turn at its
+    fastest drifts 3 mm a degree against 1.1 at its least. Each scenario plans there, sound
+    (rooms' start turn at the fastest rate drifts its body into the furniture: the planner
+    turns at the rate of least drift with half its tracking margin)."""
+    maps = load_gait_maps(PAPER_MAPS.parent / "mujoco_varied-tuned.json")
+    sc, grid = load_scenario(name)
+    result = plan_route(grid, robot, maps, sc.start, sc.goal, CREATED)
+    assert_sound(grid, result, sc.goal, maps)
+    if name == "rooms":
+        assert result.tracking_margin_mm == pytest.approx(30.0)
+        least = least_drift_rate(maps.tip)
+        turns = [w for w in result.plan.waypoints if w.gait == "tip"]
+        assert turns and all(abs(maps.tip.omega(w.param)) <= least + 1e-6 for w in turns[:6])
 
 
 def _random_map(seed: int) -> tuple[OccupancyGrid, tuple, tuple]:
