@@ -49,10 +49,10 @@ VARIED_MAPS: dict[str, tuple[str, ...]] = {}
 VARIED_TUNED_SPARSE = ("--world-profile", "varied-tuned", *VARIED_SPARSE[2:])
 
 
-def _run_all(out, extra=(), own=None):
+def _run_all(out, extra=(), own=None, names=SCENARIOS):
     env = dict(os.environ, MPLBACKEND="Agg")
     procs = {}
-    for name in SCENARIOS:
+    for name in names:
         f = open(out / f"{name}.json", "w", encoding="utf-8")  # closed below
         procs[name] = (subprocess.Popen(
             [sys.executable, "-m", "snakectl", "scenario", name, "--json",
@@ -80,9 +80,17 @@ def varied_results(tmp_path_factory):
     return _run_all(tmp_path_factory.mktemp("scenarios_varied"), VARIED_SPARSE, VARIED_MAPS)
 
 
+#: rooms in varied-tuned plans but does not get far: its start turn in place stalls against
+#: the furniture and the daemon drops the plan on an estimate restart (20 min of CPU to
+#: show it; docs/validation.md#the-servo-tuned, `snakectl scenario rooms --world-profile
+#: varied-tuned --fix-every 10` shows it too), so it is not run here
+TUNED_SCENARIOS = tuple(n for n in SCENARIOS if n != "rooms")
+
+
 @pytest.fixture(scope="module")
 def varied_tuned_results(tmp_path_factory):
-    return _run_all(tmp_path_factory.mktemp("scenarios_varied_tuned"), VARIED_TUNED_SPARSE)
+    return _run_all(tmp_path_factory.mktemp("scenarios_varied_tuned"), VARIED_TUNED_SPARSE,
+                    names=TUNED_SCENARIOS)
 
 
 def link_collisions(robot, name, doc) -> list[str]:
@@ -128,15 +136,7 @@ def test_scenario_reaches_its_goal_in_the_varied_world_on_sparse_fixes(robot, va
     assert_reached_without_collision(robot, name, varied_results[name])
 
 
-#: rooms plans there but does not get far: its start turn in place stalls against the
-#: furniture and the daemon drops the plan on an estimate restart
-#: (docs/validation.md#the-servo-tuned)
-TUNED_ROOMS_STALLS = pytest.mark.xfail(
-    strict=True, reason="varied-tuned: rooms' start turn in place stalls, the plan is dropped")
-
-
-@pytest.mark.parametrize("name", [n if n != "rooms" else pytest.param(n, marks=TUNED_ROOMS_STALLS)
-                                  for n in SCENARIOS])
+@pytest.mark.parametrize("name", TUNED_SCENARIOS)
 def test_scenario_reaches_its_goal_in_the_varied_world_with_its_servos_tuned(
         robot, varied_tuned_results, name):
     """The same where the servos' integral makes Turn-in-Place turn as the paper's did and its
