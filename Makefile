@@ -44,11 +44,13 @@ demo: install
 	  rc=$$?; test $$rc -le 1 || exit $$rc  # 1: ran, goal not reached (the summary says so)
 	@echo "picture: $(OUT)/rooms.png  log (MCAP, opens in Foxglove): $(OUT)/rooms.mcap"
 
-# make test runs the tests on every core (pytest-xdist; TEST_WORKERS=0: in one process), then
+# make test runs the tests on one worker more than the cores (pytest-xdist: some tests wait on
+# Zenoh, a subprocess or a socket, and the extra worker runs meanwhile: 3 min 14 s against
+# 3 min 40 s on 2 cores; TEST_WORKERS=auto: one a core, TEST_WORKERS=0: in one process), then
 # those marked processes by themselves: they start programs that keep deadlines on the wall
 # clock, which a core busy with other tests would make them miss. The second run collects
 # only the files that mark tests so (`pytest.mark.processes`; collecting all is 9 s of CPU).
-TEST_WORKERS ?= auto
+TEST_WORKERS ?= $(shell echo $$(( $$(nproc 2>/dev/null || echo 1) + 1 )))
 PROCESS_TEST_FILES = $(shell grep -rl --include='*.py' 'mark\.processes' tests)
 test: install
 	MPLBACKEND=Agg $(BIN)/python -m pytest -m "not e2e and not processes" -n $(TEST_WORKERS) --dist loadgroup
