@@ -784,21 +784,21 @@ class MujocoWorld:
     # ------------------------------------------------------------------ what it exposes
     def points_3d_m(self) -> np.ndarray:
         """The 14 chain points (tail end, 12 joints, head end) in the world, m."""
+        return self._chain_points(self._bodies)
+
+    def _chain_points(self, bodies: np.ndarray) -> np.ndarray:
+        """The tail end of each of the link bodies ``bodies`` and the head end of the last,
+        in the world, m."""
         d = self.data
-        xpos = d.xpos[self._bodies]
-        xaxis = d.xmat[self._bodies].reshape(-1, 3, 3)[:, :, 0]
+        xpos = d.xpos[bodies]
+        xaxis = d.xmat[bodies].reshape(-1, 3, 3)[:, :, 0]
         tails = xpos - self._half * xaxis
         return np.vstack([tails, xpos[-1:] + self._half * xaxis[-1:]])
 
     def _frame(self) -> np.ndarray:
         m, n = self._m, len(self._bodies)
-        if m + 1 < n:  # the three tails and the head end _body_frame reads, alone
-            d, rows = self.data, self._bodies[[0, m, m + 1, n - 1]]
-            xpos = d.xpos[rows]
-            xaxis = d.xmat[rows].reshape(-1, 3, 3)[:, :, 0]
-            tails = xpos[:3] - self._half * xaxis[:3]
-            head = xpos[3] + self._half * xaxis[3]
-            g = _body_frame(np.vstack([tails, head]), 1)
+        if m + 1 < n:  # only the points _body_frame reads: the ends and the middle link's
+            g = _body_frame(self._chain_points(self._bodies[[0, m, m + 1, n - 1]]), 1)
         else:
             g = _body_frame(self.points_3d_m(), m)
         g[:2] /= MM
